@@ -1,0 +1,5 @@
+import sys
+
+from flexlink.cli import main
+
+sys.exit(main())

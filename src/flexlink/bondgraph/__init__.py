@@ -1,0 +1,15 @@
+"""The bond-graph engine: elements, bonds, capsules, causality and equations."""
+
+from .diagnostics import Diagnostic, linear_diagnostics
+from .linear import LinearModel, check_shapes
+from .params import Parameter, ParameterSet, parse_assignments
+
+__all__ = [
+    "Diagnostic",
+    "linear_diagnostics",
+    "LinearModel",
+    "check_shapes",
+    "Parameter",
+    "ParameterSet",
+    "parse_assignments",
+]

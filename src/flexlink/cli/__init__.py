@@ -1,0 +1,82 @@
+"""The ``flexlink`` command line.
+
+Each sub-command lives in its own module ``flexlink.cli.<name>`` exposing
+``register(subparsers)``; heavy libraries are imported inside the command's
+``run`` function so that ``flexlink --help`` answers fast.
+Errors from flexlink are printed as ``error: ...`` on stderr (no traceback) and
+the exit status is 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from .. import __version__
+from ..errors import FlexlinkError
+
+__all__ = ["main", "COMMANDS"]
+
+#: sub-command modules, in the order ``--help`` lists them
+COMMANDS: tuple[str, ...] = (
+    "models",
+    "check",
+    "linearize",
+    "modes",
+    "design",
+    "step",
+    "montecarlo",
+    "run_experiment",
+    "compare",
+    "identify",
+    "calibrate",
+    "reproduce",
+)
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # exit 2 with a one-line message
+        self.print_usage(sys.stderr)
+        self.exit(2, f"error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="flexlink",
+        description="Model, simulate and control single-link flexible manipulators.",
+    )
+    parser.add_argument("--version", action="version", version=f"flexlink {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in COMMANDS:
+        try:
+            mod = importlib.import_module(f"flexlink.cli.{name}")
+        except ModuleNotFoundError as exc:  # a command whose module is not installed
+            if exc.name == f"flexlink.cli.{name}":
+                continue
+            raise
+        mod.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; return the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        rc = args.func(args)
+    except FlexlinkError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    return int(rc or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

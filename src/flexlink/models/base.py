@@ -1,0 +1,72 @@
+"""The model interface shared by bundled models and model files."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from ..bondgraph.diagnostics import Diagnostic, linear_diagnostics
+from ..bondgraph.linear import LinearModel
+from ..bondgraph.params import ParameterSet
+
+__all__ = ["Model", "ModelSpec"]
+
+
+class Model:
+    """A model with its parameter values resolved, ready to linearise.
+
+    Subclasses implement :meth:`_build_linear`; bond-graph models also set ``graph``.
+    """
+
+    def __init__(self, name: str, values: dict[str, Any], *, description: str = ""):
+        self.name = name
+        self.values = dict(values)
+        self.description = description
+        self.graph: Any = None  # a flexlink.bondgraph.BondGraph when the model is one
+        self._linear: LinearModel | None = None
+
+    def linearize(self) -> LinearModel:
+        """The linear state-space model (cached)."""
+        if self._linear is None:
+            lin = self._build_linear()
+            lin.params = dict(self.values)
+            self._linear = lin
+        return self._linear
+
+    def _build_linear(self) -> LinearModel:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def diagnostics(self) -> list[Diagnostic]:
+        """Generic diagnostics plus the model's own flags (override :meth:`flags`)."""
+        out = list(linear_diagnostics(self.linearize()))
+        if self.graph is not None and hasattr(self.graph, "element_diagnostics"):
+            out.extend(self.graph.element_diagnostics())
+        out.extend(self.flags())
+        return out
+
+    def flags(self) -> list[Diagnostic]:
+        """Model-specific findings (modelling choices that depart from physics)."""
+        return []
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """A bundled model: its name, one-line description, parameters and builder."""
+
+    name: str
+    description: str
+    parameters: ParameterSet
+    build: Callable[[dict[str, Any]], Model]
+    aliases: tuple[str, ...] = field(default_factory=tuple)
+
+    def load(self, overrides: dict[str, Any] | None = None) -> Model:
+        values = self.parameters.resolve(overrides)
+        return self.build(values)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "description": self.description,
+            "parameters": self.parameters.to_list(),
+        }
