@@ -1,0 +1,256 @@
+"""Causality assignment: the sequential causality assignment procedure (SCAP).
+
+Order of assignment, each step propagated through junctions, transformers and
+gyrators before the next:
+
+1. sources (fixed causality), in name order;
+2. storage ports (C, I and the ports of C- and I-fields, port by port), in name
+   order, each given its preferred *integral* causality; if that contradicts the
+   constraints it gets derivative causality;
+3. R ports (and R-field ports), resistance causality where free;
+4. any bond still free (junction-to-junction loops).
+
+Element and port order comes from sorted names, never from the order in which
+bonds were added, so causality does not depend on how the graph was written.
+A causal conflict (two flow sources on one 1-junction, two effort sources on one
+0-junction, an over- or under-determined junction) raises
+:class:`~flexlink.errors.CausalityError` naming the elements.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import CausalityError
+from .graph import FlatGraph
+
+__all__ = ["Causality", "assign_causality"]
+
+_FREE, _TAIL, _HEAD = 0, 1, 2
+
+
+class _Conflict(Exception):
+    def __init__(self, message: str):
+        super().__init__(message)
+        self.message = message
+
+
+@dataclass
+class Causality:
+    """The causal assignment of a flattened graph.
+
+    Attributes
+    ----------
+    graph : FlatGraph
+    effort_by : ndarray of int8
+        Per bond: 1 if the tail element sets the effort, 2 if the head does.
+    integral, derivative : list of (element, port)
+        Storage ports in integral and in derivative causality.
+    """
+
+    graph: FlatGraph
+    effort_by: np.ndarray
+    integral: list[tuple[str, str]] = field(default_factory=list)
+    derivative: list[tuple[str, str]] = field(default_factory=list)
+
+    def sets_effort(self, element: str, port: str) -> bool:
+        """Whether ``element`` imposes the effort on the bond at ``port``."""
+        el = self.graph.elements[element]
+        b = self.graph.bonds[el.bonds[port]]
+        by = self.effort_by[b.index]
+        return bool(
+            (by == _TAIL and b.tail == (element, port))
+            or (by == _HEAD and b.head == (element, port))
+        )
+
+    def table(self) -> list[dict[str, str]]:
+        """One row per bond: tail, head, and which end sets the effort."""
+        rows = []
+        for b in self.graph.bonds:
+            t = f"{b.tail[0]}:{b.tail[1]}" if b.tail[1] and not b.tail[1].startswith("#") else b.tail[0]
+            h = f"{b.head[0]}:{b.head[1]}" if b.head[1] and not b.head[1].startswith("#") else b.head[0]
+            setter = t if self.effort_by[b.index] == _TAIL else h
+            rows.append({"bond": str(b.index), "from": t, "to": h, "effort_set_by": setter})
+        return rows
+
+    def storage_table(self) -> list[dict[str, str]]:
+        rows = []
+        for el, port in sorted(self.integral + self.derivative):
+            kind = "integral" if (el, port) in set(self.integral) else "derivative"
+            rows.append({"element": el, "port": port, "causality": kind})
+        return rows
+
+
+def _label(g: FlatGraph, b: int, end: str) -> str:
+    bond = g.bonds[b]
+    el, port = bond.tail if end == "t" else bond.head
+    if port and not port.startswith("#"):
+        return f"{el}:{port}"
+    return el
+
+
+def assign_causality(g: FlatGraph) -> Causality:
+    """Run SCAP on ``g`` and return the :class:`Causality`."""
+    nb = len(g.bonds)
+    cause = np.zeros(nb, dtype=np.int8)
+    els = g.elements
+    bonds = g.bonds
+    log: list[int] = []
+    queue: list[str] = []
+
+    def is_setter(b: int, elem: str, port: str) -> bool | None:
+        c = cause[b]
+        if c == _FREE:
+            return None
+        bond = bonds[b]
+        if bond.tail == (elem, port):
+            return bool(c == _TAIL)
+        return bool(c == _HEAD)
+
+    def assign(b: int, elem: str, port: str, sets: bool) -> None:
+        bond = bonds[b]
+        at_tail = bond.tail == (elem, port)
+        want = _TAIL if (at_tail == sets) else _HEAD
+        if cause[b] != _FREE:
+            if cause[b] != want:
+                raise _Conflict(f"bond {_label(g, b, 't')} -> {_label(g, b, 'h')}")
+            return
+        cause[b] = want
+        log.append(b)
+        queue.append(bond.tail[0])
+        queue.append(bond.head[0])
+
+    def others(elem: str, b: int) -> str:
+        bond = bonds[b]
+        return _label(g, b, "h") if bond.tail[0] == elem else _label(g, b, "t")
+
+    def check(elem: str) -> None:
+        el = els[elem]
+        k = el.kind
+        if k in ("0", "1"):
+            items = list(el.bonds.items())
+            st = [(p, b, is_setter(b, elem, p)) for p, b in items]
+            # 0: junction must NOT set effort on exactly one bond; 1: must set on exactly one
+            special = [x for x in st if x[2] is (k == "1")]
+            free = [x for x in st if x[2] is None]
+            if len(special) > 1:
+                names = ", ".join(repr(others(elem, b)) for _, b, _ in special)
+                what = "impose the effort" if k == "0" else "impose the flow"
+                raise _Conflict(f"{k}-junction {elem!r}: {names} all {what}")
+            if len(special) == 1:
+                for p, b, _ in free:
+                    assign(b, elem, p, k == "0")
+            elif len(free) == 1:
+                p, b, _ = free[0]
+                assign(b, elem, p, k == "1")
+            elif not free:
+                what = "effort" if k == "0" else "flow"
+                names = ", ".join(repr(others(elem, b)) for _, b, _ in st)
+                raise _Conflict(f"{k}-junction {elem!r}: nothing imposes the {what} ({names})")
+        elif k in ("TF", "MTF", "GY", "MGY"):
+            (p1, b1), (p2, b2) = (el.ports[0], el.bonds[el.ports[0]]), (
+                el.ports[1],
+                el.bonds[el.ports[1]],
+            )
+            s1, s2 = is_setter(b1, elem, p1), is_setter(b2, elem, p2)
+            same = k in ("GY", "MGY")
+            if s1 is not None and s2 is None:
+                assign(b2, elem, p2, s1 if same else not s1)
+            elif s2 is not None and s1 is None:
+                assign(b1, elem, p1, s2 if same else not s2)
+            elif s1 is not None and s2 is not None and ((s1 == s2) != same):
+                raise _Conflict(f"{k} {elem!r}: causality of its two ports is inconsistent")
+        elif k == "Se":
+            p = el.ports[0]
+            assign(el.bonds[p], elem, p, True)
+        elif k == "Sf":
+            p = el.ports[0]
+            assign(el.bonds[p], elem, p, False)
+
+    def run() -> None:
+        while queue:
+            check(queue.pop())
+
+    def attempt(b: int, elem: str, port: str, sets: bool) -> bool:
+        mark = len(log)
+        try:
+            assign(b, elem, port, sets)
+            run()
+            return True
+        except _Conflict:
+            for bb in log[mark:]:
+                cause[bb] = _FREE
+            del log[mark:]
+            queue.clear()
+            return False
+
+    names = sorted(els)
+    # 1. sources
+    for name in names:
+        if els[name].kind in ("Se", "Sf"):
+            queue.append(name)
+            try:
+                run()
+            except _Conflict as exc:
+                raise CausalityError(f"causal conflict: {exc.message}") from None
+    # junction/TF/GY propagation of anything already forced
+    try:
+        queue.extend(n for n in names if els[n].kind in ("0", "1", "TF", "GY", "MTF", "MGY"))
+        run()
+    except _Conflict as exc:
+        raise CausalityError(f"causal conflict: {exc.message}") from None
+    # 2. storage, preferred integral causality
+    for name in names:
+        el = els[name]
+        if el.kind not in ("C", "I", "CF", "IF"):
+            continue
+        integral_sets = el.kind in ("C", "CF")  # C sets effort; I sets flow
+        for port in el.ports:
+            b = el.bonds[port]
+            if cause[b] != _FREE:
+                continue
+            if not attempt(b, name, port, integral_sets) and not attempt(
+                b, name, port, not integral_sets
+            ):
+                raise CausalityError(
+                    f"causal conflict at storage port {name}:{port}: neither causality fits"
+                )
+    # 3. resistors
+    for name in names:
+        el = els[name]
+        if el.kind not in ("R", "RF"):
+            continue
+        for port in el.ports:
+            b = el.bonds[port]
+            if cause[b] != _FREE:
+                continue
+            if not attempt(b, name, port, True) and not attempt(b, name, port, False):
+                raise CausalityError(f"causal conflict at resistor port {name}:{port}")
+    # 4. anything left (junction structure loops)
+    for b in range(nb):
+        if cause[b] != _FREE:
+            continue
+        el, port = bonds[b].tail
+        if not attempt(b, el, port, True) and not attempt(b, el, port, False):
+            raise CausalityError(
+                f"causal conflict on bond {_label(g, b, 't')} -> {_label(g, b, 'h')}"
+            )
+    # final consistency check of every constrained element
+    try:
+        for name in names:
+            check(name)
+    except _Conflict as exc:
+        raise CausalityError(f"causal conflict: {exc.message}") from None
+
+    result = Causality(g, cause)
+    for name in names:
+        el = els[name]
+        if el.kind not in ("C", "I", "CF", "IF"):
+            continue
+        for port in el.ports:
+            sets = result.sets_effort(name, port)
+            integral = sets if el.kind in ("C", "CF") else not sets
+            (result.integral if integral else result.derivative).append((name, port))
+    return result

@@ -1,0 +1,657 @@
+"""The numeric path: linear ``A, B, C, D`` assembled directly with sparse matrices.
+
+Method (no symbolic algebra, linear in the size of the graph for chain-like models):
+
+1. Every bond has an effort and a flow variable. After causality assignment each
+   variable is set by exactly one element, as a linear combination of other
+   variables (matrix ``G``) and of *sources* (matrix ``H``): the energy variables
+   ``z`` of every storage port (formal states), the inputs ``u`` and, for storage
+   ports in derivative causality, the derivatives ``d = dz/dt``.
+2. ``Z = (I - G)^-1 H`` gives every variable in terms of the sources. Without an
+   algebraic loop ``G`` is nilpotent and ``Z`` is the finite sum of ``G^k H``; with a
+   loop (through linear R elements) the sparse system is solved by LU, and a
+   singular loop is reported by name.
+3. Integral storage ports give ``dz_int/dt``; derivative ports give algebraic
+   constraints ``Phi z = 0`` which are solved for ``z_dep = S z_int``: the
+   dependent storage is merged into the independent ones, whose state becomes the
+   generalised momentum (or displacement) ``(I - P_d S) z_int``.
+4. Storage ports that integrate the same variable (C ports on one 1-junction, I
+   ports on one 0-junction) are merged into one state.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..errors import CausalityError, ModelError
+from .causality import Causality, assign_causality
+from .diagnostics import Diagnostic
+from .elements import Input
+from .graph import FlatGraph
+from .linear import LinearModel
+
+__all__ = ["linearize", "element_diagnostics", "Assembly", "assemble"]
+
+
+def _state_name(kind: str, el: str, port: str, single: bool) -> str:
+    letter = "q" if kind in ("C", "CF") else "p"
+    return f"{el}.{letter}" if single else f"{el}.{letter}[{port}]"
+
+
+@dataclass
+class Assembly:
+    """Everything the numeric path computed (kept for outputs and diagnostics)."""
+
+    flat: FlatGraph
+    causality: Causality
+    ports: list[tuple[str, str]]  # storage ports, formal-state order
+    port_index: dict[tuple[str, str], int]
+    inputs: list[str]
+    input_sources: list[str]
+    Z: sp.csr_matrix  # variables x [z | u | d]
+    n_z: int
+    n_u: int
+    algebraic_loops: list[list[str]]
+
+
+def _field_matrix(el: Any) -> np.ndarray:
+    """Stiffness (C), inverse mass (I) or resistance (R) matrix of a storage/R element."""
+    k = el.kind
+    p = el.params
+    if k == "C":
+        if "K" in p:
+            return np.array([[float(p["K"])]])
+        return np.array([[1.0 / float(p["C"])]])
+    if k == "I":
+        return np.array([[1.0 / float(p["I"])]])
+    if k == "R":
+        return np.array([[float(p["R"])]])
+    if k == "CF":
+        if "K" in p:
+            return np.asarray(p["K"], float)
+        return np.linalg.inv(np.asarray(p["C"], float))
+    if k == "IF":
+        return np.linalg.inv(np.asarray(p["M"], float))
+    if k == "RF":
+        return np.asarray(p["R"], float)
+    raise ModelError(f"element {el.name!r}: no matrix for kind {k}")
+
+
+def _const(v: Any, where: str) -> float:
+    if callable(v) and not isinstance(v, Input):
+        v = v(0.0)
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        raise ModelError(f"{where}: expected a number, got {v!r}") from None
+    if not np.isfinite(f):
+        raise ModelError(f"{where} is not finite")
+    return f
+
+
+def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
+    """Steps 1-2 of the method: every bond variable in terms of the sources."""
+    if caus is None:
+        caus = assign_causality(flat)
+    els = flat.elements
+    bonds = flat.bonds
+    nb = len(bonds)
+    nv = 2 * nb
+    names = sorted(els)
+    ports: list[tuple[str, str]] = []
+    for n in names:
+        el = els[n]
+        if el.kind in ("C", "I", "CF", "IF"):
+            ports.extend((n, p) for p in el.ports)
+    pidx = {p: i for i, p in enumerate(ports)}
+    s = len(ports)
+    input_sources = [n for n in names if els[n].kind in ("Se", "Sf")]
+    inputs = []
+    for n in input_sources:
+        v = els[n].params.get("effort", els[n].params.get("flow"))
+        inputs.append(v.name if isinstance(v, Input) else n)
+    if len(set(inputs)) != len(inputs):
+        dup = sorted({x for x in inputs if inputs.count(x) > 1})
+        raise ModelError(f"input name(s) {dup} used by more than one source")
+    m = len(inputs)
+    ncol = 2 * s + m
+    col_u = s
+    col_d = s + m
+
+    gr: list[int] = []
+    gc: list[int] = []
+    gv: list[float] = []
+    hr: list[int] = []
+    hc: list[int] = []
+    hv: list[float] = []
+
+    def G(row: int, col: int, val: float) -> None:
+        if val != 0.0:
+            gr.append(row)
+            gc.append(col)
+            gv.append(val)
+
+    def H(row: int, col: int, val: float) -> None:
+        if val != 0.0:
+            hr.append(row)
+            hc.append(col)
+            hv.append(val)
+
+    def E(b: int) -> int:
+        return 2 * b
+
+    def F(b: int) -> int:
+        return 2 * b + 1
+
+    sets = caus.sets_effort
+    for n in names:
+        el = els[n]
+        k = el.kind
+        if k in ("De", "Df"):
+            continue
+        if k == "Se":
+            p = el.ports[0]
+            H(E(el.bonds[p]), col_u + input_sources.index(n), 1.0)
+        elif k == "Sf":
+            p = el.ports[0]
+            H(F(el.bonds[p]), col_u + input_sources.index(n), 1.0)
+        elif k in ("C", "CF", "I", "IF"):
+            Kmat = _field_matrix(el)
+            cols = [pidx[(n, p)] for p in el.ports]
+            for i, p in enumerate(el.ports):
+                b = el.bonds[p]
+                sg = el.signs[p]
+                se = sets(n, p)
+                if k in ("C", "CF"):
+                    if se:  # integral: e = (K z)_i
+                        for j, c in enumerate(cols):
+                            H(E(b), c, float(Kmat[i, j]))
+                    else:  # derivative: phi = dz/dt
+                        H(F(b), col_d + cols[i], float(sg))
+                else:
+                    if not se:  # integral: phi = (M^-1 z)_i ; f = s * phi
+                        for j, c in enumerate(cols):
+                            H(F(b), c, float(sg * Kmat[i, j]))
+                    else:  # derivative: e = dz/dt
+                        H(E(b), col_d + cols[i], 1.0)
+        elif k in ("R", "RF"):
+            Rm = _field_matrix(el)
+            P = list(el.ports)
+            Eset = [i for i, p in enumerate(P) if sets(n, p)]
+            Fset = [i for i, p in enumerate(P) if not sets(n, p)]
+            if Fset:
+                RFF = Rm[np.ix_(Fset, Fset)]
+                try:
+                    RFFi = np.linalg.inv(RFF)
+                except np.linalg.LinAlgError:
+                    raise CausalityError(
+                        f"resistor {n!r} in conductance causality has a singular resistance "
+                        "(R = 0 cannot give a flow from an effort)"
+                    ) from None
+            else:
+                RFFi = np.zeros((0, 0))
+            REE = Rm[np.ix_(Eset, Eset)]
+            REF = Rm[np.ix_(Eset, Fset)]
+            RFE = Rm[np.ix_(Fset, Eset)]
+            # phi_F = RFFi (e_F - RFE phi_E); e_E = (REE - REF RFFi RFE) phi_E + REF RFFi e_F
+            Ke = REE - REF @ RFFi @ RFE
+            Kf = REF @ RFFi
+            Fe = RFFi
+            Ff = -RFFi @ RFE
+            for a, i in enumerate(Eset):
+                bi = el.bonds[P[i]]
+                for c, j in enumerate(Eset):
+                    bj = el.bonds[P[j]]
+                    G(E(bi), F(bj), float(Ke[a, c] * el.signs[P[j]]))
+                for c, j in enumerate(Fset):
+                    bj = el.bonds[P[j]]
+                    G(E(bi), E(bj), float(Kf[a, c]))
+            for a, i in enumerate(Fset):
+                bi = el.bonds[P[i]]
+                si = el.signs[P[i]]
+                for c, j in enumerate(Fset):
+                    bj = el.bonds[P[j]]
+                    G(F(bi), E(bj), float(si * Fe[a, c]))
+                for c, j in enumerate(Eset):
+                    bj = el.bonds[P[j]]
+                    G(F(bi), F(bj), float(si * Ff[a, c] * el.signs[P[j]]))
+        elif k in ("TF", "MTF", "GY", "MGY"):
+            p1, p2 = el.ports
+            b1, b2 = el.bonds[p1], el.bonds[p2]
+            s1, s2 = el.signs[p1], el.signs[p2]
+            key = "n" if k in ("TF", "MTF") else "r"
+            mod = _const(el.params[key], f"element {n!r} modulus {key}")
+            if k in ("TF", "MTF"):
+                if mod == 0.0:
+                    raise ModelError(f"transformer {n!r} has modulus 0")
+                # e1 = n e2 ; phi2 = -n phi1
+                if sets(n, p1):
+                    G(E(b1), E(b2), mod)
+                    G(F(b2), F(b1), -s2 * mod * s1)
+                else:
+                    G(E(b2), E(b1), 1.0 / mod)
+                    G(F(b1), F(b2), -s1 * s2 / mod)
+            else:
+                if mod == 0.0:
+                    raise ModelError(f"gyrator {n!r} has modulus 0")
+                # e1 = -r phi2 ; e2 = r phi1
+                if sets(n, p1):
+                    G(E(b1), F(b2), -mod * s2)
+                    G(E(b2), F(b1), mod * s1)
+                else:
+                    # phi2 = -e1 / r ; phi1 = e2 / r
+                    G(F(b2), E(b1), -s2 / mod)
+                    G(F(b1), E(b2), s1 / mod)
+        elif k in ("0", "1"):
+            items = list(el.bonds.items())
+            if k == "0":
+                strong = [(p, b) for p, b in items if not sets(n, p)]
+            else:
+                strong = [(p, b) for p, b in items if sets(n, p)]
+            ps, bs = strong[0]
+            ss = el.signs[ps]  # +1 if the strong bond points into the junction
+            for p, b in items:
+                if b == bs:
+                    continue
+                if k == "0":
+                    G(E(b), E(bs), 1.0)  # common effort
+                    G(F(bs), F(b), -el.signs[p] / ss)  # sum s_i f_i = 0
+                else:
+                    G(F(b), F(bs), 1.0)  # common flow
+                    G(E(bs), E(b), -el.signs[p] / ss)  # sum s_i e_i = 0
+        else:  # pragma: no cover - kinds are validated on add
+            raise ModelError(f"element {n!r}: unsupported kind {k}")
+
+    Gm = sp.csr_matrix((gv, (gr, gc)), shape=(nv, nv))
+    Gm.sum_duplicates()
+    Hm = sp.csr_matrix((hv, (hr, hc)), shape=(nv, ncol))
+    Hm.sum_duplicates()
+    loops = _algebraic_loops(Gm, flat, caus)
+    if not loops:
+        Z = Hm.copy()
+        W = Hm
+        for _ in range(nv + 1):
+            W = Gm @ W
+            W.eliminate_zeros()
+            if W.nnz == 0:
+                break
+            Z = Z + W
+        else:  # pragma: no cover - nilpotent G always terminates
+            raise CausalityError("causal propagation did not terminate")
+    else:
+        Msys = (sp.identity(nv, format="csc") - Gm.tocsc()).tocsc()
+        try:
+            lu = spla.splu(Msys)
+        except RuntimeError:
+            names_ = "; ".join(", ".join(lp) for lp in loops)
+            raise CausalityError(
+                f"algebraic loop cannot be solved (singular): elements {names_}"
+            ) from None
+        Zd = lu.solve(Hm.toarray()) if ncol else np.zeros((nv, 0))
+        if not np.all(np.isfinite(Zd)):
+            names_ = "; ".join(", ".join(lp) for lp in loops)
+            raise CausalityError(f"algebraic loop cannot be solved: elements {names_}")
+        Z = sp.csr_matrix(Zd)
+    return Assembly(flat, caus, ports, pidx, inputs, input_sources, Z.tocsr(), s, m, loops)
+
+
+def _algebraic_loops(Gm: sp.csr_matrix, flat: FlatGraph, caus: Causality) -> list[list[str]]:
+    from scipy.sparse.csgraph import connected_components
+
+    nv = Gm.shape[0]
+    if nv == 0 or Gm.nnz == 0:
+        return []
+    ncomp, labels = connected_components(Gm, directed=True, connection="strong")
+    if ncomp == nv:
+        return []
+    counts = np.bincount(labels)
+    loops = []
+    for comp in np.nonzero(counts > 1)[0]:
+        vars_ = np.nonzero(labels == comp)[0]
+        elems = set()
+        for v in vars_:
+            b = flat.bonds[v // 2]
+            for end in (b.tail[0], b.head[0]):
+                if flat.elements[end].kind in ("R", "RF"):
+                    elems.add(end)
+        if not elems:
+            for v in vars_:
+                b = flat.bonds[v // 2]
+                elems.update((b.tail[0], b.head[0]))
+        loops.append(sorted(elems))
+    return loops
+
+
+def _var_row(asm: Assembly, element: str, variable: str) -> tuple[sp.csr_matrix, str]:
+    """The row of Z giving ``variable`` of ``element``, and a description."""
+    flat = asm.flat
+    if element not in flat.elements:
+        raise ModelError(f"unknown element {element!r} in output")
+    el = flat.elements[element]
+    if el.kind in ("De", "Df"):
+        j = flat.elements[flat.detectors[element]]
+        b = next(iter(j.bonds.values()))
+        idx = 2 * b + (0 if el.kind == "De" else 1)
+        return asm.Z[idx], "effort" if el.kind == "De" else "flow"
+    var, _, port = variable.partition(":")
+    if var not in ("e", "f"):
+        raise ModelError(f"output of {element!r}: variable must be 'e', 'f', 'q' or 'p', not {variable!r}")
+    if el.kind in ("0", "1"):
+        b = next(iter(el.bonds.values()))
+        return asm.Z[2 * b + (0 if var == "e" else 1)], var
+    if not port:
+        if len(el.ports) != 1:
+            raise ModelError(f"output of {element!r}: name a port ('{var}:PORT')")
+        port = el.ports[0]
+    if port not in el.bonds:
+        raise ModelError(f"output of {element!r}: no port {port!r}")
+    b = el.bonds[port]
+    if var == "e":
+        return asm.Z[2 * b], var
+    return asm.Z[2 * b + 1] * el.signs[port], var
+
+
+def linearize(graph: Any, *, outputs: Mapping[str, tuple[str, str]] | None = None) -> LinearModel:
+    """Linear state-space model of a :class:`~flexlink.bondgraph.graph.BondGraph`.
+
+    Parameters
+    ----------
+    graph : BondGraph
+        The model.
+    outputs : mapping, optional
+        Output name -> (element, variable); added to the graph's declared outputs
+        and its detectors. ``variable``: ``"e"``, ``"f"`` (``"e:PORT"``), or
+        ``"q"``/``"p"``/``"state"`` (``"q[PORT]"``) for a storage element's state.
+    """
+    flat = graph.flatten()
+    caus = assign_causality(flat)
+    asm = assemble(flat, caus)
+    s, m = asm.n_z, asm.n_u
+    Z = asm.Z
+    ports = asm.ports
+    pidx = asm.port_index
+    els = flat.elements
+    integ = sorted(caus.integral, key=lambda p: pidx[p])
+    dep = sorted(caus.derivative, key=lambda p: pidx[p])
+    ii = np.array([pidx[p] for p in integ], dtype=int)
+    di = np.array([pidx[p] for p in dep], dtype=int)
+    ni, nd = len(ii), len(di)
+
+    # rows reading dz/dt of integral ports, and the constraints of derivative ports
+    def read_row(p: tuple[str, str]) -> sp.csr_matrix:
+        el = els[p[0]]
+        b = el.bonds[p[1]]
+        if el.kind in ("C", "CF"):
+            return Z[2 * b + 1] * el.signs[p[1]]
+        return Z[2 * b]
+
+    def coenergy_row(p: tuple[str, str]) -> sp.csr_matrix:
+        """Received co-energy variable (C: effort; I: phi) of a derivative port."""
+        el = els[p[0]]
+        b = el.bonds[p[1]]
+        if el.kind in ("C", "CF"):
+            return Z[2 * b]
+        return Z[2 * b + 1] * el.signs[p[1]]
+
+    P = sp.vstack([read_row(p) for p in integ], format="csr") if ni else sp.csr_matrix((0, 2 * s + m))
+    P_zi = P[:, ii]
+    P_zd = P[:, di]
+    P_u = P[:, s : s + m]
+    if nd:
+        rows = []
+        for p in dep:
+            el = els[p[0]]
+            Kmat = _field_matrix(el)
+            i = el.ports.index(p[1])
+            r = coenergy_row(p).toarray().ravel()
+            for j, q in enumerate(el.ports):
+                r[pidx[(p[0], q)]] -= Kmat[i, j]
+            rows.append(r)
+        Phi = np.array(rows)
+        scale = max(1.0, float(np.max(np.abs(Phi[:, :s])))) if s else 1.0
+        bad_u = np.abs(Phi[:, s : s + m]) > 1e-12 * scale
+        bad_d = np.abs(Phi[:, s + m :]) > 1e-12 * scale
+        if bad_u.any():
+            who = sorted({dep[i][0] for i in np.nonzero(bad_u.any(axis=1))[0]})
+            raise CausalityError(
+                "storage in derivative causality driven directly by a source (its state "
+                f"would need the derivative of an input): {', '.join(who)}"
+            )
+        if bad_d.any():
+            who = sorted({dep[i][0] for i in np.nonzero(bad_d.any(axis=1))[0]})
+            raise CausalityError(
+                "storage elements in derivative causality coupled to each other cannot be "
+                f"eliminated: {', '.join(who)}"
+            )
+        Phi_i = sp.csc_matrix(Phi[:, ii])
+        Phi_d = sp.csc_matrix(Phi[:, di])
+        try:
+            lu = spla.splu(Phi_d)
+            S = -lu.solve(Phi_i.toarray()) if ni else np.zeros((nd, 0))
+        except RuntimeError:
+            who = sorted({p[0] for p in dep})
+            raise CausalityError(
+                "storage elements in derivative causality cannot be eliminated "
+                f"(singular constraint): {', '.join(who)}"
+            ) from None
+        S = sp.csr_matrix(S)
+        P_dd = P[:, [s + m + int(j) for j in di]]
+        Mg = sp.identity(ni, format="csr") - P_dd @ S
+        Ahat = P_zi + P_zd @ S
+    else:
+        S = sp.csr_matrix((0, ni))
+        Mg = None
+        Ahat = P_zi
+
+    # merge ports that integrate the same variable; directly bonded junctions of the
+    # same kind act as one junction (common flow across 1-1 bonds, effort across 0-0)
+    jroot = _junction_classes(flat)
+    group_of: dict[int, int] = {}
+    reps: list[int] = []
+    usign: dict[int, float] = {}
+    key_to_group: dict[tuple[str, str], int] = {}
+    for a, p in enumerate(integ):
+        el = els[p[0]]
+        b = flat.bonds[el.bonds[p[1]]]
+        other = flat.other_end(b, p[0])[0]
+        okind = els[other].kind
+        key = None
+        if el.kind in ("C", "CF") and okind == "1":
+            key = ("C", jroot[other])
+        elif el.kind in ("I", "IF") and okind == "0":
+            key = ("I", jroot[other])
+        if key is not None and key in key_to_group:
+            g = key_to_group[key]
+            group_of[a] = g
+            r = reps[g]
+            if el.kind in ("C", "CF"):
+                sr = els[integ[r][0]].signs[integ[r][1]]
+                usign[a] = float(el.signs[p[1]] * sr)
+            else:
+                usign[a] = 1.0
+        else:
+            g = len(reps)
+            reps.append(a)
+            group_of[a] = g
+            usign[a] = 1.0
+            if key is not None:
+                key_to_group[key] = g
+    nw = len(reps)
+    U = sp.csr_matrix(
+        ([usign[a] for a in range(ni)], (list(range(ni)), [group_of[a] for a in range(ni)])),
+        shape=(ni, nw),
+    )
+    Rsel = sp.csr_matrix(([1.0] * nw, (list(range(nw)), reps)), shape=(nw, ni))
+    if Mg is None:
+        A = (Rsel @ Ahat @ U).tocsr()
+        Winv = sp.identity(nw, format="csr")
+    else:
+        W0 = (Rsel @ Mg @ U).toarray()
+        try:
+            Winv_d = np.linalg.inv(W0)
+        except np.linalg.LinAlgError:
+            raise CausalityError("merged storage has a singular generalised inertia") from None
+        Winv = sp.csr_matrix(Winv_d)
+        A = (Rsel @ Ahat @ U).toarray() @ Winv_d
+    B = (Rsel @ P_u).tocsr()
+
+    state_names = []
+    merged: dict[str, list[str]] = {}
+    for g, a in enumerate(reps):
+        p = integ[a]
+        el = els[p[0]]
+        nm = _state_name(el.kind, p[0], p[1], len(el.ports) == 1)
+        state_names.append(nm)
+        members = [integ[x] for x in range(ni) if group_of[x] == g and x != a]
+        if members:
+            merged[nm] = [
+                _state_name(els[q[0]].kind, q[0], q[1], len(els[q[0]].ports) == 1)
+                for q in members
+            ]
+    absorbed = [
+        _state_name(els[q[0]].kind, q[0], q[1], len(els[q[0]].ports) == 1) for q in dep
+    ]
+
+    # outputs
+    out_spec: dict[str, tuple[str, str]] = {}
+    for det in sorted(flat.detectors):
+        out_spec[det] = (det, "")
+    out_spec.update(flat.outputs)
+    out_spec.update(dict(outputs or {}))
+    Zi_to_x = (U @ Winv).tocsr()  # z_int = U Winv x
+    Zd_to_x = (S @ Zi_to_x).tocsr() if nd else sp.csr_matrix((0, nw))
+    Ad = A if sp.issparse(A) else sp.csr_matrix(A)
+    out_rows_C = []
+    out_rows_D = []
+    out_names = []
+    for oname, (elname, var) in out_spec.items():
+        if var in ("q", "p", "state") or var.startswith(("q[", "p[")):
+            el = els.get(elname)
+            if el is None or el.kind not in ("C", "I", "CF", "IF"):
+                raise ModelError(f"output {oname!r}: {elname!r} is not a storage element")
+            port = el.ports[0]
+            if "[" in var:
+                port = var[var.index("[") + 1 : -1]
+            p = (elname, port)
+            if p in set(integ):
+                row = Zi_to_x[integ.index(p)]
+            else:
+                row = Zd_to_x[dep.index(p)]
+            out_rows_C.append(sp.csr_matrix(row))
+            out_rows_D.append(sp.csr_matrix((1, m)))
+        else:
+            r, _ = _var_row(asm, elname, var)
+            rz_i = r[:, ii] if ni else sp.csr_matrix((1, 0))
+            Crow = rz_i @ Zi_to_x
+            Drow = r[:, s : s + m]
+            if nd:
+                Crow = Crow + r[:, di] @ Zd_to_x
+                rd = r[:, [s + m + int(j) for j in di]]
+                SZ = rd @ S @ U @ Winv  # d = S U w_dot = S U Winv x_dot
+                Crow = Crow + SZ @ Ad
+                Drow = Drow + SZ @ B
+            out_rows_C.append(sp.csr_matrix(Crow))
+            out_rows_D.append(sp.csr_matrix(Drow))
+        out_names.append(oname)
+    C = sp.vstack(out_rows_C, format="csr") if out_rows_C else sp.csr_matrix((0, nw))
+    D = sp.vstack(out_rows_D, format="csr") if out_rows_D else sp.csr_matrix((0, m))
+    big = nw > 400
+    if not big:
+        A = np.asarray(A.toarray() if sp.issparse(A) else A)
+        B, C, D = B.toarray(), C.toarray(), D.toarray()
+    else:
+        A = sp.csr_matrix(A)
+    meta = {
+        "merged_states": merged,
+        "derivative_causality": absorbed,
+        "algebraic_loops": asm.algebraic_loops,
+        "n_bonds": len(flat.bonds),
+        "n_elements": len(flat.elements),
+        "causality": caus,
+        "source_values": {
+            nm: els[src].params.get("effort", els[src].params.get("flow"))
+            for nm, src in zip(asm.inputs, asm.input_sources, strict=True)
+        },
+    }
+    return LinearModel(
+        A, B, C, D, states=state_names, inputs=asm.inputs, outputs=out_names, name=flat.name,
+        meta=meta,
+    )
+
+
+def _junction_classes(flat: FlatGraph) -> dict[str, str]:
+    """Union-find of junctions joined directly to a junction of the same kind."""
+    parent = {n: n for n, el in flat.elements.items() if el.kind in ("0", "1")}
+
+    def find(x: str) -> str:
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    for b in flat.bonds:
+        t, h = b.tail[0], b.head[0]
+        if t in parent and h in parent and flat.elements[t].kind == flat.elements[h].kind:
+            rt, rh = find(t), find(h)
+            if rt != rh:
+                parent[max(rt, rh)] = min(rt, rh)
+    return {n: find(n) for n in parent}
+
+
+def element_diagnostics(flat: FlatGraph) -> list[Diagnostic]:
+    """Flag zero or negative R, C, I and non-symmetric or indefinite field matrices."""
+    out: list[Diagnostic] = []
+    for n in sorted(flat.elements):
+        el = flat.elements[n]
+        k = el.kind
+        if k in ("R", "C", "I"):
+            key = next((x for x in ("R", "C", "K", "I") if x in el.params), None)
+            if key is None:
+                continue
+            v = el.params[key]
+            if callable(v):
+                continue
+            v = float(v)
+            if v <= 0.0:
+                level = "warning" if (k == "R" and v == 0.0) else "flag"
+                out.append(
+                    Diagnostic(
+                        level,
+                        "non-physical-parameter",
+                        f"element {n!r} ({k}) has {key} = {v:g}: "
+                        + ("zero" if v == 0 else "negative")
+                        + " is not physical",
+                        {"element": n, "parameter": key, "value": v},
+                    )
+                )
+        elif k in ("CF", "IF", "RF"):
+            key = next(x for x in ("K", "C", "M", "R") if x in el.params)
+            M = np.asarray(el.params[key], float)
+            if not np.allclose(M, M.T, rtol=1e-9, atol=1e-12 * max(1.0, np.abs(M).max())):
+                out.append(
+                    Diagnostic(
+                        "warning",
+                        "non-symmetric-field",
+                        f"field {n!r}: {key} is not symmetric (not reciprocal)",
+                        {"element": n},
+                    )
+                )
+            ev = np.linalg.eigvalsh(0.5 * (M + M.T))
+            tol = 1e-12 * max(1.0, float(np.max(np.abs(ev))))
+            if ev.min() < -tol:
+                out.append(
+                    Diagnostic(
+                        "flag",
+                        "non-physical-parameter",
+                        f"field {n!r}: {key} is not positive semi-definite "
+                        f"(smallest eigenvalue {ev.min():.3g})",
+                        {"element": n, "min_eigenvalue": float(ev.min())},
+                    )
+                )
+    return out
