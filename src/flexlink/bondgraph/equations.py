@@ -449,39 +449,7 @@ def linearize(graph: Any, *, outputs: Mapping[str, tuple[str, str]] | None = Non
         Mg = None
         Ahat = P_zi
 
-    # merge ports that integrate the same variable; directly bonded junctions of the
-    # same kind act as one junction (common flow across 1-1 bonds, effort across 0-0)
-    jroot = _junction_classes(flat)
-    group_of: dict[int, int] = {}
-    reps: list[int] = []
-    usign: dict[int, float] = {}
-    key_to_group: dict[tuple[str, str], int] = {}
-    for a, p in enumerate(integ):
-        el = els[p[0]]
-        b = flat.bonds[el.bonds[p[1]]]
-        other = flat.other_end(b, p[0])[0]
-        okind = els[other].kind
-        key = None
-        if el.kind in ("C", "CF") and okind == "1":
-            key = ("C", jroot[other])
-        elif el.kind in ("I", "IF") and okind == "0":
-            key = ("I", jroot[other])
-        if key is not None and key in key_to_group:
-            g = key_to_group[key]
-            group_of[a] = g
-            r = reps[g]
-            if el.kind in ("C", "CF"):
-                sr = els[integ[r][0]].signs[integ[r][1]]
-                usign[a] = float(el.signs[p[1]] * sr)
-            else:
-                usign[a] = 1.0
-        else:
-            g = len(reps)
-            reps.append(a)
-            group_of[a] = g
-            usign[a] = 1.0
-            if key is not None:
-                key_to_group[key] = g
+    group_of, reps, usign = merge_groups(flat, integ)
     nw = len(reps)
     U = sp.csr_matrix(
         ([usign[a] for a in range(ni)], (list(range(ni)), [group_of[a] for a in range(ni)])),
@@ -583,6 +551,52 @@ def linearize(graph: Any, *, outputs: Mapping[str, tuple[str, str]] | None = Non
         A, B, C, D, states=state_names, inputs=asm.inputs, outputs=out_names, name=flat.name,
         meta=meta,
     )
+
+
+def merge_groups(
+    flat: FlatGraph, integ: list[tuple[str, str]]
+) -> tuple[dict[int, int], list[int], dict[int, float]]:
+    """Group integral storage ports that integrate the same variable.
+
+    C ports on one 1-junction (same flow) and I ports on one 0-junction (same
+    effort) are merged; directly bonded junctions of the same kind act as one
+    junction (common flow across 1-1 bonds, common effort across 0-0 bonds).
+    Returns the group of each port, the representative port of each group and the
+    sign relating each port's state to its representative's.
+    """
+    els = flat.elements
+    jroot = _junction_classes(flat)
+    group_of: dict[int, int] = {}
+    reps: list[int] = []
+    usign: dict[int, float] = {}
+    key_to_group: dict[tuple[str, str], int] = {}
+    for a, p in enumerate(integ):
+        el = els[p[0]]
+        b = flat.bonds[el.bonds[p[1]]]
+        other = flat.other_end(b, p[0])[0]
+        okind = els[other].kind
+        key = None
+        if el.kind in ("C", "CF") and okind == "1":
+            key = ("C", jroot[other])
+        elif el.kind in ("I", "IF") and okind == "0":
+            key = ("I", jroot[other])
+        if key is not None and key in key_to_group:
+            g = key_to_group[key]
+            group_of[a] = g
+            r = reps[g]
+            if el.kind in ("C", "CF"):
+                sr = els[integ[r][0]].signs[integ[r][1]]
+                usign[a] = float(el.signs[p[1]] * sr)
+            else:
+                usign[a] = 1.0
+        else:
+            g = len(reps)
+            reps.append(a)
+            group_of[a] = g
+            usign[a] = 1.0
+            if key is not None:
+                key_to_group[key] = g
+    return group_of, reps, usign
 
 
 def _junction_classes(flat: FlatGraph) -> dict[str, str]:

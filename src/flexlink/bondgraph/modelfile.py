@@ -52,9 +52,10 @@ Examples
 >>> sorted(g.params.items())
 [('C', 1e-06), ('R', 2000.0)]
 >>> parse_model_text(text.replace('kind = "C"', 'kind = "Q"'), source="rc.toml")
+... # doctest: +ELLIPSIS
 Traceback (most recent call last):
 ...
-flexlink.errors.ModelFileError: rc.toml:19: element 'Cap': unknown element kind 'Q'; known kinds: Se, Sf, R, C, I, TF, GY, MTF, MGY, 0, 1, CF, IF, RF, De, Df
+flexlink.errors.ModelFileError: rc.toml:20: element 'Cap': unknown element kind 'Q'; ...
 """
 
 from __future__ import annotations
@@ -116,6 +117,12 @@ _OUTPUT_VARIABLES = ("e", "f", "state", "q", "p")
 _TIME_PARAMS = {("Se", "effort"), ("Sf", "flow"), ("MTF", "n"), ("MGY", "r")}
 _INPUT_PARAMS = {("Se", "effort"), ("Sf", "flow")}
 _MATRIX_PARAMS = {("CF", "K"), ("CF", "C"), ("IF", "M"), ("RF", "R")}
+
+
+def _r(v: Any, limit: int = 60) -> str:
+    """A short repr for messages (fuzzed input can be huge)."""
+    text = repr(v)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def _toml_type(v: Any) -> str:
@@ -338,7 +345,7 @@ class ModelFile:
             try:
                 env[name] = _num(val, env)
             except ModelError as exc:
-                raise _attach(exc, self.path, line, f"derived quantity {name!r}: ") from None
+                raise _attach(exc, self.path, line, f"derived quantity {_r(name)}: ") from None
         return env
 
     def build(self, values: Mapping[str, Any] | None = None) -> Any:
@@ -510,7 +517,7 @@ class ModelFile:
             if port == link[0]:
                 return f"{name}.{n}:{port}"
             raise ModelFileError(
-                f"bond end {ref!r}: chain {name!r} exposes port {link[1]!r} of its first copy "
+                f"bond end {ref!r}: chain {_r(name)} exposes port {link[1]!r} of its first copy "
                 f"and {link[0]!r} of its last; name a copy for other ports "
                 f"('{name}.first:{port}', '{name}.3:{port}', '{name}.last:{port}')",
                 file=self.path,
@@ -659,7 +666,7 @@ class _Loader:
         fv = doc["format_version"]
         fv_line = self.lines.find(r"^\s*format_version\s*=")
         if isinstance(fv, bool) or not isinstance(fv, int):
-            raise self.fail(f"format_version must be an integer, not {fv!r}", fv_line)
+            raise self.fail(f"format_version must be an integer, not {_r(fv)}", fv_line)
         if fv != FORMAT_VERSION:
             raise self.fail(
                 f"unsupported format_version {fv}; this loader reads {FORMAT_VERSION}", fv_line
@@ -667,7 +674,7 @@ class _Loader:
         name = doc.get("name", os.path.splitext(os.path.basename(self.path))[0] or "model")
         if not isinstance(name, str) or not name.strip():
             raise self.fail(
-                f"name must be a non-empty string, not {name!r}", self.lines.find(r"^\s*name\s*=")
+                f"name must be a non-empty string, not {_r(name)}", self.lines.find(r"^\s*name\s*=")
             )
         desc = self._string(doc.get("description", ""), "description", None)
         self.params = self._parameters(doc.get("parameters", {}))
@@ -709,26 +716,26 @@ class _Loader:
     # -- helpers ----------------------------------------------------------------
     def _string(self, v: Any, what: str, line: int | None) -> str:
         if not isinstance(v, str):
-            raise self.fail(f"{what} must be a string, not {_toml_type(v)} {v!r}", line)
+            raise self.fail(f"{what} must be a string, not {_toml_type(v)} {_r(v)}", line)
         return v
 
     def _ident(self, v: Any, what: str, line: int | None) -> str:
         if not isinstance(v, str) or not _NAME_RE.match(v):
             raise self.fail(
                 f"{what} must be a name (letters, digits, '_', not starting with a digit), "
-                f"not {v!r}",
+                f"not {_r(v)}",
                 line,
             )
         return v
 
     def _table(self, v: Any, what: str, line: int | None) -> dict[str, Any]:
         if not isinstance(v, dict):
-            raise self.fail(f"{what} must be a table, not {_toml_type(v)} {v!r}", line)
+            raise self.fail(f"{what} must be a table, not {_toml_type(v)} {_r(v)}", line)
         return v
 
     def _array(self, v: Any, what: str, line: int | None) -> list[Any]:
         if not isinstance(v, list):
-            raise self.fail(f"{what} must be an array, not {_toml_type(v)} {v!r}", line)
+            raise self.fail(f"{what} must be an array, not {_toml_type(v)} {_r(v)}", line)
         return v
 
     def _expr(
@@ -767,7 +774,7 @@ class _Loader:
         if isinstance(v, int | float):
             f = float(v)
             if not math.isfinite(f):
-                raise self.fail(f"{what} = {v!r} is not finite", line, ParameterError)
+                raise self.fail(f"{what} = {_r(v)} is not finite", line, ParameterError)
             return _Value("num", f)
         if isinstance(v, str):
             e = self._expr(v, scope, what, line, allow_t)
@@ -775,7 +782,7 @@ class _Loader:
                 return _Value("time", e)
             return _Value("expr", e)
         raise self.fail(
-            f"{what} must be a number or an expression string, not {_toml_type(v)} {v!r}", line
+            f"{what} must be a number or an expression string, not {_toml_type(v)} {_r(v)}", line
         )
 
     # -- parameters ---------------------------------------------------------------
@@ -799,7 +806,8 @@ class _Loader:
             for k in spec:
                 if k not in _PARAM_KEYS:
                     raise self.fail(
-                        f"parameter {pname!r}: unknown key {k!r}; expected {', '.join(_PARAM_KEYS)}",
+                        f"parameter {pname!r}: unknown key {k!r}; "
+                        f"expected {', '.join(_PARAM_KEYS)}",
                         line,
                         ParameterError,
                     )
@@ -811,7 +819,7 @@ class _Loader:
                 kind = "choice" if isinstance(value, str) else "number"
             if kind not in ("number", "integer", "choice"):
                 raise self.fail(
-                    f"parameter {pname!r}: type must be number, integer or choice, not {kind!r}",
+                    f"parameter {pname!r}: type must be number, integer or choice, not {_r(kind)}",
                     line,
                     ParameterError,
                 )
@@ -841,7 +849,8 @@ class _Loader:
                 kw["choices"] = tuple(choices)
                 if not isinstance(value, str):
                     raise self.fail(
-                        f"choice parameter {pname!r}: value must be one of {choices}, not {value!r}",
+                        f"choice parameter {pname!r}: value must be one of {choices}, "
+                        f"not {_r(value)}",
                         line,
                         ParameterError,
                     )
@@ -853,13 +862,13 @@ class _Loader:
                 if isinstance(value, bool) or not isinstance(value, int | float):
                     raise self.fail(
                         f"parameter {pname!r} ({kind}) must have a numeric value, not "
-                        f"{_toml_type(value)} {value!r}",
+                        f"{_toml_type(value)} {_r(value)}",
                         line,
                         ParameterError,
                     )
                 if kind == "integer" and (isinstance(value, float) and value != int(value)):
                     raise self.fail(
-                        f"integer parameter {pname!r} has the non-integer value {value!r}",
+                        f"integer parameter {pname!r} has the non-integer value {_r(value)}",
                         line,
                         ParameterError,
                     )
@@ -883,7 +892,8 @@ class _Loader:
                             or not math.isfinite(b)
                         ):
                             raise self.fail(
-                                f"parameter {pname!r}: {bound} must be a finite number, not {b!r}",
+                                f"parameter {pname!r}: {bound} must be a finite number, "
+                                f"not {_r(b)}",
                                 line,
                                 ParameterError,
                             )
@@ -1006,7 +1016,7 @@ class _Loader:
             if st == 1:
                 cyc = " -> ".join([*stack[stack.index(name) :], name])
                 raise self.fail(
-                    f"capsule {name!r} contains itself ({cyc})", self.capsule_specs[name].line
+                    f"capsule {_r(name)} contains itself ({cyc})", self.capsule_specs[name].line
                 )
             state[name] = 1
             for ins in self.capsule_specs[name].instances:
@@ -1076,7 +1086,7 @@ class _Loader:
             for v in vals:
                 if v not in self.choices[pname]:
                     raise self.fail(
-                        f"{what}: when {pname} = {v!r} is not among the choices "
+                        f"{what}: when {pname} = {_r(v)} is not among the choices "
                         f"{list(self.choices[pname])}",
                         line,
                         ParameterError,
@@ -1089,14 +1099,14 @@ class _Loader:
     ) -> _ElementSpec:
         if not isinstance(er, dict):
             raise self.fail(
-                f"{where}element #{i + 1} must be a table, not {_toml_type(er)} {er!r}", start
+                f"{where}element #{i + 1} must be a table, not {_toml_type(er)} {_r(er)}", start
             )
         name = er.get("name")
         line = self.lines.named(name, start) if isinstance(name, str) else None
         if name is None:
             raise self.fail(f"{where}element #{i + 1} has no name", start)
         self._ident(name, f"{where}element #{i + 1} name", line)
-        what = f"{where}element {name!r}"
+        what = f"{where}element {_r(name)}"
         kind = er.get("kind")
         if kind is None:
             raise self.fail(f"{what} has no kind", line)
@@ -1104,7 +1114,7 @@ class _Loader:
             kind = str(kind)  # kind = 1 written without quotes
         if not isinstance(kind, str) or kind not in KINDS:
             raise self.fail(
-                f"{what}: unknown element kind {kind!r}; known kinds: {', '.join(KINDS)}",
+                f"{what}: unknown element kind {_r(kind)}; known kinds: {', '.join(KINDS)}",
                 self.lines.key("kind", line),
             )
         spec = KINDS[kind]
@@ -1121,9 +1131,15 @@ class _Loader:
                     kl,
                 )
             if key not in allowed:
+                hint = ""
+                if key in _TOP_KEYS or key in _CAPSULE_KEYS:
+                    hint = (
+                        f" (in TOML, a plain '{key} = ...' after a [[table]] header belongs to "
+                        f"that table: move it above the first header, or use [[{key}]] tables)"
+                    )
                 raise self.fail(
                     f"{what} ({kind}) has no parameter {key!r}; it takes "
-                    f"{', '.join(sorted(allowed)) or 'none'}",
+                    f"{', '.join(sorted(allowed)) or 'none'}{hint}",
                     kl,
                     ParameterError,
                 )
@@ -1137,7 +1153,7 @@ class _Loader:
                     params[key] = _Value("raw", list(v))
                 else:
                     raise self.fail(
-                        f"{pw} must be a port count or a list of port names, not {v!r}", kl
+                        f"{pw} must be a port count or a list of port names, not {_r(v)}", kl
                     )
             elif (kind, key) in _MATRIX_PARAMS:
                 rows = self._array(v, pw, kl)
@@ -1155,7 +1171,7 @@ class _Loader:
             elif (kind, key) in _INPUT_PARAMS and isinstance(v, dict):
                 if set(v) != {"input"}:
                     raise self.fail(
-                        f'{pw}: a table value must be {{ input = "NAME" }}, not {v!r}', kl
+                        f'{pw}: a table value must be {{ input = "NAME" }}, not {_r(v)}', kl
                     )
                 params[key] = _Value("input", self._ident(v["input"], f"{pw} input", kl))
             else:
@@ -1191,13 +1207,13 @@ class _Loader:
         self, ir: Any, i: int, start: int, scope: set[str], where: str, is_top: bool
     ) -> _InstanceSpec:
         if not isinstance(ir, dict):
-            raise self.fail(f"{where}instance #{i + 1} must be a table, not {ir!r}", start)
+            raise self.fail(f"{where}instance #{i + 1} must be a table, not {_r(ir)}", start)
         name = ir.get("name")
         line = self.lines.named(name, start) if isinstance(name, str) else None
         if name is None:
             raise self.fail(f"{where}instance #{i + 1} has no name", start)
         self._ident(name, f"{where}instance #{i + 1} name", line)
-        what = f"{where}instance {name!r}"
+        what = f"{where}instance {_r(name)}"
         for k in ir:
             if k not in _INSTANCE_KEYS:
                 raise self.fail(
@@ -1218,7 +1234,7 @@ class _Loader:
             r = ir["repeat"]
             if isinstance(r, bool) or not isinstance(r, int | str):
                 raise self.fail(
-                    f"{what}: repeat must be an integer or an expression, not {r!r}", rl
+                    f"{what}: repeat must be an integer or an expression, not {_r(r)}", rl
                 )
             if isinstance(r, int):
                 if not 1 <= r <= self.max_elements:
@@ -1236,7 +1252,7 @@ class _Loader:
             if repeat is None:
                 raise self.fail(f"{what}: link needs repeat", ll)
             if not (isinstance(lk, list) and len(lk) == 2 and all(isinstance(p, str) for p in lk)):
-                raise self.fail(f'{what}: link must be ["OUT_PORT", "IN_PORT"], not {lk!r}', ll)
+                raise self.fail(f'{what}: link must be ["OUT_PORT", "IN_PORT"], not {_r(lk)}', ll)
             for p in lk:
                 if p not in cap.ports:
                     raise self.fail(
@@ -1322,7 +1338,7 @@ class _Loader:
         else:
             raise self.fail(
                 f'{where}bond #{i + 1} must be ["FROM", "TO"] or {{ from = ..., to = ... }}, '
-                f"not {br!r}",
+                f"not {_r(br)}",
                 start,
             )
         qa, qb = re.escape(a), re.escape(b)
@@ -1331,7 +1347,7 @@ class _Loader:
             or self.lines.find(rf"""\bfrom\s*=\s*["']{qa}["']""", start or 1)
             or start
         )
-        what = f"{where}bond {a!r} -> {b!r}"
+        what = f"{where}bond {a!r} -> {_r(b)}"
         self._check_ref(cs, a, what, line)
         self._check_ref(cs, b, what, line)
         return _BondSpec(a, b, self._when(when, what, line), line)

@@ -1,0 +1,323 @@
+"""The symbolic path: state equations with SymPy, parameters as symbols.
+
+This path is deliberately independent of the numeric one: instead of following
+the causal computation order it writes every element's constitutive law and every
+junction's balance as an acausal linear equation in all bond efforts and flows,
+and lets SymPy solve the whole set for the bond variables in terms of the storage
+energy variables, the inputs and (for storage in derivative causality) the
+derivatives of their energy variables. Causality is only used to decide which
+storage ports are independent. Reduction and merging follow the same rules as the
+numeric path, so the two give the same ``A, B, C, D`` (tests check this).
+
+Use it for small models (a few dozen bonds): it is exact and shows the
+parameters, but SymPy's cost grows quickly with the size.
+
+Examples
+--------
+>>> from flexlink.bondgraph import BondGraph, Input
+>>> g = BondGraph("rc")
+>>> g.param("R", 2.0); g.param("C", 0.5)
+>>> for kind, name, kw in [("Se", "V", {"effort": Input("V")}), ("1", "j", {}),
+...                        ("R", "R", {"R": "R"}), ("C", "C", {"C": "C"})]:
+...     _ = g.add(kind, name, **kw)
+>>> for a, b in [("V", "j"), ("j", "R"), ("j", "C")]:
+...     _ = g.bond(a, b)
+>>> sym = g.symbolic()
+>>> sym.A, sym.B
+(Matrix([[-1/(C*R)]]), Matrix([[1/R]]))
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import CausalityError, ModelError
+from .causality import assign_causality
+from .elements import Input
+from .equations import _state_name, merge_groups
+from .linear import LinearModel
+
+__all__ = ["SymbolicModel", "symbolic_equations"]
+
+
+@dataclass
+class SymbolicModel:
+    """Symbolic state equations ``dx/dt = A x + B u``, ``y = C x + D u``.
+
+    Attributes
+    ----------
+    A, B, C, D : sympy.Matrix
+    states, inputs, outputs : list of str
+    symbols : dict of str to sympy.Symbol
+        The graph's parameters.
+    values : dict of str to float
+        The numeric values the graph gave its parameters.
+    """
+
+    A: Any
+    B: Any
+    C: Any
+    D: Any
+    states: list[str]
+    inputs: list[str]
+    outputs: list[str]
+    symbols: dict[str, Any] = field(default_factory=dict)
+    values: dict[str, float] = field(default_factory=dict)
+    name: str = "model"
+
+    def numeric(self, values: dict[str, float] | None = None) -> LinearModel:
+        """Substitute parameter values (default: the graph's) and return a :class:`LinearModel`."""
+        import sympy
+
+        vals = dict(self.values)
+        vals.update(values or {})
+        subs = {self.symbols[k]: v for k, v in vals.items() if k in self.symbols}
+
+        def num(M: Any) -> np.ndarray:
+            if M.shape[0] == 0 or M.shape[1] == 0:
+                return np.zeros(M.shape)
+            return np.array(sympy.Matrix(M).subs(subs).evalf(), dtype=float)
+
+        return LinearModel(
+            num(self.A),
+            num(self.B),
+            num(self.C),
+            num(self.D),
+            states=self.states,
+            inputs=self.inputs,
+            outputs=self.outputs,
+            name=self.name,
+        )
+
+
+def _sym_matrix(el: Any) -> Any:
+    import sympy
+
+    k = el.kind
+    p = el.params
+
+    def s(v: Any) -> Any:
+        return sympy.sympify(v)
+
+    if k == "C":
+        return sympy.Matrix([[s(p["K"])]]) if "K" in p else sympy.Matrix([[1 / s(p["C"])]])
+    if k == "I":
+        return sympy.Matrix([[1 / s(p["I"])]])
+    if k == "R":
+        return sympy.Matrix([[s(p["R"])]])
+    if k == "CF":
+        if "K" in p:
+            return sympy.Matrix(p["K"]).applyfunc(s)
+        return sympy.Matrix(p["C"]).applyfunc(s).inv()
+    if k == "IF":
+        return sympy.Matrix(p["M"]).applyfunc(s).inv()
+    if k == "RF":
+        return sympy.Matrix(p["R"]).applyfunc(s)
+    raise ModelError(f"element {el.name!r}: no matrix for kind {k}")
+
+
+def symbolic_equations(graph: Any) -> SymbolicModel:
+    """Symbolic state equations of a :class:`~flexlink.bondgraph.graph.BondGraph`."""
+    import sympy
+
+    flat = graph.flatten(symbolic=True)
+    caus = assign_causality(flat)
+    els = flat.elements
+    names = sorted(els)
+    nb = len(flat.bonds)
+    e = sympy.symbols(f"e0:{nb}") if nb else ()
+    f = sympy.symbols(f"f0:{nb}") if nb else ()
+    ports = [(n, p) for n in names if els[n].kind in ("C", "I", "CF", "IF") for p in els[n].ports]
+    pidx = {p: i for i, p in enumerate(ports)}
+    zsym = [sympy.Symbol(f"z_{i}") for i in range(len(ports))]
+    dsym = [sympy.Symbol(f"d_{i}") for i in range(len(ports))]
+    sources = [n for n in names if els[n].kind in ("Se", "Sf")]
+    inputs = []
+    for n in sources:
+        v = els[n].params.get("effort", els[n].params.get("flow"))
+        inputs.append(v.name if isinstance(v, Input) else n)
+    usym = [sympy.Symbol(f"u_{i}") for i in range(len(sources))]
+    integral = set(caus.integral)
+
+    def phi(n: str, p: str) -> Any:
+        return els[n].signs[p] * f[els[n].bonds[p]]
+
+    def eff(n: str, p: str) -> Any:
+        return e[els[n].bonds[p]]
+
+    eqs = []
+    for n in names:
+        el = els[n]
+        k = el.kind
+        if k in ("De", "Df"):
+            continue
+        if k == "Se":
+            eqs.append(eff(n, el.ports[0]) - usym[sources.index(n)])
+        elif k == "Sf":
+            eqs.append(f[el.bonds[el.ports[0]]] - usym[sources.index(n)])
+        elif k in ("0", "1"):
+            bs = list(el.bonds.items())
+            p0, b0 = bs[0]
+            for _p, b in bs[1:]:
+                eqs.append(e[b] - e[b0] if k == "0" else f[b] - f[b0])
+            if k == "0":
+                eqs.append(sum(el.signs[p] * f[b] for p, b in bs))
+            else:
+                eqs.append(sum(el.signs[p] * e[b] for p, b in bs))
+        elif k in ("TF", "MTF", "GY", "MGY"):
+            p1, p2 = el.ports
+            key = "n" if k in ("TF", "MTF") else "r"
+            mod = el.params[key]
+            if callable(mod) and not isinstance(mod, Input):
+                mod = mod(0.0)
+            mod = sympy.sympify(mod)
+            if k in ("TF", "MTF"):
+                eqs.append(eff(n, p1) - mod * eff(n, p2))
+                eqs.append(phi(n, p2) + mod * phi(n, p1))
+            else:
+                eqs.append(eff(n, p1) + mod * phi(n, p2))
+                eqs.append(eff(n, p2) - mod * phi(n, p1))
+        elif k in ("R", "RF"):
+            Rm = _sym_matrix(el)
+            ph = sympy.Matrix([phi(n, p) for p in el.ports])
+            ev = sympy.Matrix([eff(n, p) for p in el.ports])
+            eqs.extend(list(ev - Rm * ph))
+        else:  # storage
+            Km = _sym_matrix(el)
+            zv = sympy.Matrix([zsym[pidx[(n, p)]] for p in el.ports])
+            co = Km * zv
+            for i, p in enumerate(el.ports):
+                j = pidx[(n, p)]
+                if k in ("C", "CF"):
+                    eqs.append(eff(n, p) - co[i] if (n, p) in integral else phi(n, p) - dsym[j])
+                else:
+                    eqs.append(phi(n, p) - co[i] if (n, p) in integral else eff(n, p) - dsym[j])
+    unknowns = list(e) + list(f)
+    if unknowns:
+        Mx, rhs = sympy.linear_eq_to_matrix(eqs, unknowns)
+        try:
+            sol = Mx.LUsolve(rhs)
+        except (ValueError, ZeroDivisionError):
+            raise CausalityError(
+                f"the junction structure of {flat.name!r} has no unique solution (singular)"
+            ) from None
+        sol = sol.applyfunc(sympy.simplify)
+        value = dict(zip(unknowns, list(sol), strict=True))
+    else:
+        value = {}
+
+    integ = [p for p in ports if p in integral]
+    dep = [p for p in ports if p not in integral]
+
+    def read(p: tuple[str, str]) -> Any:
+        el = els[p[0]]
+        b = el.bonds[p[1]]
+        if el.kind in ("C", "CF"):
+            return el.signs[p[1]] * value[f[b]]
+        return value[e[b]]
+
+    zi = [zsym[pidx[p]] for p in integ]
+    zd = [zsym[pidx[p]] for p in dep]
+    dd = [dsym[pidx[p]] for p in dep]
+    Pexpr = sympy.Matrix([read(p) for p in integ]) if integ else sympy.zeros(0, 1)
+    subs_dep: dict[Any, Any] = {}
+    if dep:
+        cons = []
+        for p in dep:
+            el = els[p[0]]
+            Km = _sym_matrix(el)
+            i = el.ports.index(p[1])
+            zv = sympy.Matrix([zsym[pidx[(p[0], q)]] for q in el.ports])
+            b = el.bonds[p[1]]
+            recv = value[e[b]] if el.kind in ("C", "CF") else el.signs[p[1]] * value[f[b]]
+            cons.append(sympy.expand(recv - (Km * zv)[i]))
+        for c in cons:
+            if any(c.has(x) for x in usym) or any(c.has(x) for x in dsym):
+                raise CausalityError(
+                    "storage in derivative causality that depends on inputs or on other "
+                    "derivatives cannot be eliminated"
+                )
+        solz = sympy.solve(cons, zd, dict=True)
+        if not solz:
+            raise CausalityError("storage elements in derivative causality cannot be eliminated")
+        subs_dep = {k: sympy.simplify(v) for k, v in solz[0].items()}
+        # z_dep = S z_int  =>  d = S dz_int/dt
+        Smat = sympy.Matrix([subs_dep[z] for z in zd]).jacobian(zi)
+    else:
+        Smat = sympy.zeros(0, len(zi))
+    Pz = Pexpr.subs(subs_dep)
+    Ahat = Pz.jacobian(zi) if zi else sympy.zeros(len(integ), 0)
+    Pu = Pz.jacobian(usym) if usym else sympy.zeros(len(integ), 0)
+    if dep:
+        Pd = Pz.jacobian(dd)
+        Mg = sympy.eye(len(integ)) - Pd * Smat
+    else:
+        Mg = sympy.eye(len(integ))
+    group_of, reps, usign = merge_groups(flat, integ)
+    nw = len(reps)
+    U = sympy.zeros(len(integ), nw)
+    for a in range(len(integ)):
+        U[a, group_of[a]] = int(usign[a])
+    Rsel = sympy.zeros(nw, len(integ))
+    for g, a in enumerate(reps):
+        Rsel[g, a] = 1
+    W0 = Rsel * Mg * U
+    Winv = W0.inv() if nw else W0
+    A = (Rsel * Ahat * U * Winv).applyfunc(sympy.simplify)
+    B = (Rsel * Pu).applyfunc(sympy.simplify)
+    states = [
+        _state_name(els[integ[a][0]].kind, integ[a][0], integ[a][1], len(els[integ[a][0]].ports) == 1)
+        for a in reps
+    ]
+    # outputs: detectors and declared variables
+    xs = sympy.symbols(f"x0:{nw}") if nw else ()
+    zint_x = U * Winv * sympy.Matrix(xs) if nw else sympy.zeros(len(integ), 1)
+    subs_x = {zi[a]: zint_x[a] for a in range(len(integ))}
+    xdot = A * sympy.Matrix(xs) + B * sympy.Matrix(usym) if nw else sympy.zeros(0, 1)
+    if dep:
+        zdot_int = U * Winv * xdot
+        for j, p in enumerate(dep):
+            subs_x[zd[j]] = (Smat[j, :] * sympy.Matrix(zi))[0].subs(subs_x)
+            subs_x[dd[j]] = (Smat[j, :] * zdot_int)[0]
+    out_names, out_exprs = [], []
+    spec = {det: (det, "") for det in sorted(flat.detectors)}
+    spec.update(flat.outputs)
+    for oname, (elname, var) in spec.items():
+        el = els[elname]
+        if el.kind in ("De", "Df"):
+            j = els[flat.detectors[elname]]
+            b = next(iter(j.bonds.values()))
+            ex = value[e[b]] if el.kind == "De" else value[f[b]]
+        elif var in ("q", "p", "state") or var.startswith(("q[", "p[")):
+            port = el.ports[0] if "[" not in var else var[var.index("[") + 1 : -1]
+            ex = zsym[pidx[(elname, port)]]
+        else:
+            v, _, port = var.partition(":")
+            if el.kind in ("0", "1"):
+                b = next(iter(el.bonds.values()))
+                ex = value[e[b]] if v == "e" else value[f[b]]
+            else:
+                port = port or el.ports[0]
+                b = el.bonds[port]
+                ex = value[e[b]] if v == "e" else el.signs[port] * value[f[b]]
+        out_exprs.append(sympy.expand(sympy.sympify(ex).subs(subs_x)))
+        out_names.append(oname)
+    if out_exprs:
+        ym = sympy.Matrix(out_exprs)
+        C = ym.jacobian(xs) if nw else sympy.zeros(len(out_exprs), 0)
+        D = ym.jacobian(usym) if usym else sympy.zeros(len(out_exprs), 0)
+        C = C.applyfunc(sympy.simplify)
+        D = D.applyfunc(sympy.simplify)
+    else:
+        C = sympy.zeros(0, nw)
+        D = sympy.zeros(0, len(usym))
+    symbols = {}
+    values = {}
+    for k, v in graph.params.items():
+        if isinstance(v, int | float) and not isinstance(v, bool):
+            symbols[k] = sympy.Symbol(k, positive=True)
+            values[k] = float(v)
+    return SymbolicModel(A, B, C, D, states, inputs, out_names, symbols, values, flat.name)
