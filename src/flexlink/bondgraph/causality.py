@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import CausalityError
-from .graph import FlatGraph
+from .graph import FlatGraph, natural_key
 
 __all__ = ["Causality", "assign_causality"]
 
@@ -69,8 +69,16 @@ class Causality:
         """One row per bond: tail, head, and which end sets the effort."""
         rows = []
         for b in self.graph.bonds:
-            t = f"{b.tail[0]}:{b.tail[1]}" if b.tail[1] and not b.tail[1].startswith("#") else b.tail[0]
-            h = f"{b.head[0]}:{b.head[1]}" if b.head[1] and not b.head[1].startswith("#") else b.head[0]
+            t = (
+                f"{b.tail[0]}:{b.tail[1]}"
+                if b.tail[1] and not b.tail[1].startswith("#")
+                else b.tail[0]
+            )
+            h = (
+                f"{b.head[0]}:{b.head[1]}"
+                if b.head[1] and not b.head[1].startswith("#")
+                else b.head[0]
+            )
             setter = t if self.effort_by[b.index] == _TAIL else h
             rows.append({"bond": str(b.index), "from": t, "to": h, "effort_set_by": setter})
         return rows
@@ -115,12 +123,34 @@ def assign_causality(g: FlatGraph) -> Causality:
         want = _TAIL if (at_tail == sets) else _HEAD
         if cause[b] != _FREE:
             if cause[b] != want:
-                raise _Conflict(f"bond {_label(g, b, 't')} -> {_label(g, b, 'h')}")
+                raise _Conflict(_explain(b, elem, sets))
             return
         cause[b] = want
         log.append(b)
         queue.append(bond.tail[0])
         queue.append(bond.head[0])
+
+    def _explain(b: int, elem: str, sets: bool) -> str:
+        bond = bonds[b]
+        other = bond.head[0] if bond.tail[0] == elem else bond.tail[0]
+        for j in (other, elem):
+            jk = els[j].kind
+            if jk in ("0", "1"):
+                # who imposes the junction's common variable
+                imposers = [
+                    others(j, bb)
+                    for pp, bb in els[j].bonds.items()
+                    if is_setter(bb, j, pp) is (jk == "1")
+                ]
+                who = sorted(set(imposers + [elem if j != elem else other]))
+                what = "effort" if jk == "0" else "flow"
+                return (
+                    f"{jk}-junction {j!r}: {', '.join(repr(w) for w in who)} all impose the {what}"
+                )
+        return (
+            f"{elem!r} cannot {'impose' if sets else 'accept'} the effort on bond "
+            f"{_label(g, b, 't')} -> {_label(g, b, 'h')}: {other!r} already decides it"
+        )
 
     def others(elem: str, b: int) -> str:
         bond = bonds[b]
@@ -150,9 +180,12 @@ def assign_causality(g: FlatGraph) -> Causality:
                 names = ", ".join(repr(others(elem, b)) for _, b, _ in st)
                 raise _Conflict(f"{k}-junction {elem!r}: nothing imposes the {what} ({names})")
         elif k in ("TF", "MTF", "GY", "MGY"):
-            (p1, b1), (p2, b2) = (el.ports[0], el.bonds[el.ports[0]]), (
-                el.ports[1],
-                el.bonds[el.ports[1]],
+            (p1, b1), (p2, b2) = (
+                (el.ports[0], el.bonds[el.ports[0]]),
+                (
+                    el.ports[1],
+                    el.bonds[el.ports[1]],
+                ),
             )
             s1, s2 = is_setter(b1, elem, p1), is_setter(b2, elem, p2)
             same = k in ("GY", "MGY")
@@ -186,7 +219,7 @@ def assign_causality(g: FlatGraph) -> Causality:
             queue.clear()
             return False
 
-    names = sorted(els)
+    names = sorted(els, key=natural_key)
     # 1. sources
     for name in names:
         if els[name].kind in ("Se", "Sf"):

@@ -28,7 +28,6 @@ De, Df    effort / flow detectors attached to a 0- / 1-junction (no power)
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
 
 __all__ = ["KINDS", "Input", "ElementSpec", "STORAGE", "ONE_PORT", "FIELDS"]
 

@@ -33,7 +33,7 @@ from ..errors import CausalityError, ModelError
 from .causality import Causality, assign_causality
 from .diagnostics import Diagnostic
 from .elements import Input
-from .graph import FlatGraph
+from .graph import FlatGraph, natural_key
 from .linear import LinearModel
 
 __all__ = ["linearize", "element_diagnostics", "Assembly", "assemble"]
@@ -103,7 +103,7 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
     bonds = flat.bonds
     nb = len(bonds)
     nv = 2 * nb
-    names = sorted(els)
+    names = sorted(els, key=natural_key)
     ports: list[tuple[str, str]] = []
     for n in names:
         el = els[n]
@@ -341,7 +341,9 @@ def _var_row(asm: Assembly, element: str, variable: str) -> tuple[sp.csr_matrix,
         return asm.Z[idx], "effort" if el.kind == "De" else "flow"
     var, _, port = variable.partition(":")
     if var not in ("e", "f"):
-        raise ModelError(f"output of {element!r}: variable must be 'e', 'f', 'q' or 'p', not {variable!r}")
+        raise ModelError(
+            f"output of {element!r}: variable must be 'e', 'f', 'q' or 'p', not {variable!r}"
+        )
     if el.kind in ("0", "1"):
         b = next(iter(el.bonds.values()))
         return asm.Z[2 * b + (0 if var == "e" else 1)], var
@@ -374,7 +376,6 @@ def linearize(graph: Any, *, outputs: Mapping[str, tuple[str, str]] | None = Non
     asm = assemble(flat, caus)
     s, m = asm.n_z, asm.n_u
     Z = asm.Z
-    ports = asm.ports
     pidx = asm.port_index
     els = flat.elements
     integ = sorted(caus.integral, key=lambda p: pidx[p])
@@ -399,7 +400,11 @@ def linearize(graph: Any, *, outputs: Mapping[str, tuple[str, str]] | None = Non
             return Z[2 * b]
         return Z[2 * b + 1] * el.signs[p[1]]
 
-    P = sp.vstack([read_row(p) for p in integ], format="csr") if ni else sp.csr_matrix((0, 2 * s + m))
+    P = (
+        sp.vstack([read_row(p) for p in integ], format="csr")
+        if ni
+        else sp.csr_matrix((0, 2 * s + m))
+    )
     P_zi = P[:, ii]
     P_zd = P[:, di]
     P_u = P[:, s : s + m]
@@ -479,16 +484,13 @@ def linearize(graph: Any, *, outputs: Mapping[str, tuple[str, str]] | None = Non
         members = [integ[x] for x in range(ni) if group_of[x] == g and x != a]
         if members:
             merged[nm] = [
-                _state_name(els[q[0]].kind, q[0], q[1], len(els[q[0]].ports) == 1)
-                for q in members
+                _state_name(els[q[0]].kind, q[0], q[1], len(els[q[0]].ports) == 1) for q in members
             ]
-    absorbed = [
-        _state_name(els[q[0]].kind, q[0], q[1], len(els[q[0]].ports) == 1) for q in dep
-    ]
+    absorbed = [_state_name(els[q[0]].kind, q[0], q[1], len(els[q[0]].ports) == 1) for q in dep]
 
     # outputs
     out_spec: dict[str, tuple[str, str]] = {}
-    for det in sorted(flat.detectors):
+    for det in sorted(flat.detectors, key=natural_key):
         out_spec[det] = (det, "")
     out_spec.update(flat.outputs)
     out_spec.update(dict(outputs or {}))
@@ -548,7 +550,14 @@ def linearize(graph: Any, *, outputs: Mapping[str, tuple[str, str]] | None = Non
         },
     }
     return LinearModel(
-        A, B, C, D, states=state_names, inputs=asm.inputs, outputs=out_names, name=flat.name,
+        A,
+        B,
+        C,
+        D,
+        states=state_names,
+        inputs=asm.inputs,
+        outputs=out_names,
+        name=flat.name,
         meta=meta,
     )
 
@@ -621,7 +630,7 @@ def _junction_classes(flat: FlatGraph) -> dict[str, str]:
 def element_diagnostics(flat: FlatGraph) -> list[Diagnostic]:
     """Flag zero or negative R, C, I and non-symmetric or indefinite field matrices."""
     out: list[Diagnostic] = []
-    for n in sorted(flat.elements):
+    for n in sorted(flat.elements, key=natural_key):
         el = flat.elements[n]
         k = el.kind
         if k in ("R", "C", "I"):

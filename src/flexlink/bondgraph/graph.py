@@ -32,6 +32,7 @@ A series RLC circuit driven by a voltage input:
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -41,7 +42,7 @@ import numpy as np
 from ..errors import ConnectionError_, ModelError, ParameterError
 from .elements import FIELDS, KINDS, Input
 
-__all__ = ["BondGraph", "Capsule", "Input", "FlatGraph", "FlatElement", "Bond"]
+__all__ = ["BondGraph", "Capsule", "Input", "FlatGraph", "FlatElement", "Bond", "natural_key"]
 
 
 # ---------------------------------------------------------------------------
@@ -117,8 +118,7 @@ class _Container:
             given = [p for p in group if p in params]
             if len(given) != 1:
                 raise ParameterError(
-                    f"element {self._qual(name)!r} ({kind}) needs exactly one of "
-                    f"{', '.join(group)}"
+                    f"element {self._qual(name)!r} ({kind}) needs exactly one of {', '.join(group)}"
                 )
         port_names: tuple[str, ...] = spec.ports
         n_ports = len(spec.ports) if spec.ports else None
@@ -377,7 +377,9 @@ class BondGraph(_Container):
         depth: int,
     ) -> None:
         if depth > 50:
-            raise ModelError(f"capsules nested more than 50 deep at {prefix!r} (recursive capsule?)")
+            raise ModelError(
+                f"capsules nested more than 50 deep at {prefix!r} (recursive capsule?)"
+            )
         for name, ed in cont._elements.items():
             full = prefix + name
             params = {
@@ -452,6 +454,11 @@ class BondGraph(_Container):
         from .equations import element_diagnostics
 
         return element_diagnostics(self.flatten())
+
+
+def natural_key(name: str) -> tuple:
+    """Sort key comparing digit runs numerically (``beam.9`` before ``beam.10``)."""
+    return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", name))
 
 
 def _is_number(v: Any) -> bool:

@@ -222,6 +222,7 @@ class _InstanceSpec:
     params: dict[str, _Value]
     when: _When
     line: int | None
+    repeat_line: int | None = None
 
 
 @dataclass
@@ -319,7 +320,8 @@ class ModelFile:
     def _guess_line(self, exc: ModelError) -> int | None:
         if exc.line is not None:
             return exc.line
-        for token in re.findall(r"'([^']+)'", exc.detail):
+        tokens = re.findall(r"'([^']+)'", exc.detail) + re.findall(r"[\w.:]+", exc.detail)
+        for token in tokens:
             base = token.split(":", 1)[0]
             for cand in (base, base.split(".")[-1], base.split(".")[0]):
                 if cand and _NAME_RE.match(cand):
@@ -544,19 +546,21 @@ class _RepeatCounter:
         try:
             v = ins.repeat.evaluate(self.env)
         except ModelError as exc:
-            raise _attach(exc, self.mf.path, ins.line, f"instance {ins.name!r} repeat: ") from None
+            raise _attach(
+                exc, self.mf.path, ins.repeat_line, f"instance {ins.name!r} repeat: "
+            ) from None
         if v != int(v) or v < 1:
             raise ParameterError(
                 f"instance {ins.name!r}: repeat = {ins.repeat.text!r} = {v:g} must be an "
                 "integer >= 1",
                 file=self.mf.path,
-                line=ins.line,
+                line=ins.repeat_line,
             )
         if v > self.mf._max_elements:
             raise ParameterError(
                 f"instance {ins.name!r}: repeat = {v:g} exceeds the limit {self.mf._max_elements}",
                 file=self.mf.path,
-                line=ins.line,
+                line=ins.repeat_line,
             )
         self._cache[key] = int(v)
         return int(v)
@@ -837,8 +841,12 @@ class _Loader:
                         line,
                         ParameterError,
                     )
-                choices = self._array(spec.get("choices"), f"parameter {pname!r} choices", line)
-                if not choices or not all(isinstance(c, str) for c in choices):
+                choices = spec.get("choices")
+                if (
+                    not isinstance(choices, list)
+                    or not choices
+                    or not all(isinstance(c, str) for c in choices)
+                ):
                     raise self.fail(
                         f"choice parameter {pname!r} needs choices = a non-empty list of strings",
                         line,
@@ -1131,12 +1139,7 @@ class _Loader:
                     kl,
                 )
             if key not in allowed:
-                hint = ""
-                if key in _TOP_KEYS or key in _CAPSULE_KEYS:
-                    hint = (
-                        f" (in TOML, a plain '{key} = ...' after a [[table]] header belongs to "
-                        f"that table: move it above the first header, or use [[{key}]] tables)"
-                    )
+                hint = _misplaced_hint(key)
                 raise self.fail(
                     f"{what} ({kind}) has no parameter {key!r}; it takes "
                     f"{', '.join(sorted(allowed)) or 'none'}{hint}",
@@ -1279,7 +1282,8 @@ class _Loader:
         if "description" in ir:
             self._string(ir["description"], f"{what} description", line)
         when = self._when(ir.get("when"), what, self.lines.key("when", line))
-        return _InstanceSpec(name, cname, repeat, link, params, when, line)
+        rline = self.lines.key("repeat", line) if repeat is not None else None
+        return _InstanceSpec(name, cname, repeat, link, params, when, line, rline)
 
     def _check_ref(self, cs: _ContainerSpec, ref: str, what: str, line: int | None) -> None:
         if not ref or ref.count(":") > 1:
@@ -1327,7 +1331,9 @@ class _Loader:
             for k in br:
                 if k not in ("from", "to", "when"):
                     raise self.fail(
-                        f"{where}bond #{i + 1}: unknown key {k!r} (from, to, when)", start
+                        f"{where}bond #{i + 1}: unknown key {k!r} (from, to, when)"
+                        + _misplaced_hint(k),
+                        start,
                     )
             a, b = br.get("from"), br.get("to")
             if not isinstance(a, str) or not isinstance(b, str):
@@ -1341,16 +1347,25 @@ class _Loader:
                 f"not {_r(br)}",
                 start,
             )
-        qa, qb = re.escape(a), re.escape(b)
-        line = (
-            self.lines.find(rf"""["']{qa}["']\s*,\s*["']{qb}["']""", start or 1)
-            or self.lines.find(rf"""\bfrom\s*=\s*["']{qa}["']""", start or 1)
-            or start
-        )
+        line = self._bond_line(a, b, start or 1)
         what = f"{where}bond {a!r} -> {_r(b)}"
         self._check_ref(cs, a, what, line)
         self._check_ref(cs, b, what, line)
         return _BondSpec(a, b, self._when(when, what, line), line)
+
+    def _bond_line(self, a: str, b: str, start: int) -> int | None:
+        qa, qb = re.escape(a), re.escape(b)
+        pair = re.compile(rf"""["']{qa}["']\s*,\s*["']{qb}["']""")
+        rx_from = re.compile(rf"""\bfrom\s*=\s*["']{qa}["']""")
+        rx_to = re.compile(rf"""\bto\s*=\s*["']{qb}["']""")
+        lines = self.lines.lines
+        for i in range(max(start, 1) - 1, len(lines)):
+            ln = lines[i]
+            if pair.search(ln) or (rx_from.search(ln) and rx_to.search(ln)):
+                return i + 1
+            if rx_to.search(ln) and any(rx_from.search(x) for x in lines[max(0, i - 3) : i]):
+                return i + 1
+        return start
 
     def _output(
         self, cs: _ContainerSpec, oname: str, orow: Any, start: int | None, where: str
@@ -1389,6 +1404,15 @@ class _Loader:
             self._ident(role, "a role name", line)
             out[role] = (self._string(target, f"role {role!r}", line), line)
         return out
+
+
+def _misplaced_hint(key: str) -> str:
+    if key in _TOP_KEYS or key in _CAPSULE_KEYS:
+        return (
+            f" (in TOML, a plain '{key} = ...' after a [[table]] header belongs to "
+            f"that table: move it above the first header, or use [[{key}]] tables)"
+        )
+    return ""
 
 
 def _conn_error() -> type:

@@ -38,6 +38,7 @@ from ..errors import CausalityError, ModelError
 from .causality import assign_causality
 from .elements import Input
 from .equations import _state_name, merge_groups
+from .graph import natural_key
 from .linear import LinearModel
 
 __all__ = ["SymbolicModel", "symbolic_equations"]
@@ -126,7 +127,7 @@ def symbolic_equations(graph: Any) -> SymbolicModel:
     flat = graph.flatten(symbolic=True)
     caus = assign_causality(flat)
     els = flat.elements
-    names = sorted(els)
+    names = sorted(els, key=natural_key)
     nb = len(flat.bonds)
     e = sympy.symbols(f"e0:{nb}") if nb else ()
     f = sympy.symbols(f"f0:{nb}") if nb else ()
@@ -269,7 +270,9 @@ def symbolic_equations(graph: Any) -> SymbolicModel:
     A = (Rsel * Ahat * U * Winv).applyfunc(sympy.simplify)
     B = (Rsel * Pu).applyfunc(sympy.simplify)
     states = [
-        _state_name(els[integ[a][0]].kind, integ[a][0], integ[a][1], len(els[integ[a][0]].ports) == 1)
+        _state_name(
+            els[integ[a][0]].kind, integ[a][0], integ[a][1], len(els[integ[a][0]].ports) == 1
+        )
         for a in reps
     ]
     # outputs: detectors and declared variables
@@ -279,11 +282,11 @@ def symbolic_equations(graph: Any) -> SymbolicModel:
     xdot = A * sympy.Matrix(xs) + B * sympy.Matrix(usym) if nw else sympy.zeros(0, 1)
     if dep:
         zdot_int = U * Winv * xdot
-        for j, p in enumerate(dep):
+        for j in range(len(dep)):
             subs_x[zd[j]] = (Smat[j, :] * sympy.Matrix(zi))[0].subs(subs_x)
             subs_x[dd[j]] = (Smat[j, :] * zdot_int)[0]
     out_names, out_exprs = [], []
-    spec = {det: (det, "") for det in sorted(flat.detectors)}
+    spec = {det: (det, "") for det in sorted(flat.detectors, key=natural_key)}
     spec.update(flat.outputs)
     for oname, (elname, var) in spec.items():
         el = els[elname]

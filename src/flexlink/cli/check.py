@@ -53,8 +53,10 @@ def run(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     con = Console(highlight=False)
-    con.print(f"[bold]{model.name}[/bold]: valid ({lin.n_states} states, "
-              f"{lin.n_inputs} input(s), {lin.n_outputs} output(s))")
+    con.print(
+        f"[bold]{model.name}[/bold]: valid ({lin.n_states} states, "
+        f"{lin.n_inputs} input(s), {lin.n_outputs} output(s))"
+    )
     if caus_rows is not None:
         if len(caus_rows) <= 200:
             t = Table(title="Causality (which end sets the effort)")

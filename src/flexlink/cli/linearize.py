@@ -74,7 +74,10 @@ def write_linear(lin, path: str) -> None:
         from scipy.io import savemat
 
         def writer(tmp: str) -> None:
-            data = {k: (getattr(lin, k) if sp.issparse(getattr(lin, k)) else as_dense(getattr(lin, k))) for k in "ABCD"}
+            data = {
+                k: (getattr(lin, k) if sp.issparse(getattr(lin, k)) else as_dense(getattr(lin, k)))
+                for k in "ABCD"
+            }
             data.update({k: np.array(v, dtype=object) for k, v in names.items()})
             savemat(tmp, data)
 

@@ -64,7 +64,9 @@ def rayleigh_capsule() -> Capsule:
     ``w`` (element frequency omega_R), ``mu`` (material damping m_u), ``J2``
     (inertia lumped at port 2).
     """
-    cap = Capsule("rayleigh", ports=("p1", "p2"), params={"m": 1.0, "l": 1.0, "w": 1.0, "mu": 0.0, "J2": 1.0})
+    cap = Capsule(
+        "rayleigh", ports=("p1", "p2"), params={"m": 1.0, "l": 1.0, "w": 1.0, "mu": 0.0, "J2": 1.0}
+    )
     cap.add("1", "j1")
     cap.add("1", "j2")
     k11 = "m*w**2*l**2/3"
@@ -86,21 +88,106 @@ def rayleigh_capsule() -> Capsule:
 
 PARAMETERS = ParameterSet(
     [
-        Parameter("N", 1, kind="integer", low=1, high=2000, description="number of Rayleigh-beam capsules in series"),
-        Parameter("L", 0.42, unit="m", low=0, low_inclusive=False, description="link length (Table 3.1)"),
-        Parameter("m", 0.065, unit="kg", low=0, low_inclusive=False, description="link mass (Table 3.1)"),
-        Parameter("omega", 18.5, unit="rad/s", low=0, low_inclusive=False, description="natural frequency omega of Eq. 3.42 (Table 3.1)"),
-        Parameter("m_u", 0.002, unit="s", low=0, description="material damping coefficient of Eq. 3.43 (Section 3.2.5)"),
-        Parameter("J_lump", 0.0019, unit="kg m^2", low=0, low_inclusive=False, description="inertia lumped at the capsules' port 2, split over N (Appendix III: 1/526.316)"),
-        Parameter("J_eq", 9.76e-5, unit="kg m^2", low=0, low_inclusive=False, description="hub inertia J_eqv (Table 3.1)"),
-        Parameter("R_eq", 0.015, unit="N m s/rad", low=0, description="hub viscous friction R_eqv (Table 3.1)"),
-        Parameter("Rm", 2.6, unit="ohm", low=0, low_inclusive=False, description="armature resistance (Table 3.1)"),
-        Parameter("La", 0.18e-3, unit="H", low=0, low_inclusive=False, description="armature inductance (Appendix III: R_m/14444.4)"),
-        Parameter("k", 0.00768, unit="V s/rad", low=0, low_inclusive=False, description="motor constant k_t = k_m (Appendix III; Table 3.1 rounds to 0.0077)"),
-        Parameter("eta_m", 0.69, low=0, low_inclusive=False, high=1, description="motor efficiency, folded into a TF modulus (Table 3.1)"),
-        Parameter("eta_g", 0.9, low=0, low_inclusive=False, high=1, description="gearbox efficiency, folded into K_gn (Table 3.1)"),
+        Parameter(
+            "N",
+            1,
+            kind="integer",
+            low=1,
+            high=2000,
+            description="number of Rayleigh-beam capsules in series",
+        ),
+        Parameter(
+            "L", 0.42, unit="m", low=0, low_inclusive=False, description="link length (Table 3.1)"
+        ),
+        Parameter(
+            "m", 0.065, unit="kg", low=0, low_inclusive=False, description="link mass (Table 3.1)"
+        ),
+        Parameter(
+            "omega",
+            18.5,
+            unit="rad/s",
+            low=0,
+            low_inclusive=False,
+            description="natural frequency omega of Eq. 3.42 (Table 3.1)",
+        ),
+        Parameter(
+            "m_u",
+            0.002,
+            unit="s",
+            low=0,
+            description="material damping coefficient of Eq. 3.43 (Section 3.2.5)",
+        ),
+        Parameter(
+            "J_lump",
+            0.0019,
+            unit="kg m^2",
+            low=0,
+            low_inclusive=False,
+            description="inertia lumped at the capsules' port 2, split over N (Appendix III: 1/526.316)",
+        ),
+        Parameter(
+            "J_eq",
+            9.76e-5,
+            unit="kg m^2",
+            low=0,
+            low_inclusive=False,
+            description="hub inertia J_eqv (Table 3.1)",
+        ),
+        Parameter(
+            "R_eq",
+            0.015,
+            unit="N m s/rad",
+            low=0,
+            description="hub viscous friction R_eqv (Table 3.1)",
+        ),
+        Parameter(
+            "Rm",
+            2.6,
+            unit="ohm",
+            low=0,
+            low_inclusive=False,
+            description="armature resistance (Table 3.1)",
+        ),
+        Parameter(
+            "La",
+            0.18e-3,
+            unit="H",
+            low=0,
+            low_inclusive=False,
+            description="armature inductance (Appendix III: R_m/14444.4)",
+        ),
+        Parameter(
+            "k",
+            0.00768,
+            unit="V s/rad",
+            low=0,
+            low_inclusive=False,
+            description="motor constant k_t = k_m (Appendix III; Table 3.1 rounds to 0.0077)",
+        ),
+        Parameter(
+            "eta_m",
+            0.69,
+            low=0,
+            low_inclusive=False,
+            high=1,
+            description="motor efficiency, folded into a TF modulus (Table 3.1)",
+        ),
+        Parameter(
+            "eta_g",
+            0.9,
+            low=0,
+            low_inclusive=False,
+            high=1,
+            description="gearbox efficiency, folded into K_gn (Table 3.1)",
+        ),
         Parameter("Kg", 70.0, low=0, low_inclusive=False, description="gear ratio (Table 3.1)"),
-        Parameter("omega_scaling", "euler-bernoulli", kind="choice", choices=("euler-bernoulli", "literal"), description="element frequency for N > 1: omega_R = omega N^2 (Euler-Bernoulli stiffness of the whole link) or omega_R = omega (thesis's literal reading)"),
+        Parameter(
+            "omega_scaling",
+            "euler-bernoulli",
+            kind="choice",
+            choices=("euler-bernoulli", "literal"),
+            description="element frequency for N > 1: omega_R = omega N^2 (Euler-Bernoulli stiffness of the whole link) or omega_R = omega (thesis's literal reading)",
+        ),
     ]
 )
 
@@ -109,7 +196,21 @@ def build_graph(v: dict[str, Any]) -> BondGraph:
     """The bond graph of Fig. 3.9 / 3.11 for parameter values ``v``."""
     N = int(v["N"])
     g = BondGraph("thesis-rayleigh")
-    for key in ("L", "m", "omega", "m_u", "J_lump", "J_eq", "R_eq", "Rm", "La", "k", "eta_m", "eta_g", "Kg"):
+    for key in (
+        "L",
+        "m",
+        "omega",
+        "m_u",
+        "J_lump",
+        "J_eq",
+        "R_eq",
+        "Rm",
+        "La",
+        "k",
+        "eta_m",
+        "eta_g",
+        "Kg",
+    ):
         g.param(key, float(v[key]))
     g.param("N", float(N))
     g.add("Se", "V", effort=Input("V"))
@@ -139,7 +240,9 @@ def build_graph(v: dict[str, Any]) -> BondGraph:
         g.bond(a, b)
     w = "omega*N**2" if v["omega_scaling"] == "euler-bernoulli" else "omega"
     cap = rayleigh_capsule()
-    names = g.chain(cap, "beam", N, link=("p2", "p1"), m="m/N", l="L/N", w=w, mu="m_u", J2="J_lump/N")
+    names = g.chain(
+        cap, "beam", N, link=("p2", "p1"), m="m/N", l="L/N", w=w, mu="m_u", J2="J_lump/N"
+    )
     g.add("1", "port1")
     g.bond("hub", "port1")
     g.bond("port1", f"{names[0]}:p1")
