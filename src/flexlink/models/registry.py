@@ -10,6 +10,7 @@ True
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import os
 from collections.abc import Mapping
 from typing import Any
@@ -66,9 +67,9 @@ def load_model(model: str, overrides: Mapping[str, Any] | None = None) -> Model:
     if model in _available():
         return get_spec(model).load(dict(overrides or {}))
     if os.path.exists(model) or model.endswith(".toml"):
-        from ..bondgraph.modelfile import load_model_file
+        from .filemodel import load_file_model
 
-        return load_model_file(model, overrides=dict(overrides or {}))
+        return load_file_model(model, overrides=dict(overrides or {}))
     raise UnknownModelError(
         f"unknown model {model!r}: not a bundled model ({', '.join(_available())}) "
         "and not an existing file"

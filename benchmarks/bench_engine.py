@@ -1,0 +1,97 @@
+"""Engine benchmark: build, causality and A, B, C, D assembly for large chains.
+
+Run: ``.venv/bin/python benchmarks/bench_engine.py`` (or ``make bench``).
+Reports, for a chain of N (I, C, R) stages and for N thesis Rayleigh capsules in
+series, the wall time of each phase and the peak traced memory, for
+N = 10, 100, 1000, 5000; and the symbolic path for a chain of N = 20 stages.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+import tracemalloc
+
+from flexlink.bondgraph import BondGraph, Capsule, Input
+from flexlink.bondgraph.causality import assign_causality
+from flexlink.bondgraph.equations import linearize
+from flexlink.models.thesis_rayleigh import PARAMETERS, build_graph
+
+
+def icr_chain(n: int) -> BondGraph:
+    """Se -> n stages of (1-junction with I and R) -> (0-junction with C)."""
+    stage = Capsule("stage", ports=("a", "b"), params={"I": 1.0, "C": 1.0, "R": 0.1})
+    stage.add("1", "s")
+    stage.add("I", "I", I="I")
+    stage.add("R", "R", R="R")
+    stage.add("0", "p")
+    stage.add("C", "C", C="C")
+    stage.bond("s", "I")
+    stage.bond("s", "R")
+    stage.bond("s", "p")
+    stage.bond("p", "C")
+    stage.expose("a", "s")
+    stage.expose("b", "p")
+    g = BondGraph(f"icr{n}")
+    g.add("Se", "u", effort=Input("u"))
+    names = g.chain(stage, "st", n, link=("b", "a"))
+    g.bond("u", f"{names[0]}:a")
+    g.add("R", "load", R=1.0)
+    g.bond(f"{names[-1]}:b", "load")
+    return g
+
+
+def rayleigh_chain(n: int) -> BondGraph:
+    return build_graph(PARAMETERS.resolve({"N": n}))
+
+
+def measure(make, n: int) -> dict:
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    g = make(n)
+    flat = g.flatten()
+    t1 = time.perf_counter()
+    assign_causality(flat)
+    t2 = time.perf_counter()
+    lin = linearize(g)
+    t3 = time.perf_counter()
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    return {
+        "N": n,
+        "states": lin.n_states,
+        "build_s": round(t1 - t0, 4),
+        "causality_s": round(t2 - t1, 4),
+        "linearize_total_s": round(t3 - t2, 4),
+        "total_s": round(t3 - t0, 4),
+        "peak_MiB": round(peak / 2**20, 1),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--sizes", default="10,100,1000,5000")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    sizes = [int(x) for x in args.sizes.split(",")]
+    out = {"icr_chain": [], "rayleigh_chain": []}
+    for n in sizes:
+        out["icr_chain"].append(measure(icr_chain, n))
+        out["rayleigh_chain"].append(measure(rayleigh_chain, n))
+    t0 = time.perf_counter()
+    icr_chain(20).symbolic()
+    out["symbolic_icr_chain_N20_s"] = round(time.perf_counter() - t0, 3)
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return
+    for key in ("icr_chain", "rayleigh_chain"):
+        print(f"\n{key}: (build = flatten; linearize includes causality again)")
+        print(f"{'N':>6} {'states':>7} {'build s':>8} {'causal s':>9} {'linearize s':>12} {'total s':>8} {'peak MiB':>9}")
+        for r in out[key]:
+            print(f"{r['N']:>6} {r['states']:>7} {r['build_s']:>8} {r['causality_s']:>9} {r['linearize_total_s']:>12} {r['total_s']:>8} {r['peak_MiB']:>9}")
+    print(f"\nsymbolic path, I-C-R chain N = 20: {out['symbolic_icr_chain_N20_s']} s")
+
+
+if __name__ == "__main__":
+    main()
