@@ -87,9 +87,13 @@ def main() -> None:
         return
     for key in ("icr_chain", "rayleigh_chain"):
         print(f"\n{key}: (build = flatten; linearize includes causality again)")
-        print(f"{'N':>6} {'states':>7} {'build s':>8} {'causal s':>9} {'linearize s':>12} {'total s':>8} {'peak MiB':>9}")
+        print(
+            f"{'N':>6} {'states':>7} {'build s':>8} {'causal s':>9} {'linearize s':>12} {'total s':>8} {'peak MiB':>9}"
+        )
         for r in out[key]:
-            print(f"{r['N']:>6} {r['states']:>7} {r['build_s']:>8} {r['causality_s']:>9} {r['linearize_total_s']:>12} {r['total_s']:>8} {r['peak_MiB']:>9}")
+            print(
+                f"{r['N']:>6} {r['states']:>7} {r['build_s']:>8} {r['causality_s']:>9} {r['linearize_total_s']:>12} {r['total_s']:>8} {r['peak_MiB']:>9}"
+            )
     print(f"\nsymbolic path, I-C-R chain N = 20: {out['symbolic_icr_chain_N20_s']} s")
 
 

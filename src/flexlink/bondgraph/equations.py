@@ -385,13 +385,6 @@ def linearize(graph: Any, *, outputs: Mapping[str, tuple[str, str]] | None = Non
     ni, nd = len(ii), len(di)
 
     # rows reading dz/dt of integral ports, and the constraints of derivative ports
-    def read_row(p: tuple[str, str]) -> sp.csr_matrix:
-        el = els[p[0]]
-        b = el.bonds[p[1]]
-        if el.kind in ("C", "CF"):
-            return Z[2 * b + 1] * el.signs[p[1]]
-        return Z[2 * b]
-
     def coenergy_row(p: tuple[str, str]) -> sp.csr_matrix:
         """Received co-energy variable (C: effort; I: phi) of a derivative port."""
         el = els[p[0]]
@@ -400,11 +393,21 @@ def linearize(graph: Any, *, outputs: Mapping[str, tuple[str, str]] | None = Non
             return Z[2 * b]
         return Z[2 * b + 1] * el.signs[p[1]]
 
-    P = (
-        sp.vstack([read_row(p) for p in integ], format="csr")
-        if ni
-        else sp.csr_matrix((0, 2 * s + m))
-    )
+    if ni:
+        rows_v, signs_v = [], []
+        for p in integ:
+            el = els[p[0]]
+            b = el.bonds[p[1]]
+            if el.kind in ("C", "CF"):
+                rows_v.append(2 * b + 1)
+                signs_v.append(float(el.signs[p[1]]))
+            else:
+                rows_v.append(2 * b)
+                signs_v.append(1.0)
+        sel = sp.csr_matrix((signs_v, (list(range(ni)), rows_v)), shape=(ni, Z.shape[0]))
+        P = (sel @ Z).tocsc()
+    else:
+        P = sp.csc_matrix((0, 2 * s + m))
     P_zi = P[:, ii]
     P_zd = P[:, di]
     P_u = P[:, s : s + m]
@@ -476,12 +479,16 @@ def linearize(graph: Any, *, outputs: Mapping[str, tuple[str, str]] | None = Non
 
     state_names = []
     merged: dict[str, list[str]] = {}
+    members_of: dict[int, list[tuple[str, str]]] = {}
+    for x in range(ni):
+        if reps[group_of[x]] != x:
+            members_of.setdefault(group_of[x], []).append(integ[x])
     for g, a in enumerate(reps):
         p = integ[a]
         el = els[p[0]]
         nm = _state_name(el.kind, p[0], p[1], len(el.ports) == 1)
         state_names.append(nm)
-        members = [integ[x] for x in range(ni) if group_of[x] == g and x != a]
+        members = members_of.get(g, [])
         if members:
             merged[nm] = [
                 _state_name(els[q[0]].kind, q[0], q[1], len(els[q[0]].ports) == 1) for q in members

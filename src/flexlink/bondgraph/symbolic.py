@@ -120,6 +120,91 @@ def _sym_matrix(el: Any) -> Any:
     raise ModelError(f"element {el.name!r}: no matrix for kind {k}")
 
 
+def _sparse_solve(eqs: list[Any], unknowns: list[Any], name: str) -> dict[Any, Any]:
+    """Solve linear equations for ``unknowns`` by sparse symbolic elimination.
+
+    Each equation is kept as a dict ``{unknown: coefficient}`` plus a remainder in
+    the other symbols. Pivots are chosen Markowitz-style (fewest fill-ins, numeric
+    coefficients first), which keeps the chain-like systems of bond graphs sparse;
+    SymPy's dense ``LUsolve`` on the same system is orders of magnitude slower.
+    """
+    import sympy
+
+    uset = set(unknowns)
+    rows: list[tuple[dict[Any, Any], Any]] = []
+    for eq in eqs:
+        eq = sympy.expand(eq)
+        coeffs: dict[Any, Any] = {}
+        rest = sympy.Integer(0)
+        for term in sympy.Add.make_args(eq):
+            sym = [x for x in term.free_symbols if x in uset]
+            if not sym:
+                rest += term
+                continue
+            if len(sym) > 1:
+                raise ModelError(f"equations of {name!r} are not linear")
+            x = sym[0]
+            c = term / x
+            if c.has(x):
+                raise ModelError(f"equations of {name!r} are not linear")
+            coeffs[x] = coeffs.get(x, 0) + c
+        coeffs = {k: v for k, v in coeffs.items() if v != 0}
+        rows.append((coeffs, rest))
+    where: dict[Any, set[int]] = {x: set() for x in unknowns}
+    for i, (c, _) in enumerate(rows):
+        for x in c:
+            where[x].add(i)
+    alive = set(range(len(rows)))
+    order: list[tuple[Any, dict[Any, Any], Any]] = []  # x = (-rest - sum c_y y) / c_x
+    remaining = set(unknowns)
+    while remaining:
+        best = None
+        for i in alive:
+            c, _ = rows[i]
+            for x in c:
+                cost = (len(c) - 1) * (len(where[x]) - 1)
+                key = (cost, 0 if c[x].is_number else 1)
+                if best is None or key < best[0]:
+                    best = (key, i, x)
+            if best is not None and best[0] == (0, 0):
+                break
+        if best is None:
+            raise CausalityError(
+                f"the junction structure of {name!r} has no unique solution (singular)"
+            )
+        _, i, x = best
+        c, rest = rows[i]
+        cx = c[x]
+        others = {y: v for y, v in c.items() if y != x}
+        alive.discard(i)
+        for y in c:
+            where[y].discard(i)
+        remaining.discard(x)
+        order.append((x, {y: -v / cx for y, v in others.items()}, -rest / cx))
+        for j in list(where[x]):
+            cj, rj = rows[j]
+            f_ = cj.pop(x)
+            where[x].discard(j)
+            for y, v in others.items():
+                nv = sympy.cancel(cj.get(y, 0) - f_ * v / cx)
+                if nv == 0:
+                    if y in cj:
+                        del cj[y]
+                        where[y].discard(j)
+                else:
+                    cj[y] = nv
+                    where[y].add(j)
+            rows[j] = (cj, rj - f_ * rest / cx)
+    for i in alive:
+        c, rest = rows[i]
+        if sympy.simplify(rest) != 0:
+            raise CausalityError(f"the junction structure of {name!r} is inconsistent")
+    value: dict[Any, Any] = {}
+    for x, deps, const in reversed(order):
+        value[x] = sympy.expand(const + sum(v * value[y] for y, v in deps.items()))
+    return value
+
+
 def symbolic_equations(graph: Any) -> SymbolicModel:
     """Symbolic state equations of a :class:`~flexlink.bondgraph.graph.BondGraph`."""
     import sympy
@@ -197,18 +282,7 @@ def symbolic_equations(graph: Any) -> SymbolicModel:
                 else:
                     eqs.append(phi(n, p) - co[i] if (n, p) in integral else eff(n, p) - dsym[j])
     unknowns = list(e) + list(f)
-    if unknowns:
-        Mx, rhs = sympy.linear_eq_to_matrix(eqs, unknowns)
-        try:
-            sol = Mx.LUsolve(rhs)
-        except (ValueError, ZeroDivisionError):
-            raise CausalityError(
-                f"the junction structure of {flat.name!r} has no unique solution (singular)"
-            ) from None
-        sol = sol.applyfunc(sympy.simplify)
-        value = dict(zip(unknowns, list(sol), strict=True))
-    else:
-        value = {}
+    value = _sparse_solve(eqs, unknowns, flat.name) if unknowns else {}
 
     integ = [p for p in ports if p in integral]
     dep = [p for p in ports if p not in integral]

@@ -93,7 +93,7 @@ PARAMETERS = ParameterSet(
             1,
             kind="integer",
             low=1,
-            high=2000,
+            high=100000,
             description="number of Rayleigh-beam capsules in series",
         ),
         Parameter(
