@@ -83,6 +83,11 @@ def _field_matrix(el: Any) -> np.ndarray:
     raise ModelError(f"element {el.name!r}: no matrix for kind {k}")
 
 
+def _is_zero_source(el: Any) -> bool:
+    v = el.params.get("effort", el.params.get("flow"))
+    return isinstance(v, float | int) and not isinstance(v, bool) and float(v) == 0.0
+
+
 def _const(v: Any, where: str) -> float:
     if callable(v) and not isinstance(v, Input):
         v = v(0.0)
@@ -111,7 +116,8 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
             ports.extend((n, p) for p in el.ports)
     pidx = {p: i for i, p in enumerate(ports)}
     s = len(ports)
-    input_sources = [n for n in names if els[n].kind in ("Se", "Sf")]
+    # a source of constant value 0 is a constraint (a clamp, a free end), not an input
+    input_sources = [n for n in names if els[n].kind in ("Se", "Sf") and not _is_zero_source(els[n])]
     inputs = []
     for n in input_sources:
         v = els[n].params.get("effort", els[n].params.get("flow"))
@@ -155,12 +161,11 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
         k = el.kind
         if k in ("De", "Df"):
             continue
-        if k == "Se":
-            p = el.ports[0]
-            H(E(el.bonds[p]), col_u + input_sources.index(n), 1.0)
-        elif k == "Sf":
-            p = el.ports[0]
-            H(F(el.bonds[p]), col_u + input_sources.index(n), 1.0)
+        if k in ("Se", "Sf"):
+            if n in input_sources:
+                p = el.ports[0]
+                var = E(el.bonds[p]) if k == "Se" else F(el.bonds[p])
+                H(var, col_u + input_sources.index(n), 1.0)
         elif k in ("C", "CF", "I", "IF"):
             Kmat = _field_matrix(el)
             cols = [pidx[(n, p)] for p in el.ports]

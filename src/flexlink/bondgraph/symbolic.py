@@ -37,7 +37,7 @@ import numpy as np
 from ..errors import CausalityError, ModelError
 from .causality import assign_causality
 from .elements import Input
-from .equations import _state_name, merge_groups
+from .equations import _is_zero_source, _state_name, merge_groups
 from .graph import natural_key
 from .linear import LinearModel
 
@@ -220,7 +220,7 @@ def symbolic_equations(graph: Any) -> SymbolicModel:
     pidx = {p: i for i, p in enumerate(ports)}
     zsym = [sympy.Symbol(f"z_{i}") for i in range(len(ports))]
     dsym = [sympy.Symbol(f"d_{i}") for i in range(len(ports))]
-    sources = [n for n in names if els[n].kind in ("Se", "Sf")]
+    sources = [n for n in names if els[n].kind in ("Se", "Sf") and not _is_zero_source(els[n])]
     inputs = []
     for n in sources:
         v = els[n].params.get("effort", els[n].params.get("flow"))
@@ -240,10 +240,10 @@ def symbolic_equations(graph: Any) -> SymbolicModel:
         k = el.kind
         if k in ("De", "Df"):
             continue
-        if k == "Se":
-            eqs.append(eff(n, el.ports[0]) - usym[sources.index(n)])
-        elif k == "Sf":
-            eqs.append(f[el.bonds[el.ports[0]]] - usym[sources.index(n)])
+        if k in ("Se", "Sf"):
+            val = usym[sources.index(n)] if n in sources else 0
+            var = eff(n, el.ports[0]) if k == "Se" else f[el.bonds[el.ports[0]]]
+            eqs.append(var - val)
         elif k in ("0", "1"):
             bs = list(el.bonds.items())
             p0, b0 = bs[0]
