@@ -117,7 +117,9 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
     pidx = {p: i for i, p in enumerate(ports)}
     s = len(ports)
     # a source of constant value 0 is a constraint (a clamp, a free end), not an input
-    input_sources = [n for n in names if els[n].kind in ("Se", "Sf") and not _is_zero_source(els[n])]
+    input_sources = [
+        n for n in names if els[n].kind in ("Se", "Sf") and not _is_zero_source(els[n])
+    ]
     inputs = []
     for n in input_sources:
         v = els[n].params.get("effort", els[n].params.get("flow"))
