@@ -94,12 +94,6 @@ class NonlinearSystem:
         sets = caus.sets_effort
         ops: dict[int, tuple[list[int], Callable[..., float]]] = {}
 
-        def E(b: int) -> int:
-            return 2 * b
-
-        def F(b: int) -> int:
-            return 2 * b + 1
-
         def define(var: int, deps: list[int], fn: Callable[..., float]) -> None:
             ops[var] = (deps, fn)
 
@@ -129,10 +123,12 @@ class NonlinearSystem:
                     coef = float(_field_matrix(el)[0, 0])
                     law = lambda x, c=coef: c * x  # noqa: E731
                 if k == "C":
-                    define(E(b), [], lambda env, t, z, u, j=j, law=law: float(law(z[j])))
+                    define(2 * b, [], lambda env, t, z, u, j=j, law=law: float(law(z[j])))
                 else:
                     define(
-                        F(b), [], lambda env, t, z, u, j=j, law=law, sg=sg: sg * float(law(z[j]))
+                        2 * b + 1,
+                        [],
+                        lambda env, t, z, u, j=j, law=law, sg=sg: sg * float(law(z[j])),
                     )
             elif k in ("CF", "IF"):
                 Km = _field_matrix(el)
@@ -142,12 +138,12 @@ class NonlinearSystem:
                     row = Km[i].copy()
                     if k == "CF":
                         define(
-                            E(b), [], lambda env, t, z, u, row=row, cols=cols: float(row @ z[cols])
+                            2 * b, [], lambda env, t, z, u, row=row, cols=cols: float(row @ z[cols])
                         )
                     else:
                         sg = el.signs[p]
                         define(
-                            F(b),
+                            2 * b + 1,
                             [],
                             lambda env, t, z, u, row=row, cols=cols, sg=sg: (
                                 sg * float(row @ z[cols])
@@ -163,9 +159,9 @@ class NonlinearSystem:
                         r = float(el.params["R"])
                         law = lambda x, r=r: r * x  # noqa: E731
                     define(
-                        E(b),
-                        [F(b)],
-                        lambda env, t, z, u, fb=F(b), sg=sg, law=law: float(law(sg * env[fb])),
+                        2 * b,
+                        [2 * b + 1],
+                        lambda env, t, z, u, fb=2 * b + 1, sg=sg, law=law: float(law(sg * env[fb])),
                     )
                 else:
                     if law is not None:
@@ -174,7 +170,11 @@ class NonlinearSystem:
                             "as f(e) by writing the model with the resistor in resistance causality"
                         )
                     r = float(el.params["R"])
-                    define(F(b), [E(b)], lambda env, t, z, u, eb=E(b), sg=sg, r=r: sg * env[eb] / r)
+                    define(
+                        2 * b + 1,
+                        [2 * b],
+                        lambda env, t, z, u, eb=2 * b, sg=sg, r=r: sg * env[eb] / r,
+                    )
             elif k == "RF":
                 Rm = _field_matrix(el)
                 if not all(sets(n, p) for p in el.ports):
@@ -187,7 +187,7 @@ class NonlinearSystem:
                     row = Rm[i].copy()
                     define(
                         E(el.bonds[p]),
-                        [F(b) for b in bs],
+                        [2 * b + 1 for b in bs],
                         lambda env, t, z, u, row=row, bs=bs, sgs=sgs: float(
                             sum(row[j] * sgs[j] * env[2 * bs[j] + 1] for j in range(len(bs)))
                         ),
@@ -201,41 +201,49 @@ class NonlinearSystem:
                 modf = mod if callable(mod) else (lambda t, c=float(mod): c)
                 if k in ("TF", "MTF"):
                     if sets(n, p1):
-                        define(E(b1), [E(b2)], lambda env, t, z, u, m=modf, v=E(b2): m(t) * env[v])
                         define(
-                            F(b2),
-                            [F(b1)],
-                            lambda env, t, z, u, m=modf, v=F(b1), c=-s2 * s1: c * m(t) * env[v],
+                            2 * b1, [2 * b2], lambda env, t, z, u, m=modf, v=2 * b2: m(t) * env[v]
+                        )
+                        define(
+                            2 * b2 + 1,
+                            [2 * b1 + 1],
+                            lambda env, t, z, u, m=modf, v=2 * b1 + 1, c=-s2 * s1: (
+                                c * m(t) * env[v]
+                            ),
                         )
                     else:
-                        define(E(b2), [E(b1)], lambda env, t, z, u, m=modf, v=E(b1): env[v] / m(t))
                         define(
-                            F(b1),
-                            [F(b2)],
-                            lambda env, t, z, u, m=modf, v=F(b2), c=-s1 * s2: c * env[v] / m(t),
+                            2 * b2, [2 * b1], lambda env, t, z, u, m=modf, v=2 * b1: env[v] / m(t)
+                        )
+                        define(
+                            2 * b1 + 1,
+                            [2 * b2 + 1],
+                            lambda env, t, z, u, m=modf, v=2 * b2 + 1, c=-s1 * s2: (
+                                c * env[v] / m(t)
+                            ),
                         )
                 else:
                     if sets(n, p1):
                         define(
-                            E(b1),
-                            [F(b2)],
-                            lambda env, t, z, u, m=modf, v=F(b2), c=-s2: c * m(t) * env[v],
+                            2 * b1,
+                            [2 * b2 + 1],
+                            lambda env, t, z, u, m=modf, v=2 * b2 + 1, c=-s2: c * m(t) * env[v],
                         )
                         define(
-                            E(b2),
-                            [F(b1)],
-                            lambda env, t, z, u, m=modf, v=F(b1), c=s1: c * m(t) * env[v],
+                            2 * b2,
+                            [2 * b1 + 1],
+                            lambda env, t, z, u, m=modf, v=2 * b1 + 1, c=s1: c * m(t) * env[v],
                         )
                     else:
                         define(
-                            F(b2),
-                            [E(b1)],
-                            lambda env, t, z, u, m=modf, v=E(b1), c=-s2: c * env[v] / m(t),
+                            2 * b2 + 1,
+                            [2 * b1],
+                            lambda env, t, z, u, m=modf, v=2 * b1, c=-s2: c * env[v] / m(t),
                         )
                         define(
-                            F(b1),
-                            [E(b2)],
-                            lambda env, t, z, u, m=modf, v=E(b2), c=s1: c * env[v] / m(t),
+                            2 * b1 + 1,
+                            [2 * b2],
+                            lambda env, t, z, u, m=modf, v=2 * b2, c=s1: c * env[v] / m(t),
                         )
             elif k in ("0", "1"):
                 items = list(el.bonds.items())
@@ -245,19 +253,19 @@ class NonlinearSystem:
                 rest = [(p, b) for p, b in items if b != bs_]
                 if k == "0":
                     for _p, b in rest:
-                        define(E(b), [E(bs_)], lambda env, t, z, u, v=E(bs_): env[v])
-                    coefs = [(-el.signs[p] / ss, F(b)) for p, b in rest]
+                        define(2 * b, [2 * bs_], lambda env, t, z, u, v=2 * bs_: env[v])
+                    coefs = [(-el.signs[p] / ss, 2 * b + 1) for p, b in rest]
                     define(
-                        F(bs_),
+                        2 * bs_ + 1,
                         [v for _, v in coefs],
                         lambda env, t, z, u, cs=coefs: sum(c * env[v] for c, v in cs),
                     )
                 else:
                     for _p, b in rest:
-                        define(F(b), [F(bs_)], lambda env, t, z, u, v=F(bs_): env[v])
-                    coefs = [(-el.signs[p] / ss, E(b)) for p, b in rest]
+                        define(2 * b + 1, [2 * bs_ + 1], lambda env, t, z, u, v=2 * bs_ + 1: env[v])
+                    coefs = [(-el.signs[p] / ss, 2 * b) for p, b in rest]
                     define(
-                        E(bs_),
+                        2 * bs_,
                         [v for _, v in coefs],
                         lambda env, t, z, u, cs=coefs: sum(c * env[v] for c, v in cs),
                     )
@@ -274,7 +282,7 @@ class NonlinearSystem:
             ) from None
         self._order = [(v, ops[v][1]) for v in order if v in ops]
         self._read = []
-        for a, p in enumerate(integ):
+        for p in integ:
             el = els[p[0]]
             b = el.bonds[p[1]]
             if el.kind in ("C", "CF"):
