@@ -104,7 +104,7 @@ class NonlinearSystem:
                 continue
             if k in ("Se", "Sf"):
                 p = el.ports[0]
-                var = E(el.bonds[p]) if k == "Se" else F(el.bonds[p])
+                var = 2 * el.bonds[p] + (0 if k == "Se" else 1)
                 v = el.params.get("effort", el.params.get("flow"))
                 if isinstance(v, Input):
                     ui = self.inputs.index(v.name)
@@ -186,7 +186,7 @@ class NonlinearSystem:
                 for i, p in enumerate(el.ports):
                     row = Rm[i].copy()
                     define(
-                        E(el.bonds[p]),
+                        2 * el.bonds[p],
                         [2 * b + 1 for b in bs],
                         lambda env, t, z, u, row=row, bs=bs, sgs=sgs: float(
                             sum(row[j] * sgs[j] * env[2 * bs[j] + 1] for j in range(len(bs)))
