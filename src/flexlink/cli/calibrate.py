@@ -1,0 +1,73 @@
+"""``flexlink calibrate``: encoder and strain-gauge checks, written to a calibration JSON."""
+
+from __future__ import annotations
+
+import argparse
+
+from ._common import print_json
+
+__all__ = ["register", "run"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from .run_experiment import add_rig_args
+
+    p = sub.add_parser(
+        "calibrate",
+        help="encoder and strain-gauge calibration checks -> calibration JSON",
+        description="Guides the checks (encoder direction and counts/rev, strain-gauge offset "
+        "at rest and gain from a known tip deflection). On --rig virtual the operator's "
+        "actions are emulated, so it runs unattended; on a real rig it prompts.",
+    )
+    add_rig_args(p)
+    p.add_argument("--seed", type=int, default=0, help="seed of the emulated rig (default 0)")
+    p.add_argument("--known-deflection-deg", type=float, default=5.0,
+                   help="tip deflection of the gain check (deg, default 5)")  # fmt: skip
+    p.add_argument("--samples", type=int, default=1000, help="readings per check (default 1000)")
+    p.add_argument("--out", required=True, metavar="FILE", help="calibration JSON to write")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import datetime
+
+    from .. import __version__
+    from ..bondgraph.params import parse_assignments
+    from ..rig._util import write_json
+    from ..rig.backends import make_rig
+    from ..rig.calibrate import OperatorFixture, VirtualFixture, calibrate
+
+    rig = make_rig(args.rig, overrides=parse_assignments(args.set), seed=args.seed,
+                   paced=args.paced)  # fmt: skip
+    fixture = VirtualFixture(rig) if args.rig == "virtual" else OperatorFixture()
+    rig.open()
+    try:
+        cal, checks = calibrate(rig, fixture, known_deflection_deg=args.known_deflection_deg,
+                                n_samples=args.samples)  # fmt: skip
+    finally:
+        rig.write(0.0)
+        rig.close()
+    doc = {
+        "calibration": cal.to_dict(),
+        "checks": checks,
+        "rig": args.rig,
+        "seed": args.seed if args.rig == "virtual" else None,
+        "flexlink_version": __version__,
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+    }
+    write_json(args.out, doc)
+    if args.json:
+        print_json(doc)
+    else:
+        e = checks["encoder"]
+        print(
+            f"encoder: {e['counts_per_rev']:.0f} counts/rev, direction {e['direction']:+d}"
+            f"{'' if e['ok'] else '  (differs from the nominal ' + str(e['nominal']) + ')'}"
+        )
+        print(
+            f"strain gauge: offset {cal.sg_offset:.5f} V, gain {cal.sg_gain:.6f} rad/V "
+            f"(1/{1 / cal.sg_gain:.3f})"
+        )
+        print(f"written to {args.out}")
+    return 0

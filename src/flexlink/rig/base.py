@@ -1,0 +1,459 @@
+"""The rig interface: sensors, motor voltage, a fixed-rate loop with safety and logging.
+
+A backend (a real data-acquisition card, or the emulated :class:`~flexlink.rig.virtual.VirtualRig`)
+subclasses :class:`Rig` and implements four methods: :meth:`Rig.open`, :meth:`Rig.close`,
+:meth:`Rig.read` and :meth:`Rig.write`. The loop itself (:meth:`Rig.run`) and every safety
+check live here, in the base class, so that no controller or backend can skip them.
+
+Software limits do not replace a hardware emergency stop.
+
+Examples
+--------
+>>> lim = SafetyLimits()
+>>> lim.v_max, lim.tip_trip_deg, lim.watchdog_samples
+(10.0, 30.0, 5)
+>>> cal = Calibration()
+>>> round(float(cal.counts_to_rad(1024)), 6)  # a quarter turn
+1.570796
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import IO, Any
+
+import numpy as np
+
+from ..errors import DataError, RigError
+
+__all__ = [
+    "Calibration",
+    "SafetyLimits",
+    "SensorReading",
+    "Trip",
+    "RunResult",
+    "CsvLogger",
+    "Rig",
+    "LOG_COLUMNS",
+    "Controller",
+]
+
+#: columns of every rig log, in order (SI units; flags are 0/1)
+LOG_COLUMNS: tuple[str, ...] = (
+    "t",
+    "encoder_counts",
+    "sg_volts",
+    "tach_volts",
+    "theta",
+    "alpha",
+    "reference",
+    "command",
+    "applied_voltage",
+    "clamped",
+    "trip_tip",
+    "trip_hub",
+    "trip_watchdog",
+    "trip_estop",
+    "deadline_miss",
+)
+
+#: a controller: (t, theta, alpha, reading) -> volts, or None when it has no command yet
+Controller = Callable[[float, float, float, "SensorReading"], "float | None"]
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Sensor calibration: encoder direction and resolution, strain-gauge offset and gain.
+
+    ``theta = encoder_sign * counts * 2 pi / counts_per_rev``;
+    ``alpha = sg_gain * (volts - sg_offset)`` (the thesis's gain is 1/16.5 rad/V).
+    """
+
+    counts_per_rev: float = 4096.0
+    encoder_sign: int = 1
+    sg_offset: float = 0.0
+    sg_gain: float = 1.0 / 16.5
+
+    def counts_to_rad(self, counts: Any) -> Any:
+        """Encoder counts to hub angle (rad)."""
+        return (
+            self.encoder_sign
+            * np.asarray(counts, dtype=float)
+            * (2 * math.pi / self.counts_per_rev)
+        )
+
+    def volts_to_rad(self, volts: Any) -> Any:
+        """Strain-gauge volts to tip deflection (rad)."""
+        return self.sg_gain * (volts - self.sg_offset)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], *, source: str = "calibration") -> Calibration:
+        """Build from a dict (a calibration JSON file), checking every value.
+
+        Raises
+        ------
+        DataError
+            Naming the file (``source``) and the key that is missing or bad.
+        """
+        vals: dict[str, Any] = {}
+        for key in ("counts_per_rev", "encoder_sign", "sg_offset", "sg_gain"):
+            if key not in d:
+                raise DataError(f"{source}: missing key {key!r}")
+            v = d[key]
+            if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v):
+                raise DataError(f"{source}: key {key!r} = {v!r} is not a finite number")
+            vals[key] = v
+        if vals["encoder_sign"] not in (1, -1):
+            raise DataError(f"{source}: encoder_sign must be 1 or -1, got {vals['encoder_sign']}")
+        vals["encoder_sign"] = int(vals["encoder_sign"])
+        if vals["counts_per_rev"] <= 0 or vals["sg_gain"] == 0:
+            raise DataError(f"{source}: counts_per_rev must be > 0 and sg_gain non-zero")
+        return cls(**vals)
+
+    @classmethod
+    def load(cls, path: str) -> Calibration:
+        """Read a calibration JSON written by ``flexlink calibrate``."""
+        try:
+            with open(path, encoding="utf-8") as f:
+                d = json.load(f)
+        except FileNotFoundError:
+            raise DataError(f"{path}: calibration file not found") from None
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise DataError(f"{path}: not a JSON calibration file ({exc})") from None
+        if not isinstance(d, dict):
+            raise DataError(f"{path}: calibration file must hold a JSON object")
+        return cls.from_dict(d.get("calibration", d), source=path)
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """Limits enforced inside the loop.
+
+    Parameters
+    ----------
+    v_max : float
+        Voltage clamp (V, Table 5.1): larger requests are clamped and flagged, not refused.
+    tip_trip_deg : float
+        Trip when the measured |tip deflection| exceeds this (degrees).
+    hub_min_deg, hub_max_deg : float
+        Trip when the measured hub angle leaves this range (degrees).
+    watchdog_samples : int
+        Trip when the controller has produced no command for this many samples.
+    """
+
+    v_max: float = 10.0
+    tip_trip_deg: float = 30.0
+    hub_min_deg: float = -180.0
+    hub_max_deg: float = 180.0
+    watchdog_samples: int = 5
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class SensorReading:
+    """One sample of the sensors (raw units: counts, volts)."""
+
+    encoder_counts: int
+    sg_volts: float
+    tach_volts: float | None = None
+
+
+@dataclass(frozen=True)
+class Trip:
+    """Which limit tripped, when (s, sample index) and with what value (SI) against which limit."""
+
+    limit: str
+    time: float
+    sample: int
+    value: float
+    threshold: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def __str__(self) -> str:
+        return (
+            f"{self.limit} trip at t={self.time:.4f} s (sample {self.sample}): "
+            f"value {self.value:.6g}, limit {self.threshold:.6g}"
+        )
+
+
+@dataclass
+class RunResult:
+    """What a run did: samples, trip (or None), clamping and timing accounts."""
+
+    n_samples: int
+    duration: float
+    trip: Trip | None
+    n_clamped: int
+    deadline_misses: int
+    worst_lateness: float
+    wall_time: float
+    columns: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "n_samples": self.n_samples,
+            "duration": self.duration,
+            "trip": None if self.trip is None else self.trip.to_dict(),
+            "n_clamped": self.n_clamped,
+            "deadline_misses": self.deadline_misses,
+            "worst_lateness": self.worst_lateness,
+            "wall_time": self.wall_time,
+        }
+
+
+class CsvLogger:
+    """Write log rows to CSV as they come, flushing every ``flush_every`` rows.
+
+    The file is readable at any moment: a trip or crash leaves every sample up to the
+    last flush (every row by default).
+    """
+
+    def __init__(self, path: str, *, flush_every: int = 1):
+        self.path = path
+        self.flush_every = max(1, int(flush_every))
+        self._f: IO[str] | None = open(path, "w", newline="", encoding="utf-8")  # noqa: SIM115
+        self._w = csv.writer(self._f)
+        self._w.writerow(LOG_COLUMNS)
+        self._f.flush()
+        self._n = 0
+
+    def write(self, row: tuple[Any, ...]) -> None:
+        if self._f is None:
+            raise RigError(f"{self.path}: log already closed")
+        self._w.writerow(
+            ["" if v is None else (repr(v) if isinstance(v, float) else v) for v in row]
+        )
+        self._n += 1
+        if self._n % self.flush_every == 0:
+            self._f.flush()
+
+    def close(self) -> None:
+        if self._f is not None:
+            self._f.flush()
+            os.fsync(self._f.fileno())
+            self._f.close()
+            self._f = None
+
+
+class Rig(ABC):
+    """A rotary flexible-link rig driven at a fixed rate.
+
+    Subclasses implement :meth:`open`, :meth:`close`, :meth:`read` and :meth:`write`,
+    and may override :meth:`wait_next_sample` (the default paces the loop to real time
+    with ``time.perf_counter``).
+
+    Parameters
+    ----------
+    rate_hz : float
+        Loop rate (default 1 kHz, as the thesis's rig).
+    limits : SafetyLimits
+    calibration : Calibration
+    """
+
+    name = "rig"
+
+    def __init__(
+        self,
+        *,
+        rate_hz: float = 1000.0,
+        limits: SafetyLimits | None = None,
+        calibration: Calibration | None = None,
+    ):
+        if not (rate_hz > 0 and math.isfinite(rate_hz)):
+            raise RigError(f"rate_hz must be a positive number, got {rate_hz}")
+        self.rate_hz = float(rate_hz)
+        self.dt = 1.0 / self.rate_hz
+        self.limits = limits or SafetyLimits()
+        self.calibration = calibration or Calibration()
+        self._estop = False
+        self._running = False
+        self._t0 = 0.0
+        self._k = 0
+
+    # -- backend hooks ------------------------------------------------------------------
+    @abstractmethod
+    def open(self) -> None:
+        """Connect to the hardware (or set up the emulation); motor at 0 V."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Put 0 V on the motor and release the hardware. Must not raise if not open."""
+
+    @abstractmethod
+    def read(self) -> SensorReading:
+        """Sample the sensors now."""
+
+    @abstractmethod
+    def write(self, volts: float) -> None:
+        """Put ``volts`` on the amplifier input (already clamped by the loop)."""
+
+    @property
+    def paced(self) -> bool:
+        """Whether the loop waits for real time (True for hardware)."""
+        return True
+
+    def wait_next_sample(self, k: int) -> float:
+        """Wait until sample ``k + 1`` is due; return the lateness (s, > 0 is a miss)."""
+        deadline = self._t0 + (k + 1) * self.dt
+        now = time.perf_counter()
+        late = now - deadline
+        if late < 0:
+            time.sleep(max(0.0, -late - 2e-4))
+            while time.perf_counter() < deadline:  # spin the last fraction of a millisecond
+                pass
+        return late
+
+    def metadata(self) -> dict[str, Any]:
+        """Describe the rig for meta.json (subclasses add their parameters)."""
+        return {
+            "rig": self.name,
+            "rate_hz": self.rate_hz,
+            "limits": self.limits.to_dict(),
+            "calibration": self.calibration.to_dict(),
+        }
+
+    # -- control ------------------------------------------------------------------------
+    def emergency_stop(self) -> None:
+        """Request an emergency stop: the loop puts 0 V on the motor and stops at the next sample.
+
+        Safe to call from another thread or from the controller.
+        """
+        self._estop = True
+
+    def run(
+        self,
+        controller: Controller,
+        t_end: float,
+        *,
+        logger: CsvLogger | None = None,
+        reference: Callable[[float], float] | None = None,
+    ) -> RunResult:
+        """Run the fixed-rate loop for ``t_end`` seconds (inclusive of t = 0).
+
+        Each sample: read the sensors, convert through the calibration, check the trip
+        limits, ask the controller, apply the watchdog and the voltage clamp, write the
+        voltage, log the row, and wait for the next sample. On a trip, an emergency stop
+        or an exception the motor gets 0 V, the row is logged and the run stops.
+        """
+        if not (t_end > 0 and math.isfinite(t_end)):
+            raise RigError(f"t_end must be a positive number of seconds, got {t_end}")
+        lim = self.limits
+        cal = self.calibration
+        n = int(round(t_end * self.rate_hz)) + 1
+        cols = {c: np.full(n, np.nan) for c in LOG_COLUMNS}
+        tip_lim = math.radians(lim.tip_trip_deg)
+        hub_lo, hub_hi = math.radians(lim.hub_min_deg), math.radians(lim.hub_max_deg)
+        trip: Trip | None = None
+        n_clamped = 0
+        misses = 0
+        worst = 0.0
+        missing = 0
+        last_cmd = 0.0
+        self._estop = False
+        wall0 = time.perf_counter()
+        self.open()
+        self._running = True
+        self._t0 = time.perf_counter()
+        k = 0
+        try:
+            for k in range(n):
+                t = k * self.dt
+                r = self.read()
+                theta = float(cal.counts_to_rad(r.encoder_counts))
+                alpha = float(cal.volts_to_rad(r.sg_volts))
+                ref = float(reference(t)) if reference is not None else math.nan
+                flags = {"tip": 0, "hub": 0, "watchdog": 0, "estop": 0}
+                cmd = controller(t, theta, alpha, r)
+                if cmd is None:
+                    missing += 1
+                else:
+                    cmd = float(cmd)
+                    if not math.isfinite(cmd):
+                        raise RigError(f"controller returned {cmd} at t={t:.4f} s")
+                    missing = 0
+                    last_cmd = cmd
+                if self._estop:
+                    trip = Trip("estop", t, k, 1.0, 1.0)
+                    flags["estop"] = 1
+                elif abs(alpha) > tip_lim:
+                    trip = Trip("tip_deflection", t, k, alpha, math.copysign(tip_lim, alpha))
+                    flags["tip"] = 1
+                elif not hub_lo <= theta <= hub_hi:
+                    trip = Trip("hub_angle", t, k, theta, hub_hi if theta > hub_hi else hub_lo)
+                    flags["hub"] = 1
+                elif missing >= lim.watchdog_samples:
+                    trip = Trip("watchdog", t, k, float(missing), float(lim.watchdog_samples))
+                    flags["watchdog"] = 1
+                want = last_cmd if trip is None else 0.0
+                applied = min(max(want, -lim.v_max), lim.v_max)
+                clamped = int(applied != want)
+                n_clamped += clamped
+                self.write(applied)
+                row = (
+                    t,
+                    int(r.encoder_counts),
+                    float(r.sg_volts),
+                    r.tach_volts,
+                    theta,
+                    alpha,
+                    ref,
+                    None if cmd is None else cmd,
+                    applied,
+                    clamped,
+                    flags["tip"],
+                    flags["hub"],
+                    flags["watchdog"],
+                    flags["estop"],
+                    0,
+                )
+                if trip is not None:
+                    self._store(cols, k, row)
+                    if logger is not None:
+                        logger.write(row)
+                    break
+                late = self.wait_next_sample(k) if k < n - 1 else 0.0
+                if late > 0:
+                    misses += 1
+                    worst = max(worst, late)
+                    row = row[:-1] + (1,)
+                self._store(cols, k, row)
+                if logger is not None:
+                    logger.write(row)
+        finally:
+            try:
+                self.write(0.0)
+            finally:
+                self._running = False
+                self.close()
+                if logger is not None:
+                    logger.close()
+        m = k + 1
+        return RunResult(
+            n_samples=m,
+            duration=(m - 1) * self.dt,
+            trip=trip,
+            n_clamped=n_clamped,
+            deadline_misses=misses,
+            worst_lateness=worst,
+            wall_time=time.perf_counter() - wall0,
+            columns={c: v[:m] for c, v in cols.items()},
+        )
+
+    @staticmethod
+    def _store(cols: dict[str, np.ndarray], k: int, row: tuple[Any, ...]) -> None:
+        for c, v in zip(LOG_COLUMNS, row, strict=True):
+            cols[c][k] = np.nan if v is None else v

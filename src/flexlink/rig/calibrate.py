@@ -1,0 +1,191 @@
+"""Calibration checks a rig needs before its data can be trusted.
+
+1. Encoder: with the hub at a mark, zero the count; turn the hub one full revolution in
+   the positive direction (counter-clockwise seen from above) back to the mark; the count
+   change gives the counts per revolution and its sign the encoder direction.
+2. Strain-gauge offset: link at rest, hub still: the mean reading (volts).
+3. Strain-gauge gain: hold the tip at a known deflection (a gauge block at the tip; the
+   deflection angle is the tip displacement / L) and read the mean volts; the gain is
+   ``alpha_known / (V - offset)`` in rad/V.
+
+The operator's actions go through a :class:`Fixture`: :class:`OperatorFixture` prompts a
+person at a real rig; :class:`VirtualFixture` performs them on a
+:class:`~flexlink.rig.virtual.VirtualRig` so the procedure runs unattended.
+
+Examples
+--------
+>>> from flexlink.rig.virtual import VirtualRig
+>>> rig = VirtualRig(seed=0)
+>>> cal, checks = calibrate(rig, VirtualFixture(rig), n_samples=200)
+>>> cal.counts_per_rev, cal.encoder_sign, round(cal.sg_offset, 2), round(1 / cal.sg_gain, 1)
+(4096.0, 1, 0.05, 16.5)
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from ..errors import RigError
+from .base import Calibration, Rig
+
+__all__ = ["Fixture", "OperatorFixture", "VirtualFixture", "calibrate"]
+
+
+class Fixture:
+    """The operator's hands: put the rig into the states the checks need."""
+
+    def hub_at_mark(self) -> None:
+        """Hub at the reference mark, link at rest."""
+        raise NotImplementedError
+
+    def hub_one_revolution(self) -> None:
+        """Hub turned one full revolution in the positive direction, back at the mark."""
+        raise NotImplementedError
+
+    def tip_deflected(self, alpha: float) -> None:
+        """Tip held at deflection ``alpha`` (rad)."""
+        raise NotImplementedError
+
+    def release(self) -> None:
+        """Link released, hub free."""
+
+
+class OperatorFixture(Fixture):
+    """Prompts a person (``ask`` defaults to :func:`input`)."""
+
+    def __init__(self, ask: Callable[[str], str] = input):
+        self.ask = ask
+
+    def hub_at_mark(self) -> None:
+        self.ask("Motor off. Put the hub at its reference mark, link at rest; press Enter. ")
+
+    def hub_one_revolution(self) -> None:
+        self.ask("Turn the hub one full revolution counter-clockwise (seen from above) "
+                 "back to the mark; press Enter. ")  # fmt: skip
+
+    def tip_deflected(self, alpha: float) -> None:
+        self.ask(f"Hold the tip at a deflection of {math.degrees(alpha):.2f} deg "
+                 "(gauge block); press Enter. ")  # fmt: skip
+
+    def release(self) -> None:
+        self.ask("Release the link; press Enter. ")
+
+
+class VirtualFixture(Fixture):
+    """Performs the operator's actions on a :class:`~flexlink.rig.virtual.VirtualRig`."""
+
+    def __init__(self, rig: Any):
+        if not hasattr(rig, "plant"):
+            raise RigError("VirtualFixture needs a VirtualRig")
+        self.rig = rig
+
+    def _set(self, theta: float, alpha: float) -> None:
+        pl = self.rig.plant
+        pl.reset(0.0)
+        if alpha:
+            f = np.zeros(pl.nq - 1)
+            f[-2] = 1.0
+            w = np.linalg.solve(pl.K[1:, 1:], f)
+            pl.x[1 : pl.nq] = w * (alpha * pl.p.L / w[-2])
+        pl.x[0] = theta
+
+    def hub_at_mark(self) -> None:
+        self._set(0.0, 0.0)
+
+    def hub_one_revolution(self) -> None:
+        self._set(2 * math.pi, 0.0)
+
+    def tip_deflected(self, alpha: float) -> None:
+        self._set(0.0, alpha)
+
+    def release(self) -> None:
+        self._set(0.0, 0.0)
+
+
+def _mean_reading(rig: Rig, n: int) -> tuple[float, float, float]:
+    counts, volts = [], []
+    for _ in range(n):
+        r = rig.read()
+        counts.append(r.encoder_counts)
+        volts.append(r.sg_volts)
+        if rig.paced:
+            time.sleep(rig.dt)
+    v = np.asarray(volts)
+    return float(np.median(counts)), float(v.mean()), float(v.std())
+
+
+def calibrate(
+    rig: Rig,
+    fixture: Fixture,
+    *,
+    known_deflection_deg: float = 5.0,
+    n_samples: int = 1000,
+    nominal_counts_per_rev: float | None = 4096.0,
+    counts_tolerance: float = 0.01,
+) -> tuple[Calibration, dict[str, Any]]:
+    """Run the encoder and strain-gauge checks; return the calibration and a check report.
+
+    Parameters
+    ----------
+    known_deflection_deg : float
+        The tip deflection of the gain check (degrees).
+    n_samples : int
+        Readings averaged per check.
+    nominal_counts_per_rev : float or None
+        The encoder's data-sheet resolution; a measured value off by more than
+        ``counts_tolerance`` (relative) fails the check (the count is still reported).
+
+    Raises
+    ------
+    RigError
+        If the encoder does not count, or the strain gauge does not respond.
+    """
+    rig.write(0.0)
+    fixture.hub_at_mark()
+    c0, v0, s0 = _mean_reading(rig, n_samples)
+    fixture.hub_one_revolution()
+    c1, _, _ = _mean_reading(rig, max(10, n_samples // 10))
+    dc = c1 - c0
+    if dc == 0:
+        raise RigError("encoder check: the count did not change over one revolution (wiring?)")
+    sign = 1 if dc > 0 else -1
+    cpr = float(abs(dc))
+    fixture.hub_at_mark()
+    offset = v0
+    alpha_k = math.radians(known_deflection_deg)
+    fixture.tip_deflected(alpha_k)
+    _, vk, sk = _mean_reading(rig, n_samples)
+    fixture.release()
+    dv = vk - offset
+    if abs(dv) < 10 * max(s0, 1e-9) / math.sqrt(n_samples):
+        raise RigError(
+            f"strain-gauge check: reading did not change with a {known_deflection_deg} deg tip "
+            f"deflection ({vk:.4g} V vs {offset:.4g} V at rest)"
+        )
+    gain = alpha_k / dv
+    cal = Calibration(counts_per_rev=cpr, encoder_sign=sign, sg_offset=offset, sg_gain=gain)
+    ok_counts = (
+        nominal_counts_per_rev is None
+        or abs(cpr - nominal_counts_per_rev) <= counts_tolerance * nominal_counts_per_rev
+    )
+    checks = {
+        "encoder": {
+            "counts_per_rev": cpr,
+            "direction": sign,
+            "nominal": nominal_counts_per_rev,
+            "ok": bool(ok_counts),
+        },  # fmt: skip
+        "strain_gauge_offset": {"volts": offset, "noise_std_volts": s0, "n": n_samples},
+        "strain_gauge_gain": {
+            "rad_per_volt": gain,
+            "volts_per_rad": 1 / gain,
+            "known_deflection_deg": known_deflection_deg,
+            "volts": vk,
+        },  # fmt: skip
+    }
+    return cal, checks
