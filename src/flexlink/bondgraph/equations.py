@@ -419,33 +419,48 @@ def linearize(graph: Any, *, outputs: Mapping[str, tuple[str, str]] | None = Non
     P_zd = P[:, di]
     P_u = P[:, s : s + m]
     if nd:
-        rows = []
-        for p in dep:
+        # Phi = (received co-energy of each dependent port) - (its constitutive law)
+        sel_r, sel_c, sel_v = [], [], []
+        law_r, law_c, law_v = [], [], []
+        for r_i, p in enumerate(dep):
             el = els[p[0]]
+            b = el.bonds[p[1]]
+            if el.kind in ("C", "CF"):
+                sel_r.append(r_i)
+                sel_c.append(2 * b)
+                sel_v.append(1.0)
+            else:
+                sel_r.append(r_i)
+                sel_c.append(2 * b + 1)
+                sel_v.append(float(el.signs[p[1]]))
             Kmat = _field_matrix(el)
             i = el.ports.index(p[1])
-            r = coenergy_row(p).toarray().ravel()
             for j, q in enumerate(el.ports):
-                r[pidx[(p[0], q)]] -= Kmat[i, j]
-            rows.append(r)
-        Phi = np.array(rows)
-        scale = max(1.0, float(np.max(np.abs(Phi[:, :s])))) if s else 1.0
-        bad_u = np.abs(Phi[:, s : s + m]) > 1e-12 * scale
-        bad_d = np.abs(Phi[:, s + m :]) > 1e-12 * scale
-        if bad_u.any():
-            who = sorted({dep[i][0] for i in np.nonzero(bad_u.any(axis=1))[0]})
+                law_r.append(r_i)
+                law_c.append(pidx[(p[0], q)])
+                law_v.append(float(Kmat[i, j]))
+        sel = sp.csr_matrix((sel_v, (sel_r, sel_c)), shape=(nd, Z.shape[0]))
+        law = sp.csr_matrix((law_v, (law_r, law_c)), shape=(nd, 2 * s + m))
+        Phi = (sel @ Z - law).tocsc()
+        Phi.sum_duplicates()
+        Phi_z = Phi[:, :s]
+        scale = max(1.0, float(abs(Phi_z).max())) if s and Phi_z.nnz else 1.0
+        bad_u = (abs(Phi[:, s : s + m]) > 1e-12 * scale).tocsr()
+        bad_d = (abs(Phi[:, s + m :]) > 1e-12 * scale).tocsr()
+        if bad_u.nnz:
+            who = sorted({dep[i][0] for i in np.unique(bad_u.nonzero()[0])})
             raise CausalityError(
                 "storage in derivative causality driven directly by a source (its state "
                 f"would need the derivative of an input): {', '.join(who)}"
             )
-        if bad_d.any():
-            who = sorted({dep[i][0] for i in np.nonzero(bad_d.any(axis=1))[0]})
+        if bad_d.nnz:
+            who = sorted({dep[i][0] for i in np.unique(bad_d.nonzero()[0])})
             raise CausalityError(
                 "storage elements in derivative causality coupled to each other cannot be "
                 f"eliminated: {', '.join(who)}"
             )
-        Phi_i = sp.csc_matrix(Phi[:, ii])
-        Phi_d = sp.csc_matrix(Phi[:, di])
+        Phi_i = Phi[:, ii].tocsc()
+        Phi_d = Phi[:, di].tocsc()
         try:
             lu = spla.splu(Phi_d)
             S = -lu.solve(Phi_i.toarray()) if ni else np.zeros((nd, 0))

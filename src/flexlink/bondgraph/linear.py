@@ -222,12 +222,14 @@ class LinearModel:
         return ev[order]
 
     def dc_gain(self, *, tol: float = 1e-10) -> np.ndarray:
-        """Steady-state gain ``-C A^-1 B + D``; ``inf`` where ``A`` is singular.
+        """Steady-state gain ``-C A^-1 B + D``; ``inf`` where ``A`` has a zero eigenvalue.
 
         Parameters
         ----------
         tol : float, default 1e-10
-            Relative reciprocal condition number below which ``A`` counts as singular.
+            An eigenvalue counts as zero when ``|lambda| <= tol * max|lambda|`` (a test on
+            eigenvalues, not on the condition number, which badly scaled but regular
+            models such as fine FE beams would fail).
         """
         A = as_dense(self.A)
         C = as_dense(self.C)
@@ -235,10 +237,9 @@ class LinearModel:
         D = as_dense(self.D)
         if A.size == 0:
             return D.copy()
-        if np.linalg.cond(A) * tol > 1.0:
-            out = np.full(D.shape, np.inf)
-            # outputs that do not see the integrator keep a finite gain
-            return out
+        ev = np.abs(np.linalg.eigvals(A))
+        if ev.min() <= tol * max(1.0, ev.max()):
+            return np.full(D.shape, np.inf)
         return -C @ np.linalg.solve(A, B) + D
 
     # -- interop -------------------------------------------------------------

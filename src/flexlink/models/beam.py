@@ -1,0 +1,600 @@
+"""``beam``: a physically consistent flexible link of N finite beam elements on a hub.
+
+The link is clamped to a hub at ``x = 0`` and free at ``x = L``. Transverse
+displacements ``w`` are *absolute* (inertial frame, small angles), so a rigid rotation
+of the hub by ``theta`` is ``w = x theta, psi = theta`` and the rigid-body mode is kept
+exactly: the hub node's ``w`` is fixed (the link turns about the hub axis) and its
+rotation is the hub angle ``theta``.
+
+Structure of the code (so that the direct assembly can be swapped for the bond-graph
+engine later): :func:`beam_structure` builds ``M, K`` (and the output rows) from
+:mod:`flexlink.models.fe`; :func:`mechanical_linear_model` turns any
+``M q'' + D q' + K q = f`` with a hub DOF into the first-order ``LinearModel`` with the
+motor, gears, modal damping and outputs. Only :func:`beam_structure` knows about elements.
+
+States (in order): the kept DOFs ``hub.theta`` (unless ``hub=clamped``), ``node1.w``,
+``node1.psi``, ..., ``nodeN.psi``; then their velocities (``hub.theta_dot``,
+``node1.w_dot``, ...); then ``motor.i`` (armature current, A) when ``La > 0``.
+
+Examples
+--------
+>>> from flexlink.models.registry import load_model
+>>> lin = load_model("beam", {"N": 4}).linearize()
+>>> lin.n_states, lin.inputs, lin.outputs
+(18, ['V'], ['theta', 'alpha', 'tip_displacement', 'root_strain'])
+>>> lin.states[:3]
+['hub.theta', 'node1.w', 'node1.psi']
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from ..bondgraph.diagnostics import Diagnostic
+from ..bondgraph.linear import LinearModel
+from ..bondgraph.params import Parameter, ParameterSet
+from ..errors import ParameterError
+from . import fe
+from .base import Model, ModelSpec
+from .params_sets import (
+    CONSISTENT,
+    OMEGA_TABLE,
+    SRV02_J_GEARS,
+    TABLE_3_1,
+    TABLE_3_1_LINK,
+    clamped_first_mode,
+    implied_hub_inertia,
+    second_moment,
+    thickness_for_clamped_mode,
+)
+
+__all__ = [
+    "SPEC",
+    "BeamModel",
+    "BeamStructure",
+    "LinkSpec",
+    "beam_structure",
+    "mechanical_linear_model",
+    "link_parameters",
+    "motor_parameters",
+    "resolve_link_values",
+    "link_flags",
+]
+
+_T = TABLE_3_1
+_L = TABLE_3_1_LINK
+_RHO_DEFAULT = _L["m"] / (_L["L"] * _L["width"] * _L["thickness"])
+
+
+def link_parameters() -> list[Parameter]:
+    """Link, payload, damping and parameter-set parameters shared by ``beam`` and
+    ``assumed-modes``."""
+    pos = dict(low=0.0, low_inclusive=False)
+    return [
+        Parameter("L", _L["L"], "m", "link length (Table 3.1)", **pos),
+        Parameter("width", _L["width"], "m", "link width (Section 4.1: 2 cm)", **pos),
+        Parameter("thickness", _L["thickness"], "m", "link thickness (Section 4.1: 1 mm)", **pos),
+        Parameter("E", _L["E"], "Pa", "Young's modulus (steel, 180 GPa as in Section 3.2)", **pos),
+        Parameter(
+            "m",
+            _L["m"],
+            "kg",
+            "link mass (Table 3.1); setting m determines rho = m/(L width thickness)",
+            **pos,
+        ),
+        Parameter(
+            "rho",
+            _RHO_DEFAULT,
+            "kg/m^3",
+            "link density; default follows from m; setting rho determines m "
+            "(set m or rho, not both)",
+            **pos,
+        ),
+        Parameter(
+            "zeta",
+            0.0,
+            "",
+            "modal damping ratio of every flexible mode (0: undamped, as lumped's R_s = 0)",
+            low=0.0,
+            high=1.0,
+        ),
+        Parameter("payload_mass", 0.0, "kg", "tip payload mass at x = L", low=0.0),
+        Parameter(
+            "payload_inertia", 0.0, "kg m^2", "tip payload inertia about its centre", low=0.0
+        ),
+        Parameter(
+            "hub",
+            "motor",
+            "",
+            "motor: Table 3.1 servo and gears drive the hub; free: hub of inertia J_hub "
+            "turning freely (input: hub torque tau); clamped: hub fixed (input: tip force F_tip)",
+            kind="choice",
+            choices=("motor", "free", "clamped"),
+        ),
+        Parameter(
+            "J_hub",
+            _T["Jeq"],
+            "kg m^2",
+            "hub inertia at the load shaft incl. reflected motor and gears (Table 3.1 J_eqv; "
+            "params=consistent: 2.08e-3)",
+            low=0.0,
+        ),
+        Parameter(
+            "params",
+            "thesis",
+            "",
+            "thesis: Table 3.1 as printed; consistent: J_hub = 2.08e-3 kg m^2 and E such that "
+            "EI = 0.1333 N m^2 (clamped first mode 18.5 rad/s); explicit --set values win",
+            kind="choice",
+            choices=("thesis", "consistent"),
+        ),
+    ]
+
+
+def motor_parameters() -> list[Parameter]:
+    """Table 3.1 servo-motor and gear parameters (plus the armature inductance)."""
+    pos = dict(low=0.0, low_inclusive=False)
+    return [
+        Parameter("Rm", _T["Rm"], "ohm", "armature resistance (Table 3.1)", **pos),
+        Parameter("kt", _T["kt"], "N m/A", "motor torque constant (Table 3.1)", **pos),
+        Parameter("km", _T["km"], "V s/rad", "back-emf constant (Table 3.1)", **pos),
+        Parameter(
+            "Kg", _T["Kg"], "", "gear ratio: motor speed = Kg x hub speed (Table 3.1)", **pos
+        ),
+        Parameter(
+            "eta_g", _T["eta_g"], "", "gearbox efficiency: torque loss (Table 3.1)", high=1.0, **pos
+        ),
+        Parameter(
+            "eta_m", _T["eta_m"], "", "motor efficiency: torque loss (Table 3.1)", high=1.0, **pos
+        ),
+        Parameter(
+            "Req", _T["Req"], "N m s/rad", "viscous friction at the hub (Table 3.1)", low=0.0
+        ),
+        Parameter("La", 0.0, "H", "armature inductance (0: current follows voltage)", low=0.0),
+    ]
+
+
+def resolve_link_values(values: Mapping[str, Any], explicit: set[str]) -> dict[str, Any]:
+    """Apply ``params=consistent`` and the ``m``/``rho`` rule to resolved values.
+
+    Parameters
+    ----------
+    values : mapping
+        Parameter values after type/range validation (defaults filled in).
+    explicit : set of str
+        Names the user set explicitly (``--set``); these win over the parameter set.
+
+    Raises
+    ------
+    ParameterError
+        If both ``m`` and ``rho`` are set explicitly.
+    """
+    out = dict(values)
+    if out.get("params") == "consistent":
+        for key, val in CONSISTENT.items():
+            if key not in explicit:
+                out[key] = val
+    if "m" in explicit and "rho" in explicit:
+        raise ParameterError(
+            "parameters 'm' and 'rho' both set: set either the link mass m or the density rho "
+            "(the other follows from L, width and thickness)"
+        )
+    vol = out["L"] * out["width"] * out["thickness"]
+    if "rho" in explicit:
+        out["m"] = out["rho"] * vol
+    else:
+        out["rho"] = out["m"] / vol
+    return out
+
+
+def _check_mass_density(values: Mapping[str, Any]) -> None:
+    vol = values["L"] * values["width"] * values["thickness"]
+    if not math.isclose(values["m"], values["rho"] * vol, rel_tol=1e-9):
+        raise ParameterError(
+            f"parameters 'm' = {values['m']:g} kg and 'rho' = {values['rho']:g} kg/m^3 disagree "
+            f"(rho*L*width*thickness = {values['rho'] * vol:g} kg): set only one of them"
+        )
+
+
+@dataclass(frozen=True)
+class LinkSpec(ModelSpec):
+    """A :class:`ModelSpec` that applies :func:`resolve_link_values` (knows what was set)."""
+
+    def load(self, overrides: Mapping[str, Any] | None = None) -> Model:
+        overrides = dict(overrides or {})
+        values = self.parameters.resolve(overrides)
+        return self.build(resolve_link_values(values, set(overrides)))
+
+
+# ---------------------------------------------------------------------------
+# structure: M, K and output rows over the kept DOFs
+# ---------------------------------------------------------------------------
+@dataclass
+class BeamStructure:
+    """Second-order structure ``M q'' + K q`` over the kept DOFs, with output rows.
+
+    Attributes
+    ----------
+    M, K : scipy.sparse.csr_matrix or ndarray
+        Mass and stiffness over the kept DOFs.
+    dofs : list of str
+        DOF names (``hub.theta``, ``node1.w`` ...).
+    hub : int or None
+        Index of the hub rotation DOF (None when clamped).
+    tip_w : ndarray
+        Row vector: absolute tip transverse displacement ``w(L)`` from ``q``.
+    root_curvature : ndarray
+        Row vector: bending curvature ``kappa(0)`` from ``q``.
+    n_rigid : int
+        Number of rigid-body modes of ``(M, K)`` (1 with a hub that turns, else 0).
+    """
+
+    M: Any
+    K: Any
+    dofs: list[str]
+    hub: int | None
+    tip_w: np.ndarray
+    root_curvature: np.ndarray
+    n_rigid: int
+
+
+def _section(values: Mapping[str, Any]) -> dict[str, float]:
+    b, h = values["width"], values["thickness"]
+    I = second_moment(b, h)  # noqa: E741
+    A = b * h
+    return {
+        "A": A,
+        "I": I,
+        "EI": values["E"] * I,
+        "rhoA": values["rho"] * A,
+        "rhoI": values["rho"] * I,
+        "kGA": values["shear_factor"] * values["G"] * A if "G" in values else float("nan"),
+    }
+
+
+def beam_structure(values: Mapping[str, Any]) -> BeamStructure:
+    """Assemble the finite-element ``M``, ``K`` of the link on its hub (direct assembly)."""
+    N = int(values["N"])
+    L = float(values["L"])
+    s = _section(values)
+    theory = values["theory"]
+    l = L / N
+    Me, Ke = fe.element_matrices(
+        theory,
+        l=l,
+        EI=s["EI"],
+        rhoA=s["rhoA"],
+        rhoI=s["rhoI"] if theory != "euler-bernoulli" else 0.0,
+        kGA=s["kGA"] if theory == "timoshenko" else None,
+    )
+    Mg, Kg = fe.assemble(N, Me, Ke)
+    n = Mg.shape[0]
+    tip_w_dof, tip_psi_dof = n - 2, n - 1
+    Mg = Mg.tolil()
+    Mg[tip_w_dof, tip_w_dof] += values["payload_mass"]
+    Mg[tip_psi_dof, tip_psi_dof] += values["payload_inertia"]
+    hub_mode = values["hub"]
+    if hub_mode == "clamped":
+        keep = np.arange(2, n)
+        hub = None
+    else:
+        Mg[1, 1] += values["J_hub"]
+        keep = np.arange(1, n)
+        hub = 0
+    Mg = Mg.tocsr()
+    M = Mg[keep][:, keep].tocsr()
+    K = Kg[keep][:, keep].tocsr()
+    names = ["hub.w", "hub.theta"] + [f"node{i}.{c}" for i in range(1, N + 1) for c in ("w", "psi")]
+    dofs = [names[k] for k in keep]
+    pos = {int(k): j for j, k in enumerate(keep)}
+    tip_w = np.zeros(len(keep))
+    tip_w[pos[tip_w_dof]] = 1.0
+    # curvature at the root from the first element's end moment: M(0) = -(Ke u)[1],
+    # kappa = M / EI (exact for Hermite cubics and the Timoshenko element)
+    root = np.zeros(len(keep))
+    for j in range(4):
+        if j in pos:
+            root[pos[j]] = -Ke[1, j] / s["EI"]
+    return BeamStructure(
+        M=M,
+        K=K,
+        dofs=dofs,
+        hub=hub,
+        tip_w=tip_w,
+        root_curvature=root,
+        n_rigid=0 if hub is None else 1,
+    )
+
+
+# ---------------------------------------------------------------------------
+# second order -> first-order LinearModel (motor, gears, damping, outputs)
+# ---------------------------------------------------------------------------
+def _bandwidth(M: sp.spmatrix) -> int:
+    coo = M.tocoo()
+    return int(np.max(np.abs(coo.row - coo.col))) if coo.nnz else 0
+
+
+class _MassSolver:
+    """Cholesky ``M = U^T U`` of the mass matrix: banded when ``M`` is sparse, else dense.
+
+    Banded triangular solves use LAPACK ``dtbtrs`` directly on Fortran-ordered blocks
+    (scipy's ``solve_banded`` is a general pivoting solver, several times slower here).
+    """
+
+    def __init__(self, M: Any):
+        self.n = M.shape[0]
+        if sp.issparse(M):
+            n = M.shape[0]
+            u = _bandwidth(M)
+            ab = np.zeros((u + 1, n))
+            Md = M.todia()
+            for off, row in zip(Md.offsets, Md.data, strict=True):
+                if off >= 0:  # DIA data[k, j] = M[j - off, j]
+                    ab[u - off, off:] = row[off:]
+            self.u = u
+            self.banded = True
+            self.U = np.asfortranarray(sla.cholesky_banded(ab, lower=False))
+        else:
+            self.banded = False
+            self.Ud = sla.cholesky(np.asarray(M, float), lower=False)
+
+    def _tb(self, B: np.ndarray, trans: str) -> np.ndarray:
+        if not self.banded:
+            return sla.solve_triangular(self.Ud, B, trans=trans, check_finite=False)
+        x, info = sla.lapack.dtbtrs(self.U, np.asfortranarray(B), uplo="U", trans=trans)
+        if info != 0:  # pragma: no cover - M is positive definite by construction
+            raise ParameterError(f"mass matrix is singular (LAPACK dtbtrs info={info})")
+        return x
+
+    def solve_UT(self, B: np.ndarray) -> np.ndarray:  # noqa: N802
+        """``U^-T B``."""
+        return self._tb(B, "T")
+
+    def solve_U(self, B: np.ndarray) -> np.ndarray:  # noqa: N802
+        """``U^-1 B``."""
+        return self._tb(B, "N")
+
+    def solve(self, B: np.ndarray) -> np.ndarray:
+        """``M^-1 B``."""
+        return self.solve_U(self.solve_UT(B))
+
+
+def _modal_damping_term(
+    solver: _MassSolver, UTK: np.ndarray, zeta: float, n_rigid: int
+) -> np.ndarray:
+    """``M^-1 D`` for modal damping ``D = M Phi diag(2 zeta omega) Phi^T M``.
+
+    ``Phi`` are the mass-normalised modes of ``(M, K)``; the ``n_rigid`` lowest (rigid-body)
+    modes get no damping, so a rigid rotation is not resisted. Since ``Phi^T M Phi = I``,
+    ``M^-1 D = 2 zeta (M^-1 K)^(1/2)`` over the flexible modes. It is computed with the
+    symmetric ``C = U^-T K U^-1`` (``M = U^T U``; ``UTK = U^-T K`` is given), whose
+    eigenvectors ``Q`` give ``(M^-1 K)^(1/2) = U^-1 Q diag(omega) Q^T U``: one standard
+    symmetric eigen-decomposition instead of scipy's slower generalised one.
+    """
+    C = solver.solve_UT(UTK.T).T
+    C = 0.5 * (C + C.T)
+    lam, Q = np.linalg.eigh(C)
+    omega = np.sqrt(np.clip(lam, 0.0, None))
+    omega[:n_rigid] = 0.0
+    half = (Q * (2.0 * zeta * omega)) @ Q.T
+    return solver.solve_U(_right_mul_U(solver, half))
+
+
+def _right_mul_U(solver: _MassSolver, X: np.ndarray) -> np.ndarray:  # noqa: N802
+    """``X U`` = ``(U^T X^T)^T``."""
+    if not solver.banded:
+        return X @ solver.Ud
+    n, u = solver.n, solver.u
+    XT = X.T
+    out = np.zeros_like(XT)
+    for k in range(u + 1):  # (U^T)[j + k, j] = U[j, j + k] = ab[u - k, j + k]
+        out[k:] += solver.U[u - k, k:, None] * XT[: n - k]
+    return out.T
+
+
+def mechanical_linear_model(
+    structure: BeamStructure,
+    values: Mapping[str, Any],
+    *,
+    name: str,
+    state_prefix_names: Sequence[str] | None = None,
+) -> LinearModel:
+    """First-order ``LinearModel`` of a hub-and-link structure with motor and damping.
+
+    ``x = [q, q_dot (, i)]``. With ``hub=motor`` the Table 3.1 servo drives the hub DOF
+    through gears of speed ratio ``Kg`` whose losses reduce torque:
+    ``tau = eta_g eta_m Kg kt i``, ``La di/dt = V - Rm i - km Kg theta_dot`` (with
+    ``La = 0``: ``i = (V - km Kg theta_dot) / Rm``), plus hub friction ``-Req theta_dot``.
+    ``hub=free``: input hub torque ``tau``; ``hub=clamped``: input tip force ``F_tip``.
+    Outputs: ``theta``, ``alpha = (w(L) - L theta) / L``, ``tip_displacement = w(L) - L theta``
+    and ``root_strain = (thickness / 2) kappa(0)``.
+    """
+    M, K = structure.M, structure.K
+    n = M.shape[0]
+    dofs = list(state_prefix_names or structure.dofs)
+    hub_mode = values["hub"]
+    hub = structure.hub
+    solver = _MassSolver(M)
+    Kd = K.toarray() if sp.issparse(K) else np.asarray(K, float)
+
+    # input and hub-damping vectors in the DOF space
+    f_in = np.zeros(n)
+    c_hub = 0.0
+    f_cur = np.zeros(n)  # force per ampere (La > 0)
+    use_current = hub_mode == "motor" and values["La"] > 0
+    if hub_mode == "motor":
+        gain = values["eta_g"] * values["eta_m"] * values["Kg"] * values["kt"]
+        if use_current:
+            f_cur[hub] = gain
+            c_hub = values["Req"]
+        else:
+            f_in[hub] = gain / values["Rm"]
+            c_hub = values["Req"] + gain * values["Kg"] * values["km"] / values["Rm"]
+        inputs = ["V"]
+    elif hub_mode == "free":
+        f_in[hub] = 1.0
+        inputs = ["tau"]
+    else:
+        f_in[:] = structure.tip_w
+        inputs = ["F_tip"]
+
+    e_hub = np.zeros(n)
+    if hub is not None:
+        e_hub[hub] = 1.0
+    UTK = solver.solve_UT(Kd)
+    MinvK = solver.solve_U(UTK)
+    sol = solver.solve(np.column_stack([f_in, e_hub]))
+    Minv_f = sol[:, 0]
+    Minv_hub = sol[:, 1]
+
+    nx = 2 * n + (1 if use_current else 0)
+    A = np.zeros((nx, nx))
+    idx = np.arange(n)
+    A[idx, n + idx] = 1.0
+    A[n : 2 * n, :n] = -MinvK
+    if values["zeta"] > 0:
+        A[n : 2 * n, n : 2 * n] = -_modal_damping_term(
+            solver, UTK, values["zeta"], structure.n_rigid
+        )
+    if hub is not None and c_hub:
+        A[n : 2 * n, n + hub] -= c_hub * Minv_hub
+    B = np.zeros((nx, 1))
+    if use_current:
+        A[n : 2 * n, 2 * n] = (
+            values["eta_g"] * values["eta_m"] * values["Kg"] * values["kt"] * (Minv_hub)
+        )
+        La = values["La"]
+        A[2 * n, 2 * n] = -values["Rm"] / La
+        A[2 * n, n + hub] = -values["km"] * values["Kg"] / La
+        B[2 * n, 0] = 1.0 / La
+    else:
+        B[n : 2 * n, 0] = Minv_f
+
+    L = values["L"]
+    theta_row = e_hub
+    rel_tip = structure.tip_w - L * theta_row
+    C = np.zeros((4, nx))
+    C[0, :n] = theta_row
+    C[1, :n] = rel_tip / L
+    C[2, :n] = rel_tip
+    C[3, :n] = 0.5 * values["thickness"] * structure.root_curvature
+    states = dofs + [d + "_dot" for d in dofs] + (["motor.i"] if use_current else [])
+    roles = {"hub_angle_output": "theta", "tip_deflection_output": "alpha"}
+    if hub is not None:
+        roles["hub_angle"] = dofs[hub]
+    return LinearModel(
+        A,
+        B,
+        C,
+        np.zeros((4, 1)),
+        states=states,
+        inputs=inputs,
+        outputs=["theta", "alpha", "tip_displacement", "root_strain"],
+        name=name,
+        roles=roles,
+        meta={"n_rigid": structure.n_rigid, "dofs": dofs},
+    )
+
+
+# ---------------------------------------------------------------------------
+# flags shared with assumed-modes
+# ---------------------------------------------------------------------------
+def link_flags(values: Mapping[str, Any]) -> list[Diagnostic]:
+    """Table 3.1 inconsistencies visible in ``values`` (hub inertia, link frequency)."""
+    out: list[Diagnostic] = []
+    EI = values["E"] * second_moment(values["width"], values["thickness"])
+    rhoA = values["m"] / values["L"]
+    w1 = clamped_first_mode(EI=EI, rhoA=rhoA, L=values["L"])
+    if abs(w1 - OMEGA_TABLE) > 0.02 * OMEGA_TABLE:
+        h = thickness_for_clamped_mode(
+            OMEGA_TABLE, E=values["E"], width=values["width"], m=values["m"], L=values["L"]
+        )
+        out.append(
+            Diagnostic(
+                "flag",
+                "link-frequency-mismatch",
+                f"the link as specified (EI = {EI:.4g} N m^2, m = {values['m']:g} kg, "
+                f"L = {values['L']:g} m) has a clamped first mode of {w1:.2f} rad/s, not "
+                f"Table 3.1's {OMEGA_TABLE} rad/s (a thickness of {h * 1e3:.3f} mm would give "
+                "it; --set params=consistent uses EI = 0.1333 N m^2)",
+                {"omega_clamped": w1, "omega_table": OMEGA_TABLE, "thickness_for_table": h},
+            )
+        )
+    if values.get("hub") == "motor":
+        Jimp = implied_hub_inertia(Kg=values["Kg"], eta_g=values["eta_g"])
+        if values["J_hub"] < 0.5 * Jimp:
+            out.append(
+                Diagnostic(
+                    "flag",
+                    "hub-inertia-inconsistent",
+                    f"J_hub = {values['J_hub']:.3g} kg m^2 is far below what Kg = "
+                    f"{values['Kg']:g} implies: eta_g Kg^2 Jm = "
+                    f"{Jimp - SRV02_J_GEARS:.3g} kg m^2 (SRV02 Jm = 4.6e-7) plus gears gives "
+                    f"~{Jimp:.3g} kg m^2 (9.76e-5 is the SRV02's low-gear figure)",
+                    {"J_hub": values["J_hub"], "J_implied": Jimp},
+                )
+            )
+    return out
+
+
+# ---------------------------------------------------------------------------
+# the model
+# ---------------------------------------------------------------------------
+class BeamModel(Model):
+    """The ``beam`` model (see module docstring)."""
+
+    def _build_linear(self) -> LinearModel:
+        _check_mass_density(self.values)
+        return mechanical_linear_model(beam_structure(self.values), self.values, name="beam")
+
+    def structure(self) -> BeamStructure:
+        """The second-order structure ``(M, K)`` behind the model."""
+        return beam_structure(self.values)
+
+    def flags(self) -> list[Diagnostic]:
+        return link_flags(self.values)
+
+
+def _parameters() -> ParameterSet:
+    pos = dict(low=0.0, low_inclusive=False)
+    return ParameterSet(
+        [
+            Parameter("N", 10, "", "number of finite elements", kind="integer", low=1, high=5000),
+            Parameter(
+                "theory",
+                "euler-bernoulli",
+                "",
+                "beam theory: euler-bernoulli, rayleigh (adds rotary inertia) or timoshenko "
+                "(adds shear and rotary inertia)",
+                kind="choice",
+                choices=fe.THEORIES,
+            ),
+            *link_parameters(),
+            Parameter("G", 70e9, "Pa", "shear modulus (timoshenko; steel E/(2(1+0.29)))", **pos),
+            Parameter(
+                "shear_factor", 5.0 / 6.0, "", "shear correction factor (rectangle: 5/6)", **pos
+            ),
+            *motor_parameters(),
+        ]
+    )
+
+
+def _build(values: dict[str, Any]) -> Model:
+    _check_mass_density(values)
+    return BeamModel("beam", values, description=SPEC.description)
+
+
+SPEC = LinkSpec(
+    name="beam",
+    description="Physically consistent flexible link: N finite beam elements "
+    "(Euler-Bernoulli/Rayleigh/Timoshenko) on a motor-driven, free or clamped hub",
+    parameters=_parameters(),
+    build=_build,
+)
