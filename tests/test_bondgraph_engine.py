@@ -303,8 +303,10 @@ def test_capsule_chain_merges_states_and_has_no_spurious_zero_modes():
     g.add("1", "end")
     g.bond(f"{names[-1]}:b", "end")
     lin = g.linearize()
-    # 5 inertias + 6 node rotations (base included) -> merged C ports: 5 + 6 = 11
-    assert lin.n_states == 11
+    # 5 inertias + 5 moving node rotations (merged C ports); the clamped base node's
+    # rotation is a constant and is not a state
+    assert lin.n_states == 10
+    assert lin.meta["constant_states"] == ["seg.1.C.q[1]"]
     assert any("seg.2.C.q[1]" in v for v in lin.meta["merged_states"].values())
     # fixed-free spring-mass chain: compare with hand-built stiffness/mass matrices
     n = 5
@@ -317,8 +319,8 @@ def test_capsule_chain_merges_states_and_has_no_spurious_zero_modes():
     w_hand = np.sort(np.sqrt(np.linalg.eigvalsh(K / 0.01)))
     ev = lin.eigenvalues()
     nonzero = np.sort(np.abs(ev[np.abs(ev) > 1e-6]))
-    # the base node's displacement is a constant (clamped): one zero eigenvalue only
-    assert np.sum(np.abs(ev) <= 1e-6) == 1
+    # no zero eigenvalue: no redundant or constant states
+    assert np.sum(np.abs(ev) <= 1e-6) == 0
     assert np.allclose(nonzero[::2], w_hand, rtol=1e-9)
 
 

@@ -91,6 +91,19 @@ class Causality:
         return rows
 
 
+def _zero_resistance(el: object, i: int) -> bool:
+    """Whether port ``i`` of an R or R-field has a zero diagonal resistance."""
+    p = el.params  # type: ignore[attr-defined]
+    if "law" in p:
+        return False
+    try:
+        if el.kind == "R":  # type: ignore[attr-defined]
+            return float(p["R"]) == 0.0
+        return float(np.asarray(p["R"], float)[i, i]) == 0.0
+    except (TypeError, ValueError):  # symbolic values
+        return False
+
+
 def _label(g: FlatGraph, b: int, end: str) -> str:
     bond = g.bonds[b]
     el, port = bond.tail if end == "t" else bond.head
@@ -250,17 +263,22 @@ def assign_causality(g: FlatGraph) -> Causality:
                 raise CausalityError(
                     f"causal conflict at storage port {name}:{port}: neither causality fits"
                 )
-    # 3. resistors
+    # 3. resistors: ports whose law cannot be inverted (zero resistance) first, since
+    # they need resistance causality; then the others in name order
+    r_ports = []
     for name in names:
         el = els[name]
         if el.kind not in ("R", "RF"):
             continue
-        for port in el.ports:
-            b = el.bonds[port]
-            if cause[b] != _FREE:
-                continue
-            if not attempt(b, name, port, True) and not attempt(b, name, port, False):
-                raise CausalityError(f"causal conflict at resistor port {name}:{port}")
+        for i, port in enumerate(el.ports):
+            r_ports.append((0 if _zero_resistance(el, i) else 1, len(r_ports), name, port))
+    r_ports.sort()
+    for _, _, name, port in r_ports:
+        b = els[name].bonds[port]
+        if cause[b] != _FREE:
+            continue
+        if not attempt(b, name, port, True) and not attempt(b, name, port, False):
+            raise CausalityError(f"causal conflict at resistor port {name}:{port}")
     # 4. anything left (junction structure loops)
     for b in range(nb):
         if cause[b] != _FREE:

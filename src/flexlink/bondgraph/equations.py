@@ -60,8 +60,12 @@ class Assembly:
     algebraic_loops: list[list[str]]
 
 
-def _field_matrix(el: Any) -> np.ndarray:
-    """Stiffness (C), inverse mass (I) or resistance (R) matrix of a storage/R element."""
+def _field_matrix(el: Any, cache: dict | None = None) -> np.ndarray:
+    """Stiffness (C), inverse mass (I) or resistance (R) matrix of a storage/R element.
+
+    ``cache`` (keyed by the matrix's bytes) avoids inverting the same mass matrix once
+    per element when a capsule is repeated.
+    """
     k = el.kind
     p = el.params
     if k == "C":
@@ -72,14 +76,23 @@ def _field_matrix(el: Any) -> np.ndarray:
         return np.array([[1.0 / float(p["I"])]])
     if k == "R":
         return np.array([[float(p["R"])]])
-    if k == "CF":
-        if "K" in p:
-            return np.asarray(p["K"], float)
-        return np.linalg.inv(np.asarray(p["C"], float))
-    if k == "IF":
-        return np.linalg.inv(np.asarray(p["M"], float))
     if k == "RF":
         return np.asarray(p["R"], float)
+    if k == "CF" and "K" in p:
+        return np.asarray(p["K"], float)
+    if k in ("CF", "IF"):
+        src = np.ascontiguousarray(p["C"] if k == "CF" else p["M"], dtype=float)
+        key = (k, src.shape, src.tobytes())
+        if cache is not None and key in cache:
+            return cache[key]
+        try:
+            out = np.linalg.inv(src)
+        except np.linalg.LinAlgError:
+            what = "compliance" if k == "CF" else "mass"
+            raise ModelError(f"field {el.name!r}: singular {what} matrix") from None
+        if cache is not None:
+            cache[key] = out
+        return out
     raise ModelError(f"element {el.name!r}: no matrix for kind {k}")
 
 
@@ -158,6 +171,7 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
         return 2 * b + 1
 
     sets = caus.sets_effort
+    inv_cache: dict = {}
     for n in names:
         el = els[n]
         k = el.kind
@@ -169,7 +183,7 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
                 var = E(el.bonds[p]) if k == "Se" else F(el.bonds[p])
                 H(var, col_u + input_sources.index(n), 1.0)
         elif k in ("C", "CF", "I", "IF"):
-            Kmat = _field_matrix(el)
+            Kmat = _field_matrix(el, inv_cache)
             cols = [pidx[(n, p)] for p in el.ports]
             for i, p in enumerate(el.ports):
                 b = el.bonds[p]
@@ -422,6 +436,8 @@ def linearize(graph: Any, *, outputs: Mapping[str, tuple[str, str]] | None = Non
         # Phi = (received co-energy of each dependent port) - (its constitutive law)
         sel_r, sel_c, sel_v = [], [], []
         law_r, law_c, law_v = [], [], []
+        fm_cache: dict[str, np.ndarray] = {}
+        inv_cache: dict = {}
         for r_i, p in enumerate(dep):
             el = els[p[0]]
             b = el.bonds[p[1]]
@@ -433,7 +449,9 @@ def linearize(graph: Any, *, outputs: Mapping[str, tuple[str, str]] | None = Non
                 sel_r.append(r_i)
                 sel_c.append(2 * b + 1)
                 sel_v.append(float(el.signs[p[1]]))
-            Kmat = _field_matrix(el)
+            if p[0] not in fm_cache:
+                fm_cache[p[0]] = _field_matrix(el, inv_cache)
+            Kmat = fm_cache[p[0]]
             i = el.ports.index(p[1])
             for j, q in enumerate(el.ports):
                 law_r.append(r_i)
@@ -463,21 +481,22 @@ def linearize(graph: Any, *, outputs: Mapping[str, tuple[str, str]] | None = Non
         Phi_d = Phi[:, di].tocsc()
         try:
             lu = spla.splu(Phi_d)
-            S = -lu.solve(Phi_i.toarray()) if ni else np.zeros((nd, 0))
+            # only the columns of Phi_i that are not empty (the independent inertias,
+            # not the C ports) need a solve
+            used = np.nonzero(np.diff(Phi_i.indptr))[0]
+            S_used = -lu.solve(Phi_i[:, used].toarray()) if len(used) else np.zeros((nd, 0))
         except RuntimeError:
             who = sorted({p[0] for p in dep})
             raise CausalityError(
                 "storage elements in derivative causality cannot be eliminated "
                 f"(singular constraint): {', '.join(who)}"
             ) from None
-        S = sp.csr_matrix(S)
-        P_dd = P[:, [s + m + int(j) for j in di]]
-        Mg = sp.identity(ni, format="csr") - P_dd @ S
-        Ahat = P_zi + P_zd @ S
+        # z_dep = S z_int with S nonzero only in the columns `used` (dense S_used)
+        P_dd = P[:, [s + m + int(j) for j in di]].tocsr()
+        corrM = P_dd @ S_used  # (I - P_d S) - I, columns `used`
+        corrA = P_zd.tocsr() @ S_used  # P_zd S, columns `used`
     else:
-        S = sp.csr_matrix((0, ni))
-        Mg = None
-        Ahat = P_zi
+        used = np.zeros(0, dtype=int)
 
     group_of, reps, usign = merge_groups(flat, integ)
     nw = len(reps)
@@ -486,17 +505,36 @@ def linearize(graph: Any, *, outputs: Mapping[str, tuple[str, str]] | None = Non
         shape=(ni, nw),
     )
     Rsel = sp.csr_matrix(([1.0] * nw, (list(range(nw)), reps)), shape=(nw, ni))
-    if Mg is None:
-        A = (Rsel @ Ahat @ U).tocsr()
-        Winv = sp.identity(nw, format="csr")
+    base = (Rsel @ P_zi @ U).tocsr()
+    winv = None
+    if not nd or len(used) == 0:
+        A = base
     else:
-        W0 = (Rsel @ Mg @ U).toarray()
+        # W0 = R (I - P_d S) U differs from the identity only in the columns `pc` of the
+        # independent inertias' states: W0 = [[W11, 0], [W21, I]] after permutation, so
+        # W0^-1 = [[W11^-1, 0], [-W21 W11^-1, I]]
+        Uu = U[used].tocsc()
+        pc = np.nonzero(np.diff(Uu.indptr))[0]
+        npc_mask = np.ones(nw, dtype=bool)
+        npc_mask[pc] = False
+        notpc = np.nonzero(npc_mask)[0]
+        Uu_pc = Uu[:, pc]
+        X = np.asarray((Uu_pc.T @ (Rsel @ corrM).T).T)  # nw x npc
+        W = -X
+        W[pc, np.arange(len(pc))] += 1.0
+        W11 = W[pc]
+        W21 = W[notpc]
         try:
-            Winv_d = np.linalg.inv(W0)
+            W11inv = np.linalg.inv(W11)
         except np.linalg.LinAlgError:
             raise CausalityError("merged storage has a singular generalised inertia") from None
-        Winv = sp.csr_matrix(Winv_d)
-        A = (Rsel @ Ahat @ U).toarray() @ Winv_d
+        winv = _BlockInverse(pc, notpc, W11inv, W21, nw)
+        Y = np.asarray((Uu_pc.T @ (Rsel @ corrA).T).T)  # nw x npc
+        A_pc = base[:, pc].toarray() + Y
+        A = np.zeros((nw, nw))
+        A[:, notpc] = base[:, notpc].toarray()
+        A[:, pc] = A_pc
+        A = winv.right(A)
     B = (Rsel @ P_u).tocsr()
 
     state_names = []
@@ -523,8 +561,20 @@ def linearize(graph: Any, *, outputs: Mapping[str, tuple[str, str]] | None = Non
         out_spec[det] = (det, "")
     out_spec.update(flat.outputs)
     out_spec.update(dict(outputs or {}))
-    Zi_to_x = (U @ Winv).tocsr()  # z_int = U Winv x
-    Zd_to_x = (S @ Zi_to_x).tocsr() if nd else sp.csr_matrix((0, nw))
+
+    def to_x(rows_int: Any) -> Any:
+        """Rows over z_int -> rows over x (z_int = U W0^-1 x)."""
+        r = sp.csr_matrix(rows_int) @ U
+        return sp.csr_matrix(winv.right(r.toarray())) if winv is not None else r
+
+    def dep_to_x(rows_dep: Any) -> Any:
+        """Rows over z_dep -> rows over x (z_dep = S z_int)."""
+        r = sp.csr_matrix(rows_dep)
+        dense = np.zeros((r.shape[0], ni))
+        if len(used):
+            dense[:, used] = r @ S_used
+        return to_x(dense)
+
     Ad = A if sp.issparse(A) else sp.csr_matrix(A)
     out_rows_C = []
     out_rows_D = []
@@ -539,20 +589,24 @@ def linearize(graph: Any, *, outputs: Mapping[str, tuple[str, str]] | None = Non
                 port = var[var.index("[") + 1 : -1]
             p = (elname, port)
             if p in set(integ):
-                row = Zi_to_x[integ.index(p)]
+                e_row = np.zeros((1, ni))
+                e_row[0, integ.index(p)] = 1.0
+                row = to_x(e_row)
             else:
-                row = Zd_to_x[dep.index(p)]
+                e_row = np.zeros((1, nd))
+                e_row[0, dep.index(p)] = 1.0
+                row = dep_to_x(e_row)
             out_rows_C.append(sp.csr_matrix(row))
             out_rows_D.append(sp.csr_matrix((1, m)))
         else:
             r, _ = _var_row(asm, elname, var)
             rz_i = r[:, ii] if ni else sp.csr_matrix((1, 0))
-            Crow = rz_i @ Zi_to_x
+            Crow = to_x(rz_i)
             Drow = r[:, s : s + m]
             if nd:
-                Crow = Crow + r[:, di] @ Zd_to_x
+                Crow = Crow + dep_to_x(r[:, di])
                 rd = r[:, [s + m + int(j) for j in di]]
-                SZ = rd @ S @ U @ Winv  # d = S U w_dot = S U Winv x_dot
+                SZ = dep_to_x(rd)  # d = dz_dep/dt = S dz_int/dt -> rows over x_dot
                 Crow = Crow + SZ @ Ad
                 Drow = Drow + SZ @ B
             out_rows_C.append(sp.csr_matrix(Crow))
@@ -560,6 +614,21 @@ def linearize(graph: Any, *, outputs: Mapping[str, tuple[str, str]] | None = Non
         out_names.append(oname)
     C = sp.vstack(out_rows_C, format="csr") if out_rows_C else sp.csr_matrix((0, nw))
     D = sp.vstack(out_rows_D, format="csr") if out_rows_D else sp.csr_matrix((0, m))
+    # states that never change (a C port on a junction whose flow is a zero source, as
+    # a pinned node) are constants: drop them rather than leave spurious zero modes
+    Acsr = sp.csr_matrix(A)
+    Acsr.eliminate_zeros()
+    Bcsr = sp.csr_matrix(B)
+    Bcsr.eliminate_zeros()
+    const = (np.diff(Acsr.indptr) == 0) & (np.diff(Bcsr.indptr) == 0)
+    constant_states = [state_names[i] for i in np.nonzero(const)[0]]
+    if const.any():
+        keep = np.nonzero(~const)[0]
+        A = Acsr[keep][:, keep]
+        B = Bcsr[keep]
+        C = sp.csr_matrix(C)[:, keep]
+        state_names = [state_names[i] for i in keep]
+        nw = len(keep)
     big = nw > 400
     if not big:
         A = np.asarray(A.toarray() if sp.issparse(A) else A)
@@ -569,6 +638,7 @@ def linearize(graph: Any, *, outputs: Mapping[str, tuple[str, str]] | None = Non
     meta = {
         "merged_states": merged,
         "derivative_causality": absorbed,
+        "constant_states": constant_states,
         "algebraic_loops": asm.algebraic_loops,
         "n_bonds": len(flat.bonds),
         "n_elements": len(flat.elements),
@@ -635,6 +705,24 @@ def merge_groups(
             if key is not None:
                 key_to_group[key] = g
     return group_of, reps, usign
+
+
+class _BlockInverse:
+    """Right multiplication by ``W0^-1`` for ``W0 = [[W11, 0], [W21, I]]`` (permuted)."""
+
+    def __init__(
+        self, pc: np.ndarray, notpc: np.ndarray, W11inv: np.ndarray, W21: np.ndarray, n: int
+    ):  # noqa: N803
+        self.pc, self.notpc, self.W11inv, self.W21, self.n = pc, notpc, W11inv, W21, n
+
+    def right(self, X: np.ndarray) -> np.ndarray:
+        X = np.asarray(X, float)
+        out = X.copy()
+        Xpc = X[:, self.pc]
+        if self.W21.size and np.any(self.W21):
+            Xpc = Xpc - X[:, self.notpc] @ self.W21
+        out[:, self.pc] = Xpc @ self.W11inv
+        return out
 
 
 def _junction_classes(flat: FlatGraph) -> dict[str, str]:

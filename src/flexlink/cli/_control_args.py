@@ -1,0 +1,205 @@
+"""Controller options shared by ``design``, ``step``, ``montecarlo`` and ``run-experiment``.
+
+``add_controller_args(parser)`` adds::
+
+    --lqr [--Q "diag(q1,...)"] [--R r] | --place=LIST | --auto | --design FILE.json
+    [--shaping [zv|zvd|ei]] [--integral [--q-integral Q]] [--feedforward]
+    [--seed S] [--margin M] [--spec NAME=VALUE ...]
+
+and ``controller_from_args(args, linear_model)`` returns the designed
+:class:`flexlink.control.StateFeedback` (or ``None`` when no controller option was
+given). ``--place`` takes a comma-separated list that starts with a minus sign, so
+write it with ``=``: ``--place=-10,-8+23j,-8-23j,-900``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+__all__ = ["add_controller_args", "controller_from_args", "specs_from_args", "has_controller"]
+
+
+def add_controller_args(p: argparse.ArgumentParser, *, with_specs: bool = True) -> None:
+    """Add the controller options (one of --lqr, --place, --auto, --design)."""
+    g = p.add_argument_group("controller")
+    mx = g.add_mutually_exclusive_group()
+    mx.add_argument("--lqr", action="store_true", help="LQR design with --Q and --R")
+    mx.add_argument(
+        "--place",
+        metavar="LIST",
+        help="pole placement, e.g. --place=-10,-8+23j,-8-23j,-900 (use '=': values start "
+        "with a minus sign)",
+    )
+    mx.add_argument(
+        "--auto",
+        action="store_true",
+        help="search LQR weights to meet the specs (Table 5.1 by default) with 5%% margin",
+    )
+    mx.add_argument(
+        "--design", metavar="FILE", help="a controller saved from 'flexlink design --json'"
+    )
+    g.add_argument("--Q", dest="Q", metavar="Q", help='state weight, e.g. "diag(150,1,1,3)"')
+    g.add_argument("--R", dest="R", metavar="R", help="input weight (default 1)")
+    g.add_argument(
+        "--shaping",
+        nargs="?",
+        const="zv",
+        choices=("zv", "zvd", "ei"),
+        help="shape the reference against the closed loop's least-damped mode (default zv)",
+    )
+    g.add_argument(
+        "--integral", action="store_true", help="add integral action on the hub-angle error"
+    )
+    g.add_argument(
+        "--q-integral",
+        type=float,
+        default=100.0,
+        help="LQR weight of the integral state with --lqr --integral (default 100)",
+    )
+    g.add_argument(
+        "--feedforward",
+        action="store_true",
+        help="scale the reference (N-bar) so the DC gain from reference to hub angle is 1",
+    )
+    g.add_argument("--seed", type=int, default=0, help="seed of the --auto search (default 0)")
+    g.add_argument(
+        "--margin",
+        type=float,
+        default=0.05,
+        help="required relative margin on every spec for --auto (default 0.05)",
+    )
+    if with_specs:
+        g.add_argument(
+            "--spec",
+            action="append",
+            default=[],
+            metavar="NAME=VALUE",
+            help="override a spec limit (settling_time, overshoot_pct, steady_state_error_pct, "
+            "max_deflection_deg, peak_voltage); repeatable",
+        )
+
+
+def has_controller(args: argparse.Namespace) -> bool:
+    """Whether any controller option was given."""
+    return bool(
+        getattr(args, "lqr", False)
+        or getattr(args, "place", None)
+        or getattr(args, "auto", False)
+        or getattr(args, "design", None)
+    )
+
+
+def specs_from_args(args: argparse.Namespace) -> Any:
+    """:class:`flexlink.control.Specs` from ``--spec NAME=VALUE`` (Table 5.1 otherwise)."""
+    from ..control.specs import Specs
+    from ..errors import DesignError
+
+    over: dict[str, float] = {}
+    for item in getattr(args, "spec", []) or []:
+        if "=" not in item:
+            raise DesignError(f"--spec expects NAME=VALUE, got {item!r}")
+        k, v = (s.strip() for s in item.split("=", 1))
+        try:
+            over[k] = float(v)
+        except ValueError:
+            raise DesignError(f"--spec {k}: {v!r} is not a number") from None
+    return Specs.from_dict({**Specs().to_dict(), **over})
+
+
+def controller_from_args(args: argparse.Namespace, linear_model: Any) -> Any:
+    """Design (or load) the controller the options ask for, on ``linear_model``.
+
+    Returns
+    -------
+    StateFeedback or None
+        ``None`` when no controller option was given. For ``--auto`` the search result
+        is in ``controller.info["auto"]`` (weights, metrics, spec table).
+    """
+    import json
+    import os
+    from dataclasses import replace
+
+    from ..control import auto as auto_mod
+    from ..control._util import hub_index
+    from ..control.controller import (
+        StateFeedback,
+        controller_from_dict,
+        lqr_integral,
+        with_feedforward,
+    )
+    from ..control.lqr import lqr
+    from ..control.place import place
+    from ..control.shaping import make_shaper
+    from ..errors import DesignError
+
+    lin = linear_model.dense()
+    if not has_controller(args):
+        for opt in ("Q", "R"):
+            if getattr(args, opt, None) is not None:
+                raise DesignError(f"--{opt} needs --lqr")
+        return None
+    if (args.Q is not None or args.R is not None) and not args.lqr:
+        raise DesignError("--Q and --R go with --lqr")
+    ref = lin.states[hub_index(lin)]
+    integral = bool(getattr(args, "integral", False))
+    shaping = getattr(args, "shaping", None)
+    if args.auto:
+        target = float(getattr(args, "target_deg", 80.0) or 80.0)
+        t_end = float(getattr(args, "t_end", 5.0) or 5.0)
+        res = auto_mod.auto_design(
+            lin,
+            specs_from_args(args),
+            margin=float(args.margin),
+            target_deg=target,
+            t_end=max(t_end, 2.0),
+            shaping=shaping or False,
+            integral=integral,
+            seed=int(args.seed),
+        )
+        c = res.controller
+        c.info = {**c.info, "auto": res.to_dict()}
+        c.info["auto"].pop("controller", None)
+    elif args.design:
+        if integral or shaping:
+            raise DesignError("--integral/--shaping cannot modify a --design file")
+        if not os.path.exists(args.design):
+            raise DesignError(f"--design {args.design!r}: no such file")
+        try:
+            with open(args.design, encoding="utf-8") as fh:
+                data = json.load(fh)
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise DesignError(f"--design {args.design!r}: not a JSON design file: {exc}") from None
+        try:
+            c = controller_from_dict(data, lin)
+        except DesignError as exc:
+            raise DesignError(f"--design {args.design!r}: {exc}") from None
+    elif args.place:
+        if integral:
+            raise DesignError("--integral needs --lqr or --auto (not --place)")
+        res = place(lin, poles=args.place)
+        c = StateFeedback(
+            res.K,
+            lin.states,
+            ref,
+            kind="place",
+            info={"requested_poles": [[p.real, p.imag] for p in res.requested]},
+        )
+    else:
+        Q = args.Q if args.Q is not None else 1.0
+        R = args.R if args.R is not None else 1.0
+        if integral:
+            c = lqr_integral(lin, Q, R, q_integral=float(args.q_integral))
+        else:
+            res = lqr(lin, Q=Q, R=R)
+            c = StateFeedback(
+                res.K, lin.states, ref, kind="lqr", info={"Q": res.Q.tolist(), "R": res.R.tolist()}
+            )
+    if shaping and not args.auto and c.shaper is None:
+        mode = auto_mod.dominant_mode(c.closed_loop_eigenvalues(lin))
+        if mode is None:
+            raise DesignError("--shaping: the closed loop has no oscillatory mode to shape against")
+        c = replace(c, shaper=make_shaper(shaping, *mode))
+    if getattr(args, "feedforward", False):
+        c = with_feedforward(c, lin)
+    return c

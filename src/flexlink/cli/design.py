@@ -1,0 +1,109 @@
+"""``flexlink design MODEL``: controllability, and an LQR / pole-placement / automatic design."""
+
+from __future__ import annotations
+
+import argparse
+
+from ._common import add_model_arg, add_set_arg, load_from_args, print_json
+from ._control_args import add_controller_args
+
+__all__ = ["register", "run", "design_dict"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "design",
+        help="design a state-feedback controller (LQR, pole placement, automatic)",
+        description="Check controllability/observability of MODEL and design a state-feedback "
+        "controller: --lqr --Q 'diag(...)' --R r, --place=LIST, or --auto (search LQR weights "
+        "to meet the Table 5.1 specs). Complex poles are written like -8+23j.",
+    )
+    add_model_arg(p)
+    add_set_arg(p)
+    add_controller_args(p)
+    p.add_argument("--target-deg", type=float, default=80.0, help="step for --auto (deg)")
+    p.add_argument("--t-end", type=float, default=5.0, help="horizon for --auto (s)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def design_dict(lin, c, *, specs=None) -> dict:
+    """The JSON object of ``flexlink design --json``."""
+    from ..control._util import fmt_complex
+    from ..control.analysis import controllability, observability
+
+    cr = controllability(lin)
+    orep = observability(lin)
+    ev = c.closed_loop_eigenvalues(lin)
+    d = {
+        "K": c.K.tolist(),
+        "closed_loop_eigenvalues": [[float(e.real), float(e.imag)] for e in ev],
+        "controllable": cr.controllable,
+        "observable": orep.observable,
+        "states": list(lin.states),
+        "controllability_margin": cr.margin,
+        "observability_margin": orep.margin,
+        "poles": [fmt_complex(e) for e in ev],
+        "kind": c.kind,
+    }
+    if c.Ki is not None:
+        d["Ki"] = c.Ki.tolist()
+    if "Q" in c.info:
+        d["Q"] = c.info["Q"]
+        d["R"] = c.info["R"]
+    if "auto" in c.info:
+        a = c.info["auto"]
+        d["Q"], d["R"] = a["Q"], a["R"]
+        d["specs"] = a["specs"]
+        d["metrics"] = a["metrics"]
+        d["feasible"] = a["feasible"]
+        d["log_weights"] = a["log_weights"]
+    d["controller"] = c.to_dict()
+    return d
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..control.analysis import controllability, observability
+    from ..errors import DesignError
+    from ._control_args import controller_from_args, has_controller
+
+    lin = load_from_args(args).linearize().dense()
+    if not has_controller(args):
+        if args.json:
+            print_json(
+                {
+                    "states": lin.states,
+                    "controllability": controllability(lin).to_dict(),
+                    "observability": observability(lin).to_dict(),
+                }
+            )
+            return 0
+        raise DesignError("give a design: --lqr [--Q ... --R ...], --place=LIST or --auto")
+    c = controller_from_args(args, lin)
+    d = design_dict(lin, c)
+    if args.json:
+        print_json(d)
+    else:
+        _print_text(d)
+    return 0 if d.get("feasible", True) else 1
+
+
+def _print_text(d: dict) -> None:
+    print(f"controllable: {d['controllable']} (PBH margin {d['controllability_margin']:.3g})")
+    print(f"observable:   {d['observable']} (PBH margin {d['observability_margin']:.3g})")
+    print("K:")
+    for s, k in zip(d["states"], d["K"][0], strict=True):
+        print(f"  {s:<20} {k: .6g}")
+    if "Ki" in d:
+        print(f"  {'integral':<20} {d['Ki'][0][0]: .6g}")
+    print("closed-loop poles: " + ", ".join(d["poles"]))
+    if "Q" in d:
+        print("Q diagonal: " + ", ".join(f"{q[i]:.4g}" for i, q in enumerate(d["Q"])))
+        print(f"R: {d['R'][0][0]:.4g}")
+    if "specs" in d:
+        print(f"specs ({'met' if d['specs']['passed'] else 'NOT met'}):")
+        for name, row in d["specs"]["table"].items():
+            print(
+                f"  {name:<24} {row['value']:>9.4g} {row['unit']:<4} limit {row['limit']:<6g} "
+                f"margin {100 * row['margin']:6.1f}%  {'pass' if row['passed'] else 'FAIL'}"
+            )

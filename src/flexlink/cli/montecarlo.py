@@ -1,0 +1,88 @@
+"""``flexlink montecarlo MODEL``: one nominal design, N perturbed closed-loop steps."""
+
+from __future__ import annotations
+
+import argparse
+
+from ._common import add_model_arg, add_set_arg, print_json
+from ._control_args import add_controller_args
+
+__all__ = ["register", "run"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "montecarlo",
+        help="Monte Carlo of the closed-loop step under parameter perturbations",
+        description="Design the controller once on the nominal MODEL, then simulate N "
+        "closed-loop steps (as 'flexlink step') with the physical parameters (all, or those "
+        "named by --params) drawn uniformly within ±PERTURB of nominal; print the "
+        "distribution of every metric and the fraction meeting the specs.",
+    )
+    add_model_arg(p)
+    add_set_arg(p)
+    add_controller_args(p)
+    p.add_argument("--n", type=int, default=1000, help="number of samples (default 1000)")
+    p.add_argument("--perturb", type=float, default=0.3, help="relative half-width (default 0.3)")
+    p.add_argument("--params", help="comma-separated parameter names (default: all numeric)")
+    p.add_argument("--target-deg", type=float, default=80.0, help="step target (deg)")
+    p.add_argument("--t-end", type=float, default=5.0, help="simulated time (s)")
+    p.add_argument("--dt", type=float, default=1e-3, help="grid (s)")
+    p.add_argument(
+        "--backend",
+        choices=("auto", "vectorized", "joblib"),
+        default="auto",
+        help="auto (default): in-process below 2000 samples, joblib processes above",
+    )
+    p.add_argument("--jobs", type=int, default=2, help="processes for --backend joblib")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler address")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..bondgraph.params import parse_assignments
+    from ..control.montecarlo import monte_carlo
+    from ..errors import DesignError
+    from ..models.registry import load_model
+    from ._control_args import controller_from_args, has_controller, specs_from_args
+
+    if not has_controller(args):
+        raise DesignError("give a controller: --lqr [--Q ...], --place=LIST, --auto or --design")
+    specs = specs_from_args(args)
+    over = parse_assignments(args.set)
+    lin = load_model(args.model, over).linearize().dense()
+    c = controller_from_args(args, lin)
+    params = [s.strip() for s in args.params.split(",") if s.strip()] if args.params else None
+    res = monte_carlo(
+        args.model,
+        c,
+        n=args.n,
+        perturb=args.perturb,
+        seed=args.seed,
+        params=params,
+        base_overrides=over,
+        specs=specs,
+        target_deg=args.target_deg,
+        t_end=args.t_end,
+        dt=args.dt,
+        backend=args.backend,
+        n_jobs=args.jobs,
+        scheduler=args.scheduler,
+    )
+    d = res.to_dict()
+    if args.json:
+        print_json(d)
+    else:
+        print(
+            f"n = {res.n}, parameters perturbed ±{100 * res.perturb:g} %: "
+            + ", ".join(res.parameters)
+        )
+        print(f"{'metric':<24}{'mean':>10}{'min':>10}{'p5':>10}{'p50':>10}{'p95':>10}{'max':>10}")
+        for k, s in res.distribution.items():
+            print(
+                f"{k:<24}"
+                + "".join(f"{s[q]:>10.4g}" for q in ("mean", "min", "p5", "p50", "p95", "max"))
+            )
+        print(f"fraction meeting specs: {res.fraction_meeting_specs:.4f}")
+    return 0

@@ -1,0 +1,123 @@
+"""Pole placement (full state feedback, Section 5.2) on any model.
+
+Uses :func:`scipy.signal.place_poles` on the balanced system (a diagonal similarity
+``D⁻¹ A D``; the thesis's Rayleigh model has entries from 1 to 1e4 and poles up to
+1.4e4) and maps the gain back, ``K = K_b D⁻¹``. The achieved poles are recomputed
+from the original ``A - B K`` so that any loss of accuracy is visible.
+
+Examples
+--------
+>>> import numpy as np
+>>> A = np.array([[0.0, 1.0], [0.0, 0.0]]); B = np.array([[0.0], [1.0]])
+>>> res = place(A, B, [-1.0, -2.0])
+>>> np.round(res.K, 6)
+array([[2., 3.]])
+>>> res.K.shape
+(1, 2)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.linalg as sla
+from scipy import signal
+
+from ..errors import DesignError
+from ._util import parse_poles, system_matrices
+
+__all__ = ["PlacementResult", "place"]
+
+
+@dataclass
+class PlacementResult:
+    """A pole-placement design.
+
+    Attributes
+    ----------
+    K : ndarray, shape (m, n)
+        State-feedback gain (``u = -K x``), always two-dimensional.
+    requested : ndarray of complex
+        The poles asked for.
+    achieved : ndarray of complex
+        Eigenvalues of ``A - B K`` computed from the original matrices.
+    max_relative_error : float
+        ``max |achieved - requested| / |requested|`` after matching the two sets.
+    states : list of str
+    """
+
+    K: np.ndarray
+    requested: np.ndarray
+    achieved: np.ndarray
+    max_relative_error: float
+    states: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "K": self.K.tolist(),
+            "requested": [[p.real, p.imag] for p in self.requested],
+            "achieved": [[p.real, p.imag] for p in self.achieved],
+            "max_relative_error": self.max_relative_error,
+            "states": list(self.states),
+        }
+
+
+def _match_error(req: np.ndarray, got: np.ndarray) -> float:
+    from scipy.optimize import linear_sum_assignment
+
+    cost = np.abs(req[:, None] - got[None, :]) / np.maximum(np.abs(req)[:, None], 1e-300)
+    r, c = linear_sum_assignment(cost)
+    return float(cost[r, c].max()) if len(r) else 0.0
+
+
+def place(model: Any, B: Any = None, poles: Any = None, *, method: str = "YT") -> PlacementResult:
+    """Place the closed-loop poles of ``A - B K``.
+
+    Parameters
+    ----------
+    model : LinearModel or array_like
+        The model, or ``A`` (then give ``B``).
+    B : array_like, optional
+        Input matrix when ``model`` is ``A``.
+    poles : sequence of complex or str
+        The desired poles (complex ones in conjugate pairs), or a string such as
+        ``"-1,-8+23j,-8-23j"``.
+    method : {"YT", "KNV0"}
+        Passed to :func:`scipy.signal.place_poles`.
+
+    Raises
+    ------
+    DesignError
+        Wrong number of poles, unpaired complex poles, or a placement scipy rejects
+        (uncontrollable system, pole multiplicity above rank B).
+    """
+    if poles is None:
+        raise DesignError("place: give the desired poles")
+    A, Bm, states = system_matrices(model, B)
+    P = parse_poles(poles)
+    n = A.shape[0]
+    if P.size != n:
+        raise DesignError(f"place: {P.size} poles given for a model with {n} states ({states})")
+    cp = P[np.abs(P.imag) > 0]
+    for p in cp:
+        if not np.any(np.isclose(P, np.conj(p), rtol=1e-9, atol=0)):
+            raise DesignError(f"place: complex pole {p} has no conjugate partner")
+    _, (d, _perm) = sla.matrix_balance(A, permute=False, separate=True)
+    Ab = (A / d[:, None]) * d[None, :]
+    Bb = Bm / d[:, None]
+    try:
+        res = signal.place_poles(Ab, Bb, P, method=method)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise DesignError(f"place: cannot place poles {P.tolist()}: {exc}") from None
+    K = np.atleast_2d(np.real(res.gain_matrix)) / d[None, :]
+    achieved = np.linalg.eigvals(A - Bm @ K)
+    achieved = achieved[np.lexsort((achieved.imag, achieved.real))]
+    return PlacementResult(
+        K=K,
+        requested=P,
+        achieved=achieved,
+        max_relative_error=_match_error(P, achieved),
+        states=states,
+    )
