@@ -25,17 +25,17 @@ def flex(lin, k=2):
 
 
 def test_states_inputs_outputs_roles():
-    lin = load_model("beam", {"N": 3}).linearize()
+    lin = load_model("beam", {"N": 3, "assembly": "direct"}).linearize()
     assert lin.states[:3] == ["hub.theta", "node1.w", "node1.psi"]
     assert lin.states[7:9] == ["hub.theta_dot", "node1.w_dot"]
     assert lin.n_states == 14 and lin.inputs == ["V"]
     assert lin.outputs == ["theta", "alpha", "tip_displacement", "root_strain"]
     assert lin.roles["hub_angle"] == "hub.theta"
     assert lin.state_index("hub_angle") == 0
-    lin = load_model("beam", {"N": 3, "La": 1.8e-4}).linearize()
+    lin = load_model("beam", {"N": 3, "La": 1.8e-4, "assembly": "direct"}).linearize()
     assert lin.states[-1] == "motor.i" and lin.n_states == 15
-    assert load_model("beam", {"N": 3, "hub": "free"}).linearize().inputs == ["tau"]
-    clamped = load_model("beam", {"N": 3, "hub": "clamped"}).linearize()
+    assert load_model("beam", {"N": 3, "hub": "free", "assembly": "direct"}).linearize().inputs == ["tau"]
+    clamped = load_model("beam", {"N": 3, "hub": "clamped", "assembly": "direct"}).linearize()
     assert clamped.inputs == ["F_tip"] and clamped.n_states == 12
 
 
@@ -115,7 +115,7 @@ def test_modal_damping_ratio_on_flexible_modes():
 
 def test_gear_ratio_is_speed_ratio_and_losses_reduce_torque():
     # La > 0: the back-emf row reads km * Kg * theta_dot (speed ratio 70, not 70 * eta)
-    lin = load_model("beam", {"N": 2, "La": 1e-3}).linearize()
+    lin = load_model("beam", {"N": 2, "La": 1e-3, "assembly": "direct"}).linearize()
     i = lin.states.index("motor.i")
     j = lin.states.index("hub.theta_dot")
     assert lin.A[i, j] == pytest.approx(-0.0077 * 70 / 1e-3)

@@ -71,8 +71,12 @@ def _field_matrix(el: Any, cache: dict | None = None) -> np.ndarray:
     if k == "C":
         if "K" in p:
             return np.array([[float(p["K"])]])
+        if float(p["C"]) == 0.0:
+            raise ModelError(f"element {el.name!r}: C = 0 (a rigid link is no storage; remove it)")
         return np.array([[1.0 / float(p["C"])]])
     if k == "I":
+        if float(p["I"]) == 0.0:
+            raise ModelError(f"element {el.name!r}: I = 0 (no inertia is no storage; remove it)")
         return np.array([[1.0 / float(p["I"])]])
     if k == "R":
         return np.array([[float(p["R"])]])

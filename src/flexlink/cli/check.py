@@ -50,6 +50,7 @@ def run(args: argparse.Namespace) -> int:
         )
         return 0
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     con = Console(highlight=False)
@@ -63,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
             for col in ("bond", "from", "to", "effort_set_by"):
                 t.add_column(col)
             for r in caus_rows:
-                t.add_row(r["bond"], r["from"], r["to"], r["effort_set_by"])
+                t.add_row(*(escape(r[k]) for k in ("bond", "from", "to", "effort_set_by")))
             con.print(t)
         else:
             con.print(f"causality: {len(caus_rows)} bonds assigned (table omitted; use --json)")
@@ -72,22 +73,22 @@ def run(args: argparse.Namespace) -> int:
         con.print(f"storage ports: {n_int} integral, {n_der} derivative")
         for r in storage_rows:
             if r["causality"] == "derivative":
-                con.print(f"  derivative causality (eliminated): {r['element']}:{r['port']}")
+                con.print(f"  derivative causality (eliminated): {r['element']}:{r['port']}", markup=False)
     else:
         con.print("causality: not a bond graph (equations derived directly)")
     merged = lin.meta.get("merged_states", {})
     for st, members in merged.items():
-        con.print(f"  merged into state {st}: {', '.join(members)}")
+        con.print(f"  merged into state {st}: {', '.join(members)}", markup=False)
     for lp in lin.meta.get("algebraic_loops", []):
-        con.print(f"  algebraic loop solved: {', '.join(lp)}")
-    con.print("states:  " + ", ".join(lin.states))
-    con.print("inputs:  " + ", ".join(lin.inputs))
-    con.print("outputs: " + ", ".join(lin.outputs))
+        con.print(f"  algebraic loop solved: {', '.join(lp)}", markup=False)
+    con.print("states:  " + ", ".join(lin.states), markup=False)
+    con.print("inputs:  " + ", ".join(lin.inputs), markup=False)
+    con.print("outputs: " + ", ".join(lin.outputs), markup=False)
     t = Table(title="Diagnostics")
     t.add_column("level")
     t.add_column("code")
     t.add_column("message", overflow="fold")
     for d in diags:
-        t.add_row(d.level, d.code, d.message)
+        t.add_row(d.level, d.code, escape(d.message))
     con.print(t)
     return 0

@@ -547,12 +547,49 @@ def link_flags(values: Mapping[str, Any]) -> list[Diagnostic]:
 # ---------------------------------------------------------------------------
 # the model
 # ---------------------------------------------------------------------------
+#: largest N for which ``assembly = auto`` builds the beam through the bond graph
+AUTO_BONDGRAPH_MAX_N = 200
+
+
 class BeamModel(Model):
     """The ``beam`` model (see module docstring)."""
 
     def _build_linear(self) -> LinearModel:
         _check_mass_density(self.values)
+        if self.assembly() == "bondgraph":
+            from .beam_bg import beam_linear_from_graph
+
+            return beam_linear_from_graph(self.values)
         return mechanical_linear_model(beam_structure(self.values), self.values, name="beam")
+
+    def assembly(self) -> str:
+        """``bondgraph`` or ``direct``: the path that builds the linear model.
+
+        ``auto`` (the default) takes the bond graph (element capsules with 4-port I- and
+        C-fields, through the engine's numeric path) up to ``AUTO_BONDGRAPH_MAX_N``
+        elements and the direct banded assembly above, where the engine's dense
+        elimination of the merged inertias costs seconds (the two agree to 1e-9 in
+        transfer function; tests check it).
+        """
+        choice = self.values.get("assembly", "auto")
+        if choice == "auto":
+            return "bondgraph" if int(self.values["N"]) <= AUTO_BONDGRAPH_MAX_N else "direct"
+        return choice
+
+    @property
+    def graph(self):  # type: ignore[override]
+        """The bond graph of the link (built on demand; None for ``assembly = direct``)."""
+        from .beam_bg import beam_graph
+
+        if self.assembly() != "bondgraph":
+            return None
+        if self._graph is None:
+            self._graph = beam_graph(self.values)
+        return self._graph
+
+    @graph.setter
+    def graph(self, value):  # the base class assigns None
+        self._graph = value
 
     def structure(self) -> BeamStructure:
         """The second-order structure ``(M, K)`` behind the model."""
@@ -582,6 +619,16 @@ def _parameters() -> ParameterSet:
                 "shear_factor", 5.0 / 6.0, "", "shear correction factor (rectangle: 5/6)", **pos
             ),
             *motor_parameters(),
+            Parameter(
+                "assembly",
+                "auto",
+                "",
+                "how the linear model is built: bondgraph (element capsules through the "
+                f"engine), direct (banded M, K assembly), or auto (bondgraph up to N = "
+                f"{AUTO_BONDGRAPH_MAX_N}, direct above)",
+                kind="choice",
+                choices=("auto", "bondgraph", "direct"),
+            ),
         ]
     )
 

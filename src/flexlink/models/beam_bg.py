@@ -117,8 +117,9 @@ def beam_graph(values: Mapping[str, Any]) -> BondGraph:
         g.add("Se", "F_tip", effort=Input("F_tip"))
         g.bond("F_tip", f"node{N}.w")
     else:
-        g.add("I", "hub.J", I=float(values["J_hub"]))
-        g.bond("hub", "hub.J")
+        if values["J_hub"] > 0:
+            g.add("I", "hub.J", I=float(values["J_hub"]))
+            g.bond("hub", "hub.J")
         if hub_mode == "free":
             g.add("Se", "tau", effort=Input("tau"))
             g.bond("tau", "hub")

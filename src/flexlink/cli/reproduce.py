@@ -1,0 +1,64 @@
+"""``flexlink reproduce``: the thesis's study end to end (report, results.json, figures)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+__all__ = ["register", "run"]
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "reproduce",
+        help="run the thesis's whole study and write an HTML report",
+        description="Re-create the thesis's figures and tables (Chapters 3-5) and the "
+        "studies beyond it; write DIR/report.html (self-contained), DIR/results.json and "
+        "DIR/figures/*.png|svg.",
+    )
+    p.add_argument("--out", default="results", metavar="DIR",
+                   help="output directory (default: results/)")  # fmt: skip
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.add_argument("--force", action="store_true",
+                   help="write even if DIR holds files this command did not write")  # fmt: skip
+    p.add_argument("--quick", action="store_true",
+                   help="reduced configuration (fewer elements and evaluations; for tests)")  # fmt: skip
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..study import StudyConfig, reproduce
+    from ..study.output import check_out_dir
+
+    check_out_dir(args.out, force=args.force)  # refuse before any work
+    config = StudyConfig.quick_config() if args.quick else StudyConfig()
+    if args.quiet:
+        study = reproduce(args.out, config=config, force=args.force)
+        return 0
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+    from rich.table import Table
+
+    console = Console(stderr=False)
+    with Progress(SpinnerColumn(), TextColumn("[bold]{task.description}"), BarColumn(),
+                  TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
+                  console=console, transient=False) as prog:  # fmt: skip
+        task = prog.add_task("starting", total=7)
+
+        def progress(name: str, i: int, n: int) -> None:
+            prog.update(task, description=name, completed=i, total=n + 1)
+
+        study = reproduce(args.out, config=config, force=args.force, progress=progress)
+        prog.update(task, description="done", completed=prog.tasks[0].total)
+    from ..study.report import SUMMARY_HEADER, summary_rows
+
+    tab = Table(title="Thesis vs ours: key figures of each table", show_lines=False)
+    for col in SUMMARY_HEADER:
+        tab.add_column(col, justify="left", overflow="fold")
+    for row in summary_rows(study.results):
+        tab.add_row(*row, style="yellow" if row[2] == "emulated rig" else None)
+    console.print(tab)
+    console.print(f"wrote {args.out}/report.html, results.json, figures/ "
+                  f"in {study.timings['total']:.1f} s")  # fmt: skip
+    sys.stdout.flush()
+    return 0

@@ -1,0 +1,451 @@
+"""The report: ``results.json`` (rounded, deterministic), ``report.html`` (self-contained)
+and the terminal summary rows.
+
+Examples
+--------
+>>> clean({"a": 0.1 + 0.2, "b": float("nan"), "c": [1e-300, 3]})
+{'a': 0.3, 'b': None, 'c': [1e-300, 3]}
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import math
+from typing import Any
+
+import numpy as np
+
+from .thesis_data import METRIC_LABELS, METRICS, TABLE_5_1
+
+__all__ = ["clean", "results_json", "summary_rows", "SUMMARY_HEADER", "render_html", "CSS"]
+
+_SIG = 10
+
+
+def clean(obj: Any) -> Any:
+    """JSON-able copy: numpy to Python, complex to [re, im], floats to 10 significant
+    digits (so that last-bit differences between runs vanish), NaN to None, inf to "inf"."""
+    if isinstance(obj, dict):
+        return {str(k): clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [clean(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return clean(obj.tolist())
+    if isinstance(obj, bool | np.bool_):
+        return bool(obj)
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, complex | np.complexfloating):
+        return [clean(float(obj.real)), clean(float(obj.imag))]
+    if isinstance(obj, float | np.floating):
+        f = float(obj)
+        if math.isnan(f):
+            return None
+        if math.isinf(f):
+            return "inf" if f > 0 else "-inf"
+        if f == 0.0:
+            return 0.0
+        return float(f"{f:.{_SIG}g}")
+    if obj is None or isinstance(obj, str):
+        return obj
+    return str(obj)
+
+
+def results_json(results: dict[str, Any]) -> str:
+    """The deterministic text of ``results.json``."""
+    return json.dumps(clean(results), indent=1, sort_keys=True, allow_nan=False) + "\n"
+
+
+def _fmt(v: Any, digits: int = 3) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, str):
+        return v
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return str(v)
+    if math.isnan(f):
+        return "–"
+    if math.isinf(f):
+        return "∞" if f > 0 else "−∞"
+    if abs(f) < 5e-7:
+        return "0"
+    if f != 0 and (abs(f) >= 1e4 or abs(f) < 1e-3):
+        return f"{f:.{digits}g}".replace("-", "−")
+    return f"{f:.{digits}g}".replace("-", "−") if abs(f) >= 100 else (
+        f"{f:.{max(digits - 1, 0)}f}".replace("-", "−") if abs(f) < 10 else
+        f"{f:.1f}".replace("-", "−"))  # fmt: skip
+
+
+#: the key figures of each table shown in the terminal summary
+SUMMARY_KEYS = ("steady_state_error_pct", "max_deflection_deg", "settling_time")
+
+
+def summary_rows(results: dict[str, Any]) -> list[tuple[str, ...]]:
+    """``(table, row, kind, SSE thesis/ours, |α| thesis/ours, t_s thesis/ours)`` rows."""
+    out = []
+    for tid, tb in results["tables"].items():
+        for row in tb["rows"]:
+            cells = [tid, row["label"], row["kind"]]
+            for k in SUMMARY_KEYS:
+                cells.append(f"{_fmt(row['thesis'].get(k))} / {_fmt(row['ours'].get(k))}")
+            out.append(tuple(cells))
+    return out
+
+
+SUMMARY_HEADER = (
+    "Table",
+    "Row",
+    "Ours from",
+    "SSE % (thesis / ours)",
+    "max α ° (thesis / ours)",
+    "t_s s (thesis / ours)",
+)
+
+
+CSS = """
+:root { --fg:#1d2125; --muted:#5a6470; --line:#d8dde3; --bg:#ffffff; --accent:#0b5cad;
+        --bad:#b3261e; --good:#1b6e3a; --emu:#fff4d6; }
+* { box-sizing: border-box; }
+body { margin:0; background:#f4f6f8; color:var(--fg);
+       font: 16px/1.55 "DejaVu Sans", "Liberation Sans", Arial, Helvetica, sans-serif; }
+main { max-width: 1180px; margin: 0 auto; background:var(--bg); padding: 28px 40px 60px; }
+h1 { font-size: 1.9em; margin: .2em 0 .1em; }
+h2 { font-size: 1.45em; margin-top: 2.2em; border-bottom: 2px solid var(--line);
+     padding-bottom: .2em; }
+h3 { font-size: 1.15em; margin-top: 1.8em; }
+p, li { max-width: 75ch; }
+.sub { color: var(--muted); margin-top: 0; }
+nav ol { columns: 2; font-size: .95em; }
+a { color: var(--accent); }
+table { border-collapse: collapse; margin: .8em 0 1.2em; font-size: .92em; }
+th, td { border-bottom: 1px solid var(--line); padding: 5px 9px; text-align: right;
+         vertical-align: top; }
+th { background: #eef1f4; font-weight: 600; }
+td.l, th.l { text-align: left; }
+tr.thesis td { color: var(--muted); }
+tr.emu td { background: var(--emu); }
+tr.extra td { font-style: italic; }
+td.diff { color: var(--muted); font-size: .9em; }
+.tag { display:inline-block; font-size:.78em; padding: 0 6px; border-radius: 8px;
+       background:#e5eaf0; color:#333; margin-left: 4px; font-style: normal; }
+.tag.emu { background:#f2d27a; }
+.pass { color: var(--good); font-weight: 600; } .fail { color: var(--bad); font-weight: 600; }
+figure { margin: 1.2em 0 2em; }
+figure img { width: 100%; max-width: 1100px; height: auto; border: 1px solid var(--line); }
+figcaption { color: var(--muted); font-size: .95em; margin-top: .3em; }
+.reasons { background: #f7f9fb; border-left: 4px solid var(--accent); padding: .4em 1em;
+           margin: .5em 0 1.5em; font-size: .95em; }
+.reasons li { margin: .25em 0; }
+code, pre { font-family: "DejaVu Sans Mono", "Liberation Mono", monospace; font-size: .88em; }
+pre { background: #f4f6f8; padding: .7em; overflow-x: auto; }
+.small { font-size: .88em; color: var(--muted); }
+"""
+
+
+def _esc(x: Any) -> str:
+    return html.escape(str(x))
+
+
+def _table_html(tid: str, tb: dict[str, Any]) -> str:
+    cols = list(METRICS) + ["peak_voltage"]
+    head = "".join(f"<th>{_esc(METRIC_LABELS[c])}</th>" for c in cols)
+    h = [f'<h3 id="table-{tid}">Table {tid} — {_esc(tb["caption"])}</h3>',
+         f'<table><tr><th class="l">Row</th><th class="l">Source</th>{head}</tr>']  # fmt: skip
+    for row in tb["rows"]:
+        h.append(
+            '<tr class="thesis"><td class="l">'
+            + _esc(row["label"])
+            + '</td><td class="l">'
+            + ("thesis (measured on its rig)" if row["measured"] else "thesis")
+            + "</td>"
+            + "".join(f"<td>{_fmt(row['thesis'].get(c))}</td>" for c in cols)
+            + "</tr>"
+        )
+        emu = row["kind"] == "emulated rig"
+        tag = '<span class="tag emu">emulated</span>' if emu else ""
+        h.append(
+            f'<tr class="{"emu" if emu else ""}"><td class="l"></td><td class="l">ours, '
+            f"{_esc(row['kind'])}{tag}</td>"
+            + "".join(f"<td>{_fmt(row['ours'].get(c))}</td>" for c in cols)
+            + "</tr>"
+        )
+        h.append('<tr><td class="l"></td><td class="l diff">difference (ours − thesis)</td>'
+                 + "".join(f'<td class="diff">{_fmt(row["diff"].get(c))}</td>' for c in cols)
+                 + "</tr>")  # fmt: skip
+    for row in tb.get("extra_rows", []):
+        emu = row["kind"] == "emulated rig"
+        h.append(f'<tr class="extra{" emu" if emu else ""}"><td class="l">{_esc(row["label"])}'
+                 f'<span class="tag">beyond</span></td><td class="l">ours, {_esc(row["kind"])}'
+                 "</td>" + "".join(f"<td>{_fmt(row['ours'].get(c))}</td>" for c in cols)
+                 + "</tr>")  # fmt: skip
+    h.append("</table>")
+    if tb.get("reasons"):
+        h.append(
+            '<div class="reasons"><b>Why the numbers differ</b><ul>'
+            + "".join(f"<li>{_esc(r)}</li>" for r in tb["reasons"])
+            + "</ul></div>"
+        )
+    return "\n".join(h)
+
+
+def _figure_html(fid: str, caption: str, png: bytes) -> str:
+    b64 = base64.b64encode(png).decode("ascii")
+    return (
+        f'<figure id="{fid}"><img alt="{_esc(caption)}" src="data:image/png;base64,{b64}">'
+        f"<figcaption>{_esc(caption)} (figures/{fid}.png, .svg)</figcaption></figure>"
+    )
+
+
+def _spec_html(spec: dict[str, Any]) -> str:
+    rows = spec.get("rows", [])
+    h = ['<table><tr><th class="l">Spec (Table 5.1)</th><th>Value</th><th>Limit</th>'
+         "<th>Margin</th><th>Pass</th></tr>"]  # fmt: skip
+    for r in rows:
+        ok = r.get("passed")
+        h.append(
+            f'<tr><td class="l">{_esc(r.get("name"))}</td><td>{_fmt(r.get("value"))}</td>'
+            f"<td>{_fmt(r.get('limit'))}</td><td>{_fmt(r.get('margin'))}</td>"
+            f'<td class="{"pass" if ok else "fail"}">{"yes" if ok else "no"}</td></tr>'
+        )
+    h.append("</table>")
+    return "".join(h)
+
+
+def _metrics_table(items: list[tuple[str, dict[str, Any]]]) -> str:
+    cols = list(METRICS) + ["peak_voltage"]
+    head = "".join(f"<th>{_esc(METRIC_LABELS[c])}</th>" for c in cols)
+    h = [f'<table><tr><th class="l">Case</th>{head}</tr>']
+    for label, m in items:
+        h.append(
+            f'<tr><td class="l">{_esc(label)}</td>'
+            + "".join(f"<td>{_fmt((m or {}).get(c))}</td>" for c in cols)
+            + "</tr>"
+        )
+    h.append("</table>")
+    return "".join(h)
+
+
+def _matrix_html(M: list[list[float]], T: list[list[float]]) -> str:
+    h = ["<table>"]
+    for i, row in enumerate(M):
+        h.append("<tr>" + "".join(f"<td>{_fmt(v, 6)}<br><span class='small'>"
+                                  f"{_fmt(T[i][j], 6)}</span></td>"
+                                  for j, v in enumerate(row)) + "</tr>")  # fmt: skip
+    h.append("</table>")
+    return "".join(h)
+
+
+def render_html(study: Any, pngs: dict[str, bytes], findings: list[str]) -> str:
+    """One self-contained HTML page (inline CSS, base64 PNG figures, no remote resources)."""
+    R = study.results
+    figs = {f.fid: f for f in study.figures}
+
+    def fig(fid: str) -> str:
+        f = figs.get(fid)
+        return _figure_html(fid, f.caption, pngs[fid]) if f is not None and fid in pngs else ""
+
+    st = R["studies"]
+    parts: list[str] = []
+    a = parts.append
+    a("<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
+      "<meta name='viewport' content='width=device-width, initial-scale=1'>"
+      f"<title>flexlink reproduce — the thesis's study</title><style>{CSS}</style></head>"
+      "<body><main>")  # fmt: skip
+    a("<h1>Rotary flexible link: the thesis's study, reproduced</h1>")
+    a("<p class='sub'>Generated by <code>flexlink reproduce</code>. Every number below is "
+      "also in <code>results.json</code>; figures are in <code>figures/</code> as PNG and SVG. "
+      "Rows measured on the thesis's rig are shown beside our <b>emulated</b> rig "
+      "(<code>VirtualRig</code>), highlighted in yellow.</p>")  # fmt: skip
+    a("<nav><b>Contents</b><ol>"
+      "<li><a href='#summary'>Summary and findings</a></li>"
+      "<li><a href='#models'>Models and Appendix III</a></li>"
+      "<li><a href='#ch3'>Chapter 3: open-loop models (Figs. 3.4, 3.10, 3.12; Tables 3.2–3.4)"
+      "</a></li><li><a href='#ch4'>Chapter 4: experiment (Figs. 4.4–4.7; Tables 4.3–4.6)</a>"
+      "</li><li><a href='#ch5'>Chapter 5: control (Figs. 5.3–5.14; Tables 5.2–5.6)</a></li>"
+      "<li><a href='#beyond'>Beyond the thesis</a></li>"
+      "<li><a href='#convergence'>Convergence in N</a></li>"
+      "<li><a href='#inputs'>Inferred inputs and run details</a></li></ol></nav>")  # fmt: skip
+    # summary
+    a("<h2 id='summary'>1. Summary and findings</h2><ul>")
+    for f in findings:
+        a(f"<li>{_esc(f)}</li>")
+    a("</ul>")
+    a("<table><tr>" + "".join(f"<th class='l'>{_esc(h)}</th>" for h in SUMMARY_HEADER) + "</tr>")
+    for cells in summary_rows(R):
+        cls = " class='emu'" if cells[2] == "emulated rig" else ""
+        a(
+            f"<tr{cls}><td class='l'><a href='#table-{cells[0]}'>{cells[0]}</a></td>"
+            + "".join(f"<td class='l'>{_esc(c)}</td>" for c in cells[1:])
+            + "</tr>"
+        )
+    a("</table>")
+    # models
+    ap = R.get("appendix_III", {})
+    a("<h2 id='models'>2. Models and Appendix III</h2>")
+    a("<p><code>thesis-rayleigh</code> with N = 1 against the matrices printed in Appendix III "
+      "(ours above, the thesis's below in grey). States: "
+      + _esc(", ".join(ap.get("states", []))) + ".</p>")  # fmt: skip
+    if ap:
+        a(
+            "<p><b>A</b> (largest relative difference "
+            f"{_fmt(ap['max_rel_err_A'])})</p>" + _matrix_html(ap["A"], ap["A_thesis"])
+        )
+        a(
+            f"<p><b>C</b> (largest relative difference {_fmt(ap['max_rel_err_C'])})</p>"
+            + _matrix_html(ap["C"], ap["C_thesis"])
+        )
+    a(
+        "<table><tr><th class='l'>Model</th><th>States</th><th>DC gain V→θ (rad/V)</th>"
+        "<th class='l'>Slowest eigenvalues (1/s)</th><th class='l'>Flags</th></tr>"
+    )
+    for key, m in R["models"].items():
+        ev = sorted(m["eigenvalues"], key=lambda z: abs(complex(*z)))[:3]
+        evs = ", ".join(_fmt(complex(*z).real) + (f"{'+' if z[1] >= 0 else '−'}{_fmt(abs(z[1]))}j"
+                        if z[1] else "") for z in ev)  # fmt: skip
+        flags = ", ".join(f["code"] for f in m["flags"])
+        a(f"<tr><td class='l'><code>{_esc(key)}</code></td><td>{m['n_states']}</td>"
+          f"<td>{_fmt(m.get('dc_gain_theta_rad_per_V'))}</td><td class='l'>{evs}</td>"
+          f"<td class='l'>{_esc(flags)}</td></tr>")  # fmt: skip
+    a("</table>")
+    cr = R.get("controllability", {}).get("thesis-rayleigh N=1", {})
+    if cr:
+        c = cr["ctrb"]
+        a(
+            f"<p><b>Controllability (Appendix II).</b> The thesis's tool reports rank "
+            f"{cr['thesis_rank']}. <code>numpy.linalg.matrix_rank</code> of the raw "
+            f"controllability matrix gives {cr['numpy_matrix_rank_raw']} (its columns span about "
+            f"16 orders of magnitude); the balanced PBH test gives rank {c['rank']} "
+            f"(controllable: {c['controllable']}, relative margin {_fmt(c['margin'])}). "
+            f"Observable: {cr['obsv']['observable']} (margin {_fmt(cr['obsv']['margin'])}).</p>"
+        )
+    # chapter 3
+    a("<h2 id='ch3'>3. Chapter 3: the two models in open loop</h2>")
+    for fid in ("fig3_4", "fig3_10", "fig3_12"):
+        a(fig(fid))
+    for tid in ("3.2", "3.3", "3.4"):
+        if tid in R["tables"]:
+            a(_table_html(tid, R["tables"][tid]))
+    # chapter 4
+    a("<h2 id='ch4'>4. Chapter 4: experiment (emulated rig)</h2>")
+    for fid in ("fig4_4", "fig4_5", "fig4_6", "fig4_7"):
+        a(fig(fid))
+    for tid in ("4.3", "4.4", "4.5", "4.6"):
+        if tid in R["tables"]:
+            a(_table_html(tid, R["tables"][tid]))
+    fits = [(k, v) for k, v in st.items() if "fit_theta_nrmse_pct" in v]
+    if fits:
+        a(
+            "<p>Fit of each model to the emulated rig's log (NRMSE fit, 100 % = perfect):</p>"
+            "<table><tr><th class='l'>Model</th><th>θ fit (%)</th><th>α fit (%)</th></tr>"
+        )
+        for _k, v in fits:
+            a(
+                f"<tr><td class='l'>{_esc(v['description'])}</td>"
+                f"<td>{_fmt(v['fit_theta_nrmse_pct'])}</td><td>{_fmt(v['fit_alpha_nrmse_pct'])}"
+                "</td></tr>"
+            )
+        a("</table>")
+    # chapter 5
+    a("<h2 id='ch5'>5. Chapter 5: control</h2>")
+    ctr = R["controllers"]
+    if "place_appendix_III" in ctr:
+        c = ctr["place_appendix_III"]
+        a("<p><b>Pole placement (Appendix III).</b> K = ["
+          + ", ".join(_fmt(k, 5) for k in c["K"][0]) + "] on the states "
+          + _esc(", ".join(c["states"])) + f"; achieved poles match the requested ones to "
+          f"{_fmt(c['max_relative_pole_error'])} (relative). Mapped to N = 7, the closed loop "
+          f"is {'stable' if c['N7_closed_loop_stable'] else 'unstable'}.</p>")  # fmt: skip
+    for cid, lab in (
+        ("lqr_appendix_IV", "LQR, Appendix IV (Q = I)"),
+        ("lqr_appendix_V", "LQR, Appendix V (Q = diag(1, 1, 1, 2.5, 0.001))"),
+        ("lqr_appendix_VI", "LQR on lumped, Appendix VI (Q = diag(150, 1, 1, 3))"),
+    ):
+        if cid in ctr:
+            a(f"<p><b>{_esc(lab)}:</b> K = [" + ", ".join(_fmt(k, 5) for k in ctr[cid]["K"][0])
+              + "]</p>")  # fmt: skip
+    for fid in ("fig5_3", "fig5_5", "fig5_6", "fig5_8", "fig5_9", "fig5_11", "fig5_13",
+                "fig5_14"):  # fmt: skip
+        a(fig(fid))
+    for tid in ("5.2", "5.3", "5.4", "5.5", "5.6"):
+        if tid in R["tables"]:
+            a(_table_html(tid, R["tables"][tid]))
+    if "lqr_appendix_VI" in ctr and "specs" in ctr["lqr_appendix_VI"]:
+        a(
+            "<p>The thesis's lumped LQR against Table 5.1:</p>"
+            + _spec_html(ctr["lqr_appendix_VI"]["specs"])
+        )
+    # beyond
+    b = R["beyond"]
+    a("<h2 id='beyond'>6. Beyond the thesis</h2>")
+    if "auto_lumped" in ctr:
+        c = ctr["auto_lumped"]
+        a(
+            "<h3>Automatic spec-meeting design (lumped)</h3><p>LQR weights searched to meet "
+            "Table 5.1 with a 5 % margin while minimising the settling time "
+            f"({c['evaluations']} simulated candidates; feasible: {c['feasible']}). K = ["
+            + ", ".join(_fmt(k, 5) for k in c["K"][0])
+            + "]. Loop margins at the plant input: "
+            f"gain margin {_fmt(c['margins']['gain_margin'])}, phase margin "
+            f"{_fmt(c['margins']['phase_margin_deg'])}°.</p>" + _spec_html(c["specs"])
+        )
+    items = [(st[k]["description"], st[k]["metrics"]) for k in
+             ("lumped_lqr", "lumped_lqr_zv", "lumped_auto", "lumped_lqg", "rig_auto",
+              "rig_rayleigh_lqr", "rig_lqr") if k in st]  # fmt: skip
+    a("<h3>Input shaping, LQG with the rig's two sensors, the emulated rig</h3>")
+    a(_metrics_table(items))
+    a(fig("fig_auto"))
+    a("<h3>Robustness (auto design on lumped, no re-design)</h3>")
+    for key, lab in (("stiffness", "link stiffness K_s ±30 %"), ("payload", "tip payload")):
+        cases = b.get("robustness", {}).get(key, [])
+        if cases:
+            a(f"<p>{_esc(lab)}:</p>" + _metrics_table([(c["label"] + (" (stable)" if c["stable"]
+              else " (UNSTABLE)"), c["metrics"]) for c in cases]))  # fmt: skip
+    a("<h3>The Rayleigh-model gains on the emulated rig (future work item 4)</h3>")
+    if "rayleigh_gains_on_rig" in b:
+        a(
+            "<p>Appendix V's gains mapped to the rig's measured states (θ, α, θ̇, α̇; the "
+            "armature-flux gain dropped, momenta as inertia × rate): K = ["
+            + ", ".join(_fmt(k, 4) for k in b["rayleigh_gains_on_rig"]["K_rig"][0])
+            + "]. The hub gain is so small that the link barely moves: the gains do not "
+            "transfer, because the Rayleigh model's ground stiffness does the positioning.</p>"
+        )
+    a(fig("fig_rayleigh_rig"))
+    a("<h2 id='convergence'>7. Convergence in the number of elements (future work item 1)</h2>")
+    conv = b.get("convergence")
+    if conv:
+        ex = conv["euler_bernoulli_clamped_rad_s"]
+        a(
+            "<p>Clamped link (Table 3.1 geometry, E = 180 GPa): Euler-Bernoulli frequencies "
+            + ", ".join(_fmt(w, 5) for w in ex)
+            + " rad/s.</p>"
+        )
+        a("<table><tr><th class='l'>Model</th><th>N</th><th>ω₁</th><th>ω₂</th><th>ω₃</th></tr>")
+        for key in ("beam", "assumed_modes", "thesis_rayleigh", "thesis_rayleigh_literal"):
+            for r in conv[key]:
+                ws = list(r["omega"]) + [None] * 3
+                a(
+                    f"<tr><td class='l'>{_esc(key)}</td><td>{r['N']}</td>"
+                    + "".join(f"<td>{_fmt(w, 5)}</td>" for w in ws[:3])
+                    + "</tr>"
+                )
+        a("</table>")
+    a(fig("fig_convergence"))
+    a("<h2 id='inputs'>8. Inferred inputs and run details</h2><ul>")
+    for k, v in R["inputs"].items():
+        a(
+            f"<li><code>{_esc(k)}</code>: {_esc(v['model'])}, {_esc(v['family'])}: V = "
+            f"{_fmt(v['V'], 4)} V, T = {_fmt(v['T'], 4)} s"
+            + (f" (on the rig: T = {_fmt(v['T_rig'], 4)} s)" if "T_rig" in v else "")
+            + f", fit residual {_fmt(v['loss'])}</li>"
+        )
+    a("</ul><p class='small'>Specs (Table 5.1): " + ", ".join(
+        f"{k} ≤ {v:g}" for k, v in TABLE_5_1.items()) + ". Metrics: rise time 10–90 %, "
+        "settling 2 % band, overshoot relative to the final value (stepinfo), steady-state "
+        "error in % of the 80° target, signed extremum of α. Configuration: "
+        + _esc(json.dumps(clean(R["config"]))) + "</p>")  # fmt: skip
+    a("</main></body></html>")
+    return "\n".join(parts)

@@ -1,0 +1,1004 @@
+"""The thesis's study end to end: every reproduced figure and table, and what goes beyond.
+
+:func:`run_study` runs the sections in order (each a function of :class:`Study`),
+collecting numbers in ``study.results`` (what ``results.json`` holds), figures in
+``study.figures`` and report text in ``study.sections``. Everything is seeded; no
+timestamps enter the results.
+
+Inferred inputs (the thesis does not document them) are fitted here, stated in the
+report and stored under ``results["inputs"]``:
+
+- Table 3.2 (``lumped``): ``lumped`` integrates (a zero eigenvalue), so a plain voltage
+  step never settles; a voltage *pulse* ``(V, T)`` is fitted to the five printed metrics.
+- Table 3.3 (``thesis-rayleigh``): the capsule's spurious ground stiffness gives a finite
+  DC gain, so a step of ``80° / G(0)`` (about 10.7 V for N = 1, not Table 4.2's 6 V)
+  settles at 80°; the printed rise time = settling time = 0.77 s and zero overshoot
+  point to a ramp-and-hold voltage, fitted on the seven-element model.
+- Table 4.3 (rig): a voltage pulse fitted on the linear stand-in of the emulated rig
+  (``beam``, consistent parameters), then run once on :class:`~flexlink.rig.VirtualRig`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from .figures import FigureSpec, Panel, Series
+from .thesis_data import (
+    APPENDIX_II_CTRB_RANK,
+    APPENDIX_III_A,
+    APPENDIX_III_B,
+    APPENDIX_III_C,
+    APPENDIX_III_POLES,
+    MAGNITUDE_ONLY,
+    METRICS,
+    TABLE_5_1,
+    TABLES,
+)
+
+__all__ = ["StudyConfig", "Study", "run_study", "SECTIONS"]
+
+TARGET_DEG = 80.0
+TARGET = math.radians(TARGET_DEG)
+KEEP = (*METRICS, "peak_voltage")
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """Budget of the study. ``quick()`` is the reduced configuration used by tests.
+
+    Attributes
+    ----------
+    t_end : float
+        Simulation horizon of every step (s), as the thesis's 5 s.
+    fit_evals : int
+        Nelder-Mead evaluations per inferred input.
+    beam_N, am_modes : int
+        Discretisation of ``beam`` / ``assumed-modes`` in the comparisons.
+    conv_N : tuple of int
+        Element counts of the convergence study.
+    auto_budget : (int, int, int)
+        ``n_initial, n_rounds, n_per_round`` of the automatic design.
+    rig : bool
+        Run the emulated rig (else its rows are left empty).
+    seed : int
+        Seed of the emulated rig and the automatic design.
+    """
+
+    t_end: float = 5.0
+    fit_evals: int = 120
+    beam_N: int = 6
+    am_modes: int = 4
+    conv_N: tuple[int, ...] = (1, 2, 4, 7, 10, 20, 40)
+    am_conv: tuple[int, ...] = (1, 2, 3, 4, 6, 8)
+    auto_budget: tuple[int, int, int] = (64, 4, 16)
+    rig: bool = True
+    seed: int = 2024
+    quick: bool = False
+
+    @classmethod
+    def quick_config(cls) -> StudyConfig:
+        """A reduced configuration (a few seconds) for tests."""
+        return cls(
+            t_end=3.0,
+            fit_evals=25,
+            beam_N=3,
+            am_modes=2,
+            conv_N=(1, 2, 4),
+            am_conv=(1, 2, 3),
+            auto_budget=(16, 1, 8),
+            quick=True,
+        )
+
+
+# ----------------------------------------------------------------------------------
+# small helpers
+# ----------------------------------------------------------------------------------
+def _metrics(t: np.ndarray, theta: np.ndarray, alpha: np.ndarray | None, u: np.ndarray,
+             target: float = TARGET) -> dict[str, Any]:  # fmt: skip
+    from ..metrics import step_metrics
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        m = step_metrics(t, theta, target=target, alpha=alpha, u=u).to_dict()
+    out = {k: m[k] for k in KEEP}
+    out["flags"] = list(m.get("flags", []))
+    return out
+
+
+def _eig_list(ev: Any) -> list[list[float]]:
+    ev = np.asarray(ev, complex)
+    ev = ev[np.lexsort((ev.imag, ev.real))]
+    return [[float(z.real), float(z.imag)] for z in ev]
+
+
+def _trace(t: np.ndarray, theta: np.ndarray, alpha: np.ndarray | None, V: np.ndarray) -> dict:
+    return {"t": np.asarray(t), "theta": np.asarray(theta),
+            "alpha": None if alpha is None else np.asarray(alpha), "V": np.asarray(V)}  # fmt: skip
+
+
+def _dense(lin: Any) -> Any:
+    return lin.dense() if hasattr(lin, "dense") else lin
+
+
+def ramp_hold(V: float, T: float) -> Any:
+    """Voltage rising linearly to ``V`` over ``T`` s, then held."""
+    from ..sim.signals import Ramp
+
+    return Ramp(V / T, 0.0) - Ramp(V / T, T)
+
+
+def pulse(V: float, T: float) -> Any:
+    """``V`` volts from 0 to ``T`` s."""
+    from ..sim.signals import Pulse
+
+    return Pulse(V, 0.0, T)
+
+
+def open_loop(lin: Any, signal: Any, t_end: float) -> dict[str, Any]:
+    """Open-loop simulation: trace and metrics."""
+    from ..sim.linear import simulate
+
+    r = simulate(lin, signal, t_end=t_end)
+    th, al = r.output("theta"), r.output("alpha")
+    tr = _trace(r.t, th, al, r.u[:, 0])
+    return {"trace": tr, "metrics": _metrics(r.t, th, al, r.u[:, 0])}
+
+
+def regulated(lin: Any, K: np.ndarray, signal: Any, t_end: float) -> dict[str, Any]:
+    """The thesis's Rayleigh loops (Figs. 5.2, 5.4, 5.7): ``u = u_ol(t) - K x``."""
+    from ..bondgraph.linear import as_dense
+    from ..sim.linear import simulate
+
+    A, B = as_dense(lin.A), as_dense(lin.B)
+    cl = lin.replace(A=A - B @ K, name=f"{lin.name}+regulator")
+    r = simulate(cl, signal, t_end=t_end)
+    u = r.u[:, 0] - r.x @ K[0]
+    th, al = r.output("theta"), r.output("alpha")
+    return {"trace": _trace(r.t, th, al, u), "metrics": _metrics(r.t, th, al, u),
+            "closed_loop_eigenvalues": _eig_list(np.linalg.eigvals(A - B @ K))}  # fmt: skip
+
+
+def tracking(lin: Any, ctrl: Any, t_end: float) -> dict[str, Any]:
+    """The tracking loop of Figs. 5.10/5.12, ``u = K (x_ref - x)``, step to 80°."""
+    from ..control.simulate import step_response
+
+    res, m = step_response(lin, ctrl, target_deg=TARGET_DEG, t_end=t_end)
+    th, al = res.output("theta"), res.output("alpha")
+    d = m.to_dict()
+    return {"trace": _trace(res.t, th, al, res.u[:, 0]),
+            "metrics": {**{k: d[k] for k in KEEP}, "flags": list(d.get("flags", []))}}  # fmt: skip
+
+
+def _loss(m: dict[str, Any], pub: dict[str, float], magnitude: bool) -> float:
+    s = 0.0
+    for k, v in pub.items():
+        x = m.get(k, math.nan)
+        if k == "max_deflection_deg" and magnitude:
+            x, v = abs(x), abs(v)
+        if x is None or not math.isfinite(x):
+            return 1e6
+        s += ((x - v) / max(abs(v), 1.0)) ** 2
+    return s
+
+
+def fit_input(lin: Any, family: Callable[[float, float], Any], x0: tuple[float, float],
+              pub: dict[str, float], *, t_end: float, evals: int,
+              magnitude: bool = True) -> dict[str, Any]:  # fmt: skip
+    """Fit the two parameters of an input family to published metrics (Nelder-Mead)."""
+    from scipy.optimize import minimize
+
+    def f(p: np.ndarray) -> float:
+        if p[0] <= 0 or p[1] <= 1e-3:
+            return 1e6
+        return _loss(open_loop(lin, family(float(p[0]), float(p[1])), t_end)["metrics"], pub,
+                     magnitude)  # fmt: skip
+
+    res = minimize(f, np.asarray(x0, float), method="Nelder-Mead",
+                   options={"maxfev": evals, "xatol": 1e-4, "fatol": 1e-6})  # fmt: skip
+    V, T = (float(v) for v in res.x)
+    return {"V": V, "T": T, "loss": float(res.fun), "evaluations": int(res.nfev)}
+
+
+# ----------------------------------------------------------------------------------
+# the study object
+# ----------------------------------------------------------------------------------
+@dataclass
+class Study:
+    """State of one run: configuration, numbers, traces, figures and report text."""
+
+    config: StudyConfig = field(default_factory=StudyConfig)
+    results: dict[str, Any] = field(default_factory=dict)
+    traces: dict[str, dict[str, Any]] = field(default_factory=dict)
+    figures: list[FigureSpec] = field(default_factory=list)
+    notes: dict[str, list[str]] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+    _models: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.results.setdefault("format", "flexlink-reproduce/1")
+        self.results.setdefault("config", asdict(self.config))
+        for k in ("models", "inputs", "studies", "controllers", "tables", "beyond"):
+            self.results.setdefault(k, {})
+
+    # -- models -------------------------------------------------------------------
+    def model(self, name: str, **over: Any) -> Any:
+        """Load (cached) and linearise a bundled model; record its eigenvalues and flags."""
+        from ..models.registry import load_model
+
+        key = name + "".join(f",{k}={v}" for k, v in sorted(over.items()))
+        if key not in self._models:
+            m = load_model(name, over)
+            lin = _dense(m.linearize())
+            ev = np.linalg.eigvals(np.asarray(lin.A))
+            flags = [{"level": d.level, "code": d.code, "message": d.message}
+                     for d in m.diagnostics() if d.level in ("flag", "warning", "error")]  # fmt: skip
+            entry: dict[str, Any] = {"model": name, "overrides": dict(over),
+                                     "n_states": lin.n_states, "states": list(lin.states),
+                                     "eigenvalues": _eig_list(ev), "flags": flags}  # fmt: skip
+            if np.min(np.abs(ev)) > 1e-9:
+                from ..bondgraph.linear import as_dense
+
+                G = -as_dense(lin.C) @ np.linalg.solve(as_dense(lin.A), as_dense(lin.B))
+                entry["dc_gain_theta_rad_per_V"] = float(G[lin.output_index("theta"), 0])
+            else:
+                entry["dc_gain_theta_rad_per_V"] = math.inf
+            self.results["models"][key] = entry
+            self._models[key] = lin
+        return self._models[key]
+
+    def note(self, section: str, text: str) -> None:
+        self.notes.setdefault(section, []).append(text)
+
+    def study(self, sid: str, data: dict[str, Any], description: str) -> dict[str, Any]:
+        """Record a simulated study: metrics in the results, the trace for figures."""
+        self.traces[sid] = data["trace"]
+        entry = {"description": description, "metrics": data["metrics"]}
+        for k, v in data.items():
+            if k not in ("trace", "metrics"):
+                entry[k] = v
+        self.results["studies"][sid] = entry
+        return data
+
+    def table(self, tid: str, ours: dict[str, tuple[str, str | None]],
+              extra: list[tuple[str, str, str]] | None = None,
+              reasons: list[str] | None = None) -> None:  # fmt: skip
+        """A thesis table: published rows beside ours (study ids) and the difference.
+
+        ``ours`` maps each published row to ``(kind, study_id)`` (kind ``simulated`` or
+        ``emulated rig``); ``extra`` rows ``(label, kind, study_id)`` are ours only.
+        """
+        pub = TABLES[tid]
+        rows = []
+        for label, values in pub["rows"].items():
+            kind, sid = ours[label]
+            m = self.results["studies"].get(sid, {}).get("metrics") if sid else None
+            row: dict[str, Any] = {"label": label, "kind": kind, "study": sid,
+                                   "measured": label in pub["measured"],
+                                   "thesis": dict(values), "ours": {}, "diff": {}}  # fmt: skip
+            for k in METRICS:
+                if m is None:
+                    continue
+                o = m.get(k, math.nan)
+                row["ours"][k] = o
+                th = values[k]
+                if k == "max_deflection_deg" and tid in MAGNITUDE_ONLY:
+                    row["diff"][k] = abs(o) - abs(th)
+                else:
+                    row["diff"][k] = o - th
+            if m is not None:
+                row["ours"]["peak_voltage"] = m.get("peak_voltage", math.nan)
+            rows.append(row)
+        ex = []
+        for label, kind, sid in extra or []:
+            m = self.results["studies"].get(sid, {}).get("metrics")
+            if m is not None:
+                ex.append({"label": label, "kind": kind, "study": sid,
+                           "ours": {k: m.get(k, math.nan) for k in KEEP}})  # fmt: skip
+        self.results["tables"][tid] = {"caption": pub["caption"], "rows": rows, "extra_rows": ex,
+                                       "reasons": list(reasons or [])}  # fmt: skip
+
+    def figure(self, fid: str, caption: str, panels: list[Panel], ncols: int = 2) -> None:
+        self.figures.append(FigureSpec(fid, caption, panels, ncols))
+
+
+def _theta_alpha_panels(study: Study, items: list[tuple[str, str]], *, alpha_zoom: bool = False,
+                        t_end: float | None = None) -> list[Panel]:  # fmt: skip
+    """Panels (a) hub angle and (b) tip deflection for the traces ``items`` (sid, label)."""
+    th, al = [], []
+    for sid, label in items:
+        tr = study.traces.get(sid)
+        if tr is None:
+            continue
+        th.append(Series(label, tr["t"], np.rad2deg(tr["theta"])))
+        if tr["alpha"] is not None:
+            al.append(Series(label, tr["t"], np.rad2deg(tr["alpha"])))
+    return [
+        Panel(
+            th,
+            "hub angle θ (deg)",
+            title="(a) angle turned by the hub",
+            hlines=[(TARGET_DEG, "80° target")],
+        ),  # fmt: skip
+        Panel(
+            al,
+            "tip deflection α (deg)",
+            title="(b) tip deflection" + (" (zoom)" if alpha_zoom else ""),
+        ),  # fmt: skip
+    ]
+
+
+# ----------------------------------------------------------------------------------
+# sections
+# ----------------------------------------------------------------------------------
+def sec_models(s: Study) -> None:
+    """Models: Appendix III reproduced; eigenvalues and flags of every model."""
+    cfg = s.config
+    r1 = s.model("thesis-rayleigh", N=1)
+    A, B, C = (np.asarray(r1.A), np.asarray(r1.B), np.asarray(r1.C)[:4])
+    At, Bt, Ct = (np.asarray(x) for x in (APPENDIX_III_A, APPENDIX_III_B, APPENDIX_III_C))
+
+    def relerr(X: np.ndarray, Y: np.ndarray) -> float:
+        mask = np.abs(Y) > 0
+        e = np.abs(X[mask] - Y[mask]) / np.abs(Y[mask])
+        z = np.abs(X[~mask]).max() if (~mask).any() else 0.0
+        return float(max(e.max(), z))
+
+    s.results["appendix_III"] = {
+        "states": list(r1.states),
+        "A": A.tolist(), "B": B.tolist(), "C": C.tolist(),
+        "A_thesis": APPENDIX_III_A, "B_thesis": APPENDIX_III_B, "C_thesis": APPENDIX_III_C,
+        "max_rel_err_A": relerr(A, At), "max_rel_err_B": relerr(B, Bt),
+        "max_rel_err_C": relerr(C, Ct),
+    }  # fmt: skip
+    s.model("thesis-rayleigh", N=7)
+    s.model("thesis-rayleigh", N=7, omega_scaling="literal")
+    s.model("lumped")
+    s.model("beam", N=cfg.beam_N)
+    s.model("beam", N=cfg.beam_N, params="consistent", zeta=0.03)
+    s.model("assumed-modes", n_modes=cfg.am_modes)
+    s.model("assumed-modes", n_modes=cfg.am_modes, params="consistent", zeta=0.03)
+    g1 = s.results["models"]["thesis-rayleigh,N=1"]["dc_gain_theta_rad_per_V"]
+    s.results["rayleigh_voltage_for_80deg"] = {"N=1": TARGET / g1}
+    s.note("models", f"thesis-rayleigh N = 1 reproduces Appendix III: largest relative "
+           f"difference {s.results['appendix_III']['max_rel_err_A']:.2e} in A, "
+           f"{s.results['appendix_III']['max_rel_err_C']:.2e} in C (printed to 6 digits).")  # fmt: skip
+
+
+def sec_ch3(s: Study) -> None:
+    """Chapter 3: Figs. 3.4, 3.10, 3.12; Tables 3.2-3.4 with inferred inputs."""
+    cfg = s.config
+    lum = s.model("lumped")
+    fit = fit_input(lum, pulse, (1.0, 1.0), TABLES["3.2"]["rows"]["Lumped parameter model"],
+                    t_end=cfg.t_end, evals=cfg.fit_evals)  # fmt: skip
+    s.results["inputs"]["table_3_2"] = {"model": "lumped", "family": "voltage pulse (V, T)", **fit}
+    sig_l = pulse(fit["V"], fit["T"])
+    s.study(
+        "lumped_ol",
+        open_loop(lum, sig_l, cfg.t_end),
+        f"lumped, voltage pulse {fit['V']:.3f} V for {fit['T']:.3f} s (fitted to Table 3.2)",
+    )
+    from ..sim.signals import Step
+
+    s.study(
+        "lumped_step6",
+        open_loop(lum, Step(6.0), cfg.t_end),
+        "lumped, 6 V step (Table 4.2's voltage): the hub integrates, never settles",
+    )
+    for name, over, label in [
+        ("beam", {"N": cfg.beam_N}, "beam_ol"),
+        ("beam", {"N": cfg.beam_N, "params": "consistent", "zeta": 0.03}, "beamc_ol"),
+        ("assumed-modes", {"n_modes": cfg.am_modes}, "am_ol"),
+    ]:
+        s.study(
+            label,
+            open_loop(s.model(name, **over), sig_l, cfg.t_end),
+            f"{name} {over}, the same pulse as Table 3.2",
+        )
+    # Rayleigh, single element: the DC-implied step and Table 4.2's 6 V
+    r1 = s.model("thesis-rayleigh", N=1)
+    v80 = s.results["rayleigh_voltage_for_80deg"]["N=1"]
+    s.study(
+        "ray1_step",
+        open_loop(r1, Step(v80), cfg.t_end),
+        f"thesis-rayleigh N = 1, step of {v80:.3f} V (80° / DC gain)",
+    )
+    s.study(
+        "ray1_step6",
+        open_loop(r1, Step(6.0), cfg.t_end),
+        "thesis-rayleigh N = 1, 6 V step (Table 4.2)",
+    )
+    g1 = s.results["models"]["thesis-rayleigh,N=1"]["dc_gain_theta_rad_per_V"]
+    r7 = s.model("thesis-rayleigh", N=7)
+    g7 = s.results["models"]["thesis-rayleigh,N=7"]["dc_gain_theta_rad_per_V"]
+    s.results["rayleigh_voltage_for_80deg"]["N=7"] = TARGET / g7
+    pub33 = TABLES["3.3"]["rows"]["Rayleigh beam model using bond graph"]
+    fit7 = fit_input(r7, ramp_hold, (TARGET / g7, 0.9), pub33, t_end=cfg.t_end,
+                     evals=cfg.fit_evals)  # fmt: skip
+    s.results["inputs"]["table_3_3"] = {"model": "thesis-rayleigh N=7",
+                                        "family": "ramp-and-hold voltage (V, T)", **fit7}  # fmt: skip
+    sig_r7 = ramp_hold(fit7["V"], fit7["T"])
+    s.study(
+        "ray7_ol",
+        open_loop(r7, sig_r7, cfg.t_end),
+        f"thesis-rayleigh N = 7, voltage ramp to {fit7['V']:.1f} V over {fit7['T']:.3f} s "
+        "then held (fitted to Table 3.3)",
+    )
+    fit1 = fit_input(r1, ramp_hold, (v80, 0.9), pub33, t_end=cfg.t_end, evals=cfg.fit_evals)
+    s.results["inputs"]["table_3_3_N1"] = {"model": "thesis-rayleigh N=1",
+                                           "family": "ramp-and-hold voltage (V, T)", **fit1}  # fmt: skip
+    s.study(
+        "ray1_ol",
+        open_loop(r1, ramp_hold(fit1["V"], fit1["T"]), cfg.t_end),
+        f"thesis-rayleigh N = 1, ramp to {fit1['V']:.2f} V over {fit1['T']:.3f} s (fitted)",
+    )
+    s._sig = {"lumped": sig_l, "ray1": Step(v80), "ray7": sig_r7}  # type: ignore[attr-defined]
+
+    reasons_l = [
+        "lumped integrates (a zero eigenvalue: a free hub driven by a motor), so a plain "
+        "voltage step never settles (6 V: the hub passes "
+        f"{np.rad2deg(s.traces['lumped_step6']['theta'][-1]):.0f}° at 5 s); the thesis does "
+        f"not state its input. We infer a voltage pulse of {fit['V']:.3f} V for "
+        f"{fit['T']:.3f} s, fitted to the printed metrics (residual {fit['loss']:.3g}).",
+        "Steady-state error 9.03 % with the hub beyond 80° (Fig. 3.4a): final value "
+        "87.2°; overshoot and settling are relative to the final value, as stepinfo.",
+        "The thesis quotes the deflection as a range (6.10° to −6.11°): compared by magnitude.",
+    ]
+    reasons_r = [
+        "The Rayleigh capsule acts on absolute port rotations and drops the transverse "
+        "degrees of freedom: a spurious stiffness to ground gives a finite DC gain "
+        f"({g1:.4f} rad/V for N = 1), so the open-loop hub 'settles'. 80° needs "
+        f"{v80:.2f} V (N = 1), not Table 4.2's 6 V (6 V gives "
+        f"{np.rad2deg(s.traces['ray1_step6']['theta'][-1]):.1f}°).",
+        "Rise time = settling time (0.77 s) is impossible for a monotone response under "
+        "stepinfo's definitions (settling needs 98 % of the step, rise ends at 90 %): the "
+        "thesis's numbers were probably read off its plot. A ramp-and-hold voltage "
+        f"(N = 7: {fit7['V']:.1f} V reached in {fit7['T']:.3f} s) is the closest we find.",
+        "The model's α is the thesis's: the sum of the elements' port-2 rotations "
+        "(absolute rotations, not the deflection relative to the hub), which is why its "
+        "magnitude differs from a physical tip deflection.",
+        "Appendix III implies k = 0.00768 V s/rad (Table 3.1 rounds to 0.0077), "
+        "L_a = 0.18 mH and J = 0.0019 kg m² at port 2; efficiency is folded into the "
+        "gear ratio (motor speed 43.47 × hub speed instead of 70).",
+    ]
+    s.table("3.2", {"Lumped parameter model": ("simulated", "lumped_ol")},
+            extra=[("lumped, 6 V step (Table 4.2 voltage)", "simulated", "lumped_step6"),
+                   ("beam (Table 3.1 as printed), same pulse", "simulated", "beam_ol"),
+                   ("beam (consistent set, ζ = 0.03), same pulse", "simulated", "beamc_ol"),
+                   ("assumed-modes (Table 3.1), same pulse", "simulated", "am_ol")],
+            reasons=reasons_l)  # fmt: skip
+    s.table("3.3", {"Rayleigh beam model using bond graph": ("simulated", "ray7_ol")},
+            extra=[("thesis-rayleigh N = 1, fitted ramp-and-hold", "simulated", "ray1_ol"),
+                   (f"thesis-rayleigh N = 1, {v80:.2f} V step", "simulated", "ray1_step"),
+                   ("thesis-rayleigh N = 1, 6 V step", "simulated", "ray1_step6")],
+            reasons=reasons_r)  # fmt: skip
+    s.table("3.4", {"Lumped parameter model": ("simulated", "lumped_ol"),
+                    "Rayleigh beam model using bond graph": ("simulated", "ray7_ol")},
+            extra=[("beam (consistent set), same pulse as lumped", "simulated", "beamc_ol"),
+                   ("assumed-modes (Table 3.1), same pulse", "simulated", "am_ol")],
+            reasons=["Rows as in Tables 3.2 and 3.3 (same inferred inputs)."])  # fmt: skip
+    s.figure("fig3_4", "Fig. 3.4 — lumped model, inferred voltage pulse (and the same pulse "
+             "on beam and assumed-modes)",
+             _theta_alpha_panels(s, [("lumped_ol", "lumped"), ("beam_ol", f"beam N={cfg.beam_N}"),
+                                     ("am_ol", f"assumed-modes n={cfg.am_modes}")]))  # fmt: skip
+    s.figure("fig3_10", f"Fig. 3.10 — Rayleigh model, one element: step of {v80:.2f} V "
+             "(80° / DC gain) and the fitted ramp-and-hold",
+             _theta_alpha_panels(s, [("ray1_step", f"{v80:.2f} V step"),
+                                     ("ray1_ol", "ramp-and-hold (fitted)")]))  # fmt: skip
+    s.figure(
+        "fig3_12",
+        "Fig. 3.12 — Rayleigh model, seven elements, fitted ramp-and-hold",
+        _theta_alpha_panels(s, [("ray7_ol", "thesis-rayleigh N=7")]),
+    )
+
+
+def sec_ch4(s: Study) -> None:
+    """Chapter 4: the emulated rig's open-loop run (Tables 4.3-4.6, Figs. 4.4-4.7)."""
+    cfg = s.config
+    bc = s.model("beam", N=cfg.beam_N, params="consistent", zeta=0.03)
+    pub = TABLES["4.3"]["rows"]["Flexible manipulator"]
+    fit = fit_input(bc, pulse, (1.0, 1.0), pub, t_end=cfg.t_end, evals=cfg.fit_evals,
+                    magnitude=True)  # fmt: skip
+    s.results["inputs"]["table_4_3"] = {"model": "beam params=consistent zeta=0.03 (rig stand-in)",
+                                        "family": "voltage pulse (V, T)", **fit}  # fmt: skip
+    if cfg.rig:
+        from ..rig import VirtualRig
+        from ..rig.experiment import VoltagePulse
+
+        # the stand-in misses the rig's Coulomb friction and backlash: correct the pulse
+        # width on the rig itself so that the final angle matches the printed error
+        # (final ~ V (T - T_stick)); two rig runs
+        want = TARGET * (1 - pub["steady_state_error_pct"] / 100)
+        rig = VirtualRig(seed=cfg.seed)
+        rr = rig.run(VoltagePulse(fit["V"], fit["T"]), cfg.t_end)
+        got = float(np.asarray(rr.columns["theta"])[-1])
+        if got > 0:
+            fit["T_rig"] = fit["T"] * want / got
+            rig = VirtualRig(seed=cfg.seed)
+            rr = rig.run(VoltagePulse(fit["V"], fit["T_rig"]), cfg.t_end)
+        else:
+            fit["T_rig"] = fit["T"]
+        c = rr.columns
+        t, th, al, V = (np.asarray(c[k]) for k in ("t", "theta", "alpha", "applied_voltage"))
+        s.study("rig_ol", {"trace": _trace(t, th, al, V), "metrics": _metrics(t, th, al, V),
+                           "trip": None if rr.trip is None else str(rr.trip)},
+                f"emulated rig (VirtualRig, seed {cfg.seed}), voltage pulse {fit['V']:.3f} V "
+                f"for {fit['T_rig']:.3f} s")  # fmt: skip
+        from ..rig.compare import nrmse_fit, replay
+
+        for name, over, sid in [
+            ("lumped", {}, "lumped_replay"),
+            ("beam", {"N": cfg.beam_N, "params": "consistent", "zeta": 0.03}, "beamc_replay"),
+            ("assumed-modes", {"n_modes": cfg.am_modes, "params": "consistent", "zeta": 0.03},
+             "amc_replay"),
+        ]:  # fmt: skip
+            lin = s.model(name, **over)
+            sim = replay(lin, t, V)
+            s.study(sid, {"trace": _trace(t, sim["theta"], sim["alpha"], sim["V"]),
+                          "metrics": _metrics(t, sim["theta"], sim["alpha"], sim["V"]),
+                          "fit_theta_nrmse_pct": nrmse_fit(th, sim["theta"]),
+                          "fit_alpha_nrmse_pct": nrmse_fit(al, sim["alpha"])},
+                    f"{name} {over}: the emulated rig's logged voltage replayed")  # fmt: skip
+    rig_row = ("emulated rig", "rig_ol" if cfg.rig else None)
+    reasons = [
+        "The thesis's rig and its raw traces are not available: the row 'Flexible "
+        "manipulator' shows the emulated rig (VirtualRig: consistent parameter set, "
+        "Coulomb friction, backlash, encoder quantisation, strain-gauge noise, 1 ms delay), "
+        "labelled as emulated, beside the thesis's measurement.",
+        "The rig's input is not documented beyond 'a step' and Table 4.2's 6 V; a hub that "
+        "integrates cannot settle under a step, so we fit a voltage pulse "
+        f"({fit['V']:.3f} V for {fit['T']:.3f} s) on the rig's linear stand-in (beam, "
+        "consistent set), then correct the width on the rig once so that the final angle "
+        f"matches the printed 2.11 % ({fit.get('T_rig', fit['T']):.3f} s).",
+        "Model rows repeat Tables 3.2/3.3 (the thesis does the same); the extra rows replay "
+        "the emulated rig's logged voltage through each model, with the NRMSE fit.",
+    ]
+    extra = [
+        ("lumped, rig voltage replayed", "simulated", "lumped_replay"),
+        ("beam (consistent), rig voltage replayed", "simulated", "beamc_replay"),
+        ("assumed-modes (consistent), rig voltage replayed", "simulated", "amc_replay"),
+    ]
+    s.table("4.3", {"Flexible manipulator": rig_row}, reasons=reasons[:2])
+    s.table(
+        "4.4",
+        {"Lumped parameter model": ("simulated", "lumped_ol"), "Flexible manipulator": rig_row},
+        extra=extra[:1],
+        reasons=reasons,
+    )
+    s.table(
+        "4.5",
+        {
+            "Rayleigh beam model using bond graph": ("simulated", "ray7_ol"),
+            "Flexible manipulator": rig_row,
+        },
+        extra=extra[1:],
+        reasons=reasons,
+    )
+    s.table("4.6", {"Rayleigh beam model using bond graph": ("simulated", "ray7_ol"),
+                    "Flexible manipulator": rig_row,
+                    "Lumped parameter model": ("simulated", "lumped_ol")},
+            extra=extra, reasons=reasons)  # fmt: skip
+    s.figure(
+        "fig4_4",
+        "Fig. 4.4 — emulated rig, open loop (inferred voltage pulse)",
+        _theta_alpha_panels(s, [("rig_ol", "emulated rig")]),
+    )
+    s.figure("fig4_5", "Fig. 4.5 — lumped model against the emulated rig",
+             _theta_alpha_panels(s, [("rig_ol", "emulated rig"),
+                                     ("lumped_replay", "lumped, rig voltage replayed"),
+                                     ("lumped_ol", "lumped, Table 3.2 input")]))  # fmt: skip
+    s.figure("fig4_6", "Fig. 4.6 — Rayleigh (N = 7) and beam models against the emulated rig",
+             _theta_alpha_panels(s, [("rig_ol", "emulated rig"),
+                                     ("ray7_ol", "thesis-rayleigh N=7, Table 3.3 input"),
+                                     ("beamc_replay", "beam (consistent), rig voltage")]))  # fmt: skip
+    s.figure("fig4_7", "Fig. 4.7 — all models against the emulated rig",
+             _theta_alpha_panels(s, [("rig_ol", "emulated rig"),
+                                     ("ray7_ol", "thesis-rayleigh N=7"),
+                                     ("lumped_replay", "lumped (rig voltage)"),
+                                     ("amc_replay", "assumed-modes (rig voltage)")]))  # fmt: skip
+
+
+def _controller_entry(lin: Any, K: np.ndarray, **extra: Any) -> dict[str, Any]:
+    from ..bondgraph.linear import as_dense
+
+    A, B = as_dense(lin.A), as_dense(lin.B)
+    return {"model": lin.name, "states": list(lin.states), "K": np.asarray(K).tolist(),
+            "closed_loop_eigenvalues": _eig_list(np.linalg.eigvals(A - B @ K)), **extra}  # fmt: skip
+
+
+def _spec_table(metrics: dict[str, Any]) -> dict[str, Any]:
+    from ..control.specs import Specs
+
+    return Specs().check(metrics).to_dict()
+
+
+def sec_ch5(s: Study) -> None:
+    """Chapter 5: controllability, placement, LQR on both models and on the emulated rig."""
+    cfg = s.config
+    from ..control.analysis import controllability, observability
+    from ..control.controller import StateFeedback
+    from ..control.lqr import lqr
+    from ..control.mapping import map_gains, thesis_mapping_spec
+    from ..control.place import place
+    from ..control.robust import loop_margins
+
+    r1 = s.model("thesis-rayleigh", N=1)
+    r7 = s.model("thesis-rayleigh", N=7)
+    lum = s.model("lumped")
+    cr = controllability(r1).to_dict()
+    s.results["controllability"] = {
+        "thesis-rayleigh N=1": {"ctrb": cr, "obsv": observability(r1).to_dict(),
+                                "numpy_matrix_rank_raw": int(cr["raw_rank"]),
+                                "thesis_rank": APPENDIX_II_CTRB_RANK},
+        "lumped": {"ctrb": controllability(lum).to_dict(), "obsv": observability(lum).to_dict()},
+    }  # fmt: skip
+    # --- pole placement (Appendix III) on N = 1, mapped to N = 7
+    pr = place(r1, poles=np.array(APPENDIX_III_POLES))
+    Kp = np.asarray(pr.K)
+    spec = thesis_mapping_spec(r1.states, r7.states, source_roles=r1.roles,
+                               target_roles=r7.roles)  # fmt: skip
+    Kp7 = np.asarray(map_gains(Kp, r1.states, r7.states, spec).K)
+    sig = s._sig  # type: ignore[attr-defined]
+    s.study(
+        "ray1_place",
+        regulated(r1, Kp, sig["ray1"], cfg.t_end),
+        "thesis-rayleigh N = 1, Appendix III placement, u = V_step - K x",
+    )
+    s.study(
+        "ray7_place",
+        regulated(r7, Kp7, sig["ray7"], cfg.t_end),
+        "thesis-rayleigh N = 7, the N = 1 placement gains mapped (Section 5.2), u = V_ol(t) - K x",
+    )
+    pl_track = tracking(r1, StateFeedback(K=Kp, states=list(r1.states),
+                                          ref_state=r1.roles["hub_angle"], kind="place"),
+                        cfg.t_end)  # fmt: skip
+    s.study(
+        "ray1_place_track",
+        pl_track,
+        "N = 1 placement gains in the tracking loop u = K (x_ref - x) of Figs. 5.10/5.12",
+    )
+    s.results["controllers"]["place_appendix_III"] = _controller_entry(
+        r1, Kp, requested_poles=_eig_list(np.array(APPENDIX_III_POLES)),
+        max_relative_pole_error=float(pr.max_relative_error), mapped_to_N7=Kp7.tolist(),
+        N7_closed_loop_stable=bool(np.max(np.linalg.eigvals(
+            np.asarray(r7.A) - np.asarray(r7.B) @ Kp7).real) < 0))  # fmt: skip
+    # --- LQR on the Rayleigh model: Appendix IV (identity) and V
+    for cid, Q in (("lqr_appendix_IV", "diag(1,1,1,1,1)"),
+                   ("lqr_appendix_V", "diag(1,1,1,2.5,0.001)")):  # fmt: skip
+        res = lqr(r1, Q=Q, R=1.0)
+        K = np.asarray(res.K)
+        K7 = np.asarray(map_gains(K, r1.states, r7.states, spec).K)
+        s.results["controllers"][cid] = _controller_entry(
+            r1, K, Q=Q, R=1.0, mapped_to_N7=K7.tolist()
+        )
+        if cid == "lqr_appendix_V":
+            s.study(
+                "ray7_lqr",
+                regulated(r7, K7, sig["ray7"], cfg.t_end),
+                "thesis-rayleigh N = 7, Appendix V LQR gains mapped, u = V_ol(t) - K x",
+            )
+            s.study(
+                "ray1_lqr",
+                regulated(r1, K, sig["ray1"], cfg.t_end),
+                "thesis-rayleigh N = 1, Appendix V LQR, u = V_step - K x",
+            )
+            ctrl = StateFeedback(K=K, states=list(r1.states), ref_state=r1.roles["hub_angle"],
+                                 kind="lqr")  # fmt: skip
+            s.study(
+                "ray1_lqr_track",
+                tracking(r1, ctrl, cfg.t_end),
+                "Appendix V gains in the tracking loop u = K (x_ref - x)",
+            )
+            s._ray_lqr = K  # type: ignore[attr-defined]
+    # --- LQR on lumped (Appendix VI), Table 5.3
+    res = lqr(lum, Q="diag(150,1,1,3)", R=1.0)
+    ctrl_l = StateFeedback(K=np.asarray(res.K), states=list(lum.states), ref_state="theta",
+                           kind="lqr", info={"Q": "diag(150,1,1,3)", "R": 1.0})  # fmt: skip
+    s._ctrl_l = ctrl_l  # type: ignore[attr-defined]
+    d = s.study(
+        "lumped_lqr",
+        tracking(lum, ctrl_l, cfg.t_end),
+        "lumped, Appendix VI LQR Q = diag(150, 1, 1, 3), tracking loop",
+    )
+    s.results["controllers"]["lqr_appendix_VI"] = _controller_entry(
+        lum, ctrl_l.K, Q="diag(150,1,1,3)", R=1.0, specs=_spec_table(d["metrics"]),
+        margins=loop_margins(lum, K=ctrl_l.K).to_dict())  # fmt: skip
+    # --- on the emulated rig (Section 5.5)
+    if cfg.rig:
+        _rig_closed(
+            s,
+            ctrl_l,
+            lum,
+            "rig_lqr",
+            "emulated rig, the lumped LQR gains (Section 5.5), "
+            "states from encoder and strain gauge by filtered differentiation",
+        )
+    rig_row = ("emulated rig", "rig_lqr" if cfg.rig else None)
+    reasons_r = [
+        "The thesis's Rayleigh loops (Figs. 5.2, 5.4, 5.7) feed the states back at the "
+        "'effort sum junction where the motor voltage is applied': u = V_ol(t) − K x, with "
+        "the open-loop voltage of Table 3.3 still applied. That is why the rise time stays "
+        "0.77 s 'in both models'. We simulate that structure (N = 1 gains mapped to N = 7: "
+        "hub gain on the hub, deflection gain on every port-2 rotation).",
+        "In the tracking loop u = K (x_ref − x) of Figs. 5.10/5.12 the Appendix V gains "
+        "give a hub gain of only "
+        f"{s.results['controllers']['lqr_appendix_V']['K'][0][4]:.3f} V/rad: the hub "
+        f"reaches {100 - s.results['studies']['ray1_lqr_track']['metrics']['steady_state_error_pct']:.1f} % "
+        "of 80° (spurious ground stiffness).",
+    ]
+    s.table("5.2", {"Rayleigh beam model (LQR)": ("simulated", "ray7_lqr")},
+            extra=[("N = 1, Appendix V, u = V_step − K x", "simulated", "ray1_lqr"),
+                   ("N = 1, Appendix V, tracking loop", "simulated", "ray1_lqr_track")],
+            reasons=reasons_r)  # fmt: skip
+    reasons_l = [
+        "Same model (Appendix I), same weights, same loop: our simulation gives |α| = "
+        f"{abs(d['metrics']['max_deflection_deg']):.1f}° (outside Table 5.1's 10°) and a "
+        f"peak voltage of {d['metrics']['peak_voltage']:.1f} V at the step (outside 10 V); "
+        "the thesis reports neither the voltage nor a violation. Its 'high gain observers' "
+        "are not specified; with exact states the loop is faster than printed.",
+    ]
+    s.table("5.3", {"Lumped parameter model (LQR)": ("simulated", "lumped_lqr")}, reasons=reasons_l)
+    s.table(
+        "5.4",
+        {"Flexible manipulator": ("emulated rig", "rig_ol" if cfg.rig else None)},
+        reasons=["Same run as Table 4.3 (emulated rig)."],
+    )
+    rig_reasons = [
+        "Emulated rig (VirtualRig, seed fixed): the lumped LQR gains with states from the "
+        "encoder and strain gauge (filtered differentiators, ω_c = 200 rad/s); the "
+        "amplifier clamps the 17 V kick to 10 V (Table 5.1 limit), so the emulated rig "
+        "is slower than the model.",
+    ]
+    s.table("5.5", {"Single link flexible manipulator (LQR)": rig_row}, reasons=rig_reasons)
+    s.table("5.6", {"Rayleigh beam model (LQR)": ("simulated", "ray7_lqr"),
+                    "Single link flexible manipulator (LQR)": rig_row,
+                    "Lumped parameter model (LQR)": ("simulated", "lumped_lqr")},
+            reasons=reasons_r[:1] + rig_reasons)  # fmt: skip
+    # figures
+    s.figure("fig5_3", "Fig. 5.3 — Rayleigh N = 1: Appendix III pole placement (u = V − K x) "
+             "against the uncontrolled model",
+             _theta_alpha_panels(s, [("ray1_step", "uncontrolled"),
+                                     ("ray1_place", "pole placement")]))  # fmt: skip
+    s.figure("fig5_5", "Fig. 5.5 — Rayleigh N = 7 with the N = 1 placement gains mapped",
+             _theta_alpha_panels(s, [("ray7_ol", "uncontrolled"),
+                                     ("ray7_place", "pole placement (mapped gains)")]))  # fmt: skip
+    s.figure("fig5_6", "Fig. 5.6 — tip deflection of Rayleigh N = 7 with placement (zoom)",
+             _theta_alpha_panels(s, [("ray7_place", "pole placement")], alpha_zoom=True)[1:],
+             ncols=1)  # fmt: skip
+    s.figure(
+        "fig5_8",
+        "Fig. 5.8 — Rayleigh N = 7: Appendix V LQR against uncontrolled",
+        _theta_alpha_panels(s, [("ray7_ol", "uncontrolled"), ("ray7_lqr", "LQR")]),
+    )
+    s.figure(
+        "fig5_9",
+        "Fig. 5.9 — tip deflection of the LQR Rayleigh model (zoom)",
+        _theta_alpha_panels(s, [("ray7_lqr", "LQR")], alpha_zoom=True)[1:],
+        ncols=1,
+    )
+    s.figure("fig5_11", "Fig. 5.11 — lumped model with the Appendix VI LQR (tracking loop)",
+             _theta_alpha_panels(s, [("lumped_ol", "uncontrolled (Table 3.2 input)"),
+                                     ("lumped_lqr", "LQR")]))  # fmt: skip
+    s.figure("fig5_13", "Fig. 5.13 — emulated rig with the lumped LQR gains",
+             _theta_alpha_panels(s, [("lumped_lqr", "lumped model"),
+                                     ("rig_lqr", "emulated rig")]))  # fmt: skip
+    s.figure("fig5_14", "Fig. 5.14 — LQR: Rayleigh model, lumped model and emulated rig",
+             _theta_alpha_panels(s, [("ray7_lqr", "Rayleigh N=7 (LQR)"),
+                                     ("lumped_lqr", "lumped (LQR)"),
+                                     ("rig_lqr", "emulated rig (LQR)")]))  # fmt: skip
+
+
+def _rig_closed(s: Study, ctrl: Any, lin: Any, sid: str, description: str) -> None:
+    from ..rig import VirtualRig
+    from ..rig.experiment import RigStateFeedback
+
+    rig = VirtualRig(seed=s.config.seed)
+    fb = RigStateFeedback(ctrl, TARGET, roles=lin.roles, dt=rig.dt)
+    rr = rig.run(fb, s.config.t_end, reference=fb.reference)
+    c = rr.columns
+    t, th, al, V = (np.asarray(c[k]) for k in ("t", "theta", "alpha", "applied_voltage"))
+    s.study(sid, {"trace": _trace(t, th, al, V), "metrics": _metrics(t, th, al, V),
+                  "trip": None if rr.trip is None else str(rr.trip),
+                  "n_clamped": int(rr.n_clamped)}, description)  # fmt: skip
+
+
+def sec_beyond(s: Study) -> None:
+    """Beyond the thesis: auto design, shaping, LQG, robustness, Rayleigh gains on the rig."""
+    cfg = s.config
+    from ..control.auto import auto_design
+    from ..control.controller import StateFeedback
+    from ..control.observers import kalman, lqg_closed_loop
+    from ..control.robust import loop_margins, payload_sweep, stiffness_sweep
+    from ..control.shaping import zv
+    from ..sim.linear import simulate
+    from ..sim.signals import Step
+
+    lum = s.model("lumped")
+    b = s.results["beyond"]
+    n0, nr, npr = cfg.auto_budget
+    ad = auto_design(lum, seed=0, n_initial=n0, n_rounds=nr, n_per_round=npr,
+                     t_end=cfg.t_end)  # fmt: skip
+    ctrl = ad.controller
+    d = s.study(
+        "lumped_auto",
+        tracking(lum, ctrl, cfg.t_end),
+        "lumped, automatic spec-meeting LQR design (5 % margin on Table 5.1)",
+    )
+    s.results["controllers"]["auto_lumped"] = _controller_entry(
+        lum, ctrl.K, Q=np.asarray(ad.Q).tolist(), R=np.asarray(ad.R).tolist(),
+        feasible=bool(ad.feasible), evaluations=int(ad.evaluations),
+        specs=_spec_table(d["metrics"]), margins=loop_margins(lum, K=ctrl.K).to_dict())  # fmt: skip
+    # input shaping on the thesis LQR: ZV on the least-damped closed-loop mode
+    ctrl_l = s._ctrl_l  # type: ignore[attr-defined]
+    ev = ctrl_l.closed_loop_eigenvalues(lum)
+    osc = [z for z in ev if z.imag > 1e-6]
+    z0 = min(osc, key=lambda z: -z.real / abs(z))
+    wn, zeta = abs(z0), -z0.real / abs(z0)
+    sh = zv(wn, zeta)
+    shaped = replace(ctrl_l, shaper=sh)
+    ds = s.study(
+        "lumped_lqr_zv",
+        tracking(lum, shaped, cfg.t_end),
+        f"thesis LQR with a ZV shaper (ω_n = {wn:.2f} rad/s, ζ = {zeta:.3f})",
+    )
+    b["input_shaping"] = {"shaper": sh.to_dict(), "unshaped": s.results["studies"]["lumped_lqr"]
+                          ["metrics"], "shaped": ds["metrics"]}  # fmt: skip
+    # LQG: Kalman filter from the rig's two sensors (theta, alpha) with the auto design
+    obs = kalman(lum, outputs=["theta", "alpha"], process_noise=1.0, measurement_noise=1e-6)
+    cl = lqg_closed_loop(lum, ctrl, obs)
+    r = simulate(cl, Step(TARGET), t_end=cfg.t_end)
+    th, al, V = r.output("theta"), r.output("alpha"), r.output(cl.outputs[-1])
+    dq = s.study("lumped_lqg", {"trace": _trace(r.t, th, al, V), "metrics": _metrics(r.t, th, al,
+                                                                                    V)},
+                 "auto design with a steady-state Kalman filter on θ and α (LQG)")  # fmt: skip
+    b["lqg"] = {"observer_eigenvalues": _eig_list(obs.eigenvalues), "metrics": dq["metrics"],
+                "L": np.asarray(obs.L).tolist()}  # fmt: skip
+    if cfg.rig:
+        _rig_closed(s, ctrl, lum, "rig_auto", "emulated rig, the automatic design")
+    # robustness
+    rob: dict[str, Any] = {}
+    for label, fn, kw in (("stiffness", stiffness_sweep, {"factors": (0.7, 1.0, 1.3)}),
+                          ("payload", payload_sweep, {"masses": (0.0, 0.025, 0.05)})):  # fmt: skip
+        cases = fn("lumped", ctrl, t_end=cfg.t_end, **kw)
+        rob[label] = [{"label": c.label, "stable": c.stable, "metrics": {k: c.metrics.get(k)
+                       for k in KEEP}, "passed": bool(c.specs.get("passed", False))
+                       if isinstance(c.specs, dict) else None,
+                       "closed_loop_eigenvalues": _eig_list(c.eigenvalues)} for c in cases]  # fmt: skip
+    b["robustness"] = rob
+    # the Rayleigh-model gains on the emulated rig (future work item 4)
+    if cfg.rig:
+        Kr = s._ray_lqr[0]  # type: ignore[attr-defined]
+        r1 = s.model("thesis-rayleigh", N=1)
+        vals = s.results["models"]["thesis-rayleigh,N=1"]
+        st = r1.states
+        J2, Jeq = 0.0019, 9.76e-5
+        del vals
+        Km = np.array([[Kr[st.index("beam.1.C.q[1]")], Kr[st.index("beam.1.C.q[2]")],
+                        Kr[st.index("hub.J.p")] * Jeq, Kr[st.index("beam.1.J2.p")] * J2]])  # fmt: skip
+        rc = StateFeedback(K=Km, states=["theta", "alpha", "theta_dot", "alpha_dot"],
+                           ref_state="theta", kind="rayleigh-mapped")  # fmt: skip
+        _rig_closed(
+            s,
+            rc,
+            lum,
+            "rig_rayleigh_lqr",
+            "emulated rig with the Appendix V Rayleigh "
+            "gains (flux gain dropped, momenta as inertia x rate)",
+        )
+        b["rayleigh_gains_on_rig"] = {"K_rig": Km.tolist(), "metrics":
+                                      s.results["studies"]["rig_rayleigh_lqr"]["metrics"]}  # fmt: skip
+    s.figure("fig_auto", "Beyond: automatic design, ZV shaping and LQG on lumped; the auto "
+             "design on the emulated rig",
+             _theta_alpha_panels(s, [("lumped_lqr", "thesis LQR"),
+                                     ("lumped_lqr_zv", "thesis LQR + ZV shaper"),
+                                     ("lumped_auto", "auto design"),
+                                     ("lumped_lqg", "auto design + Kalman (LQG)"),
+                                     ("rig_auto", "auto design on emulated rig")]))  # fmt: skip
+    s.figure("fig_rayleigh_rig", "Beyond (future work 4): Rayleigh-model LQR gains on the "
+             "emulated rig", _theta_alpha_panels(s, [("rig_rayleigh_lqr", "Rayleigh gains"),
+                                                     ("rig_lqr", "lumped gains")]))  # fmt: skip
+
+
+def _flex_freqs(lin: Any, n: int) -> list[float]:
+    ev = np.linalg.eigvals(np.asarray(_dense(lin).A))
+    osc = sorted(abs(z) for z in ev if z.imag > 1e-6)
+    return [float(w) for w in osc[:n]]
+
+
+def sec_convergence(s: Study) -> None:
+    """Convergence in N: beam (clamped) against Euler-Bernoulli theory, thesis-rayleigh, AM."""
+    from ..models.registry import load_model
+
+    cfg = s.config
+    L, m, EI = 0.42, 0.065, 180e9 * 0.02 * 0.001**3 / 12
+    betas = np.array([1.8751040687, 4.6940911330, 7.8547574382])
+    exact = (betas**2 * math.sqrt(EI / (m / L * L**4))).tolist()
+    conv: dict[str, Any] = {"euler_bernoulli_clamped_rad_s": exact, "beam": [], "assumed_modes": [],
+                            "thesis_rayleigh": [], "thesis_rayleigh_literal": []}  # fmt: skip
+    for N in cfg.conv_N:
+        lin = load_model("beam", {"N": N, "hub": "clamped"}).linearize()
+        conv["beam"].append({"N": N, "omega": _flex_freqs(lin, 3)})
+        for key, sc in (("thesis_rayleigh", "euler-bernoulli"), ("thesis_rayleigh_literal",
+                                                                  "literal")):  # fmt: skip
+            lr = load_model("thesis-rayleigh", {"N": N, "omega_scaling": sc}).linearize()
+            conv[key].append({"N": N, "omega": _flex_freqs(lr, 3)})
+    for n in cfg.am_conv:
+        lin = load_model("assumed-modes", {"n_modes": n, "hub": "clamped"}).linearize()
+        conv["assumed_modes"].append({"N": n, "omega": _flex_freqs(lin, 3)})
+    s.results["beyond"]["convergence"] = conv
+
+    def rel(rows: list[dict], k: int) -> tuple[list[int], list[float]]:
+        xs, ys = [], []
+        for r in rows:
+            if len(r["omega"]) > k:
+                xs.append(r["N"])
+                ys.append(max(abs(r["omega"][k] / exact[k] - 1), 1e-12) * 100)
+        return xs, ys
+
+    panels = []
+    ser = []
+    for k in range(3):
+        xs, ys = rel(conv["beam"], k)
+        ser.append(Series(f"beam mode {k + 1}", xs, ys))
+        xs, ys = rel(conv["assumed_modes"], k)
+        ser.append(Series(f"assumed-modes mode {k + 1}", xs, ys, style="--"))
+    panels.append(
+        Panel(
+            ser,
+            "|ω/ω_EB − 1| (%)",
+            xlabel="elements N / modes n",
+            logx=True,
+            logy=True,
+            kind="marker",
+            title="(a) clamped link vs Euler-Bernoulli",
+        )
+    )
+    ser2 = []
+    for key, lab in (("thesis_rayleigh", "thesis-rayleigh ω_R∝N²"),
+                     ("thesis_rayleigh_literal", "thesis-rayleigh ω_R=ω")):  # fmt: skip
+        xs = [r["N"] for r in conv[key] if r["omega"]]
+        ys = [r["omega"][0] for r in conv[key] if r["omega"]]
+        ser2.append(Series(lab, xs, ys))
+    xs = [r["N"] for r in conv["beam"]]
+    ser2.append(Series("beam (clamped), mode 1", xs, [r["omega"][0] for r in conv["beam"]]))
+    panels.append(Panel(ser2, "lowest oscillatory |λ| (rad/s)", xlabel="elements N", logx=True,
+                        logy=True, kind="marker", title="(b) lowest oscillatory mode",
+                        hlines=[(exact[0], "EB clamped 27.75 rad/s")]))  # fmt: skip
+    s.figure(
+        "fig_convergence", "Beyond (future work 1): convergence in the number of elements", panels
+    )
+
+
+#: (name, function) in run order; each takes the Study
+SECTIONS: tuple[tuple[str, Callable[[Study], None]], ...] = (
+    ("models and Appendix III", sec_models),
+    ("Chapter 3: open-loop models", sec_ch3),
+    ("Chapter 4: emulated rig", sec_ch4),
+    ("Chapter 5: control", sec_ch5),
+    ("beyond: design, shaping, LQG, robustness", sec_beyond),
+    ("beyond: convergence in N", sec_convergence),
+)
+
+
+def run_study(config: StudyConfig | None = None, *,
+              progress: Callable[[str, int, int], None] | None = None) -> Study:  # fmt: skip
+    """Run every section; ``progress(name, i, n)`` is called before each."""
+    s = Study(config or StudyConfig())
+    n = len(SECTIONS)
+    for i, (name, fn) in enumerate(SECTIONS):
+        if progress is not None:
+            progress(name, i, n)
+        t0 = time.perf_counter()
+        fn(s)
+        s.timings[name] = time.perf_counter() - t0
+    if progress is not None:
+        progress("done", n, n)
+    return s
+
+
+def _unused() -> Any:  # keep TABLE_5_1 referenced for the report module
+    return TABLE_5_1
