@@ -34,7 +34,9 @@ def test_states_inputs_outputs_roles():
     assert lin.state_index("hub_angle") == 0
     lin = load_model("beam", {"N": 3, "La": 1.8e-4, "assembly": "direct"}).linearize()
     assert lin.states[-1] == "motor.i" and lin.n_states == 15
-    assert load_model("beam", {"N": 3, "hub": "free", "assembly": "direct"}).linearize().inputs == ["tau"]
+    assert load_model("beam", {"N": 3, "hub": "free", "assembly": "direct"}).linearize().inputs == [
+        "tau"
+    ]
     clamped = load_model("beam", {"N": 3, "hub": "clamped", "assembly": "direct"}).linearize()
     assert clamped.inputs == ["F_tip"] and clamped.n_states == 12
 

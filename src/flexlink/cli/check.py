@@ -73,7 +73,9 @@ def run(args: argparse.Namespace) -> int:
         con.print(f"storage ports: {n_int} integral, {n_der} derivative")
         for r in storage_rows:
             if r["causality"] == "derivative":
-                con.print(f"  derivative causality (eliminated): {r['element']}:{r['port']}", markup=False)
+                con.print(
+                    f"  derivative causality (eliminated): {r['element']}:{r['port']}", markup=False
+                )
     else:
         con.print("causality: not a bond graph (equations derived directly)")
     merged = lin.meta.get("merged_states", {})
