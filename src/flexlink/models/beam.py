@@ -6,15 +6,20 @@ of the hub by ``theta`` is ``w = x theta, psi = theta`` and the rigid-body mode 
 exactly: the hub node's ``w`` is fixed (the link turns about the hub axis) and its
 rotation is the hub angle ``theta``.
 
-Structure of the code (so that the direct assembly can be swapped for the bond-graph
-engine later): :func:`beam_structure` builds ``M, K`` (and the output rows) from
-:mod:`flexlink.models.fe`; :func:`mechanical_linear_model` turns any
-``M q'' + D q' + K q = f`` with a hub DOF into the first-order ``LinearModel`` with the
-motor, gears, modal damping and outputs. Only :func:`beam_structure` knows about elements.
+Two assembly paths give the same model (tests check the transfer functions agree):
 
-States (in order): the kept DOFs ``hub.theta`` (unless ``hub=clamped``), ``node1.w``,
-``node1.psi``, ..., ``nodeN.psi``; then their velocities (``hub.theta_dot``,
-``node1.w_dot``, ...); then ``motor.i`` (armature current, A) when ``La > 0``.
+- ``assembly = bondgraph``: element capsules with 4-port I-fields (consistent mass)
+  and C-fields (stiffness) on node junctions, through the engine's numeric path
+  (:mod:`flexlink.models.beam_bg`). States are the engine's: merged node
+  displacements ``el.k.C.q[w2]``, ``el.k.C.q[p2]`` (hub angle ``el.1.C.q[p1]``) and
+  generalised momenta ``el.k.M.p[...]``.
+- ``assembly = direct``: :func:`beam_structure` builds ``M, K`` from
+  :mod:`flexlink.models.fe` (banded) and :func:`mechanical_linear_model` adds motor,
+  gears, modal damping and outputs. States: ``hub.theta`` (unless ``hub=clamped``),
+  ``node1.w``, ``node1.psi``, ..., then their velocities (``hub.theta_dot``, ...), then
+  ``motor.i`` (armature current, A) when ``La > 0``.
+- ``assembly = auto`` (default): bond graph up to N = 200 elements, direct above (the
+  engine's elimination of the merged inertias is dense and costs seconds at N = 1000).
 
 Examples
 --------
@@ -22,7 +27,9 @@ Examples
 >>> lin = load_model("beam", {"N": 4}).linearize()
 >>> lin.n_states, lin.inputs, lin.outputs
 (18, ['V'], ['theta', 'alpha', 'tip_displacement', 'root_strain'])
->>> lin.states[:3]
+>>> lin.roles["hub_angle"], lin.meta["assembly"]
+('el.1.C.q[p1]', 'bondgraph')
+>>> load_model("beam", {"N": 4, "assembly": "direct"}).linearize().states[:3]
 ['hub.theta', 'node1.w', 'node1.psi']
 """
 
@@ -499,7 +506,7 @@ def mechanical_linear_model(
         outputs=["theta", "alpha", "tip_displacement", "root_strain"],
         name=name,
         roles=roles,
-        meta={"n_rigid": structure.n_rigid, "dofs": dofs},
+        meta={"n_rigid": structure.n_rigid, "dofs": dofs, "assembly": "direct"},
     )
 
 
