@@ -52,7 +52,53 @@ class Diagnostic:
         }
 
 
-def linear_diagnostics(model: LinearModel, *, zero_tol: float = 1e-8) -> list[Diagnostic]:
+def _sparse_diagnostics(model: LinearModel) -> list[Diagnostic]:
+    """Large sparse models: singularity and DC gains by sparse LU, no full eigenvalues."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    A = sp.csc_matrix(model.A)
+    try:
+        lu = spla.splu(A)
+        G = -as_dense(model.C) @ lu.solve(as_dense(model.B)) + as_dense(model.D)
+        singular = not np.all(np.isfinite(G))
+    except RuntimeError:
+        singular = True
+    out = []
+    if singular:
+        out.append(
+            Diagnostic(
+                "info",
+                "rigid-body-modes",
+                f"A is singular: rigid-body (zero) mode(s) (n = {model.n_states}; full "
+                "eigenvalues not computed for large sparse models)",
+                {"zero_eigenvalues": None},
+            )
+        )
+        out.append(Diagnostic("info", "dc-gain", "DC gain infinite", {"dc_gain": None}))
+        return out
+    out.append(
+        Diagnostic(
+            "info",
+            "rigid-body-modes",
+            f"A is regular: no rigid-body mode (n = {model.n_states}; full eigenvalues not "
+            "computed for large sparse models)",
+            {"zero_eigenvalues": 0},
+        )
+    )
+    text = ", ".join(
+        f"{o}/{u} = {G[i, j]:.6g}"
+        for i, o in enumerate(model.outputs)
+        for j, u in enumerate(model.inputs)
+    )
+    gains = {name: [float(g) for g in G[i]] for i, name in enumerate(model.outputs)}
+    out.append(Diagnostic("info", "dc-gain", f"DC gains: {text}", {"dc_gain": gains}))
+    return out
+
+
+def linear_diagnostics(
+    model: LinearModel, *, zero_tol: float = 1e-8, large: int = 2000
+) -> list[Diagnostic]:
     """Rigid-body modes and DC gains of a linear model.
 
     Parameters
@@ -61,12 +107,16 @@ def linear_diagnostics(model: LinearModel, *, zero_tol: float = 1e-8) -> list[Di
         The model.
     zero_tol : float, default 1e-8
         An eigenvalue counts as zero when ``|lambda| <= zero_tol * max(1, max|lambda|)``.
+    large : int, default 2000
+        Sparse models with more states are diagnosed by sparse LU (no eigenvalues).
     """
     out: list[Diagnostic] = []
-    A = as_dense(model.A)
-    n = A.shape[0]
+    n = model.n_states
     if n == 0:
         return out
+    if n > large and hasattr(model.A, "toarray"):
+        return _sparse_diagnostics(model)
+    A = as_dense(model.A)
     ev = np.linalg.eigvals(A)
     scale = max(1.0, float(np.max(np.abs(ev))))
     nzero = int(np.sum(np.abs(ev) <= zero_tol * scale))

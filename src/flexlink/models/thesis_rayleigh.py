@@ -46,6 +46,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..bondgraph.diagnostics import Diagnostic
 from ..bondgraph.elements import Input
@@ -277,10 +278,9 @@ class ThesisRayleigh(Model):
         order += [f"beam.{k}.C.q[2]" for k in range(N, 0, -1)]
         order += ["beam.1.C.q[1]"]
         lin = reorder_states(lin, order)
-        A = as_dense(lin.A)
         C = as_dense(lin.C)
         D = as_dense(lin.D)
-        n = A.shape[0]
+        n = lin.n_states
         i_hub = lin.states.index("beam.1.C.q[1]")
         theta = np.zeros((1, n))
         theta[0, i_hub] = 1.0
@@ -311,9 +311,17 @@ class ThesisRayleigh(Model):
         v = self.values
         lin = self.linearize()
         out = []
-        A = as_dense(lin.A)
-        ev = np.linalg.eigvals(A)
-        G = -as_dense(lin.C) @ np.linalg.solve(A, as_dense(lin.B))
+        if sp.issparse(lin.A):
+            import scipy.sparse.linalg as spla
+
+            x = spla.spsolve(sp.csc_matrix(lin.A), as_dense(lin.B)[:, 0])
+            G = -(as_dense(lin.C) @ x)[:, None]
+            # smallest-magnitude eigenvalue by shift-invert about 0
+            ev = spla.eigs(sp.csc_matrix(lin.A), k=1, sigma=0, return_eigenvectors=False)
+        else:
+            A = as_dense(lin.A)
+            ev = np.linalg.eigvals(A)
+            G = -as_dense(lin.C) @ np.linalg.solve(A, as_dense(lin.B))
         g_theta = float(G[lin.outputs.index("theta"), 0])
         out.append(
             Diagnostic(
@@ -358,8 +366,12 @@ def reorder_states(lin: LinearModel, order: list[str]) -> LinearModel:
         missing = sorted(set(lin.states) - set(order))
         extra = sorted(set(order) - set(lin.states))
         raise ValueError(f"state order mismatch: missing {missing}, unknown {extra}")
-    idx = [lin.states.index(s) for s in order]
-    A = as_dense(lin.A)[np.ix_(idx, idx)]
+    pos = {s: i for i, s in enumerate(lin.states)}
+    idx = [pos[s] for s in order]
+    if sp.issparse(lin.A):  # large models stay sparse
+        A = sp.csr_matrix(lin.A)[idx][:, idx]
+    else:
+        A = as_dense(lin.A)[np.ix_(idx, idx)]
     B = as_dense(lin.B)[idx, :]
     C = as_dense(lin.C)[:, idx]
     return lin.replace(A=A, B=B, C=C, D=as_dense(lin.D), states=list(order))
