@@ -15,7 +15,7 @@ import tracemalloc
 
 from flexlink.bondgraph import BondGraph, Capsule, Input
 from flexlink.bondgraph.causality import assign_causality
-from flexlink.bondgraph.equations import linearize
+from flexlink.bondgraph.equations import linearize, linearize_flat
 from flexlink.models.thesis_rayleigh import PARAMETERS, build_graph
 
 
@@ -47,15 +47,17 @@ def rayleigh_chain(n: int) -> BondGraph:
 
 
 def measure(make, n: int) -> dict:
-    tracemalloc.start()
+    """Wall time of each phase (no tracing), then peak memory in a second, traced run."""
     t0 = time.perf_counter()
     g = make(n)
     flat = g.flatten()
     t1 = time.perf_counter()
-    assign_causality(flat)
+    caus = assign_causality(flat)
     t2 = time.perf_counter()
-    lin = linearize(g)
+    lin = linearize_flat(flat, caus)
     t3 = time.perf_counter()
+    tracemalloc.start()
+    linearize(make(n))
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     return {
@@ -63,7 +65,7 @@ def measure(make, n: int) -> dict:
         "states": lin.n_states,
         "build_s": round(t1 - t0, 4),
         "causality_s": round(t2 - t1, 4),
-        "linearize_total_s": round(t3 - t2, 4),
+        "equations_s": round(t3 - t2, 4),
         "total_s": round(t3 - t0, 4),
         "peak_MiB": round(peak / 2**20, 1),
     }
@@ -86,13 +88,13 @@ def main() -> None:
         print(json.dumps(out, indent=2))
         return
     for key in ("icr_chain", "rayleigh_chain"):
-        print(f"\n{key}: (build = flatten; linearize includes causality again)")
+        print(f"\n{key}: build (capsules + flatten), causality (SCAP), equations (A, B, C, D)")
         print(
-            f"{'N':>6} {'states':>7} {'build s':>8} {'causal s':>9} {'linearize s':>12} {'total s':>8} {'peak MiB':>9}"
+            f"{'N':>6} {'states':>7} {'build s':>8} {'causal s':>9} {'equations s':>12} {'total s':>8} {'peak MiB':>9}"
         )
         for r in out[key]:
             print(
-                f"{r['N']:>6} {r['states']:>7} {r['build_s']:>8} {r['causality_s']:>9} {r['linearize_total_s']:>12} {r['total_s']:>8} {r['peak_MiB']:>9}"
+                f"{r['N']:>6} {r['states']:>7} {r['build_s']:>8} {r['causality_s']:>9} {r['equations_s']:>12} {r['total_s']:>8} {r['peak_MiB']:>9}"
             )
     print(f"\nsymbolic path, I-C-R chain N = 20: {out['symbolic_icr_chain_N20_s']} s")
 

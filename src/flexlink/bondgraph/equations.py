@@ -36,7 +36,7 @@ from .elements import Input
 from .graph import FlatGraph, natural_key
 from .linear import LinearModel
 
-__all__ = ["linearize", "element_diagnostics", "Assembly", "assemble"]
+__all__ = ["linearize", "linearize_flat", "element_diagnostics", "Assembly", "assemble"]
 
 
 def _state_name(kind: str, el: str, port: str, single: bool) -> str:
@@ -397,7 +397,16 @@ def linearize(graph: Any, *, outputs: Mapping[str, tuple[str, str]] | None = Non
         ``"q"``/``"p"``/``"state"`` (``"q[PORT]"``) for a storage element's state.
     """
     flat = graph.flatten()
-    caus = assign_causality(flat)
+    return linearize_flat(flat, assign_causality(flat), outputs=outputs)
+
+
+def linearize_flat(
+    flat: FlatGraph,
+    caus: Causality,
+    *,
+    outputs: Mapping[str, tuple[str, str]] | None = None,
+) -> LinearModel:
+    """:func:`linearize` on an already flattened graph with its causality."""
     asm = assemble(flat, caus)
     s, m = asm.n_z, asm.n_u
     Z = asm.Z
