@@ -35,11 +35,14 @@ def run(args: argparse.Namespace) -> int:
     if args.quiet:
         study = reproduce(args.out, config=config, force=args.force)
         return 0
+    from rich import box
     from rich.console import Console
     from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
     from rich.table import Table
 
     console = Console(stderr=False)
+    if not console.is_terminal:  # logs and CI: a readable width instead of rich's 80
+        console = Console(stderr=False, width=120)
     with Progress(SpinnerColumn(), TextColumn("[bold]{task.description}"), BarColumn(),
                   TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
                   console=console, transient=False) as prog:  # fmt: skip
@@ -52,9 +55,14 @@ def run(args: argparse.Namespace) -> int:
         prog.update(task, description="done", completed=prog.tasks[0].total)
     from ..study.report import SUMMARY_HEADER, summary_rows
 
-    tab = Table(title="Thesis vs ours: key figures of each table", show_lines=False)
-    for col in SUMMARY_HEADER:
-        tab.add_column(col, justify="left", overflow="fold")
+    tab = Table(
+        title="Thesis vs ours (thesis / ours): steady-state error, max deflection, settling",
+        show_lines=False,
+        box=box.SIMPLE_HEAD,
+    )
+    short = ("Tables", "Row", "Ours from", "SSE %", "max α °", "t_s s")
+    for col, _long in zip(short, SUMMARY_HEADER, strict=True):
+        tab.add_column(col, justify="left", overflow="fold", no_wrap=col != "Row")
     for row in summary_rows(study.results):
         tab.add_row(*row, style="yellow" if row[2] == "emulated rig" else None)
     console.print(tab)

@@ -86,18 +86,25 @@ SUMMARY_KEYS = ("steady_state_error_pct", "max_deflection_deg", "settling_time")
 
 def summary_rows(results: dict[str, Any]) -> list[tuple[str, ...]]:
     """``(table, row, kind, SSE thesis/ours, |α| thesis/ours, t_s thesis/ours)`` rows."""
-    out = []
+    # a row repeated in later comparison tables (3.4, 4.4-4.6, 5.6) is listed once, with
+    # every table it appears in
+    order: list[tuple[str, ...]] = []
+    tables: dict[tuple[str, ...], list[str]] = {}
     for tid, tb in results["tables"].items():
         for row in tb["rows"]:
-            cells = [tid, row["label"], row["kind"]]
+            cells = [row["label"], row["kind"]]
             for k in SUMMARY_KEYS:
                 cells.append(f"{_fmt(row['thesis'].get(k))} / {_fmt(row['ours'].get(k))}")
-            out.append(tuple(cells))
-    return out
+            key = tuple(cells)
+            if key not in tables:
+                tables[key] = []
+                order.append(key)
+            tables[key].append(tid)
+    return [(", ".join(tables[key]),) + key for key in order]
 
 
 SUMMARY_HEADER = (
-    "Table",
+    "Tables",
     "Row",
     "Ours from",
     "SSE % (thesis / ours)",
@@ -278,7 +285,9 @@ def render_html(study: Any, pngs: dict[str, bytes], findings: list[str]) -> str:
     for cells in summary_rows(R):
         cls = " class='emu'" if cells[2] == "emulated rig" else ""
         a(
-            f"<tr{cls}><td class='l'><a href='#table-{cells[0]}'>{cells[0]}</a></td>"
+            f"<tr{cls}><td class='l'>"
+            + ", ".join(f"<a href='#table-{t}'>{t}</a>" for t in cells[0].split(", "))
+            + "</td>"
             + "".join(f"<td class='l'>{_esc(c)}</td>" for c in cells[1:])
             + "</tr>"
         )
