@@ -4,11 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
-import os
-import tempfile
-from collections.abc import Callable
 from typing import Any
+
+from .._io import atomic_write, to_jsonable
 
 __all__ = [
     "add_model_arg",
@@ -50,46 +48,6 @@ def load_from_args(args: argparse.Namespace, model_attr: str = "model") -> Any:
     return load_model(getattr(args, model_attr), parse_assignments(getattr(args, "set", [])))
 
 
-def to_jsonable(obj: Any) -> Any:
-    """Convert numpy types, complex numbers and non-finite floats for JSON."""
-    import numpy as np
-
-    if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist())
-    if isinstance(obj, np.bool_ | bool):
-        return bool(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, complex | np.complexfloating):
-        return [to_jsonable(float(obj.real)), to_jsonable(float(obj.imag))]
-    if isinstance(obj, float | np.floating):
-        f = float(obj)
-        if math.isnan(f):
-            return None
-        if math.isinf(f):
-            return "inf" if f > 0 else "-inf"
-        return f
-    return obj
-
-
 def print_json(obj: Any) -> None:
     """Print one JSON object on stdout."""
     print(json.dumps(to_jsonable(obj), indent=None, allow_nan=False))
-
-
-def atomic_write(path: str, writer: Callable[[str], None], *, suffix: str = "") -> None:
-    """Write ``path`` atomically: ``writer(tmp_path)`` then rename over ``path``."""
-    directory = os.path.dirname(os.path.abspath(path)) or "."
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=suffix)
-    os.close(fd)
-    try:
-        writer(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise

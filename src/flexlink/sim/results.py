@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from .._io import atomic_write
 from ..errors import FlexlinkError, ShapeError
 
 __all__ = ["SimResult", "SignalNameError"]
@@ -32,21 +33,7 @@ class SignalNameError(FlexlinkError, KeyError, ValueError):
 
 
 def _atomic_write(path: Any, writer: Any, suffix: str) -> None:
-    # same contract as flexlink.cli._common.atomic_write; sim may not import cli (layering)
-    import os
-    import tempfile
-
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path)) or "."
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=suffix)
-    os.close(fd)
-    try:
-        writer(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+    atomic_write(path, writer, suffix=suffix)
 
 
 @dataclass(eq=False)

@@ -15,8 +15,7 @@ import json
 import math
 from typing import Any
 
-import numpy as np
-
+from .._io import to_jsonable
 from .thesis_data import METRIC_LABELS, METRICS, TABLE_5_1
 
 __all__ = ["clean", "results_json", "summary_rows", "SUMMARY_HEADER", "render_html", "CSS"]
@@ -26,31 +25,16 @@ _SIG = 10
 
 def clean(obj: Any) -> Any:
     """JSON-able copy: numpy to Python, complex to [re, im], floats to 10 significant
-    digits (so that last-bit differences between runs vanish), NaN to None, inf to "inf"."""
-    if isinstance(obj, dict):
-        return {str(k): clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [clean(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return clean(obj.tolist())
-    if isinstance(obj, bool | np.bool_):
-        return bool(obj)
-    if isinstance(obj, int | np.integer):
-        return int(obj)
-    if isinstance(obj, complex | np.complexfloating):
-        return [clean(float(obj.real)), clean(float(obj.imag))]
-    if isinstance(obj, float | np.floating):
-        f = float(obj)
-        if math.isnan(f):
-            return None
-        if math.isinf(f):
-            return "inf" if f > 0 else "-inf"
-        if f == 0.0:
-            return 0.0
-        return float(f"{f:.{_SIG}g}")
-    if obj is None or isinstance(obj, str):
-        return obj
-    return str(obj)
+    digits (so that last-bit differences between runs vanish), NaN to None, inf to "inf";
+    anything else becomes its ``str``."""
+    out = to_jsonable(obj, sig=_SIG)
+    if isinstance(out, dict):
+        return {k: clean(v) for k, v in out.items()}
+    if isinstance(out, list):
+        return [clean(v) for v in out]
+    if out is None or isinstance(out, str | bool | int | float):
+        return out
+    return str(out)
 
 
 def results_json(results: dict[str, Any]) -> str:
