@@ -200,16 +200,7 @@ def step_metrics_batch(
         raise MetricsError(f"need at least 2 samples, got {T}")
     if not np.all(np.isfinite(tt)) or np.any(np.diff(tt) <= 0):
         raise MetricsError("time must be finite and strictly increasing")
-    lo_f, hi_f = (float(v) for v in rise_limits)
-    if not (0.0 <= lo_f < hi_f <= 1.0):
-        raise MetricsError(f"rise_limits must satisfy 0 <= low < high <= 1, got {rise_limits}")
-    thr = float(settling_threshold)
-    if not (0.0 < thr < 1.0):
-        raise MetricsError(f"settling_threshold must be in (0, 1), got {settling_threshold}")
-    if overshoot_reference not in ("final", "target"):
-        raise MetricsError(
-            f"overshoot_reference must be 'final' or 'target', got {overshoot_reference!r}"
-        )
+    lo_f, hi_f, thr = _check_thresholds(rise_limits, settling_threshold, overshoot_reference)
     with np.errstate(all="ignore"):
         return _metrics_core(
             tt,
@@ -394,6 +385,23 @@ def _row(out: dict[str, np.ndarray], i: int, *, report_missing: bool = False) ->
         if out[f"flag_{k}"][i] and (report_missing or k not in ("no_deflection", "no_voltage"))
     )
     return StepMetrics(**{k: float(out[k][i]) for k in METRIC_KEYS}, flags=flags)
+
+
+def _check_thresholds(
+    rise_limits: Any, settling_threshold: Any, overshoot_reference: str
+) -> tuple[float, float, float]:
+    """Validate the metric thresholds; return ``(rise_low, rise_high, settling_band)``."""
+    lo_f, hi_f = (float(v) for v in rise_limits)
+    if not (0.0 <= lo_f < hi_f <= 1.0):
+        raise MetricsError(f"rise_limits must satisfy 0 <= low < high <= 1, got {rise_limits}")
+    thr = float(settling_threshold)
+    if not (0.0 < thr < 1.0):
+        raise MetricsError(f"settling_threshold must be in (0, 1), got {settling_threshold}")
+    if overshoot_reference not in ("final", "target"):
+        raise MetricsError(
+            f"overshoot_reference must be 'final' or 'target', got {overshoot_reference!r}"
+        )
+    return lo_f, hi_f, thr
 
 
 def step_metrics(
@@ -640,16 +648,7 @@ def _batch_step_metrics(
     T = t.size
     if T < 2:
         raise MetricsError("need at least 2 samples (t_end >= dt)")
-    lo_f, hi_f = (float(v) for v in rise_limits)
-    if not (0.0 <= lo_f < hi_f <= 1.0):
-        raise MetricsError(f"rise_limits must satisfy 0 <= low < high <= 1, got {rise_limits}")
-    thr = float(settling_threshold)
-    if not (0.0 < thr < 1.0):
-        raise MetricsError(f"settling_threshold must be in (0, 1), got {settling_threshold}")
-    if overshoot_reference not in ("final", "target"):
-        raise MetricsError(
-            f"overshoot_reference must be 'final' or 'target', got {overshoot_reference!r}"
-        )
+    lo_f, hi_f, thr = _check_thresholds(rise_limits, settling_threshold, overshoot_reference)
     outs = [int(i) for i in outputs]
     p = C_.shape[1]
     for i in outs:
