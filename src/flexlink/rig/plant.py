@@ -41,6 +41,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from ..errors import ParameterError
+from ..models import fe
 
 __all__ = ["RigParameters", "Plant", "BETA1_L"]
 
@@ -200,31 +201,9 @@ def _beam_matrices(p: RigParameters) -> tuple[np.ndarray, np.ndarray]:
     nq = 1 + 2 * n
     M = np.zeros((nq, nq))
     K = np.zeros((nq, nq))
-    me = (
-        rhoA
-        * h
-        / 420
-        * np.array(
-            [
-                [156, 22 * h, 54, -13 * h],
-                [22 * h, 4 * h * h, 13 * h, -3 * h * h],
-                [54, 13 * h, 156, -22 * h],
-                [-13 * h, -3 * h * h, -22 * h, 4 * h * h],
-            ]
-        )
-    )
-    ke = (
-        p.EI
-        / h**3
-        * np.array(
-            [
-                [12, 6 * h, -12, 6 * h],
-                [6 * h, 4 * h * h, -6 * h, 2 * h * h],
-                [-12, -6 * h, 12, -6 * h],
-                [6 * h, 2 * h * h, -6 * h, 4 * h * h],
-            ]
-        )
-    )
+    # the same Hermite-cubic element as the bundled beam model's (flexlink.models.fe)
+    me = fe.eb_mass(h, rhoA)
+    ke = fe.eb_stiffness(h, p.EI)
     int_n = h * np.array([0.5, h / 12, 0.5, -h / 12])
     int_sn = h * h * np.array([3 / 20, h / 30, 7 / 20, -h / 20])
     for e in range(n):
