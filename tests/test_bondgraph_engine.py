@@ -428,6 +428,7 @@ def test_algebraic_loop_through_resistors_is_solved():
         ],
     )
     lin = g.linearize()
+    assert lin.meta["algebraic_loops"] == [["R1", "R2", "R3"]]  # SCAP leaves a loop: solved
     Rth = R3 + R1 * R2 / (R1 + R2)
     gain = R2 / (R1 + R2)
     assert as_dense(lin.A)[0, 0] == pytest.approx(-1.0 / (Rth * C), rel=1e-12)
