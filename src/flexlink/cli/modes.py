@@ -63,9 +63,9 @@ def mode_list(eigenvalues: Any, *, zero_tol: float = 1e-7) -> list[dict[str, Any
         if abs(lam.imag) > thr * 1e-3 and lam.imag < 0:
             continue  # the conjugate (Im > 0) represents the pair
         im = float(lam.imag) if abs(lam.imag) > thr * 1e-3 else 0.0
-        out.append(
-            {"omega_n": float(r), "zeta": float(-lam.real / r), "eigenvalue": [float(lam.real), im]}
-        )
+        # a real part at rounding level (|Re| <= 1e-12 |lambda|) is an undamped mode
+        re = float(lam.real) if abs(lam.real) > 1e-12 * scale else 0.0
+        out.append({"omega_n": float(r), "zeta": -re / float(r) + 0.0, "eigenvalue": [re, im]})
     out.sort(key=lambda m: (m["omega_n"], m["eigenvalue"][1]))
     return out
 
