@@ -1,0 +1,29 @@
+"""Monte Carlo on a dask.distributed cluster gives the same numbers as in-process."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+distributed = pytest.importorskip("dask.distributed")
+
+
+def test_dask_backend_matches_vectorized():
+    from flexlink.control import lqr
+    from flexlink.control.controller import StateFeedback
+    from flexlink.control.montecarlo import monte_carlo
+    from flexlink.models.registry import load_model
+
+    lin = load_model("lumped").linearize().dense()
+    c = StateFeedback(lqr(lin, Q="diag(150,1,1,3)", R=1.0).K, lin.states, "theta", kind="lqr")
+    kw = dict(n=40, perturb=0.3, seed=3)
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
+    ) as cluster:
+        d = monte_carlo("lumped", c, scheduler=cluster.scheduler_address, **kw)
+    v = monte_carlo("lumped", c, backend="vectorized", **kw)
+    assert d.n == v.n == 40
+    for key, dist in v.distribution.items():
+        for stat, val in dist.items():
+            assert np.isclose(d.distribution[key][stat], val, rtol=1e-12, equal_nan=True)
+    assert d.fraction_meeting_specs == v.fraction_meeting_specs
