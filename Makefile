@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 reproduce: $(STAMP)
-	$(BIN)/flexlink reproduce --out results --force
+	$(BIN)/flexlink reproduce --out results
 
 test: $(STAMP)
 	$(BIN)/ruff check .
