@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -13,7 +14,7 @@ from ..bondgraph.params import ParameterSet
 __all__ = ["Model", "ModelSpec"]
 
 
-class Model:
+class Model(ABC):
     """A model with its parameter values resolved, ready to linearise.
 
     Subclasses implement :meth:`_build_linear`; bond-graph models also set ``graph``.
@@ -34,8 +35,9 @@ class Model:
             self._linear = lin
         return self._linear
 
+    @abstractmethod
     def _build_linear(self) -> LinearModel:  # pragma: no cover - abstract
-        raise NotImplementedError
+        ...
 
     def diagnostics(self) -> list[Diagnostic]:
         """Generic diagnostics plus the model's own flags (override :meth:`flags`)."""

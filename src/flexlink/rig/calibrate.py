@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import time
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from typing import Any
 
@@ -36,23 +37,26 @@ from .base import Calibration, Rig
 __all__ = ["Fixture", "OperatorFixture", "VirtualFixture", "calibrate"]
 
 
-class Fixture:
+class Fixture(ABC):
     """The operator's hands: put the rig into the states the checks need."""
 
+    @abstractmethod
     def hub_at_mark(self) -> None:
         """Hub at the reference mark, link at rest."""
-        raise NotImplementedError
+        ...
 
+    @abstractmethod
     def hub_one_revolution(self) -> None:
         """Hub turned one full revolution in the positive direction, back at the mark."""
-        raise NotImplementedError
+        ...
 
+    @abstractmethod
     def tip_deflected(self, alpha: float) -> None:
         """Tip held at deflection ``alpha`` (rad)."""
-        raise NotImplementedError
+        ...
 
-    def release(self) -> None:
-        """Link released, hub free."""
+    def release(self) -> None:  # noqa: B027 - optional hook, a no-op by default
+        """Link released, hub free (nothing to do unless the fixture holds the link)."""
 
 
 class OperatorFixture(Fixture):

@@ -24,6 +24,7 @@ array([1., 1., 0.])
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -64,7 +65,7 @@ def _finite(name: str, value: float, *, positive: bool = False, nonneg: bool = F
     return v
 
 
-class Signal:
+class Signal(ABC):
     """Base class: a function of time ``s(t)``, vectorised over ``t``.
 
     Subclasses implement :meth:`_eval` on a float array. ``breakpoints`` lists
@@ -78,8 +79,9 @@ class Signal:
         tt = np.asarray(t, dtype=float)
         return self._eval(tt)
 
+    @abstractmethod
     def _eval(self, t: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
-        raise NotImplementedError
+        ...
 
     @property
     def breakpoints(self) -> tuple[float, ...]:
