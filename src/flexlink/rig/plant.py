@@ -1,10 +1,10 @@
 """The emulated rig's plant: a rotating flexible link on a geared DC servo, with friction,
 gear backlash and amplifier saturation, integrated at a fixed sub-step.
 
-The linear part is a finite-element Euler-Bernoulli link (Hermite cubic elements,
-consistent mass) clamped to a hub that turns, written in the rotating frame: the
-generalised coordinates are ``q = [theta, w_1, psi_1, ..., w_N, psi_N]`` (hub angle,
-nodal transverse displacements relative to the hub frame and nodal rotations). The hub
+The linear part is the bundled ``beam`` model's finite-element structure (Hermite cubic
+Euler-Bernoulli elements, consistent mass, from :mod:`flexlink.models.beam`): the
+generalised coordinates are ``q = [theta, w_1, psi_1, ..., w_N, psi_N]`` (hub angle and
+absolute nodal transverse displacements and rotations). The hub
 carries the gears' own inertia; the motor's rotor, reflected through the gears, is a
 separate inertia coupled to the hub through a backlash gap (it merges with the hub while
 the gear teeth are in contact). Material damping is a modal damping ratio ``zeta`` on
@@ -17,9 +17,9 @@ contact mode; the Coulomb friction torque over the sub-step is chosen so that th
 either slips against ``tau_c`` or comes to rest (velocity-stepping friction), and a contact
 event is a plastic impact that conserves generalised momentum.
 
-The linear part is checked against the bundled ``beam`` model (tests): the internal
-finite-element model is used because the backlash needs the motor inertia separated
-from the hub, which the linear ``beam`` model (motor folded into the hub) cannot give.
+The motor is not ``beam``'s: the backlash needs the rotor's inertia separated from the
+hub, so the plant takes ``beam``'s mass and stiffness matrices with a free hub and adds
+the rotor, the gears, friction and the amplifier itself.
 
 Examples
 --------
@@ -41,7 +41,6 @@ import numpy as np
 import scipy.linalg as sla
 
 from ..errors import ParameterError
-from ..models import fe
 
 __all__ = ["RigParameters", "Plant", "BETA1_L"]
 
@@ -191,38 +190,35 @@ class RigParameters:
 
 
 def _beam_matrices(p: RigParameters) -> tuple[np.ndarray, np.ndarray]:
-    """Mass and stiffness of the hub + link in q = [theta, w_1, psi_1, ..., w_N, psi_N].
+    """Mass and stiffness of the hub + link from the bundled ``beam`` model.
 
-    The hub inertia here is the hub side only (``J_hub - J_motor_reflected``).
+    DOFs ``q = [theta, w_1, psi_1, ..., w_N, psi_N]`` with *absolute* transverse
+    displacements (``beam``'s coordinates; a rigid rotation is ``w = x theta``). The
+    hub inertia is the hub side only (``J_hub - J_motor_reflected``): the rotor is a
+    separate inertia behind the backlash. ``beam`` takes the link's bending stiffness
+    as ``E`` over its 20 mm x 1 mm section, so ``E = EI / I``.
     """
-    n = p.n_elements
-    h = p.L / n
-    rhoA = p.m / p.L
-    nq = 1 + 2 * n
-    M = np.zeros((nq, nq))
-    K = np.zeros((nq, nq))
-    # the same Hermite-cubic element as the bundled beam model's (flexlink.models.fe)
-    me = fe.eb_mass(h, rhoA)
-    ke = fe.eb_stiffness(h, p.EI)
-    int_n = h * np.array([0.5, h / 12, 0.5, -h / 12])
-    int_sn = h * h * np.array([3 / 20, h / 30, 7 / 20, -h / 20])
-    for e in range(n):
-        # element nodes e (left) and e+1; node 0 is the clamp (w = psi = 0)
-        idx = [1 + 2 * (e - 1), 2 + 2 * (e - 1), 1 + 2 * e, 2 + 2 * e]
-        keep = [i for i in range(4) if idx[i] >= 1] if e == 0 else [0, 1, 2, 3]
-        gi = [idx[i] for i in keep]
-        M[np.ix_(gi, gi)] += me[np.ix_(keep, keep)]
-        K[np.ix_(gi, gi)] += ke[np.ix_(keep, keep)]
-        coup = rhoA * (e * h * int_n + int_sn)  # integral of rho A x N_i over the element
-        M[0, gi] += coup[keep]
-        M[gi, 0] += coup[keep]
-    M[0, 0] += (p.J_hub - p.J_motor_reflected) + p.m * p.L**2 / 3
-    if p.payload_mass > 0:
-        tip = nq - 2
-        M[tip, tip] += p.payload_mass
-        M[0, tip] += p.payload_mass * p.L
-        M[tip, 0] += p.payload_mass * p.L
-        M[0, 0] += p.payload_mass * p.L**2
+    from ..models.beam import SPEC as BEAM
+    from ..models.params_sets import second_moment
+
+    values = BEAM.parameters.defaults()
+    E = p.EI / second_moment(values["width"], values["thickness"])
+    model = BEAM.load(
+        {
+            "N": p.n_elements,
+            "L": p.L,
+            "m": p.m,
+            "E": E,
+            "hub": "free",
+            "J_hub": p.J_hub - p.J_motor_reflected,
+            "payload_mass": p.payload_mass,
+            "zeta": 0.0,
+            "assembly": "direct",
+        }
+    )
+    st = model.structure()
+    M = st.M.toarray() if hasattr(st.M, "toarray") else np.asarray(st.M, float)
+    K = st.K.toarray() if hasattr(st.K, "toarray") else np.asarray(st.K, float)
     return M, K
 
 
@@ -258,17 +254,26 @@ class Plant:
         self.K = K
         nq = M.shape[0]
         self.nq = nq
-        # modal damping on the clamped link modes
+        # modal damping on the clamped link modes, acting on the link's motion relative
+        # to the hub (w_rel = w - x theta, psi_rel = psi - theta) so that a rigid rotation
+        # is not damped: C = T^T C_b T with q_rel = T q
         Mb, Kb = M[1:, 1:], K[1:, 1:]
         w2, Phi = sla.eigh(Kb, Mb)
         w = np.sqrt(np.maximum(w2, 0.0))
         self._omega_clamped = w
         MPhi = Mb @ Phi
         Cb = MPhi @ np.diag(2 * params.zeta * w) @ MPhi.T
-        C = np.zeros_like(M)
-        C[1:, 1:] = Cb
+        n_el = params.n_elements
+        rigid = np.zeros(nq - 1)  # link DOFs of a unit rigid rotation: w = x, psi = 1
+        rigid[0::2] = params.L / n_el * np.arange(1, n_el + 1)
+        rigid[1::2] = 1.0
+        T = np.zeros((nq - 1, nq))
+        T[:, 1:] = np.eye(nq - 1)
+        T[:, 0] = -rigid
+        C = T.T @ Cb @ T
         C[0, 0] += params.B_eq
         self.C = C
+        self._rigid = rigid
         Jm = params.J_motor_reflected
         b = params.emf_damping
         G = params.torque_per_volt
@@ -328,7 +333,7 @@ class Plant:
     @property
     def alpha(self) -> float:
         """Tip deflection angle: tip displacement relative to the hub frame / L (rad)."""
-        return float(self.x[self.nq - 2] / self.p.L)
+        return float((self.x[self.nq - 2] - self.p.L * self.x[0]) / self.p.L)
 
     def clamped_frequencies(self) -> np.ndarray:
         """Undamped clamped-link frequencies of the finite-element model (rad/s)."""
