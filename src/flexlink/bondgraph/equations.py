@@ -506,8 +506,7 @@ def linearize_flat(
             ) from None
         # z_dep = S z_int with S nonzero only in the columns `used` (dense S_used)
         P_dd = P[:, [s + m + int(j) for j in di]].tocsr()
-        corrM = P_dd @ S_used  # (I - P_d S) - I, columns `used`
-        corrA = P_zd.tocsr() @ S_used  # P_zd S, columns `used`
+        P_zd = P_zd.tocsr()
     else:
         used = np.zeros(0, dtype=int)
 
@@ -532,7 +531,9 @@ def linearize_flat(
         npc_mask[pc] = False
         notpc = np.nonzero(npc_mask)[0]
         Uu_pc = Uu[:, pc]
-        X = np.asarray((Uu_pc.T @ (Rsel @ corrM).T).T)  # nw x npc
+        # R (P_d S) U and R (P_zd S) U: the sparse factors first, then one dense product
+        # each with S (the corrections live in the columns `used`)
+        X = np.asarray((Uu_pc.T @ ((Rsel @ P_dd).tocsr() @ S_used).T).T)  # nw x npc
         W = -X
         W[pc, np.arange(len(pc))] += 1.0
         W11 = W[pc]
@@ -542,12 +543,11 @@ def linearize_flat(
         except np.linalg.LinAlgError:
             raise CausalityError("merged storage has a singular generalised inertia") from None
         winv = _BlockInverse(pc, notpc, W11inv, W21, nw)
-        Y = np.asarray((Uu_pc.T @ (Rsel @ corrA).T).T)  # nw x npc
-        A_pc = base[:, pc].toarray() + Y
+        Y = np.asarray((Uu_pc.T @ ((Rsel @ P_zd).tocsr() @ S_used).T).T)  # nw x npc
         A = np.zeros((nw, nw))
         A[:, notpc] = base[:, notpc].toarray()
-        A[:, pc] = A_pc
-        A = winv.right(A)
+        A[:, pc] = base[:, pc].toarray() + Y
+        winv.right_inplace(A)
     B = (Rsel @ P_u).tocsr()
 
     state_names = []
@@ -629,23 +629,27 @@ def linearize_flat(
     D = sp.vstack(out_rows_D, format="csr") if out_rows_D else sp.csr_matrix((0, m))
     # states that never change (a C port on a junction whose flow is a zero source, as
     # a pinned node) are constants: drop them rather than leave spurious zero modes
-    Acsr = sp.csr_matrix(A)
-    Acsr.eliminate_zeros()
+    if sp.issparse(A):
+        Acsr = sp.csr_matrix(A)
+        Acsr.eliminate_zeros()
+        zero_a = np.diff(Acsr.indptr) == 0
+    else:
+        zero_a = ~np.any(A != 0.0, axis=1)
     Bcsr = sp.csr_matrix(B)
     Bcsr.eliminate_zeros()
-    const = (np.diff(Acsr.indptr) == 0) & (np.diff(Bcsr.indptr) == 0)
+    const = zero_a & (np.diff(Bcsr.indptr) == 0)
     constant_states = [state_names[i] for i in np.nonzero(const)[0]]
     if const.any():
         keep = np.nonzero(~const)[0]
-        A = Acsr[keep][:, keep]
+        A = Acsr[keep][:, keep] if sp.issparse(A) else A[np.ix_(keep, keep)]
         B = Bcsr[keep]
         C = sp.csr_matrix(C)[:, keep]
         state_names = [state_names[i] for i in keep]
         nw = len(keep)
-    big = nw > 400
-    if not big:
+    # small models dense; large ones sparse unless the elimination made A dense anyway
+    if nw <= 400 or not sp.issparse(A):
         A = np.asarray(A.toarray() if sp.issparse(A) else A)
-        B, C, D = B.toarray(), C.toarray(), D.toarray()
+        B, C, D = sp.csr_matrix(B).toarray(), sp.csr_matrix(C).toarray(), sp.csr_matrix(D).toarray()
     else:
         A = sp.csr_matrix(A)
     meta = {
@@ -729,13 +733,20 @@ class _BlockInverse:
         self.pc, self.notpc, self.W11inv, self.W21, self.n = pc, notpc, W11inv, W21, n
 
     def right(self, X: np.ndarray) -> np.ndarray:
-        X = np.asarray(X, float)
-        out = X.copy()
+        out = np.array(X, dtype=float)
+        self.right_inplace(out)
+        return out
+
+    def right_inplace(self, X: np.ndarray) -> None:
+        """``X <- X W0^-1``; rows that are zero in the columns ``pc`` are left alone."""
         Xpc = X[:, self.pc]
         if self.W21.size and np.any(self.W21):
             Xpc = Xpc - X[:, self.notpc] @ self.W21
-        out[:, self.pc] = Xpc @ self.W11inv
-        return out
+        rows = np.nonzero(np.any(Xpc != 0.0, axis=1))[0]
+        if len(rows) == X.shape[0]:
+            X[:, self.pc] = Xpc @ self.W11inv
+        elif len(rows):
+            X[np.ix_(rows, self.pc)] = Xpc[rows] @ self.W11inv
 
 
 def _junction_classes(flat: FlatGraph) -> dict[str, str]:
