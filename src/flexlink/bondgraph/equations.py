@@ -162,6 +162,14 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
             gc.append(col)
             gv.append(val)
 
+    g_blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def G_block(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray) -> None:  # noqa: N802
+        if vals.size:
+            r, c = np.broadcast_arrays(rows, cols)
+            keep = vals != 0.0
+            g_blocks.append((r[keep], c[keep], vals[keep]))
+
     def H(row: int, col: int, val: float) -> None:
         if val != 0.0:
             hr.append(row)
@@ -229,23 +237,15 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
             Kf = REF @ RFFi
             Fe = RFFi
             Ff = -RFFi @ RFE
-            for a, i in enumerate(Eset):
-                bi = el.bonds[P[i]]
-                for c, j in enumerate(Eset):
-                    bj = el.bonds[P[j]]
-                    G(E(bi), F(bj), float(Ke[a, c] * el.signs[P[j]]))
-                for c, j in enumerate(Fset):
-                    bj = el.bonds[P[j]]
-                    G(E(bi), E(bj), float(Kf[a, c]))
-            for a, i in enumerate(Fset):
-                bi = el.bonds[P[i]]
-                si = el.signs[P[i]]
-                for c, j in enumerate(Fset):
-                    bj = el.bonds[P[j]]
-                    G(F(bi), E(bj), float(si * Fe[a, c]))
-                for c, j in enumerate(Eset):
-                    bj = el.bonds[P[j]]
-                    G(F(bi), F(bj), float(si * Ff[a, c] * el.signs[P[j]]))
+            # vectorised: a dense R-field (modal damping of a fine beam) has n^2 entries
+            bE = np.array([el.bonds[P[i]] for i in Eset], dtype=np.int64)
+            sE = np.array([el.signs[P[i]] for i in Eset], dtype=float)
+            bF = np.array([el.bonds[P[i]] for i in Fset], dtype=np.int64)
+            sF = np.array([el.signs[P[i]] for i in Fset], dtype=float)
+            G_block(2 * bE[:, None], 2 * bE[None, :] + 1, Ke * sE[None, :])
+            G_block(2 * bE[:, None], 2 * bF[None, :], Kf)
+            G_block(2 * bF[:, None] + 1, 2 * bF[None, :], sF[:, None] * Fe)
+            G_block(2 * bF[:, None] + 1, 2 * bE[None, :] + 1, sF[:, None] * Ff * sE[None, :])
         elif k in ("TF", "MTF", "GY", "MGY"):
             p1, p2 = el.ports
             b1, b2 = el.bonds[p1], el.bonds[p2]
@@ -293,7 +293,13 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
         else:  # pragma: no cover - kinds are validated on add
             raise ModelError(f"element {n!r}: unsupported kind {k}")
 
-    Gm = sp.csr_matrix((gv, (gr, gc)), shape=(nv, nv))
+    if g_blocks:
+        gr_a = np.concatenate([np.asarray(gr, dtype=np.int64)] + [b[0] for b in g_blocks])
+        gc_a = np.concatenate([np.asarray(gc, dtype=np.int64)] + [b[1] for b in g_blocks])
+        gv_a = np.concatenate([np.asarray(gv, dtype=float)] + [b[2] for b in g_blocks])
+    else:
+        gr_a, gc_a, gv_a = gr, gc, gv
+    Gm = sp.csr_matrix((gv_a, (gr_a, gc_a)), shape=(nv, nv))
     Gm.sum_duplicates()
     Hm = sp.csr_matrix((hv, (hr, hc)), shape=(nv, ncol))
     Hm.sum_duplicates()
@@ -533,7 +539,8 @@ def linearize_flat(
         Uu_pc = Uu[:, pc]
         # R (P_d S) U and R (P_zd S) U: the sparse factors first, then one dense product
         # each with S (the corrections live in the columns `used`)
-        X = np.asarray((Uu_pc.T @ ((Rsel @ P_dd).tocsr() @ S_used).T).T)  # nw x npc
+        S_used = np.ascontiguousarray(S_used)
+        X = _times_selection((Rsel @ P_dd).tocsr() @ S_used, Uu_pc)  # nw x npc
         W = -X
         W[pc, np.arange(len(pc))] += 1.0
         W11 = W[pc]
@@ -543,10 +550,9 @@ def linearize_flat(
         except np.linalg.LinAlgError:
             raise CausalityError("merged storage has a singular generalised inertia") from None
         winv = _BlockInverse(pc, notpc, W11inv, W21, nw)
-        Y = np.asarray((Uu_pc.T @ ((Rsel @ P_zd).tocsr() @ S_used).T).T)  # nw x npc
-        A = np.zeros((nw, nw))
-        A[:, notpc] = base[:, notpc].toarray()
-        A[:, pc] = base[:, pc].toarray() + Y
+        Y = _times_selection((Rsel @ P_zd).tocsr() @ S_used, Uu_pc)  # nw x npc
+        A = base.toarray()
+        A[:, pc] += Y
         winv.right_inplace(A)
     B = (Rsel @ P_u).tocsr()
 
@@ -722,6 +728,22 @@ def merge_groups(
             if key is not None:
                 key_to_group[key] = g
     return group_of, reps, usign
+
+
+def _times_selection(X: np.ndarray, Usel: sp.spmatrix) -> np.ndarray:
+    """``X @ Usel`` for a signed selection ``Usel`` (at most one entry per row).
+
+    Column gathers instead of scipy's dense-times-sparse, which transposes and copies
+    the dense operand (seconds for the FE beam at N = 1000).
+    """
+    coo = sp.coo_matrix(Usel)
+    out = np.zeros((X.shape[0], Usel.shape[1]))
+    if len(np.unique(coo.col)) == coo.nnz:
+        out[:, coo.col] = X[:, coo.row] * coo.data
+    else:  # merged columns: accumulate
+        for r, c, v in zip(coo.row, coo.col, coo.data, strict=True):
+            out[:, c] += v * X[:, r]
+    return out
 
 
 class _BlockInverse:

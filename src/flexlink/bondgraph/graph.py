@@ -486,6 +486,12 @@ def _resolve(value: Any, scope: Mapping[str, Any], where: str, symbolic: bool) -
             return expr.evaluate(dict(scope))
         except ModelError as exc:
             raise ParameterError(f"{where}: {exc}") from None
+    if isinstance(value, np.ndarray) and value.dtype.kind in "fiu":
+        # a numeric matrix (an FE element, a modal damping field): no per-entry parsing
+        arr = np.asarray(value, dtype=float)
+        if not np.all(np.isfinite(arr)):
+            raise ParameterError(f"{where} has non-finite entries")
+        return arr.tolist() if symbolic else arr.copy()
     if isinstance(value, list | tuple) or hasattr(value, "tolist"):
         rows = value.tolist() if hasattr(value, "tolist") else value
         out = []
