@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["KINDS", "Input", "ElementSpec", "STORAGE", "ONE_PORT", "FIELDS"]
+__all__ = ["KINDS", "Input", "ElementSpec", "FIELDS"]
 
 
 @dataclass(frozen=True)
@@ -67,6 +67,4 @@ KINDS: dict[str, ElementSpec] = {
     "Df": ElementSpec("Df", "flow detector", ("",), ()),
 }
 
-STORAGE = ("C", "I", "CF", "IF")
 FIELDS = ("CF", "IF", "RF")
-ONE_PORT = ("Se", "Sf", "R", "C", "I", "De", "Df")

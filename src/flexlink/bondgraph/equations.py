@@ -425,13 +425,6 @@ def linearize_flat(
     ni, nd = len(ii), len(di)
 
     # rows reading dz/dt of integral ports, and the constraints of derivative ports
-    def coenergy_row(p: tuple[str, str]) -> sp.csr_matrix:
-        """Received co-energy variable (C: effort; I: phi) of a derivative port."""
-        el = els[p[0]]
-        b = el.bonds[p[1]]
-        if el.kind in ("C", "CF"):
-            return Z[2 * b]
-        return Z[2 * b + 1] * el.signs[p[1]]
 
     if ni:
         rows_v, signs_v = [], []

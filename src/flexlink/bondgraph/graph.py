@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -600,15 +600,3 @@ def _connect(
         if el not in elements:
             raise ModelError(f"output {oname!r} refers to unknown element {el!r}")
     return FlatGraph(name, elements, bonds, detectors, outputs, symbolic)
-
-
-def call_or_value(v: Any, t: float) -> Any:
-    """Evaluate a source value at time ``t`` (number, callable, or 0 for an Input)."""
-    if isinstance(v, Input):
-        return 0.0
-    if callable(v):
-        return v(t)
-    return v
-
-
-_Callable = Callable[..., Any]

@@ -20,7 +20,7 @@ Examples
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -319,7 +319,3 @@ class LinearModel:
             f"LinearModel(name={self.name!r}, states={self.n_states}, "
             f"inputs={self.inputs}, outputs={self.outputs})"
         )
-
-
-def roles_from(mapping: Mapping[str, str] | None) -> dict[str, str]:
-    return dict(mapping or {})
