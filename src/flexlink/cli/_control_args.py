@@ -3,6 +3,7 @@
 ``add_controller_args(parser)`` adds::
 
     --lqr [--Q "diag(q1,...)"] [--R r] | --place=LIST | --auto | --design FILE.json
+    [--map-gains thesis]
     [--shaping [zv|zvd|ei]] [--integral [--q-integral Q]] [--feedforward]
     [--seed S] [--margin M] [--spec NAME=VALUE ...]
 
@@ -38,6 +39,13 @@ def add_controller_args(p: argparse.ArgumentParser, *, with_specs: bool = True) 
     )
     mx.add_argument(
         "--design", metavar="FILE", help="a controller saved from 'flexlink design --json'"
+    )
+    g.add_argument(
+        "--map-gains",
+        choices=["thesis"],
+        default=None,
+        help="with --design: map the file's gains onto this model's states by the thesis's "
+        "rule (Sections 5.2-5.3: hub gain on the hub, element gains on every element)",
     )
     g.add_argument("--Q", dest="Q", metavar="Q", help='state weight, e.g. "diag(150,1,1,3)"')
     g.add_argument("--R", dest="R", metavar="R", help="input weight (default 1)")
@@ -171,7 +179,15 @@ def controller_from_args(args: argparse.Namespace, linear_model: Any) -> Any:
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise DesignError(f"--design {args.design!r}: not a JSON design file: {exc}") from None
         try:
-            c = controller_from_dict(data, lin)
+            if getattr(args, "map_gains", None) == "thesis":
+                # Sections 5.2-5.3: gains designed on one model (e.g. one Rayleigh element)
+                # applied to another (N elements): hub gain on the hub, each element's
+                # gain on the same state of every element
+                from ..control.mapping import map_controller
+
+                c = map_controller(controller_from_dict(data, None), lin)
+            else:
+                c = controller_from_dict(data, lin)
         except DesignError as exc:
             raise DesignError(f"--design {args.design!r}: {exc}") from None
     elif args.place:
