@@ -49,6 +49,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="hub-angle limits ±DEG (default 180)")  # fmt: skip
     p.add_argument("--watchdog-samples", type=int, default=5,
                    help="samples without a command before the watchdog trips (default 5)")  # fmt: skip
+    p.add_argument("--estimator", choices=["differentiator", "kalman"], default="differentiator",
+                   help="state estimate from the encoder and strain gauge: filtered "
+                   "differentiation (Section 5.5; design model states theta, alpha and rates) "
+                   "or a steady-state Kalman filter on the design model (any model: LQG)")  # fmt: skip
     p.add_argument("--omega-c", type=float, default=200.0,
                    help="corner of the filtered differentiators (rad/s, default 200)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the step metrics as JSON")
@@ -62,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
     from ..rig.base import Calibration, SafetyLimits
     from ..rig.design import design_model
     from ..rig.experiment import (
+        KalmanEstimator,
         RigStateFeedback,
         VoltagePulse,
         VoltageStep,
@@ -106,11 +111,15 @@ def run(args: argparse.Namespace) -> int:
         lin = design_model(args.model, parse_assignments(args.model_set))
         c = controller_from_args(args, lin)
         target = math.radians(args.target_deg)
-        ctl = RigStateFeedback(c, target, roles=lin.roles, omega_c=args.omega_c, dt=rig.dt)
+        est = None
+        if args.estimator == "kalman":
+            est = KalmanEstimator(lin, rig.dt)
+        ctl = RigStateFeedback(c, target, roles=lin.roles, omega_c=args.omega_c, dt=rig.dt,
+                               estimator=est, v_max=args.vmax)  # fmt: skip
         reference = ctl.reference
         meta.update(experiment="closed-loop", model=args.model, model_set=args.model_set,
                     design_model=lin.name, controller=c.to_dict(), target_deg=args.target_deg,
-                    omega_c=args.omega_c)  # fmt: skip
+                    omega_c=args.omega_c, estimator=args.estimator)  # fmt: skip
     res, metrics = run_to_dir(rig, ctl, args.t_end, args.out, meta=meta, reference=reference,
                               target=target)  # fmt: skip
     out = dict(metrics)

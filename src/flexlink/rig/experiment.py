@@ -31,6 +31,7 @@ from .base import LOG_COLUMNS, CsvLogger, Rig, RunResult, SensorReading
 
 __all__ = [
     "FilteredDifferentiator",
+    "KalmanEstimator",
     "RigStateFeedback",
     "VoltageStep",
     "VoltagePulse",
@@ -109,6 +110,83 @@ def state_map_for(states: Sequence[str], roles: dict[str, Any] | None = None) ->
     return out
 
 
+class KalmanEstimator:
+    """Steady-state Kalman filter on a design model, fed the rig's two sensors.
+
+    ``x̂⁻[k+1] = Φ x̂⁺[k] + Γ u[k]``, ``x̂⁺[k] = x̂⁻[k] + M (y[k] − C x̂⁻[k])`` with
+    ``y = [θ, α]`` (the design model's hub-angle and tip-deflection outputs), ``Φ, Γ``
+    the exact zero-order-hold discretisation at the loop period and ``M`` the
+    steady-state gain of the discrete Riccati equation (``scipy.linalg.solve_discrete_are``).
+    Unlike the differentiator it estimates every state of the design model, so a
+    controller designed on any model (``beam`` included) can run on the rig.
+
+    Parameters
+    ----------
+    model : LinearModel
+        The design model (input: voltage).
+    dt : float
+        Loop period (s).
+    input_noise : float, default 0.5
+        Standard deviation of the unmodelled input disturbance (V): the process noise
+        enters through ``B`` (friction, backlash and model error look like torque noise).
+    theta_noise, alpha_noise : float
+        Measurement noise standard deviations (rad): defaults are the encoder's
+        quantisation (2π/4096/√12) and the strain gauge's 5 mV noise times 1/16.5 rad/V.
+    """
+
+    def __init__(
+        self,
+        model: Any,
+        dt: float,
+        *,
+        input_noise: float = 0.5,
+        theta_noise: float = 2 * math.pi / 4096 / math.sqrt(12),
+        alpha_noise: float = 0.005 / 16.5,
+    ):
+        import scipy.linalg as sla
+
+        from ..bondgraph.linear import as_dense
+        from ..sim import discretize
+
+        lin = model
+        A, B = as_dense(lin.A), as_dense(lin.B)
+        Cfull = as_dense(lin.C)
+        try:
+            rows = [lin.output_index("hub_angle_output"), lin.output_index("tip_deflection_output")]
+        except Exception as exc:  # noqa: BLE001 - re-raised with the model's name
+            raise DesignError(
+                f"Kalman estimator: model {lin.name!r} needs hub-angle and tip-deflection "
+                f"outputs ({exc})"
+            ) from None
+        C = Cfull[rows]
+        if not (input_noise > 0 and theta_noise > 0 and alpha_noise > 0):
+            raise DesignError("Kalman estimator: noise levels must be > 0")
+        Phi, Gam = discretize(A, B, dt)[:2]
+        n = A.shape[0]
+        Qd = Gam @ Gam.T * input_noise**2 + 1e-12 * np.eye(n)
+        Rm = np.diag([theta_noise**2, alpha_noise**2])
+        try:
+            P = sla.solve_discrete_are(Phi.T, C.T, Qd, Rm)
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            raise DesignError(
+                f"Kalman estimator: no stabilising Riccati solution ({exc})"
+            ) from None
+        self.M = P @ C.T @ np.linalg.inv(C @ P @ C.T + Rm)
+        self.Phi, self.Gam, self.C = Phi, Gam[:, 0], C
+        self.states = list(lin.states)
+        self.x = np.zeros(n)  # prior estimate x̂⁻
+
+    def correct(self, theta: float, alpha: float) -> np.ndarray:
+        """Measurement update; return the posterior estimate ``x̂⁺``."""
+        y = np.array([theta, alpha])
+        self.post = self.x + self.M @ (y - self.C @ self.x)
+        return self.post
+
+    def predict(self, u: float) -> None:
+        """Time update with the voltage applied during the coming period."""
+        self.x = self.Phi @ self.post + self.Gam * u
+
+
 class RigStateFeedback:
     """Closed loop on the rig: ``u = K (x_ref − x̂) + K_i z`` with estimated states.
 
@@ -135,10 +213,20 @@ class RigStateFeedback:
         roles: dict[str, Any] | None = None,
         omega_c: float = 200.0,
         dt: float = 1e-3,
+        estimator: KalmanEstimator | None = None,
+        v_max: float = 10.0,
     ):
         self.controller = controller
         self.target = float(target)
-        self.map = state_map_for(list(controller.states), roles)
+        self.estimator = estimator
+        self.v_max = float(v_max)
+        if estimator is None:
+            self.map = state_map_for(list(controller.states), roles)
+        elif list(estimator.states) != list(controller.states):
+            raise DesignError(
+                "Kalman estimator and controller are on different models: states "
+                f"{estimator.states} vs {list(controller.states)}"
+            )
         self.dt = dt
         self._dth = FilteredDifferentiator(omega_c, dt)
         self._dal = FilteredDifferentiator(omega_c, dt)
@@ -154,14 +242,19 @@ class RigStateFeedback:
         return self.target if t >= 0 else 0.0
 
     def __call__(self, t: float, theta: float, alpha: float, reading: SensorReading) -> float:
-        est = {"theta": theta, "alpha": alpha, "theta_dot": self._dth(theta),
-               "alpha_dot": self._dal(alpha)}  # fmt: skip
-        x = np.array([est[m] for m in self.map])
+        if self.estimator is not None:
+            x = self.estimator.correct(theta, alpha)
+        else:
+            est = {"theta": theta, "alpha": alpha, "theta_dot": self._dth(theta),
+                   "alpha_dot": self._dal(alpha)}  # fmt: skip
+            x = np.array([est[m] for m in self.map])
         r = self.reference(t)
         z = np.array([self._z]) if self._has_integral else None
         u = float(np.ravel(self.controller.command(x, r, z))[0])
         if self._has_integral:
             self._z += (r - theta) * self.dt
+        if self.estimator is not None:  # the rig clamps what it applies; the filter knows
+            self.estimator.predict(min(max(u, -self.v_max), self.v_max))
         return u
 
 
