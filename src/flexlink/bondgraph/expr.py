@@ -42,6 +42,7 @@ from __future__ import annotations
 import ast
 import math
 import re
+import warnings
 from collections.abc import Mapping
 from functools import lru_cache
 from typing import Any
@@ -495,7 +496,9 @@ def _parse_cached(text: str, max_length: int, max_depth: int, max_exponent: floa
             expression=text,
         )
     try:
-        tree = ast.parse(src, mode="eval")
+        with warnings.catch_warnings():  # e.g. "1if" warns; we reject it ourselves
+            warnings.simplefilter("ignore", SyntaxWarning)
+            tree = ast.parse(src, mode="eval")
     except SyntaxError as exc:  # includes IndentationError
         raise ExpressionError(
             f"syntax error in expression {_q(src)}: {exc.msg}", expression=text
