@@ -387,7 +387,7 @@ def render_html(study: Any, pngs: dict[str, bytes], findings: list[str]) -> str:
         )
     items = [(st[k]["description"], st[k]["metrics"]) for k in
              ("lumped_lqr", "lumped_lqr_zv", "lumped_auto", "lumped_lqg", "rig_auto",
-              "rig_rayleigh_lqr", "rig_lqr") if k in st]  # fmt: skip
+              "rig_lqg", "rig_rayleigh_lqr", "rig_lqr") if k in st]  # fmt: skip
     a("<h3>Input shaping, LQG with the rig's two sensors, the emulated rig</h3>")
     a(_metrics_table(items))
     a(fig("fig_auto"))

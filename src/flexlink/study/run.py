@@ -792,12 +792,15 @@ def sec_ch5(s: Study) -> None:
                                      ("rig_lqr", "emulated rig (LQR)")]))  # fmt: skip
 
 
-def _rig_closed(s: Study, ctrl: Any, lin: Any, sid: str, description: str) -> None:
+def _rig_closed(
+    s: Study, ctrl: Any, lin: Any, sid: str, description: str, *, kalman: bool = False
+) -> None:
     from ..rig import VirtualRig
-    from ..rig.experiment import RigStateFeedback
+    from ..rig.experiment import KalmanEstimator, RigStateFeedback
 
     rig = VirtualRig(seed=s.config.seed)
-    fb = RigStateFeedback(ctrl, TARGET, roles=lin.roles, dt=rig.dt)
+    est = KalmanEstimator(lin, rig.dt) if kalman else None
+    fb = RigStateFeedback(ctrl, TARGET, roles=lin.roles, dt=rig.dt, estimator=est)
     rr = rig.run(fb, s.config.t_end, reference=fb.reference)
     c = rr.columns
     t, th, al, V = (np.asarray(c[k]) for k in ("t", "theta", "alpha", "applied_voltage"))
@@ -859,6 +862,9 @@ def sec_beyond(s: Study) -> None:
                 "L": np.asarray(obs.L).tolist()}  # fmt: skip
     if cfg.rig:
         _rig_closed(s, ctrl, lum, "rig_auto", "emulated rig, the automatic design")
+        _rig_closed(s, ctrl, lum, "rig_lqg", "emulated rig, the automatic design with a Kalman "
+                    "filter on the encoder and strain gauge (LQG)", kalman=True)  # fmt: skip
+        b["lqg"]["rig"] = s.results["studies"]["rig_lqg"]["metrics"]
     # robustness
     rob: dict[str, Any] = {}
     for label, fn, kw in (("stiffness", stiffness_sweep, {"factors": (0.7, 1.0, 1.3)}),
@@ -897,7 +903,8 @@ def sec_beyond(s: Study) -> None:
                                      ("lumped_lqr_zv", "thesis LQR + ZV shaper"),
                                      ("lumped_auto", "auto design"),
                                      ("lumped_lqg", "auto design + Kalman (LQG)"),
-                                     ("rig_auto", "auto design on emulated rig")]))  # fmt: skip
+                                     ("rig_auto", "auto design on emulated rig"),
+                                     ("rig_lqg", "LQG on emulated rig")]))  # fmt: skip
     s.figure("fig_rayleigh_rig", "Beyond (future work 4): Rayleigh-model LQR gains on the "
              "emulated rig", _theta_alpha_panels(s, [("rig_rayleigh_lqr", "Rayleigh gains"),
                                                      ("rig_lqr", "lumped gains")]))  # fmt: skip
