@@ -77,3 +77,23 @@ def test_derivative_causality_is_refused_by_name():
         g.bond(x, y)
     with pytest.raises(CausalityError, match="b"):
         NonlinearSystem(g)
+
+
+def test_linear_simulation_uses_constant_and_time_sources():
+    from flexlink.sim import simulate
+
+    # RC circuit driven by a source that is a function of time: V(t) = 2 (t >= 0)
+    R, C = 2.0, 0.5
+    g = BondGraph("rc")
+    g.add("Se", "V", effort=lambda t: 2.0)
+    g.add("1", "j")
+    g.add("R", "R", R=R)
+    g.add("C", "C", C=C)
+    for a, b in [("V", "j"), ("j", "R"), ("j", "C")]:
+        g.bond(a, b)
+    g.output("q", "C", "q")
+    lin = g.linearize()
+    r = simulate(lin, t_end=3.0, dt=1e-3)
+    # hand: q(t) = C V (1 - exp(-t / RC))
+    expected = C * 2.0 * (1 - np.exp(-r.t / (R * C)))
+    assert np.allclose(r.output("q"), expected, atol=1e-9)

@@ -263,6 +263,23 @@ def _eval_input(u: Any, t: np.ndarray, m: int, what: str = "input") -> np.ndarra
     return U
 
 
+def _source_inputs(model: LinearModel, t: np.ndarray) -> np.ndarray:
+    """Input values on the grid from a bond graph's constant and time-function sources."""
+    from ..bondgraph.elements import Input
+
+    U = np.zeros((t.size, model.n_inputs))
+    values = (model.meta or {}).get("source_values") or {}
+    for j, name in enumerate(model.inputs):
+        v = values.get(name)
+        if v is None or isinstance(v, Input):
+            continue
+        if callable(v):
+            U[:, j] = np.array([float(v(float(tk))) for tk in t])
+        else:
+            U[:, j] = float(v)
+    return U
+
+
 def simulate(
     model: LinearModel,
     u: Signal | float | Callable[[Any], Any] | np.ndarray | None = None,
@@ -283,7 +300,9 @@ def simulate(
     u : Signal, float, callable or ndarray, optional
         The input: a signal (scalar for one input, a list of signals or a vector
         :class:`~flexlink.sim.signals.Sampled` for several), or an array of shape
-        (T,) / (T, m) of values on the grid. Default: zero input.
+        (T,) / (T, m) of values on the grid. Default: zero for external inputs; the
+        sources of a bond graph that carry a constant or a function of time (recorded
+        by the engine in ``model.meta["source_values"]``) take their values.
     t_end, dt : float
         End time and step (s). Defaults 5 s and 1 ms.
     x0 : array_like, optional
@@ -305,7 +324,10 @@ def simulate(
     t = time_grid(t_end, dt)
     n, m = model.n_states, model.n_inputs
     x0v = _x0(x0, n)
-    Ucmd = _eval_input(u if u is not None else None, t, m)
+    if u is None:
+        Ucmd = _source_inputs(model, t)
+    else:
+        Ucmd = _eval_input(u, t, m)
     d = delay_samples(delay, dt)
     U = np.zeros_like(Ucmd)
     if d < t.size:
