@@ -97,3 +97,28 @@ def test_linear_simulation_uses_constant_and_time_sources():
     # hand: q(t) = C V (1 - exp(-t / RC))
     expected = C * 2.0 * (1 - np.exp(-r.t / (R * C)))
     assert np.allclose(r.output("q"), expected, atol=1e-9)
+
+
+def test_simulate_graph_picks_the_path_and_matches_hand_solutions():
+    from flexlink.sim import simulate_graph
+
+    m, k, k3 = 2.0, 4.0, 1.0
+    r = simulate_graph(duffing(m, k, k3), u=0.0, t_end=2.0, dt=0.01, x0=[0.5, 0.0])
+    assert r.meta["method"] == "solve_ivp"
+
+    def hand(t, y):
+        x, v = y
+        return [v, (-k * x - k3 * x**3) / m]
+
+    ref = solve_ivp(hand, (0, 2.0), [0.5, 0.0], t_eval=r.t, rtol=1e-10, atol=1e-12)
+    assert np.allclose(r.state("k.q"), ref.y[0], atol=1e-6)
+    # a linear graph goes through the exact ZOH path: mass-spring, x(t) = x0 cos(w t)
+    g = BondGraph("ms")
+    g.add("1", "v")
+    g.add("I", "m", I=m)
+    g.add("C", "k", K=k)
+    g.bond("v", "m")
+    g.bond("v", "k")
+    r2 = simulate_graph(g, t_end=2.0, dt=0.01, x0=[0.5, 0.0])
+    assert r2.meta["method"] == "zoh"
+    assert np.allclose(r2.state("k.q"), 0.5 * np.cos(np.sqrt(k / m) * r2.t), atol=1e-9)

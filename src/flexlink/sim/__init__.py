@@ -15,6 +15,8 @@ Open loop (:mod:`flexlink.sim.linear`)
     (``discretize(A, B, dt)``, cached per matrices and dt).
     ``simulate_nonlinear(rhs, x0, u, *, t_end, dt, output=None, method="RK45")``
     — ``solve_ivp``, restarting at input discontinuities.
+    ``simulate_graph(graph, u=None, *, t_end, dt, x0)`` — a bond graph directly: exact
+    ZOH when linear, ``solve_ivp`` on the engine's nonlinear equations otherwise.
 
 Closed loop (:mod:`flexlink.sim.closed_loop`)
     ``simulate_closed_loop(plant, K, *, reference=θ_ref or Signal, x_ref=None,
@@ -71,6 +73,7 @@ from .closed_loop import (
     simulate_loop,
     state_feedback,
 )
+from .graph import is_nonlinear, simulate_graph
 from .linear import (
     SimulationError,
     clear_cache,
@@ -116,6 +119,8 @@ __all__ = [
     "propagate",
     "simulate",
     "simulate_nonlinear",
+    "simulate_graph",
+    "is_nonlinear",
     "LinearController",
     "IntegralAction",
     "Observer",
