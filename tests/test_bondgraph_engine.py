@@ -500,3 +500,49 @@ def test_causality_does_not_depend_on_bond_order(stages, rnd):
     l1, l2 = g1.linearize(), g2.linearize()
     assert l1.states == l2.states
     assert np.allclose(as_dense(l1.A), as_dense(l2.A), rtol=1e-12, atol=1e-12)
+
+
+def test_two_capacitors_on_one_zero_junction_merge_by_derivative_causality():
+    # current source into C1 || C2 || R: one state, time constant R (C1 + C2)
+    C1, C2, R = 1e-3, 3e-3, 50.0
+    g = _graph(
+        [
+            ("Sf", "i", {"flow": Input("i")}),
+            ("0", "n", {}),
+            ("C", "C1", {"C": C1}),
+            ("C", "C2", {"C": C2}),
+            ("R", "R", {"R": R}),
+            ("De", "v", {}),
+        ],
+        [("i", "n"), ("n", "C1"), ("n", "C2"), ("n", "R"), ("n", "v")],
+    )
+    lin = g.linearize()
+    assert lin.n_states == 1 and lin.meta["derivative_causality"] == ["C2.q"]
+    assert as_dense(lin.A)[0, 0] == pytest.approx(-1.0 / (R * (C1 + C2)), rel=1e-12)
+    # DC: the voltage settles at R i
+    assert lin.dc_gain()[lin.output_index("v"), 0] == pytest.approx(R, rel=1e-12)
+    sym = g.symbolic().numeric()
+    assert np.allclose(sym.A, as_dense(lin.A), rtol=1e-12)
+
+
+def test_inertias_on_one_zero_junction_share_one_state():
+    # a voltage source across two inductors in parallel (with a series resistance):
+    # both integrate the same voltage -> one state; total current = p (1/L1 + 1/L2)
+    L1, L2, Rs = 0.2, 0.5, 4.0
+    g = _graph(
+        [
+            ("Se", "V", {"effort": Input("V")}),
+            ("1", "s", {}),
+            ("R", "Rs", {"R": Rs}),
+            ("0", "n", {}),
+            ("I", "L1", {"I": L1}),
+            ("I", "L2", {"I": L2}),
+            ("Df", "i", {}),
+        ],
+        [("V", "s"), ("s", "Rs"), ("s", "n"), ("n", "L1"), ("n", "L2"), ("s", "i")],
+    )
+    lin = g.linearize()
+    assert lin.n_states == 1
+    assert lin.meta["merged_states"] == {"L1.p": ["L2.p"]}
+    Lp = L1 * L2 / (L1 + L2)  # parallel inductance: di/dt = (V - Rs i) / Lp
+    assert as_dense(lin.A)[0, 0] == pytest.approx(-Rs / Lp, rel=1e-12)
