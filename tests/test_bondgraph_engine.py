@@ -546,3 +546,14 @@ def test_inertias_on_one_zero_junction_share_one_state():
     assert lin.meta["merged_states"] == {"L1.p": ["L2.p"]}
     Lp = L1 * L2 / (L1 + L2)  # parallel inductance: di/dt = (V - Rs i) / Lp
     assert as_dense(lin.A)[0, 0] == pytest.approx(-Rs / Lp, rel=1e-12)
+
+
+def test_storage_driven_directly_by_a_source_is_reported_by_name():
+    # a capacitor across an ideal voltage source: its charge would need dV/dt
+    g = _graph(
+        [("Se", "V", {"effort": Input("V")}), ("0", "n", {}), ("C", "Cx", {"C": 1.0}),
+         ("R", "R", {"R": 1.0})],
+        [("V", "n"), ("n", "Cx"), ("n", "R")],
+    )  # fmt: skip
+    with pytest.raises(CausalityError, match="derivative of an input.*Cx"):
+        g.linearize()
