@@ -61,7 +61,7 @@ def _fmt(v: Any, digits: int = 3) -> str:
         return f"{f:.{digits}g}".replace("-", "−")
     return f"{f:.{digits}g}".replace("-", "−") if abs(f) >= 100 else (
         f"{f:.{max(digits - 1, 0)}f}".replace("-", "−") if abs(f) < 10 else
-        f"{f:.1f}".replace("-", "−"))  # fmt: skip
+        f"{f:.{max(digits - 2, 1)}f}".replace("-", "−"))  # fmt: skip
 
 
 #: the key figures of each table shown in the terminal summary
