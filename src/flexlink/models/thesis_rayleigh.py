@@ -28,7 +28,9 @@ Euler-Bernoulli one of the whole link's EI (the chain then has the same static
 stiffness for every N); ``omega_scaling = literal`` keeps ``omega_R = omega`` for
 every element, the thesis's literal reading, which makes the chain N^3 times more
 flexible as N grows. The lumped inertia ``J_lump`` is split equally over the N
-port-2 nodes. The thesis's "mm" transformer of Section 3.2.5 is a switch with
+port-2 nodes (``port_inertia = split``), or each port gets its element's own
+``(m/N)(L/N)^2/6`` (``port_inertia = element``; for N = 1 that is 0.00191, which
+Appendix III rounds to 0.0019). The thesis's "mm" transformer of Section 3.2.5 is a switch with
 modulus 1 in operation and is left out (it does not change the equations).
 
 Examples
@@ -189,6 +191,13 @@ PARAMETERS = ParameterSet(
             choices=("euler-bernoulli", "literal"),
             description="element frequency for N > 1: omega_R = omega N^2 (Euler-Bernoulli stiffness of the whole link) or omega_R = omega (thesis's literal reading)",
         ),
+        Parameter(
+            "port_inertia",
+            "split",
+            kind="choice",
+            choices=("split", "element"),
+            description="inertia at each capsule's port 2: split = J_lump/N (the total J_lump of Appendix III kept for every N) or element = (m/N)(L/N)^2/6 from each element's own mass and length (N = 1: 0.00191 against the printed 0.0019)",
+        ),
     ]
 )
 
@@ -242,7 +251,15 @@ def build_graph(v: dict[str, Any]) -> BondGraph:
     w = "omega*N**2" if v["omega_scaling"] == "euler-bernoulli" else "omega"
     cap = rayleigh_capsule()
     names = g.chain(
-        cap, "beam", N, link=("p2", "p1"), m="m/N", l="L/N", w=w, mu="m_u", J2="J_lump/N"
+        cap,
+        "beam",
+        N,
+        link=("p2", "p1"),
+        m="m/N",
+        l="L/N",
+        w=w,
+        mu="m_u",
+        J2="J_lump/N" if v["port_inertia"] == "split" else "(m/N)*(L/N)**2/6",
     )
     g.add("1", "port1")
     g.bond("hub", "port1")
