@@ -158,7 +158,7 @@ class Parameter:
     def range_text(self) -> str:
         """Human-readable range or choices."""
         if self.kind == "choice":
-            return " | ".join(self.choices)
+            return ", ".join(self.choices)
         lo = "(" if not self.low_inclusive else "["
         hi = ")" if not self.high_inclusive else "]"
         a = "-inf" if self.low is None else f"{self.low:g}"
