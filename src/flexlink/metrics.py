@@ -361,9 +361,7 @@ def _metrics_core(
         "final_value": yf,
         "peak_value": peak_value,
     }
-    for k in out:
-        out[k] = np.asarray(out[k], dtype=float).copy()
-        out[k][nonfinite] = np.nan
+    out = _mask_nonfinite(out, nonfinite)
     flags = {
         "nonfinite": nonfinite,
         "zero_step": zero_step & ~nonfinite,
@@ -385,6 +383,16 @@ def _row(out: dict[str, np.ndarray], i: int, *, report_missing: bool = False) ->
         if out[f"flag_{k}"][i] and (report_missing or k not in ("no_deflection", "no_voltage"))
     )
     return StepMetrics(**{k: float(out[k][i]) for k in METRIC_KEYS}, flags=flags)
+
+
+def _mask_nonfinite(values: dict[str, Any], nonfinite: np.ndarray) -> dict[str, np.ndarray]:
+    """Float copies of the metric arrays with NaN where the response was not finite."""
+    out = {}
+    for k, v in values.items():
+        a = np.asarray(v, dtype=float).copy()
+        a[nonfinite] = np.nan
+        out[k] = a
+    return out
 
 
 def _check_thresholds(
@@ -809,9 +817,7 @@ def _batch_step_metrics(
         "final_value": yf,
         "peak_value": y_pk,
     }
-    for k in res:
-        res[k] = np.asarray(res[k], dtype=float).copy()
-        res[k][nonfinite] = np.nan
+    res = _mask_nonfinite(res, nonfinite)
     flags = {
         "nonfinite": nonfinite,
         "zero_step": zero_step,
