@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from test_control_refs import lumped_model  # noqa: E402
 
 from flexlink.bondgraph.linear import LinearModel
 from flexlink.errors import FlexlinkError, ShapeError
@@ -42,39 +43,7 @@ DEG80 = np.deg2rad(80.0)
 
 def appendix_i_lumped() -> LinearModel:
     """`lumped` typed in from the thesis's Appendix I and Table 3.1 (independent of the model)."""
-    Ks, Jeq, Js, Req, Rm = 1.3, 9.76e-5, 0.0038274, 0.015, 2.6
-    kt = km = 0.0077
-    Kg, eta_g, eta_m = 70.0, 0.9, 0.69
-    A = np.array(
-        [
-            [0, 0, 1, 0],
-            [0, 0, 0, 1],
-            [0, Ks / Jeq, -Req / Jeq, 0],
-            [0, -Ks * (Jeq + Js) / Jeq / Js, Req / Jeq, 0],
-        ],
-        dtype=float,
-    )
-    Bo = np.array([[0.0], [0.0], [1 / Jeq], [-1 / Jeq]])
-    B = eta_g * Kg * eta_m * kt / Rm * Bo
-    A[2, 2] -= Bo[2, 0] * eta_g * Kg**2 * eta_m * kt * km / Rm
-    A[3, 2] -= Bo[3, 0] * eta_g * Kg**2 * eta_m * kt * km / Rm
-    C = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0]])
-    return LinearModel(
-        A,
-        B,
-        C,
-        np.zeros((2, 1)),
-        states=["theta", "alpha", "theta_dot", "alpha_dot"],
-        inputs=["V"],
-        outputs=["theta", "alpha"],
-        name="lumped",
-        roles={
-            "hub_angle": "theta",
-            "tip_deflection": "alpha",
-            "hub_angle_output": "theta",
-            "tip_deflection_output": "alpha",
-        },
-    )
+    return lumped_model().replace(name="lumped")
 
 
 @pytest.fixture(scope="module")
