@@ -14,20 +14,20 @@ import time
 
 from flexlink.rig.base import CsvLogger
 from flexlink.rig.design import design_model, thesis_lqr
-from flexlink.rig.experiment import RigStateFeedback
+from flexlink.rig.experiment import reference_of, rig_controller
 from flexlink.rig.virtual import VirtualRig
 
 
 def one(paced: bool, t_end: float, log: bool) -> dict:
     lin = design_model("lumped")
     c = thesis_lqr(lin)
-    ctl = RigStateFeedback(c, math.radians(80), roles=lin.roles)
+    ctl = rig_controller(c, lin, 1e-3)
     t0 = time.perf_counter()
     rig = VirtualRig(seed=0, paced=paced)
     build = time.perf_counter() - t0
     with tempfile.TemporaryDirectory() as d:
         logger = CsvLogger(os.path.join(d, "log.csv")) if log else None
-        res = rig.run(ctl, t_end, logger=logger, reference=ctl.reference)
+        res = rig.run(ctl, t_end, logger=logger, reference=reference_of(c, math.radians(80)))
     return {"build_s": build, "run_wall_s": res.wall_time, "trip": res.trip,
             "deadline_misses": res.deadline_misses, "worst_lateness_ms": 1e3 * res.worst_lateness,
             "samples": res.n_samples}  # fmt: skip

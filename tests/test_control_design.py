@@ -17,6 +17,7 @@ from flexlink.control.robust import loop_margins, payload_sweep, stiffness_sweep
 from flexlink.control.simulate import step_response
 from flexlink.control.specs import Specs
 from flexlink.errors import DesignError
+from flexlink.sim.options import StepOptions
 
 R80 = np.deg2rad(80.0)
 
@@ -52,7 +53,7 @@ def test_thesis_lqr_on_lumped_violates_deflection_and_voltage():
     # the tools report the same numbers and the two failed specs
     lin = lumped_model()
     c = StateFeedback(K, lin.states, "theta")
-    _, m = step_response(lin, c, target_deg=80.0)
+    _, m = step_response(lin, c, options=StepOptions.from_deg(80.0))
     md = m.to_dict()
     assert md["max_deflection_deg"] == pytest.approx(hm["max_deflection_deg"], abs=0.02)
     assert md["peak_voltage"] == pytest.approx(hm["peak_voltage"], rel=1e-9)

@@ -16,7 +16,7 @@ from flexlink.control.controller import (
 )
 from flexlink.control.lqr import lqr
 from flexlink.control.mapping import map_controller, map_gains, thesis_mapping_spec
-from flexlink.control.observers import FilteredDifferentiator, kalman, lqg_closed_loop, luenberger
+from flexlink.control.observers import FilteredDifferentiator, kalman, luenberger
 from flexlink.control.shaping import ei, residual_vibration, zv, zvd
 from flexlink.errors import DesignError
 
@@ -216,7 +216,7 @@ def test_luenberger_kalman_and_lqg_closed_loop():
     P = sla.solve_continuous_are(lin.A.T, obs.C.T, lin.B @ lin.B.T, 1e-6 * np.eye(2))
     assert np.allclose(kf.L, P @ obs.C.T / 1e-6, rtol=1e-5)
     c = StateFeedback(lqr(lin, Q="diag(150,1,1,3)").K, lin.states, "theta")
-    cl = lqg_closed_loop(lin, c, obs)
+    cl = c.closed_loop(lin, observer=obs)  # the design's one controller object, with observer
     ev = np.sort_complex(np.linalg.eigvals(cl.A))
     # separation principle: controller poles and observer poles
     ref = np.sort_complex(

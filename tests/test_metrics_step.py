@@ -9,13 +9,14 @@ from test_sim_core import appendix_i_lumped
 
 from flexlink.metrics import (
     METRIC_KEYS,
+    SUMMARY_KEYS,
     MetricsError,
-    batch_step_metrics,
     metrics_from_result,
     step_metrics,
     step_metrics_batch,
 )
-from flexlink.sim import batch_step, simulate_closed_loop, tracking_loops
+from flexlink.sim import batch_step, closed_loop_arrays, simulate_closed_loop, state_feedback
+from flexlink.sim.options import StepOptions
 
 DEG80 = np.deg2rad(80.0)
 T20 = np.linspace(0.0, 20.0, 200001)
@@ -176,7 +177,10 @@ def test_thesis_lqr_on_lumped():
     assert m.steady_state_error_pct == pytest.approx(0.0, abs=1e-6)
 
 
-def test_streaming_batch_metrics_equal_trajectory_metrics():
+def test_chunked_batch_metrics_equal_trajectory_metrics():
+    # ported from the streaming-metrics test: metrics are defined once
+    # (step_metrics_batch); the batch path reduces each chunk of trajectories to metrics,
+    # which must not depend on the chunking and must equal the single-simulation metrics
     lumped = appendix_i_lumped()
     K, _, _ = control.lqr(lumped.A, lumped.B, np.diag([150.0, 1, 1, 3]), 1.0)
     rng = np.random.default_rng(3)
@@ -184,23 +188,30 @@ def test_streaming_batch_metrics_equal_trajectory_metrics():
     As = np.repeat(lumped.A[None], N, 0) * rng.uniform(0.7, 1.3, (N, 1, 1))
     As[:, :2] = lumped.A[:2]  # keep the kinematic rows
     Bs = np.repeat(lumped.B[None], N, 0) * rng.uniform(0.7, 1.3, (N, 1, 1))
-    Acl, Bcl, Ccl, Dcl = tracking_loops(As, Bs, K, ref_index=0, outputs=lumped.C)
+    Acl, Bcl, Ccl, Dcl = closed_loop_arrays(As, Bs, lumped.C, lumped.D, state_feedback(lumped, K))
     Acl[0] = lumped.A  # one open-loop-like (no feedback) case: drifts, never settles
     Acl[0][2, 0] += 1.0  # make it unstable
+    t = np.arange(2001) * 1e-3
     for interp in (True, False):
-        st = batch_step_metrics(
-            Acl, Bcl, Ccl, Dcl, target=DEG80, t_end=2.0, interpolate=interp, n_jobs=2
-        )
+
+        def reduce(tt, Y, sl, interp=interp):
+            return step_metrics_batch(
+                tt, Y[:, :, 0], target=DEG80, alpha=Y[:, :, 1], u=Y[:, :, 2], interpolate=interp
+            )
+
+        st = batch_step(Acl, Bcl, Ccl, Dcl, amplitude=DEG80, t_end=2.0, reduce=reduce, chunk=7)
         Y = batch_step(Acl, Bcl, Ccl, Dcl, amplitude=DEG80, t_end=2.0)
-        t = np.arange(2001) * 1e-3
         ref = step_metrics_batch(
             t, Y[:, :, 0], target=DEG80, alpha=Y[:, :, 1], u=Y[:, :, 2], interpolate=interp
         )
         for k in ref:
             assert np.allclose(st[k], ref[k], rtol=1e-9, atol=1e-9, equal_nan=True), k
+    assert set(SUMMARY_KEYS) <= set(st)
     # a single one agrees with step_metrics on the simulate_closed_loop result
     m = metrics_from_result(
-        simulate_closed_loop(lumped.replace(A=As[5], B=Bs[5]), K, reference=DEG80, t_end=2.0),
+        simulate_closed_loop(
+            lumped.replace(A=As[5], B=Bs[5]), K, reference=DEG80, options=StepOptions(t_end=2.0)
+        ),
         target=DEG80,
         interpolate=False,
     )

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 import pytest
@@ -11,29 +10,36 @@ import pytest
 from flexlink.cli import main
 from flexlink.control import lqr
 from flexlink.control.controller import StateFeedback
+from flexlink.control.observers import discrete_kalman
 from flexlink.errors import DesignError
 from flexlink.models.registry import load_model
-from flexlink.rig.experiment import KalmanEstimator, RigStateFeedback
+from flexlink.rig.experiment import rig_controller
+from flexlink.sim import discretize
 
 
 def test_estimator_is_stable_and_unbiased_on_its_own_model():
     lin = load_model("lumped").linearize()
-    est = KalmanEstimator(lin, 1e-3)
+    est = discrete_kalman(lin, 1e-3)  # the rig's estimator: an Observer (current form)
+    M, C = est.L, est.C
+    Phi, Gam = discretize(lin.A, lin.B, 1e-3)[:2]
+    Gam = Gam[:, 0]
     # error dynamics of the filter: e+ = (I - M C) Phi e+ ; independent eigenvalue check
     n = lin.n_states
-    E = (np.eye(n) - est.M @ est.C) @ est.Phi
+    E = (np.eye(n) - M @ C) @ Phi
     assert np.max(np.abs(np.linalg.eigvals(E))) < 1.0
-    # fed noise-free measurements of the model driven by a voltage, the estimate converges
+    # fed noise-free measurements of the model driven by a voltage, the estimate converges:
+    # run the observer's own recursion xo+ = A xo + B [u; y], estimate x^ = C_est xo + D_est y
     x = np.zeros(n)
-    est.x[:] = [0.2, 0.0, 0.0, 0.0]  # wrong initial estimate
+    xo = np.array([0.2, 0.0, 0.0, 0.0])  # wrong initial (prior) estimate
     for k in range(3000):
         u = 1.0 if k < 500 else 0.0
-        y = np.asarray(est.C @ x)
-        est.correct(*y)
-        est.predict(u)
-        x = est.Phi @ x + est.Gam * u
+        y = np.asarray(C @ x)
+        post = est.C_est @ xo + est.D_est @ y
+        assert np.allclose(post, xo + M @ (y - C @ xo))  # the current estimate
+        xo = est.A @ xo + est.B @ np.r_[u, y]
+        x = Phi @ x + Gam * u
     # the prior estimate of the next sample equals the true next state
-    assert np.allclose(est.x, x, rtol=1e-6, atol=1e-7)  # initial error 0.2 rad decayed
+    assert np.allclose(xo, x, rtol=1e-6, atol=1e-7)  # initial error 0.2 rad decayed
     assert abs(x[0]) > 0.1  # the hub did move (the check is not trivially 0 = 0)
 
 
@@ -66,4 +72,4 @@ def test_estimator_and_controller_must_share_a_model():
     other = load_model("beam", {"N": 2}).linearize()
     c = StateFeedback(lqr(lin, Q="diag(150,1,1,3)", R=1.0).K, lin.states, "theta")
     with pytest.raises(DesignError, match="different models"):
-        RigStateFeedback(c, math.radians(80), estimator=KalmanEstimator(other, 1e-3))
+        rig_controller(c, other, 1e-3, estimator="kalman")

@@ -28,6 +28,7 @@ from flexlink.sim import (
     SimulationError,
     Step,
     batch_step,
+    closed_loop_arrays,
     closed_loop_matrices,
     discretize,
     simulate,
@@ -35,8 +36,8 @@ from flexlink.sim import (
     simulate_loop,
     simulate_nonlinear,
     state_feedback,
-    tracking_loops,
 )
+from flexlink.sim.options import StepOptions
 
 DEG80 = np.deg2rad(80.0)
 
@@ -206,7 +207,9 @@ def test_reference_found_by_role_any_state_order(lumped, K_thesis):
 
 def test_sampled_loop_matches_discrete_python_control(lumped, K_thesis):
     # controller at 1 kHz on the 1 ms grid == the ZOH-discretised closed loop
-    r = simulate_closed_loop(lumped, K_thesis, reference=DEG80, sample_rate=1000.0, t_end=2.0)
+    r = simulate_closed_loop(
+        lumped, K_thesis, reference=DEG80, options=StepOptions(sample_rate=1000.0, t_end=2.0)
+    )
     assert r.meta["method"] == "stepped"
     d = control.c2d(lumped.to_control(), 1e-3)
     Ad = d.A - d.B @ K_thesis
@@ -214,17 +217,23 @@ def test_sampled_loop_matches_discrete_python_control(lumped, K_thesis):
     T, Y = control.forced_response(cl, T=r.t, U=DEG80 * np.ones_like(r.t))
     assert np.allclose(r.y, Y.T, atol=1e-12)
     # 200 Hz: the command is held for 5 samples
-    r5 = simulate_closed_loop(lumped, K_thesis, reference=DEG80, sample_rate=200.0, t_end=0.1)
+    r5 = simulate_closed_loop(
+        lumped, K_thesis, reference=DEG80, options=StepOptions(sample_rate=200.0, t_end=0.1)
+    )
     u = r5.u[:, 0]
     assert np.all(u[0:5] == u[0]) and np.all(u[5:10] == u[5]) and u[5] != u[0]
     with pytest.raises(SimulationError):
-        simulate_closed_loop(lumped, K_thesis, reference=DEG80, sample_rate=300.0)
+        simulate_closed_loop(
+            lumped, K_thesis, reference=DEG80, options=StepOptions(sample_rate=300.0)
+        )
 
 
 def test_delay_equals_augmented_discrete_system(lumped, K_thesis):
     # an integer delay of d samples is a shift register: build it as one discrete system
     d, dt = 3, 1e-3
-    r = simulate_closed_loop(lumped, K_thesis, reference=DEG80, delay=d * dt, t_end=1.0)
+    r = simulate_closed_loop(
+        lumped, K_thesis, reference=DEG80, options=StepOptions(delay=d * dt, t_end=1.0)
+    )
     disc = control.c2d(lumped.to_control(), dt)
     n = 4
     N = n + d
@@ -244,11 +253,17 @@ def test_delay_equals_augmented_discrete_system(lumped, K_thesis):
 
 
 def test_saturation_clips_and_matches_large_limit(lumped, K_thesis):
-    r = simulate_closed_loop(lumped, K_thesis, reference=DEG80, vmax=10.0, t_end=3.0)
+    r = simulate_closed_loop(
+        lumped, K_thesis, reference=DEG80, options=StepOptions(vmax=10.0, t_end=3.0)
+    )
     assert np.abs(r.u).max() <= 10.0 + 1e-12
     assert np.isclose(r.u[0, 0], 10.0) and r.extra["u_cmd"][0] > 17
-    big = simulate_closed_loop(lumped, K_thesis, reference=DEG80, vmax=1e6, t_end=3.0)
-    s1 = simulate_closed_loop(lumped, K_thesis, reference=DEG80, sample_rate=1000, t_end=3.0)
+    big = simulate_closed_loop(
+        lumped, K_thesis, reference=DEG80, options=StepOptions(vmax=1e6, t_end=3.0)
+    )
+    s1 = simulate_closed_loop(
+        lumped, K_thesis, reference=DEG80, options=StepOptions(sample_rate=1000, t_end=3.0)
+    )
     assert np.allclose(big.y, s1.y, atol=1e-14)
 
 
@@ -256,10 +271,14 @@ def test_integral_action_removes_steady_state_error():
     # first-order plant with a disturbance-like static error: x' = -x + u, K = 1, tracking
     # gives x_ss = r/2; with integral action z' = x - r, u += -Ki z, the error goes to 0
     m = first_order()
-    r0 = simulate_closed_loop(m, [[1.0]], reference=1.0, t_end=20.0)
+    r0 = simulate_closed_loop(m, [[1.0]], reference=1.0, options=StepOptions(t_end=20.0))
     assert np.isclose(r0.y[-1, 0], 0.5, atol=1e-6)
     r2 = simulate_closed_loop(
-        m, [[1.0]], reference=1.0, t_end=20.0, integral=IntegralAction("theta", gain=[2.0])
+        m,
+        [[1.0]],
+        reference=1.0,
+        options=StepOptions(t_end=20.0),
+        integral=IntegralAction("theta", gain=[2.0]),
     )
     assert np.isclose(r2.y[-1, 0], 1.0, atol=1e-6)
     # the same loop by hand: states [x, z], x' = -x + (1 - x) - 2 z, z' = x - 1
@@ -271,8 +290,7 @@ def test_integral_action_removes_steady_state_error():
         m,
         [[1.0]],
         reference=1.0,
-        t_end=20.0,
-        vmax=1e6,
+        options=StepOptions(t_end=20.0, vmax=1e6),
         integral=IntegralAction("theta", gain=[2.0]),
     )
     assert np.allclose(r3.y[:, 0], r2.y[:, 0], atol=2e-3)
@@ -280,7 +298,9 @@ def test_integral_action_removes_steady_state_error():
 
 def test_feedforward_removes_error():
     m = first_order()
-    r = simulate_closed_loop(m, [[1.0]], reference=1.0, feedforward=[[1.0]], t_end=20.0)
+    r = simulate_closed_loop(
+        m, [[1.0]], reference=1.0, feedforward=[[1.0]], options=StepOptions(t_end=20.0)
+    )
     assert np.isclose(r.y[-1, 0], 1.0, atol=1e-8)
 
 
@@ -291,8 +311,10 @@ def test_observer_loop_equals_state_feedback_with_exact_initial_estimate(lumped,
     Ao = lumped.A - L @ lumped.C
     Bo = np.hstack([lumped.B, L])
     obs = Observer(Ao, Bo, outputs=["theta", "alpha"])
-    r_obs = simulate_closed_loop(lumped, K_thesis, reference=DEG80, observer=obs, t_end=2.0)
-    r_sf = simulate_closed_loop(lumped, K_thesis, reference=DEG80, t_end=2.0)
+    r_obs = simulate_closed_loop(
+        lumped, K_thesis, reference=DEG80, observer=obs, options=StepOptions(t_end=2.0)
+    )
+    r_sf = simulate_closed_loop(lumped, K_thesis, reference=DEG80, options=StepOptions(t_end=2.0))
     assert np.allclose(r_obs.y, r_sf.y, atol=1e-9)
     # with a wrong initial estimate the closed-loop poles are those of A-BK and A-LC
     obs2 = Observer(Ao, Bo, outputs=["theta", "alpha"], x0=[0.1, 0, 0, 0])
@@ -312,14 +334,14 @@ def test_linear_controller_interface_errors(lumped):
     with pytest.raises(ShapeError):
         simulate_closed_loop(lumped, np.ones((1, 3)), reference=1.0)
     with pytest.raises(FlexlinkError):
-        simulate_closed_loop(lumped, np.ones((1, 4)), reference=1.0, vmax=-1.0)
+        simulate_closed_loop(lumped, np.ones((1, 4)), reference=1.0, options=StepOptions(vmax=-1.0))
     with pytest.raises(SimulationError):
         simulate_closed_loop(lumped, np.ones((1, 4)), reference=1.0, x0=[1.0, 2.0])
 
 
 # -- results -----------------------------------------------------------------------------------
 def test_result_export(tmp_path, lumped, K_thesis):
-    r = simulate_closed_loop(lumped, K_thesis, reference=DEG80, t_end=0.5)
+    r = simulate_closed_loop(lumped, K_thesis, reference=DEG80, options=StepOptions(t_end=0.5))
     df = r.to_dataframe()
     assert df.shape[0] == 501
     assert {"t", "theta", "alpha", "V", "x.theta", "r", "u_cmd"} <= set(df.columns)
@@ -349,11 +371,13 @@ def test_batch_step_matches_single_simulations(lumped, K_thesis):
     N = 7
     As = np.repeat(lumped.A[None], N, 0) * rng.uniform(0.7, 1.3, (N, 1, 1))
     Bs = np.repeat(lumped.B[None], N, 0) * rng.uniform(0.7, 1.3, (N, 1, 1))
-    Acl, Bcl, Ccl, Dcl = tracking_loops(As, Bs, K_thesis, ref_index=0, outputs=lumped.C)
+    Acl, Bcl, Ccl, Dcl = closed_loop_arrays(
+        As, Bs, lumped.C, lumped.D, state_feedback(lumped, K_thesis)
+    )
     Y = batch_step(Acl, Bcl, Ccl, Dcl, amplitude=DEG80, t_end=1.0, chunk=3)
     for i in range(N):
         m = lumped.replace(A=As[i], B=Bs[i])
-        r = simulate_closed_loop(m, K_thesis, reference=DEG80, t_end=1.0)
+        r = simulate_closed_loop(m, K_thesis, reference=DEG80, options=StepOptions(t_end=1.0))
         assert np.allclose(Y[i, :, :2], r.y, atol=1e-11)
         assert np.allclose(Y[i, :, 2], r.u[:, 0], atol=1e-9)
     Y2 = batch_step(

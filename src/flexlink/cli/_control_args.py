@@ -18,7 +18,13 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-__all__ = ["add_controller_args", "controller_from_args", "specs_from_args", "has_controller"]
+__all__ = [
+    "add_controller_args",
+    "controller_from_args",
+    "specs_from_args",
+    "has_controller",
+    "options_from_args",
+]
 
 
 def add_controller_args(p: argparse.ArgumentParser, *, with_specs: bool = True) -> None:
@@ -98,6 +104,21 @@ def has_controller(args: argparse.Namespace) -> bool:
     )
 
 
+def options_from_args(args: argparse.Namespace, **over: Any) -> Any:
+    """:class:`flexlink.sim.StepOptions` from ``--target-deg``, ``--t-end``, ``--dt``,
+    ``--delay``, ``--vmax`` and ``--sample-rate`` (those the command has); degrees are
+    converted here, at the edge."""
+    from ..sim.options import StepOptions
+
+    kw: dict[str, Any] = {}
+    for opt in ("t_end", "dt", "delay", "vmax", "sample_rate"):
+        v = getattr(args, opt, None)
+        if v is not None:
+            kw[opt] = float(v)
+    kw.update(over)
+    return StepOptions.from_deg(float(getattr(args, "target_deg", 80.0)), **kw)
+
+
 def specs_from_args(args: argparse.Namespace) -> Any:
     """:class:`flexlink.control.Specs` from ``--spec NAME=VALUE`` (Table 5.1 otherwise)."""
     from ..control.specs import Specs
@@ -110,8 +131,8 @@ def specs_from_args(args: argparse.Namespace) -> Any:
         k, v = (s.strip() for s in item.split("=", 1))
         try:
             over[k] = float(v)
-        except ValueError:
-            raise DesignError(f"--spec {k}: {v!r} is not a number") from None
+        except ValueError as exc:
+            raise DesignError(f"--spec {k}: {v!r} is not a number") from exc
     return Specs.from_dict({**Specs().to_dict(), **over})
 
 
@@ -153,14 +174,15 @@ def controller_from_args(args: argparse.Namespace, linear_model: Any) -> Any:
     integral = bool(getattr(args, "integral", False))
     shaping = getattr(args, "shaping", None)
     if args.auto:
+        from ..sim.options import StepOptions
+
         target = float(getattr(args, "target_deg", 80.0) or 80.0)
         t_end = float(getattr(args, "t_end", 5.0) or 5.0)
         res = auto_mod.auto_design(
             lin,
             specs_from_args(args),
             margin=float(args.margin),
-            target_deg=target,
-            t_end=max(t_end, 2.0),
+            options=StepOptions.from_deg(target, t_end=max(t_end, 2.0)),
             shaping=shaping or False,
             integral=integral,
             seed=int(args.seed),
@@ -177,7 +199,7 @@ def controller_from_args(args: argparse.Namespace, linear_model: Any) -> Any:
             with open(args.design, encoding="utf-8") as fh:
                 data = json.load(fh)
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise DesignError(f"--design {args.design!r}: not a JSON design file: {exc}") from None
+            raise DesignError(f"--design {args.design!r}: not a JSON design file: {exc}") from exc
         try:
             if getattr(args, "map_gains", None) == "thesis":
                 # Sections 5.2-5.3: gains designed on one model (e.g. one Rayleigh element)
@@ -189,7 +211,7 @@ def controller_from_args(args: argparse.Namespace, linear_model: Any) -> Any:
             else:
                 c = controller_from_dict(data, lin)
         except DesignError as exc:
-            raise DesignError(f"--design {args.design!r}: {exc}") from None
+            raise DesignError(f"--design {args.design!r}: {exc}") from exc
     elif args.place:
         if integral:
             raise DesignError("--integral needs --lqr or --auto (not --place)")

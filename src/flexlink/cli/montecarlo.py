@@ -45,7 +45,12 @@ def run(args: argparse.Namespace) -> int:
     from ..control.montecarlo import monte_carlo
     from ..errors import DesignError
     from ..models.registry import load_model
-    from ._control_args import controller_from_args, has_controller, specs_from_args
+    from ._control_args import (
+        controller_from_args,
+        has_controller,
+        options_from_args,
+        specs_from_args,
+    )
 
     if not has_controller(args):
         raise DesignError("give a controller: --lqr [--Q ...], --place=LIST, --auto or --design")
@@ -63,9 +68,7 @@ def run(args: argparse.Namespace) -> int:
         params=params,
         base_overrides=over,
         specs=specs,
-        target_deg=args.target_deg,
-        t_end=args.t_end,
-        dt=args.dt,
+        options=options_from_args(args),
         backend=args.backend,
         n_jobs=args.jobs,
         scheduler=args.scheduler,

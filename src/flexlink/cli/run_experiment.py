@@ -66,11 +66,11 @@ def run(args: argparse.Namespace) -> int:
     from ..rig.base import Calibration, SafetyLimits
     from ..rig.design import design_model
     from ..rig.experiment import (
-        KalmanEstimator,
-        RigStateFeedback,
         VoltagePulse,
         VoltageStep,
         ZeroVoltage,
+        reference_of,
+        rig_controller,
         run_to_dir,
     )
     from ._control_args import controller_from_args, has_controller
@@ -103,20 +103,17 @@ def run(args: argparse.Namespace) -> int:
     elif args.voltage_pulse is not None:
         try:
             v, T = (float(x) for x in args.voltage_pulse.split(","))
-        except ValueError:
-            raise DesignError(f"--voltage-pulse expects V,T, got {args.voltage_pulse!r}") from None
+        except ValueError as exc:
+            raise DesignError(f"--voltage-pulse expects V,T, got {args.voltage_pulse!r}") from exc
         ctl = VoltagePulse(v, T)
         meta.update(experiment="voltage-pulse", voltage=v, pulse_duration=T)
     else:
         lin = design_model(args.model, parse_assignments(args.model_set))
         c = controller_from_args(args, lin)
         target = math.radians(args.target_deg)
-        est = None
-        if args.estimator == "kalman":
-            est = KalmanEstimator(lin, rig.dt)
-        ctl = RigStateFeedback(c, target, roles=lin.roles, omega_c=args.omega_c, dt=rig.dt,
-                               estimator=est, v_max=args.vmax)  # fmt: skip
-        reference = ctl.reference
+        ctl = rig_controller(c, lin, rig.dt, estimator=args.estimator, omega_c=args.omega_c,
+                             v_max=args.vmax)  # fmt: skip
+        reference = reference_of(c, target)
         meta.update(experiment="closed-loop", model=args.model, model_set=args.model_set,
                     design_model=lin.name, controller=c.to_dict(), target_deg=args.target_deg,
                     omega_c=args.omega_c, estimator=args.estimator)  # fmt: skip

@@ -45,7 +45,12 @@ def run(args: argparse.Namespace) -> int:
 
     from ..control.simulate import metrics_of, step_response
     from ..errors import DesignError
-    from ._control_args import controller_from_args, has_controller, specs_from_args
+    from ._control_args import (
+        controller_from_args,
+        has_controller,
+        options_from_args,
+        specs_from_args,
+    )
 
     specs = specs_from_args(args)
     lin = load_from_args(args).linearize().dense()
@@ -58,16 +63,7 @@ def run(args: argparse.Namespace) -> int:
                 "--voltage is the open-loop step; do not combine it with a controller"
             )
         c = controller_from_args(args, lin)
-        res, m = step_response(
-            lin,
-            c,
-            target_deg=args.target_deg,
-            t_end=args.t_end,
-            dt=args.dt,
-            delay=args.delay,
-            vmax=args.vmax,
-            sample_rate=args.sample_rate,
-        )
+        res, m = step_response(lin, c, options_from_args(args))
     elif args.voltage is not None:
         from ..sim.linear import simulate
         from ..sim.signals import Step

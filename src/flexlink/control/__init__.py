@@ -9,7 +9,7 @@
 - :mod:`~flexlink.control.mapping`: ``map_gains``, ``thesis_mapping_spec``,
   ``map_controller`` (Sections 5.2-5.3).
 - :mod:`~flexlink.control.observers`: ``FilteredDifferentiator``, ``luenberger``,
-  ``kalman``, ``lqg_closed_loop``.
+  ``kalman``, ``discrete_kalman`` (each an ``Observer`` for ``StateFeedback.controller``).
 - :mod:`~flexlink.control.shaping`: ``zv``, ``zvd``, ``ei`` input shapers.
 - :mod:`~flexlink.control.specs`: ``Specs`` (Table 5.1) and ``SpecTable``.
 - :mod:`~flexlink.control.auto`: ``auto_design``.
@@ -27,7 +27,7 @@ from .controller import StateFeedback, controller_from_dict, lqr_integral, with_
 from .lqr import lqr, parse_weight
 from .mapping import map_controller, map_gains, thesis_mapping_spec
 from .montecarlo import monte_carlo
-from .observers import FilteredDifferentiator, kalman, lqg_closed_loop, luenberger
+from .observers import FilteredDifferentiator, discrete_kalman, kalman, luenberger
 from .place import place
 from .robust import loop_margins, parameter_sweep, payload_sweep, stiffness_sweep
 from .shaping import Shaper, ei, zv, zvd
@@ -55,7 +55,7 @@ __all__ = [
     "FilteredDifferentiator",
     "luenberger",
     "kalman",
-    "lqg_closed_loop",
+    "discrete_kalman",
     "zv",
     "zvd",
     "ei",

@@ -26,6 +26,8 @@ import numpy as np
 
 from ..bondgraph.linear import LinearModel, as_dense
 from ..errors import DesignError
+from ..metrics import SUMMARY_KEYS
+from ..sim.options import StepOptions
 from ._util import hub_index
 from .controller import StateFeedback, lqr_integral
 from .lqr import lqr
@@ -152,9 +154,7 @@ def auto_design(
     specs: Specs | None = None,
     *,
     margin: float = 0.05,
-    target_deg: float = 80.0,
-    t_end: float = 5.0,
-    dt: float = 1e-3,
+    options: StepOptions | None = None,
     shaping: bool | str = False,
     integral: bool = False,
     seed: int = 0,
@@ -171,8 +171,9 @@ def auto_design(
     specs : Specs, default Table 5.1
     margin : float, default 0.05
         Required relative margin on every spec (5 %: |α| ≤ 9.5°, |V| ≤ 9.5 V ...).
-    target_deg, t_end, dt : float
-        The step (degrees), horizon and grid of the evaluation.
+    options : StepOptions, optional
+        The step (target in rad), horizon and grid of the evaluation (default 80°, 5 s,
+        1 ms).
     shaping : bool or {"zv", "zvd", "ei"}
         ``True`` (= ``"zv"``): also try a shaper on the closed loop's least-damped
         mode, per candidate, and keep whichever is better.
@@ -190,7 +191,8 @@ def auto_design(
 
     specs = specs or Specs()
     tight = specs.tightened(margin)
-    target = math.radians(target_deg)
+    opts = options if options is not None else StepOptions()
+    target = opts.target
     plant = plant.dense()
     if plant.n_inputs != 1:
         raise DesignError("auto_design supports single-input plants")
@@ -206,7 +208,7 @@ def auto_design(
         shaper_kind = "zv" if shaping is True else str(shaping)
         make_shaper(shaper_kind, 1.0, 0.0)  # validates the name
     ref_state = plant.states[hub_index(plant)]
-    from .batch import METRIC_KEYS, batch_step_metrics
+    from .batch import closed_loop_metrics
 
     evals = 0
     history: list[dict[str, Any]] = []
@@ -262,13 +264,11 @@ def auto_design(
                 continue
             ks = list(range(len(group)))
             if ks:  # one batch per group (unshaped, shaped)
-                M = batch_step_metrics(
-                    plant, [group[k][1] for k in ks], target_deg=target_deg, t_end=t_end, dt=dt
-                )
+                M = closed_loop_metrics(plant, [group[k][1] for k in ks], opts)
                 evals += len(ks)
-                for k, row in zip(ks, M, strict=True):
+                for k in ks:
                     z, c, Q, p = group[k]
-                    md = {name: float(v) for name, v in zip(METRIC_KEYS, row, strict=True)}
+                    md = {name: float(M[name][k]) for name in SUMMARY_KEYS}
                     if not all(np.isfinite(v) or name == "settling_time" for name, v in md.items()):
                         continue
                     table = specs.check(md)

@@ -1,10 +1,17 @@
-"""Step metrics of many closed loops at once, through :func:`flexlink.sim.batch.batch_step`.
+"""Step metrics of many closed loops at once: the batch path of the design search and
+the Monte Carlo study.
 
-Used by the automatic design (many gains on one plant) and by the Monte Carlo study
-(one gain on many plants). Each closed loop is :meth:`StateFeedback.closed_loop`
-(reference as input; outputs θ, α and the voltage); a shaped reference is handled
-by superposing the step response delayed by each impulse time (rounded to the
+Each case is a plant and a design; the design becomes its controller
+(:meth:`StateFeedback.controller`, the same object :func:`step_response` runs), the
+closed loops are stacked (:func:`flexlink.sim.closed_loop.closed_loop_arrays`: one
+controller on many plants in one call), stepped together by
+:func:`flexlink.sim.batch.batch_step` and measured by
+:func:`flexlink.metrics.step_metrics_batch` chunk by chunk. A shaped reference is
+handled by superposing the step response delayed by each impulse time (rounded to the
 grid), which is what the sampled reference does in :mod:`flexlink.sim` as well.
+
+Loops that are not linear time-invariant at the grid (``delay``, ``vmax`` or
+``sample_rate`` in the options) run one at a time through :func:`step_response`.
 """
 
 from __future__ import annotations
@@ -15,42 +22,53 @@ from typing import Any
 import numpy as np
 
 from ..bondgraph.linear import LinearModel, as_dense
+from ..metrics import METRIC_KEYS, step_metrics_batch
+from ..sim.options import StepOptions
 from .simulate import deflection_output, hub_output
 
-__all__ = ["batch_step_metrics", "closed_loop_stack", "METRIC_KEYS"]
+__all__ = ["closed_loop_metrics", "closed_loop_stack"]
 
-METRIC_KEYS: tuple[str, ...] = (
-    "rise_time",
-    "settling_time",
-    "overshoot_pct",
-    "steady_state_error_pct",
-    "max_deflection_deg",
-    "peak_voltage",
-)
+
+def _rows(plant: LinearModel) -> tuple[int, int | None]:
+    ih = plant.output_index(hub_output(plant))
+    an = deflection_output(plant)
+    return ih, (plant.output_index(an) if an else None)
 
 
 def closed_loop_stack(
     plants: Sequence[LinearModel], controllers: Sequence[Any]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Stacked closed loops ``(A, B, C, D)`` with outputs ``[θ, α, V]``, and a stability mask."""
-    As, Bs, Cs, Ds, ok = [], [], [], [], []
-    for p, c in zip(plants, controllers, strict=True):
-        cl = c.closed_loop(p)
-        ih = cl.output_index(hub_output(p))
-        an = deflection_output(p)
-        rows = [ih, cl.output_index(an) if an else ih, cl.n_outputs - 1]
-        A = as_dense(cl.A)
-        C = as_dense(cl.C)[rows]
-        D = as_dense(cl.D)[rows]
-        if an is None:
-            C[1] = 0.0
-            D[1] = 0.0
-        As.append(A)
-        Bs.append(as_dense(cl.B))
-        Cs.append(C)
-        Ds.append(D)
-        ok.append(bool(np.max(np.linalg.eigvals(A).real) < 0))
-    return np.stack(As), np.stack(Bs), np.stack(Cs), np.stack(Ds), np.array(ok)
+    """Stacked closed loops ``(A, B, C, D)`` with outputs ``[θ, α, V]``, and a stability mask.
+
+    Every design becomes its controller object; one design on plants of one shape is
+    closed in one vectorised call.
+    """
+    from ..sim.closed_loop import closed_loop_arrays, closed_loop_matrices
+
+    same = all(c is controllers[0] for c in controllers)
+    shapes = {(as_dense(p.A).shape, as_dense(p.C).shape) for p in plants}
+    p0 = plants[0]
+    if same and len(shapes) == 1:
+        for p in plants[1:]:
+            controllers[0].check_plant(p)
+        A, B, C, D = closed_loop_arrays(
+            *(np.stack([as_dense(getattr(p, k)) for p in plants]) for k in "ABCD"),
+            controllers[0].controller(p0),
+        )
+    else:
+        parts = [
+            closed_loop_matrices(p, c.controller(p))
+            for p, c in zip(plants, controllers, strict=True)
+        ]
+        A, B, C, D = (np.stack([pt[k] for pt in parts]) for k in range(4))
+    ih, ia = _rows(p0)
+    rows = [ih, ia if ia is not None else ih, p0.n_outputs]
+    Cs, Ds = C[:, rows], D[:, rows]
+    if ia is None:
+        Cs[:, 1] = 0.0
+        Ds[:, 1] = 0.0
+    ok = np.max(np.linalg.eigvals(A).real, axis=-1) < 0
+    return A, B, Cs, Ds, ok
 
 
 def _shape_block(Y: np.ndarray, shapers: Sequence[Any], dt: float) -> np.ndarray:
@@ -71,49 +89,69 @@ def _shape_block(Y: np.ndarray, shapers: Sequence[Any], dt: float) -> np.ndarray
     return out
 
 
-def _metrics_block(t: np.ndarray, Y: np.ndarray, target: float) -> np.ndarray:
-    """Metrics of a block of trajectories Y (Nc, T, 3) -> (Nc, len(METRIC_KEYS))."""
-    from ..metrics import step_metrics_batch
-
-    d = step_metrics_batch(t, Y[:, :, 0], target=target, alpha=Y[:, :, 1], u=Y[:, :, 2])
-    return np.column_stack([np.asarray(d[k], float) for k in METRIC_KEYS])
+def _nan_metrics(n: int) -> dict[str, np.ndarray]:
+    out = {k: np.full(n, np.nan) for k in METRIC_KEYS}
+    out["flag_unstable"] = np.ones(n, bool)
+    return out
 
 
-def batch_step_metrics(
+def closed_loop_metrics(
     plants: Sequence[LinearModel] | LinearModel,
     controllers: Sequence[Any] | Any,
-    *,
-    target_deg: float = 80.0,
-    t_end: float = 5.0,
-    dt: float = 1e-3,
-    **_: Any,
-) -> np.ndarray:
-    """Step metrics (rows: cases; columns: :data:`METRIC_KEYS`) of every plant/controller pair.
+    options: StepOptions | None = None,
+) -> dict[str, np.ndarray]:
+    """Step metrics of every plant/design pair, keys as :func:`flexlink.metrics.step_metrics_batch`.
 
-    One of ``plants``/``controllers`` may be a single object (broadcast). All controllers
-    of one call must have the same closed-loop state count; each may have its own
-    shaper. Unstable closed loops give NaN rows.
+    One of ``plants``/``controllers`` may be a single object (broadcast). Unstable
+    closed loops give NaN metrics (and ``flag_unstable``). The numbers equal
+    :func:`step_response` one case at a time.
     """
     from ..sim.batch import batch_step
 
+    o = options if options is not None else StepOptions()
     if isinstance(plants, LinearModel):
         plants = [plants] * len(controllers)
     if not isinstance(controllers, Sequence):
         controllers = [controllers] * len(plants)
+    N = len(plants)
+    if o.delay or o.vmax is not None or o.sample_rate is not None:
+        return _one_at_a_time(plants, controllers, o)
     A, B, C, D, ok = closed_loop_stack(plants, controllers)
-    out = np.full((len(plants), len(METRIC_KEYS)), np.nan)
+    out = _nan_metrics(N)
+    out["flag_unstable"] = ~ok
     idx = np.nonzero(ok)[0]
     if idx.size == 0:
         return out
-    target = float(np.deg2rad(target_deg))
-
     shapers = [controllers[i].shaper for i in idx]
 
     def reduce(t: np.ndarray, Y: np.ndarray, sl: slice) -> dict[str, np.ndarray]:
-        return {"m": _metrics_block(t, _shape_block(Y, shapers[sl], dt), target)}
+        Y = _shape_block(Y, shapers[sl], o.dt)
+        return step_metrics_batch(t, Y[:, :, 0], target=o.target, alpha=Y[:, :, 1], u=Y[:, :, 2])
 
     res = batch_step(
-        A[idx], B[idx], C[idx], D[idx], amplitude=target, t_end=t_end, dt=dt, reduce=reduce
+        A[idx], B[idx], C[idx], D[idx], amplitude=o.target, t_end=o.t_end, dt=o.dt, reduce=reduce
     )
-    out[idx] = res["m"]
+    for k, v in res.items():
+        if k not in out:
+            out[k] = np.zeros(N, bool) if v.dtype == bool else np.full(N, np.nan)
+        out[k][idx] = v
+    return out
+
+
+def _one_at_a_time(
+    plants: Sequence[LinearModel], controllers: Sequence[Any], o: StepOptions
+) -> dict[str, np.ndarray]:
+    from .simulate import step_response
+
+    N = len(plants)
+    out = _nan_metrics(N)
+    for i, (p, c) in enumerate(zip(plants, controllers, strict=True)):
+        stable = np.max(c.closed_loop_eigenvalues(p).real) < 0
+        out["flag_unstable"][i] = not stable
+        if not stable:
+            continue
+        _, m = step_response(p, c, o)
+        for k, v in m.to_dict().items():
+            if k != "flags":
+                out[k][i] = v
     return out

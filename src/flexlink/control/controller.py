@@ -9,6 +9,10 @@ name (``roles["hub_angle"]``) whatever the model's state order, and optionally
 - integral action ``u += K_i ∫(θ_ref - θ) dt`` (:func:`lqr_integral`);
 - an input shaper on the reference (:mod:`flexlink.control.shaping`).
 
+:meth:`StateFeedback.controller` turns the design into the one runnable controller
+object (:class:`flexlink.sim.closed_loop.LinearController`, optionally with an
+observer); :meth:`StateFeedback.closed_loop` is that controller's closed loop.
+
 Both remove the steady-state error that the structure leaves on models whose hub
 does not integrate (the thesis's Rayleigh model, Table 5.2's 0.23 %).
 
@@ -35,6 +39,7 @@ import numpy as np
 
 from ..bondgraph.linear import LinearModel, as_dense
 from ..errors import DesignError
+from ..sim.closed_loop import LinearController
 from ._util import as_gain, hub_index
 from .shaping import Shaper
 
@@ -114,57 +119,80 @@ class StateFeedback:
                 f"{plant.n_inputs} inputs"
             )
 
-    def command(self, x: Any, r: Any, z: Any = None) -> np.ndarray:
-        """Control ``u`` for states ``x`` (shape (..., n)) and reference ``r`` (rad)."""
-        x = np.asarray(x, dtype=float)
-        r = np.asarray(r, dtype=float)
-        xref = np.zeros(x.shape)
-        xref[..., self.ref_index] = self.Nbar * r
-        u = (xref - x) @ self.K.T
-        if self.Ki is not None and z is not None:
-            u = u + np.asarray(z, float)[..., None] * self.Ki[:, 0]
-        return u
+    def controller(self, plant: LinearModel, *, observer: Any = None) -> LinearController:
+        """This design as the runnable :class:`~flexlink.sim.closed_loop.LinearController`.
 
-    def closed_loop(self, plant: LinearModel) -> LinearModel:
+        The one translation of a state-feedback design into the loop that the simulator,
+        the batch and Monte Carlo paths, the rig and the study run: ``x_ref = N̄ r e_θ``,
+        the integral ``ż = r − θ`` with ``u += K_i z`` (the simulator's
+        :class:`~flexlink.sim.closed_loop.IntegralAction` state is ``−z``, the integral
+        of ``θ − r``, with ``u −= K_i (−z)``: the same loop), and optionally an observer (continuous, or discrete
+        at the rig's rate: then the whole controller is discrete). The shaper acts on the
+        reference (:meth:`reference`), outside the controller.
+        """
+        from ..sim.closed_loop import IntegralAction, state_feedback
+
+        self.check_plant(plant)
+        n = plant.n_states
+        M = np.zeros((n, 1))
+        M[self.ref_index, 0] = self.Nbar
+        integral = None
+        if self.Ki is not None:
+            # integrate the measured hub angle where an output is exactly that state (the
+            # rig measures it), else the state itself
+            src = self.ref_state
+            name = plant.roles.get("hub_angle_output")
+            if isinstance(name, str) and name in plant.outputs:
+                j = plant.output_index(name)
+                row = np.zeros(n)
+                row[self.ref_index] = 1.0
+                if np.array_equal(as_dense(plant.C)[j], row) and not np.any(as_dense(plant.D)[j]):
+                    src = name
+            integral = IntegralAction(output=src, gain=self.Ki[:, 0])
+        ref_name = plant.roles.get("hub_angle_output", self.ref_state)
+        return state_feedback(
+            plant,
+            self.K,
+            ref_states=M,
+            integral=integral,
+            observer=observer,
+            references=[ref_name if isinstance(ref_name, str) else self.ref_state],
+            kind=self.kind,
+        )
+
+    def closed_loop(self, plant: LinearModel, *, observer: Any = None) -> LinearModel:
         """The closed loop from the (shaped) reference ``r`` (rad) as a :class:`LinearModel`.
 
-        States: the plant's, then ``"integral"`` if there is integral action. Outputs:
-        the plant's outputs, then the control voltage(s) named after the plant inputs
-        with the suffix ``"_cmd"`` (``"V_cmd"``). Shaping is not part of this LTI
-        model: apply :meth:`reference` to the reference.
+        Built from :meth:`controller` by
+        :func:`~flexlink.sim.closed_loop.closed_loop_matrices`. States: the plant's, then
+        ``"integral"`` if there is integral action (the integral of ``θ − r``), then the
+        observer's ``"<state>_hat"`` (with an observer: LQG). Outputs: the plant's
+        outputs, then the control voltage(s) named after the plant inputs with the
+        suffix ``"_cmd"`` (``"V_cmd"``). Shaping is not part of this LTI model: apply
+        :meth:`reference` to the reference.
         """
-        self.check_plant(plant)
-        A = as_dense(plant.A)
-        B = as_dense(plant.B)
-        C = as_dense(plant.C)
-        D = as_dense(plant.D)
-        n = A.shape[0]
-        e = np.zeros((n, 1))
-        e[self.ref_index, 0] = 1.0
-        K = self.K
-        Acl = A - B @ K
-        Bcl = B @ K @ e * self.Nbar
-        Cu = -K
-        Du = K @ e * self.Nbar
-        states = list(plant.states)
-        if self.Ki is not None:
-            # z' = r - theta ; u gains Ki z
-            Acl = np.block([[Acl, B @ self.Ki], [-e.T, np.zeros((1, 1))]])
-            Bcl = np.vstack([Bcl, [[1.0]]])
-            Cu = np.hstack([Cu, self.Ki])
-            states.append("integral")
-            C = np.hstack([C, np.zeros((C.shape[0], 1))])
-        Cy = C + D @ Cu
-        Dy = D @ Du
+        from ..sim.closed_loop import closed_loop_matrices
+
+        ctrl = self.controller(plant, observer=observer)
+        A, B, C, D = closed_loop_matrices(plant, ctrl)
+        names = []
+        for nm in ctrl.state_names:
+            if nm.startswith("z["):
+                names.append("integral")
+            elif nm.startswith("xhat") and ctrl.n_c and observer is not None:
+                i = int(nm[4:])
+                names.append(f"{plant.states[i]}_hat" if i < plant.n_states else nm)
+            else:
+                names.append(nm)
         return LinearModel(
-            Acl,
-            Bcl,
-            np.vstack([Cy, Cu]),
-            np.vstack([Dy, Du]),
-            states=states,
+            A,
+            B,
+            C,
+            D,
+            states=list(plant.states) + names,
             inputs=["r"],
             outputs=list(plant.outputs) + [f"{u}_cmd" for u in plant.inputs],
-            name=f"{plant.name}+{self.kind}",
+            name=f"{plant.name}+{self.kind}" + ("+observer" if observer is not None else ""),
             roles=dict(plant.roles),
             params=dict(plant.params),
             meta={"controller": self.to_dict()},
@@ -237,8 +265,8 @@ def controller_from_dict(d: dict[str, Any], plant: LinearModel | None = None) ->
         raise DesignError("design file lacks 'K' or 'states' (save it with flexlink design --json)")
     try:
         K = np.atleast_2d(np.asarray(src["K"], dtype=float))
-    except (TypeError, ValueError):
-        raise DesignError("design file: 'K' is not a numeric matrix") from None
+    except (TypeError, ValueError) as exc:
+        raise DesignError("design file: 'K' is not a numeric matrix") from exc
     if not np.all(np.isfinite(K)):
         raise DesignError("design file: 'K' has non-finite entries")
     states = [str(s) for s in src["states"]]

@@ -26,6 +26,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import DesignError
+from ..metrics import SUMMARY_KEYS
+from ..sim.options import StepOptions
 from .specs import Specs
 
 __all__ = [
@@ -33,18 +35,7 @@ __all__ = [
     "sample_parameters",
     "monte_carlo",
     "summarize",
-    "METRIC_KEYS",
 ]
-
-#: the metrics summarised (keys of StepMetrics.to_dict())
-METRIC_KEYS: tuple[str, ...] = (
-    "rise_time",
-    "settling_time",
-    "overshoot_pct",
-    "steady_state_error_pct",
-    "max_deflection_deg",
-    "peak_voltage",
-)
 
 
 def summarize(values: Sequence[float]) -> dict[str, float]:
@@ -153,11 +144,12 @@ def _run_chunk(
     controller: dict[str, Any],
     names: list[str],
     values: np.ndarray,
-    sim: dict[str, Any],
+    options: StepOptions,
     specs: dict[str, Any],
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Metrics (k x len(METRIC_KEYS)) and pass flags for a block of samples."""
+    """Metrics (k x len(SUMMARY_KEYS)) and pass flags for a block of samples."""
     from ..models.registry import load_model
+    from .batch import closed_loop_metrics
     from .controller import controller_from_dict
 
     ctrl = controller_from_dict(controller)
@@ -166,32 +158,12 @@ def _run_chunk(
     for row in values:
         over = {**base_overrides, **{k: float(v) for k, v in zip(names, row, strict=True)}}
         plants.append(load_model(model, over).linearize().dense())
-    M = _batch_metrics(plants, ctrl, **sim)
+    d = closed_loop_metrics(plants, ctrl, options)
+    M = np.column_stack([d[k] for k in SUMMARY_KEYS])
     passed = np.array(
-        [sp.check(dict(zip(METRIC_KEYS, m, strict=True))).passed for m in M], dtype=bool
+        [sp.check(dict(zip(SUMMARY_KEYS, m, strict=True))).passed for m in M], dtype=bool
     )
     return M, passed
-
-
-def _batch_metrics(plants: list[Any], ctrl: Any, **sim: Any) -> np.ndarray:
-    """Step metrics of ``ctrl`` on every plant: vectorised (:mod:`flexlink.sim.batch`) when
-    the loop is linear, else one :func:`flexlink.sim.simulate_closed_loop` per plant."""
-    if not (sim.get("delay") or sim.get("vmax") or sim.get("sample_rate")):
-        from .batch import batch_step_metrics
-
-        kw = {k: sim[k] for k in ("target_deg", "t_end", "dt") if k in sim}
-        return batch_step_metrics(plants, ctrl, **kw)
-    from .simulate import step_response
-
-    out = np.empty((len(plants), len(METRIC_KEYS)))
-    for i, p in enumerate(plants):
-        if np.max(ctrl.closed_loop_eigenvalues(p).real) >= 0:
-            out[i] = np.nan
-            continue
-        _, m = step_response(p, ctrl, **sim)
-        d = m.to_dict()
-        out[i] = [d[k] for k in METRIC_KEYS]
-    return out
 
 
 def monte_carlo(
@@ -204,12 +176,7 @@ def monte_carlo(
     params: Sequence[str] | None = None,
     base_overrides: Mapping[str, Any] | None = None,
     specs: Specs | None = None,
-    target_deg: float = 80.0,
-    t_end: float = 5.0,
-    dt: float = 1e-3,
-    delay: float = 0.0,
-    vmax: float | None = None,
-    sample_rate: float | None = None,
+    options: StepOptions | None = None,
     backend: str = "auto",
     n_jobs: int = 2,
     scheduler: str | None = None,
@@ -226,6 +193,8 @@ def monte_carlo(
         Designed on the nominal model.
     n, perturb, seed, params
         Number of samples, relative half-width, seed, parameter names (default all).
+    options : StepOptions, optional
+        The simulated step (target, horizon, grid, delay, saturation, sample rate).
     backend : {"auto", "vectorized", "joblib", "dask"}
         ``"vectorized"``: one process, batches of closed loops stepped together.
         ``"joblib"``: the same chunks over ``n_jobs`` local processes. ``"auto"``
@@ -252,9 +221,7 @@ def monte_carlo(
     )
     base = dict(base_overrides or {})
     cdict = controller.to_dict()
-    sim = dict(
-        target_deg=target_deg, t_end=t_end, dt=dt, delay=delay, vmax=vmax, sample_rate=sample_rate
-    )
+    sim = options if options is not None else StepOptions()
     sdict = specs.to_dict()
     chunks = [values[i : i + chunk_size] for i in range(0, n, chunk_size)]
     if backend == "vectorized":
@@ -268,17 +235,17 @@ def monte_carlo(
     else:
         try:
             from dask.distributed import Client
-        except ImportError:
+        except ImportError as exc:
             raise DesignError(
                 "--scheduler needs dask.distributed, which is not installed; "
                 "install the extra: pip install 'flexlink[distributed]'"
-            ) from None
+            ) from exc
         if not scheduler:
             raise DesignError("backend 'dask' needs a scheduler address")
         try:
             client = Client(scheduler, timeout="10s")
         except OSError as exc:
-            raise DesignError(f"cannot reach dask scheduler {scheduler!r}: {exc}") from None
+            raise DesignError(f"cannot reach dask scheduler {scheduler!r}: {exc}") from exc
         try:
             futs = [
                 client.submit(_run_chunk, model, base, cdict, names, c, sim, sdict, pure=False)
@@ -289,7 +256,7 @@ def monte_carlo(
             client.close()
     M = np.vstack([p[0] for p in parts])
     passed = np.concatenate([p[1] for p in parts])
-    metrics = {k: M[:, j] for j, k in enumerate(METRIC_KEYS)}
+    metrics = {k: M[:, j] for j, k in enumerate(SUMMARY_KEYS)}
     return MonteCarloResult(
         n=n,
         distribution={k: summarize(v) for k, v in metrics.items()},

@@ -1,5 +1,7 @@
 """State estimation: filtered differentiator, Luenberger observer, steady-state Kalman
-filter, and the observer-based (LQG) closed loop.
+filters (continuous and discrete), all returning the simulator's one
+:class:`~flexlink.sim.closed_loop.Observer`; a design runs with one through
+``StateFeedback.controller(plant, observer=...)`` (LQG).
 
 The rig measures θ (encoder) and α (strain gauge) and differentiates them to get
 θ̇ and α̇ (Section 5.5). :class:`FilteredDifferentiator` is that estimator with a
@@ -25,6 +27,7 @@ import numpy as np
 
 from ..bondgraph.linear import LinearModel, as_dense
 from ..errors import DesignError
+from ..sim.closed_loop import Observer
 from ._util import parse_poles
 
 __all__ = [
@@ -32,7 +35,8 @@ __all__ = [
     "Observer",
     "luenberger",
     "kalman",
-    "lqg_closed_loop",
+    "discrete_kalman",
+    "differentiator_observer",
     "measurement_matrix",
 ]
 
@@ -110,50 +114,6 @@ def measurement_matrix(
     return C, D, [model.outputs[i] for i in idx]
 
 
-@dataclass
-class Observer:
-    """``x̂' = A x̂ + B u + L (y - C x̂ - D u)``.
-
-    Attributes
-    ----------
-    L : ndarray, shape (n, p)
-    C, D : ndarray
-        The measurement rows used.
-    outputs : list of str
-        The measured outputs.
-    eigenvalues : ndarray of complex
-        Eigenvalues of ``A - L C``.
-    kind : str
-        ``"luenberger"`` or ``"kalman"``.
-    P : ndarray or None
-        Error covariance (Kalman).
-    """
-
-    L: np.ndarray
-    C: np.ndarray
-    D: np.ndarray
-    outputs: list[str]
-    eigenvalues: np.ndarray
-    kind: str = "luenberger"
-    P: np.ndarray | None = None
-
-    def linear_model(self, plant: LinearModel) -> LinearModel:
-        """The observer as a :class:`LinearModel`: inputs ``[u, y]``, outputs ``x̂``."""
-        A = as_dense(plant.A)
-        B = as_dense(plant.B)
-        n = A.shape[0]
-        return LinearModel(
-            A - self.L @ self.C,
-            np.hstack([B - self.L @ self.D, self.L]),
-            np.eye(n),
-            np.zeros((n, B.shape[1] + self.L.shape[1])),
-            states=[f"{s}_hat" for s in plant.states],
-            inputs=list(plant.inputs) + list(self.outputs),
-            outputs=[f"{s}_hat" for s in plant.states],
-            name=f"{plant.name}-{self.kind}",
-        )
-
-
 def luenberger(model: LinearModel, poles: Any, *, outputs: Any = None) -> Observer:
     """Luenberger observer with the eigenvalues of ``A - L C`` at ``poles``.
 
@@ -167,7 +127,7 @@ def luenberger(model: LinearModel, poles: Any, *, outputs: Any = None) -> Observ
     res = place(A.T, C.T, P)
     L = res.K.T
     ev = np.linalg.eigvals(A - L @ C)
-    return Observer(L, C, D, names, ev[np.lexsort((ev.imag, ev.real))], "luenberger")
+    return _gain_observer(model, L, C, D, names, ev[np.lexsort((ev.imag, ev.real))], "luenberger")
 
 
 def kalman(
@@ -206,9 +166,10 @@ def kalman(
     try:
         L, P, E = control.lqe(A, Gm, C, QN, RN)
     except Exception as exc:
-        raise DesignError(f"kalman: no stabilising filter Riccati solution: {exc}") from None
+        raise DesignError(f"kalman: no stabilising filter Riccati solution: {exc}") from exc
     E = np.asarray(E, complex)
-    return Observer(
+    return _gain_observer(
+        model,
         np.asarray(L, float),
         C,
         D,
@@ -219,39 +180,167 @@ def kalman(
     )
 
 
-def lqg_closed_loop(plant: LinearModel, controller: Any, observer: Observer) -> LinearModel:
-    """Plant + observer + tracking controller as one :class:`LinearModel`.
+def _gain_observer(
+    model: LinearModel,
+    L: np.ndarray,
+    C: np.ndarray,
+    D: np.ndarray,
+    names: list[str],
+    eigenvalues: np.ndarray,
+    kind: str,
+    P: np.ndarray | None = None,
+) -> Observer:
+    """``x̂' = A x̂ + B u + L (y - C x̂ - D u)`` as the simulator's :class:`Observer`."""
+    A = as_dense(model.A)
+    B = as_dense(model.B)
+    return Observer(
+        A - L @ C,
+        np.hstack([B - L @ D, L]),
+        outputs=names,
+        L=L,
+        C=C,
+        D=D,
+        eigenvalues=eigenvalues,
+        kind=kind,
+        P=P,
+    )
 
-    ``u = K (N̄ r e_θ - x̂)``; states ``[x, x̂]``, input ``r``; outputs: the plant's
-    outputs and ``V_cmd``. (Integral action and shaping are not included here.)
+
+def discrete_kalman(
+    model: LinearModel,
+    dt: float,
+    *,
+    outputs: Any = None,
+    input_noise: float = 0.5,
+    measurement_noise: Any = None,
+) -> Observer:
+    """Steady-state discrete Kalman filter (current estimator) at the sample period ``dt``.
+
+    ``x̂⁺[k] = x̂⁻[k] + M (y[k] − C x̂⁻[k])``, ``x̂⁻[k+1] = Φ x̂⁺[k] + Γ u[k]`` with ``Φ, Γ``
+    the exact ZOH discretisation of the model and ``M`` the steady-state gain of the
+    discrete Riccati equation (:func:`scipy.linalg.solve_discrete_are`); the process
+    noise enters through ``B`` with standard deviation ``input_noise`` (V). The estimate
+    used by the controller is the posterior ``x̂⁺`` (so the observer has a direct term).
+
+    Parameters
+    ----------
+    model : LinearModel
+        The design model.
+    dt : float
+        Sample period (s).
+    outputs : sequence of str, optional
+        Measured outputs (default: the hub-angle and tip-deflection outputs).
+    input_noise : float, default 0.5
+        Standard deviation of the unmodelled input disturbance (V).
+    measurement_noise : array_like, optional
+        Standard deviations of the measurements (rad), default the rig's encoder
+        quantisation (2π/4096/√12) and strain-gauge noise (5 mV / 16.5 V/rad).
+
+    Returns
+    -------
+    Observer
+        Discrete (``dt`` set); ``L`` holds ``M``, ``eigenvalues`` those of ``(I − M C) Φ``.
     """
-    controller.check_plant(plant)
-    if controller.Ki is not None:
-        raise DesignError("lqg_closed_loop does not support integral action")
-    A = as_dense(plant.A)
-    B = as_dense(plant.B)
-    C = as_dense(plant.C)
-    D = as_dense(plant.D)
-    K = controller.K
+    import scipy.linalg as sla
+
+    from ..sim.linear import discretize
+
+    if not (math.isfinite(dt) and dt > 0):
+        raise DesignError(f"Kalman filter: dt must be > 0, got {dt}")
+    try:
+        C, D, names = measurement_matrix(model, outputs)
+    except (KeyError, ValueError) as exc:
+        raise DesignError(
+            f"Kalman estimator: model {model.name!r} needs hub-angle and tip-deflection "
+            f"outputs ({exc})"
+        ) from exc
+    if np.any(D):
+        raise DesignError("Kalman estimator: measured outputs must not depend on the input")
+    if measurement_noise is None:
+        measurement_noise = [2 * math.pi / 4096 / math.sqrt(12), 0.005 / 16.5][: C.shape[0]]
+    sig = np.broadcast_to(np.asarray(measurement_noise, float), (C.shape[0],))
+    if not (input_noise > 0 and np.all(sig > 0)):
+        raise DesignError("Kalman estimator: noise levels must be > 0")
+    A, B = as_dense(model.A), as_dense(model.B)
+    Phi, Gam = discretize(A, B, dt)[:2]
     n = A.shape[0]
-    e = np.zeros((n, 1))
-    e[controller.ref_index, 0] = controller.Nbar
-    L, Cm = observer.L, observer.C
-    # u = -K xh + K e r ; y_m = Cm x + Dm u
-    # xh' = A xh + B u + L (Cm x + Dm u - Cm xh - Dm u) = L Cm x + (A - L Cm) xh + B u
-    Acl = np.block([[A, -B @ K], [L @ Cm, A - L @ Cm - B @ K]])
-    Bcl = np.vstack([B @ K @ e, B @ K @ e])
-    Cu = np.hstack([np.zeros_like(K), -K])
-    Du = K @ e
-    Cy = np.hstack([C, np.zeros_like(C)]) + D @ Cu
-    return LinearModel(
-        Acl,
-        Bcl,
-        np.vstack([Cy, Cu]),
-        np.vstack([D @ Du, Du]),
-        states=list(plant.states) + [f"{s}_hat" for s in plant.states],
-        inputs=["r"],
-        outputs=list(plant.outputs) + [f"{u}_cmd" for u in plant.inputs],
-        name=f"{plant.name}+lqg",
-        roles=dict(plant.roles),
+    Qd = Gam @ Gam.T * input_noise**2 + 1e-12 * np.eye(n)
+    Rm = np.diag(sig**2)
+    try:
+        P = sla.solve_discrete_are(Phi.T, C.T, Qd, Rm)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise DesignError(f"Kalman estimator: no stabilising Riccati solution ({exc})") from exc
+    M = P @ C.T @ np.linalg.inv(C @ P @ C.T + Rm)
+    IMC = np.eye(n) - M @ C
+    ev = np.linalg.eigvals(IMC @ Phi)
+    return Observer(
+        Phi @ IMC,
+        np.hstack([Gam, Phi @ M]),
+        outputs=names,
+        dt=float(dt),
+        C_est=IMC,
+        D_est=M,
+        L=M,
+        C=C,
+        D=D,
+        eigenvalues=ev[np.lexsort((ev.imag, ev.real))],
+        kind="kalman-discrete",
+        P=P,
+    )
+
+
+def differentiator_observer(
+    model: LinearModel,
+    dt: float,
+    state_map: Any,
+    *,
+    omega_c: float = 200.0,
+    outputs: Any = None,
+) -> Observer:
+    """The rig's estimator (Section 5.5) as an :class:`Observer`: measured outputs pass
+    through, their rates come from :class:`FilteredDifferentiator` (exact ZOH form).
+
+    Parameters
+    ----------
+    model : LinearModel
+        The design model.
+    dt : float
+        Sample period (s).
+    state_map : sequence of str
+        For each state of ``model``: the name of a measured output (the state is that
+        measurement) or ``"<output>_dot"`` (its filtered rate).
+    omega_c : float, default 200
+        Filter corner (rad/s).
+    outputs : sequence of str, optional
+        Measured outputs (default: the hub-angle and tip-deflection outputs).
+    """
+    C, _, names = measurement_matrix(model, outputs)
+    FilteredDifferentiator(omega_c, dt)  # validates
+    k = len(names)
+    n = model.n_states
+    if len(state_map) != n:
+        raise DesignError(f"state_map has {len(state_map)} entries; the model has {n} states")
+    a = 1.0 - math.exp(-omega_c * dt)
+    Ce = np.zeros((n, k))
+    De = np.zeros((n, k))
+    for i, s in enumerate(state_map):
+        base = s[:-4] if s.endswith("_dot") else s
+        if base not in names:
+            raise DesignError(f"state {model.states[i]!r}: {s!r} is not a measured output {names}")
+        j = names.index(base)
+        if s.endswith("_dot"):
+            Ce[i, j] = -a / dt
+            De[i, j] = a / dt
+        else:
+            De[i, j] = 1.0
+    m = model.n_inputs
+    return Observer(
+        (1.0 - a) * np.eye(k),
+        np.hstack([np.zeros((k, m)), a * np.eye(k)]),
+        outputs=names,
+        dt=float(dt),
+        C_est=Ce,
+        D_est=De,
+        x0_y=np.eye(k),
+        kind="differentiator",
     )

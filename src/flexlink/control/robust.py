@@ -141,9 +141,7 @@ def parameter_sweep(
     base_overrides: Mapping[str, Any] | None = None,
     labels: Sequence[str] | None = None,
     specs: Any = None,
-    target_deg: float = 80.0,
-    t_end: float = 5.0,
-    dt: float = 1e-3,
+    options: Any = None,
     simulate: bool = True,
 ) -> list[SweepCase]:
     """Closed-loop poles and step metrics of ``controller`` on perturbed models.
@@ -156,6 +154,8 @@ def parameter_sweep(
         Designed on the nominal model; the perturbed models must have the same states.
     cases : sequence of mappings
         Parameter overrides per case (on top of ``base_overrides``).
+    options : StepOptions, optional
+        The simulated step (default 80°, 5 s, 1 ms).
     """
     from ..models.registry import load_model
     from .specs import Specs
@@ -172,7 +172,7 @@ def parameter_sweep(
         if simulate and stable:
             from .simulate import step_response
 
-            _, m = step_response(lin, controller, target_deg=target_deg, t_end=t_end, dt=dt)
+            _, m = step_response(lin, controller, options)
             metrics = m.to_dict()
             table = specs.check(metrics).to_dict()
         label = (

@@ -1,21 +1,20 @@
 """Closed-loop step of a :class:`~flexlink.control.controller.StateFeedback` (the tracking
 loop of Figs. 5.10/5.12), run by :mod:`flexlink.sim` and measured by :mod:`flexlink.metrics`.
 
-This module only translates the controller's structure into the simulation layer's
-(``u = K (M r - x) + N_ff r - K_i z``; ``M = N̄ e_θ``; the integral of ``θ - r``
-with gain ``K_i``; the shaped reference as a signal); it does not simulate by itself.
+The design becomes its controller object (:meth:`StateFeedback.controller`, the one
+translation) and the simulator runs it; this module only adds the shaped reference and
+the metrics.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
 from ..bondgraph.linear import LinearModel
 from ..errors import DesignError
+from ..sim.options import StepOptions
 
-__all__ = ["step_response", "sim_kwargs", "hub_output", "deflection_output"]
+__all__ = ["step_response", "metrics_of", "hub_output", "deflection_output"]
 
 
 def hub_output(plant: LinearModel) -> str:
@@ -34,60 +33,41 @@ def deflection_output(plant: LinearModel) -> str | None:
     return name if name in plant.outputs else None
 
 
-def sim_kwargs(plant: LinearModel, controller: Any, target: float) -> dict[str, Any]:
-    """Keyword arguments of :func:`flexlink.sim.closed_loop.simulate_closed_loop`."""
-    from ..sim.closed_loop import IntegralAction
-    from ..sim.signals import Step
-
-    controller.check_plant(plant)
-    n = plant.n_states
-    M = np.zeros(n)
-    M[controller.ref_index] = controller.Nbar
-    if controller.shaper is not None:
-        reference = controller.shaper.as_signal(target)
-    else:
-        reference = Step(float(target))
-    kw: dict[str, Any] = dict(reference=reference, ref_states=M.reshape(-1, 1))
-    if controller.Ki is not None:
-        kw["integral"] = IntegralAction(output=hub_output(plant), gain=controller.Ki[:, 0])
-    return kw
-
-
 def step_response(
     plant: LinearModel,
     controller: Any,
+    options: StepOptions | None = None,
     *,
-    target_deg: float = 80.0,
-    t_end: float = 5.0,
-    dt: float = 1e-3,
-    delay: float = 0.0,
-    vmax: float | None = None,
-    sample_rate: float | None = None,
     observer: Any = None,
     metric_options: dict[str, Any] | None = None,
 ) -> tuple[Any, Any]:
-    """Simulate the step of ``target_deg`` at ``t = 0`` from rest; return ``(SimResult, StepMetrics)``.
+    """Simulate the step of ``options.target`` at ``t = 0`` from rest; return
+    ``(SimResult, StepMetrics)``.
 
-    Continuous control, no delay and no saturation unless asked; the result is on the
-    ``dt`` grid including ``t = 0``, so the peak voltage includes the initial kick
-    ``K e_θ θ_ref``.
+    The design becomes its controller (:meth:`StateFeedback.controller`), the shaped
+    reference a signal, and :func:`flexlink.sim.closed_loop.simulate_loop` runs them:
+    continuous control, no delay and no saturation unless ``options`` asks; the result
+    is on the ``dt`` grid including ``t = 0``, so the peak voltage includes the initial
+    kick ``K e_θ θ_ref``.
+
+    Examples
+    --------
+    >>> from flexlink.control.controller import StateFeedback
+    >>> from flexlink.control.lqr import lqr
+    >>> from flexlink.models.registry import load_model
+    >>> lin = load_model("lumped").linearize()
+    >>> c = StateFeedback(lqr(lin, Q="diag(150,1,1,3)", R=1).K, lin.states, "theta")
+    >>> res, m = step_response(lin, c, StepOptions.from_deg(80.0, t_end=3.0))
+    >>> round(m.peak_voltage, 1)
+    17.1
     """
-    from ..sim.closed_loop import simulate_closed_loop
+    from ..sim.closed_loop import simulate_loop
 
-    target = float(np.deg2rad(target_deg))
-    kw = sim_kwargs(plant, controller, target)
-    res = simulate_closed_loop(
-        plant,
-        controller.K,
-        t_end=t_end,
-        dt=dt,
-        delay=delay,
-        vmax=vmax,
-        sample_rate=sample_rate,
-        observer=observer,
-        **kw,
-    )
-    return res, metrics_of(res, plant, target, **(metric_options or {}))
+    o = options if options is not None else StepOptions()
+    ctrl = controller.controller(plant, observer=observer)
+    reference = controller.shaper.as_signal(o.target) if controller.shaper is not None else None
+    res = simulate_loop(plant, ctrl, reference, options=o)
+    return res, metrics_of(res, plant, o.target, **(metric_options or {}))
 
 
 def metrics_of(res: Any, plant: LinearModel, target: float, **opts: Any) -> Any:

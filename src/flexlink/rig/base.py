@@ -32,6 +32,7 @@ from typing import IO, Any
 import numpy as np
 
 from ..errors import DataError, RigError
+from ..sim.controller import Controller
 
 __all__ = [
     "Calibration",
@@ -42,7 +43,7 @@ __all__ = [
     "CsvLogger",
     "Rig",
     "LOG_COLUMNS",
-    "Controller",
+    "VoltageProgram",
 ]
 
 #: columns of every rig log, in order (SI units; flags are 0/1)
@@ -64,8 +65,60 @@ LOG_COLUMNS: tuple[str, ...] = (
     "deadline_miss",
 )
 
-#: a controller: (t, theta, alpha, reading) -> volts, or None when it has no command yet
-Controller = Callable[[float, float, float, "SensorReading"], "float | None"]
+#: an open-loop voltage program (or a hand-written loop):
+#: (t, theta, alpha, reading) -> volts, or None when it has no command yet
+VoltageProgram = Callable[[float, float, float, "SensorReading"], "float | None"]
+
+
+class _ControllerDriver:
+    """Runs a :class:`flexlink.sim.controller.Controller` on the rig's sensors.
+
+    The controller's inputs named ``"theta"`` and ``"alpha"`` get the calibrated encoder
+    and strain-gauge angles; an input the rig does not measure must be unused (a
+    :class:`~flexlink.sim.closed_loop.LinearController` with a zero column there), else
+    :class:`RigError`. The reference is ``reference(t)`` on every reference channel.
+    """
+
+    def __init__(
+        self, controller: Controller, dt: float, reference: Callable[[float], float] | None
+    ):
+        from ..sim.closed_loop import LinearController
+
+        c = controller
+        if c.dt is not None and abs(c.dt - dt) > 1e-9 * dt:
+            raise RigError(f"controller runs every {c.dt} s; the rig samples every {dt} s")
+        if len(c.outputs) != 1:
+            raise RigError(f"the rig has one motor input; the controller drives {len(c.outputs)}")
+        if isinstance(c, LinearController) and c.n_c and c.dt is None:
+            c = c.discretize(dt)
+        used = np.ones(len(c.inputs), bool)
+        if isinstance(c, LinearController):
+            blk = np.vstack([np.hstack([c.B_x, c.B_y]), np.hstack([c.D_x, c.D_y]), c.x0_y])
+            used = np.any(blk != 0, axis=0)
+        self.idx: list[tuple[int, int]] = []
+        for j, nm in enumerate(c.inputs):
+            if nm in ("theta", "alpha"):
+                self.idx.append((j, 0 if nm == "theta" else 1))
+            elif used[j]:
+                raise RigError(
+                    f"controller input {nm!r} cannot be measured on the rig: it measures the hub "
+                    "angle (theta) and the tip deflection (alpha)"
+                )
+        self.c = c
+        self.n_in = len(c.inputs)
+        self.n_ref = len(c.references)
+        self.reference = reference
+        self.started = False
+
+    def __call__(self, t: float, theta: float, alpha: float, reading: SensorReading) -> float:
+        y = np.zeros(self.n_in)
+        for j, k in self.idx:
+            y[j] = theta if k == 0 else alpha
+        r = np.full(self.n_ref, float(self.reference(t)) if self.reference is not None else 0.0)
+        if not self.started:
+            self.c.reset(y, r)
+            self.started = True
+        return float(np.asarray(self.c.step(t, y, r)).reshape(-1)[0])
 
 
 @dataclass(frozen=True)
@@ -336,7 +389,7 @@ class Rig(ABC):
 
     def run(
         self,
-        controller: Controller,
+        controller: Controller | VoltageProgram,
         t_end: float,
         *,
         logger: CsvLogger | None = None,
@@ -348,9 +401,17 @@ class Rig(ABC):
         limits, ask the controller, apply the watchdog and the voltage clamp, write the
         voltage, log the row, and wait for the next sample. On a trip, an emergency stop
         or an exception the motor gets 0 V, the row is logged and the run stops.
+
+        ``controller`` is a :class:`flexlink.sim.controller.Controller` (its
+        :meth:`~flexlink.sim.controller.Controller.step` runs every sample on the
+        measured ``theta`` and ``alpha``, with ``reference(t)`` as its reference; e.g.
+        :func:`flexlink.rig.experiment.rig_controller`) or a voltage program
+        ``(t, theta, alpha, reading) -> volts``.
         """
         if not (t_end > 0 and math.isfinite(t_end)):
             raise RigError(f"t_end must be a positive number of seconds, got {t_end}")
+        if isinstance(controller, Controller):
+            controller = _ControllerDriver(controller, self.dt, reference)
         lim = self.limits
         cal = self.calibration
         n = int(round(t_end * self.rate_hz)) + 1

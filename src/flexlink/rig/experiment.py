@@ -1,22 +1,30 @@
-"""Running experiments on a rig: state estimation, controllers, logging to a directory.
+"""Running experiments on a rig: the rig's controller, logging to a directory.
 
 The thesis's rig (Section 5.5) measures the hub angle θ (encoder) and the tip
 deflection α (strain gauge) and differentiates both to obtain θ̇ and α̇; the four
 estimated states are fed back through the LQR gain designed on the lumped model.
-:class:`FilteredDifferentiator` is that derivative (a first-order filtered
-differentiator ``s ω_c / (s + ω_c)``, discretised by backward Euler), and
-:class:`RigStateFeedback` is the loop ``u = K (x_ref − x̂)``.
+:func:`rig_controller` makes that loop from a design: the design's one controller
+object (:meth:`flexlink.control.StateFeedback.controller`) with the estimator as its
+observer, discretised at the rig's rate; the rig runs its :meth:`step` every sample.
 
 Examples
 --------
->>> d = FilteredDifferentiator(omega_c=200.0, dt=1e-3)
->>> [round(d(0.001 * k), 3) for k in range(4)]   # a unit ramp: derivative -> 1
-[0.0, 0.167, 0.306, 0.421]
+>>> import math
+>>> from flexlink.rig import VirtualRig
+>>> from flexlink.rig.design import design_model, thesis_lqr
+>>> lin = design_model("lumped")
+>>> design = thesis_lqr(lin)
+>>> rig = VirtualRig(seed=0)
+>>> ctl = rig_controller(design, lin, rig.dt)
+>>> ctl.inputs[-2:], ctl.dt
+(('theta', 'alpha'), 0.001)
+>>> res = rig.run(ctl, 2.0, reference=reference_of(design, math.radians(80)))
+>>> res.trip is None, round(math.degrees(res.columns["theta"][-1]))
+(True, 80)
 """
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -26,13 +34,14 @@ import numpy as np
 
 from .. import __version__
 from ..errors import DesignError, OutputDirError
+from ..sim.closed_loop import LinearController
 from ._util import atomic_write, write_json
 from .base import LOG_COLUMNS, CsvLogger, Rig, RunResult, SensorReading
 
 __all__ = [
-    "FilteredDifferentiator",
-    "KalmanEstimator",
-    "RigStateFeedback",
+    "RIG_SENSORS",
+    "rig_controller",
+    "reference_of",
     "VoltageStep",
     "VoltagePulse",
     "ZeroVoltage",
@@ -45,35 +54,6 @@ __all__ = [
 
 #: the files run-experiment writes in its output directory
 OUT_FILES = ("log.csv", "meta.json", "log.parquet", "compare.png")
-
-
-class FilteredDifferentiator:
-    """``y = s ω_c/(s + ω_c) x`` discretised by backward Euler; the first call returns 0.
-
-    Parameters
-    ----------
-    omega_c : float
-        Filter corner (rad/s); default 200 rad/s, ten times the link's first mode.
-    dt : float
-        Sample period (s).
-    """
-
-    def __init__(self, omega_c: float = 200.0, dt: float = 1e-3):
-        if not (omega_c > 0 and dt > 0):
-            raise DesignError(f"differentiator needs omega_c > 0 and dt > 0, got {omega_c}, {dt}")
-        self.omega_c = float(omega_c)
-        self.dt = float(dt)
-        self._prev: float | None = None
-        self._y = 0.0
-
-    def __call__(self, x: float) -> float:
-        if self._prev is None:
-            self._prev = x
-            return 0.0
-        wc, dt = self.omega_c, self.dt
-        self._y = (self._y + wc * (x - self._prev)) / (1.0 + wc * dt)
-        self._prev = x
-        return self._y
 
 
 def state_map_for(states: Sequence[str], roles: dict[str, Any] | None = None) -> list[str]:
@@ -110,152 +90,82 @@ def state_map_for(states: Sequence[str], roles: dict[str, Any] | None = None) ->
     return out
 
 
-class KalmanEstimator:
-    """Steady-state Kalman filter on a design model, fed the rig's two sensors.
+#: the rig's measured signals, the names a rig controller's inputs use
+RIG_SENSORS = ("theta", "alpha")
 
-    ``x̂⁻[k+1] = Φ x̂⁺[k] + Γ u[k]``, ``x̂⁺[k] = x̂⁻[k] + M (y[k] − C x̂⁻[k])`` with
-    ``y = [θ, α]`` (the design model's hub-angle and tip-deflection outputs), ``Φ, Γ``
-    the exact zero-order-hold discretisation at the loop period and ``M`` the
-    steady-state gain of the discrete Riccati equation (``scipy.linalg.solve_discrete_are``).
-    Unlike the differentiator it estimates every state of the design model, so a
-    controller designed on any model (``beam`` included) can run on the rig.
+
+def rig_controller(
+    design: Any,
+    model: Any,
+    dt: float,
+    *,
+    estimator: str = "differentiator",
+    omega_c: float = 200.0,
+    v_max: float = 10.0,
+) -> LinearController:
+    """A state-feedback design as the discrete controller the rig runs at its rate.
+
+    The design (gain, feed-forward, integral action) becomes its controller object with
+    an estimator of the design model's states from the rig's two sensors (the encoder's
+    θ and the strain gauge's α): the filtered differentiators of Section 5.5
+    (:func:`flexlink.control.observers.differentiator_observer`, states θ, α and their
+    rates only) or a steady-state discrete Kalman filter on the design model
+    (:func:`flexlink.control.observers.discrete_kalman`, any model: LQG). Everything is
+    discretised at ``dt``; the estimator knows the clamp ``±v_max`` the rig applies. The
+    controller's inputs are named ``"theta"`` and ``"alpha"`` (:data:`RIG_SENSORS`).
 
     Parameters
     ----------
+    design : StateFeedback
     model : LinearModel
-        The design model (input: voltage).
+        The design model.
     dt : float
-        Loop period (s).
-    input_noise : float, default 0.5
-        Standard deviation of the unmodelled input disturbance (V): the process noise
-        enters through ``B`` (friction, backlash and model error look like torque noise).
-    theta_noise, alpha_noise : float
-        Measurement noise standard deviations (rad): defaults are the encoder's
-        quantisation (2π/4096/√12) and the strain gauge's 5 mV noise times 1/16.5 rad/V.
-    """
-
-    def __init__(
-        self,
-        model: Any,
-        dt: float,
-        *,
-        input_noise: float = 0.5,
-        theta_noise: float = 2 * math.pi / 4096 / math.sqrt(12),
-        alpha_noise: float = 0.005 / 16.5,
-    ):
-        import scipy.linalg as sla
-
-        from ..bondgraph.linear import as_dense
-        from ..sim import discretize
-
-        lin = model
-        A, B = as_dense(lin.A), as_dense(lin.B)
-        Cfull = as_dense(lin.C)
-        try:
-            rows = [lin.output_index("hub_angle_output"), lin.output_index("tip_deflection_output")]
-        except Exception as exc:  # noqa: BLE001 - re-raised with the model's name
-            raise DesignError(
-                f"Kalman estimator: model {lin.name!r} needs hub-angle and tip-deflection "
-                f"outputs ({exc})"
-            ) from None
-        C = Cfull[rows]
-        if not (input_noise > 0 and theta_noise > 0 and alpha_noise > 0):
-            raise DesignError("Kalman estimator: noise levels must be > 0")
-        Phi, Gam = discretize(A, B, dt)[:2]
-        n = A.shape[0]
-        Qd = Gam @ Gam.T * input_noise**2 + 1e-12 * np.eye(n)
-        Rm = np.diag([theta_noise**2, alpha_noise**2])
-        try:
-            P = sla.solve_discrete_are(Phi.T, C.T, Qd, Rm)
-        except (np.linalg.LinAlgError, ValueError) as exc:
-            raise DesignError(
-                f"Kalman estimator: no stabilising Riccati solution ({exc})"
-            ) from None
-        self.M = P @ C.T @ np.linalg.inv(C @ P @ C.T + Rm)
-        self.Phi, self.Gam, self.C = Phi, Gam[:, 0], C
-        self.states = list(lin.states)
-        self.x = np.zeros(n)  # prior estimate x̂⁻
-
-    def correct(self, theta: float, alpha: float) -> np.ndarray:
-        """Measurement update; return the posterior estimate ``x̂⁺``."""
-        y = np.array([theta, alpha])
-        self.post = self.x + self.M @ (y - self.C @ self.x)
-        return self.post
-
-    def predict(self, u: float) -> None:
-        """Time update with the voltage applied during the coming period."""
-        self.x = self.Phi @ self.post + self.Gam * u
-
-
-class RigStateFeedback:
-    """Closed loop on the rig: ``u = K (x_ref − x̂) + K_i z`` with estimated states.
-
-    Parameters
-    ----------
-    controller : object
-        A :class:`flexlink.control.StateFeedback` (or anything with ``K``, ``states``,
-        ``ref_state``, ``command(x, r, z)`` and optionally ``shaper``/``Ki``).
-    target : float
-        Step target of the hub angle (rad), applied at t = 0.
-    roles : dict, optional
-        Roles of the design model (to map its states to the rig's estimates).
+        The rig's sample period (s).
+    estimator : {"differentiator", "kalman"}
     omega_c : float
         Corner of the filtered differentiators (rad/s).
-    dt : float
-        Loop period (s).
+    v_max : float
+        The rig's voltage clamp (V).
+
+    Raises
+    ------
+    DesignError
+        A design on another model, or states the estimator cannot estimate.
     """
+    from ..control.observers import differentiator_observer, discrete_kalman
 
-    def __init__(
-        self,
-        controller: Any,
-        target: float,
-        *,
-        roles: dict[str, Any] | None = None,
-        omega_c: float = 200.0,
-        dt: float = 1e-3,
-        estimator: KalmanEstimator | None = None,
-        v_max: float = 10.0,
-    ):
-        self.controller = controller
-        self.target = float(target)
-        self.estimator = estimator
-        self.v_max = float(v_max)
-        if estimator is None:
-            self.map = state_map_for(list(controller.states), roles)
-        elif list(estimator.states) != list(controller.states):
-            raise DesignError(
-                "Kalman estimator and controller are on different models: states "
-                f"{estimator.states} vs {list(controller.states)}"
-            )
-        self.dt = dt
-        self._dth = FilteredDifferentiator(omega_c, dt)
-        self._dal = FilteredDifferentiator(omega_c, dt)
-        self._z = 0.0
-        self._has_integral = getattr(controller, "Ki", None) is not None
-        shaper = getattr(controller, "shaper", None)
-        self._shaper = shaper
+    if list(design.states) != list(model.states):
+        raise DesignError(
+            "estimator and controller are on different models: states "
+            f"{list(model.states)} vs {list(design.states)}"
+        )
+    if estimator == "kalman":
+        obs = discrete_kalman(model, dt)
+    elif estimator == "differentiator":
+        smap = state_map_for(list(design.states), model.roles)
+        hub = model.roles.get("hub_angle_output", "theta")
+        tip = model.roles.get("tip_deflection_output", "alpha")
+        names = {"theta": hub, "alpha": tip, "theta_dot": f"{hub}_dot", "alpha_dot": f"{tip}_dot"}
+        obs = differentiator_observer(
+            model, dt, [names[m] for m in smap], omega_c=omega_c, outputs=[hub, tip]
+        )
+    else:
+        raise DesignError(f"estimator must be 'differentiator' or 'kalman', got {estimator!r}")
+    ctrl = design.controller(model, observer=obs).discretize(dt)
+    rename = {model.roles.get("hub_angle_output", "theta"): "theta",
+              model.roles.get("tip_deflection_output", "alpha"): "alpha"}  # fmt: skip
+    n = model.n_states
+    inputs = list(ctrl.inputs[:n]) + [rename.get(o, o) for o in ctrl.inputs[n:]]
+    return ctrl.replace(inputs=inputs, u_limit=float(v_max))
 
-    def reference(self, t: float) -> float:
-        """The (shaped) hub-angle reference at time ``t`` (rad)."""
-        if self._shaper is not None and hasattr(self.controller, "reference"):
-            return float(np.asarray(self.controller.reference(self.target, np.array([t])))[0])
-        return self.target if t >= 0 else 0.0
 
-    def __call__(self, t: float, theta: float, alpha: float, reading: SensorReading) -> float:
-        if self.estimator is not None:
-            x = self.estimator.correct(theta, alpha)
-        else:
-            est = {"theta": theta, "alpha": alpha, "theta_dot": self._dth(theta),
-                   "alpha_dot": self._dal(alpha)}  # fmt: skip
-            x = np.array([est[m] for m in self.map])
-        r = self.reference(t)
-        z = np.array([self._z]) if self._has_integral else None
-        u = float(np.ravel(self.controller.command(x, r, z))[0])
-        if self._has_integral:
-            self._z += (r - theta) * self.dt
-        if self.estimator is not None:  # the rig clamps what it applies; the filter knows
-            self.estimator.predict(min(max(u, -self.v_max), self.v_max))
-        return u
+def reference_of(design: Any, target: float) -> Callable[[float], float]:
+    """The (shaped) hub-angle reference ``r(t)`` of a design for a step of ``target`` rad."""
+
+    def r(t: float) -> float:
+        return float(np.asarray(design.reference(target, np.array([t])))[0])
+
+    return r
 
 
 @dataclass(frozen=True)
@@ -287,70 +197,18 @@ class ZeroVoltage:
         return 0.0
 
 
-def _fallback_step_metrics(
-    t: np.ndarray, y: np.ndarray, alpha: np.ndarray, v: np.ndarray, target: float,
-    *, settling_band: float = 0.02, rise: tuple[float, float] = (0.1, 0.9),
-) -> dict[str, float]:  # fmt: skip
-    """stepinfo-style metrics, used only while ``flexlink.metrics`` is not installed."""
-    yf = float(y[-1])
-    out = {k: math.nan for k in ("rise_time", "settling_time", "overshoot_pct")}
-    if abs(yf) > 0:
-        s = np.sign(yf)
-        lo = np.nonzero(s * y >= rise[0] * abs(yf))[0]
-        hi = np.nonzero(s * y >= rise[1] * abs(yf))[0]
-        if lo.size and hi.size:
-            out["rise_time"] = float(t[hi[0]] - t[lo[0]])
-        outside = np.nonzero(np.abs(y - yf) > settling_band * abs(yf))[0]
-        out["settling_time"] = (
-            float(t[outside[-1] + 1])
-            if outside.size and outside[-1] + 1 < len(t)
-            else (0.0 if not outside.size else math.inf)
-        )  # noqa: E501
-        out["overshoot_pct"] = float(max(0.0, (s * (y - yf)).max() / abs(yf) * 100))
-    out["steady_state_error_pct"] = (
-        float(abs(target - yf) / abs(target) * 100) if target else math.nan
-    )
-    i = int(np.argmax(np.abs(alpha)))
-    out["max_deflection_deg"] = float(np.degrees(alpha[i]))
-    out["peak_voltage"] = float(np.max(np.abs(v)))
-    return out
-
-
-METRIC_KEYS = (
-    "rise_time",
-    "settling_time",
-    "overshoot_pct",
-    "steady_state_error_pct",
-    "max_deflection_deg",
-    "peak_voltage",
-)
-
-
 def step_metrics_of(
     t: np.ndarray, theta: np.ndarray, alpha: np.ndarray, volts: np.ndarray, target: float
 ) -> dict[str, float]:
-    """Step metrics of a logged run, with the keys of ``flexlink step``.
+    """Step metrics of a logged run, with the keys of ``flexlink step``
+    (:data:`flexlink.metrics.SUMMARY_KEYS`, the definitions of :func:`flexlink.metrics.step_metrics`)."""
+    from ..metrics import SUMMARY_KEYS, step_metrics
 
-    Uses :func:`flexlink.metrics.step_metrics` (the same definitions as ``flexlink step``)
-    when it is installed.
-    """
-    t = np.asarray(t, float)
-    theta = np.asarray(theta, float)
-    alpha = np.asarray(alpha, float)
-    volts = np.asarray(volts, float)
-    try:
-        from ..metrics import step_metrics  # type: ignore[attr-defined]
-    except ImportError:
-        step_metrics = None
-    if step_metrics is not None:
-        try:
-            with np.errstate(invalid="ignore", divide="ignore"):
-                m = step_metrics(t, theta, target=target, alpha=alpha, u=volts)
-            d = m.to_dict()
-            return {k: d.get(k, math.nan) for k in METRIC_KEYS}
-        except TypeError:  # a different signature: fall back rather than guess
-            pass
-    return _fallback_step_metrics(t, theta, alpha, volts, target)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        m = step_metrics(np.asarray(t, float), np.asarray(theta, float), target=target,
+                         alpha=np.asarray(alpha, float), u=np.asarray(volts, float))  # fmt: skip
+    d = m.to_dict()
+    return {k: d[k] for k in SUMMARY_KEYS}
 
 
 def prepare_out_dir(out: str) -> None:

@@ -42,7 +42,14 @@ def reference_path(name: str) -> str:
 def generate(out_dir: str | None = None, *, seed: int = REFERENCE_SEED) -> dict[str, dict]:
     """Record the four reference runs into ``out_dir`` (default: the package's data dir)."""
     from .design import design_model, thesis_lqr
-    from .experiment import RigStateFeedback, VoltagePulse, VoltageStep, ZeroVoltage, run_to_dir
+    from .experiment import (
+        VoltagePulse,
+        VoltageStep,
+        ZeroVoltage,
+        reference_of,
+        rig_controller,
+        run_to_dir,
+    )
     from .virtual import VirtualRig
 
     out_dir = out_dir or reference_dir()
@@ -50,7 +57,8 @@ def generate(out_dir: str | None = None, *, seed: int = REFERENCE_SEED) -> dict[
     lin = design_model("lumped")
     c = thesis_lqr(lin)
     target = math.radians(80.0)
-    lqr_ctl = RigStateFeedback(c, target, roles=lin.roles)
+    lqr_ctl = rig_controller(c, lin, 1e-3)
+    lqr_ref = reference_of(c, target)
     runs = {
         "voltage_step": (VirtualRig(seed=seed), VoltageStep(1.0), 1.5,
                          {"experiment": "voltage-step", "voltage": 1.0}, None, None),
@@ -59,7 +67,7 @@ def generate(out_dir: str | None = None, *, seed: int = REFERENCE_SEED) -> dict[
                           None, None),
         "lqr": (VirtualRig(seed=seed), lqr_ctl, 5.0,
                 {"experiment": "closed-loop", "model": "lumped", "design_model": lin.name,
-                 "controller": c.to_dict(), "target_deg": 80.0}, lqr_ctl.reference, target),
+                 "controller": c.to_dict(), "target_deg": 80.0}, lqr_ref, target),
         "free_vibration": (VirtualRig(seed=seed, hub_locked=True, alpha0=math.radians(5.0)),
                            ZeroVoltage(), 5.0,
                            {"experiment": "free-vibration", "free_vibration_deg": 5.0}, None, None),

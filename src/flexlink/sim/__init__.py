@@ -18,21 +18,22 @@ Open loop (:mod:`flexlink.sim.linear`)
     ``simulate_graph(graph, u=None, *, t_end, dt, x0)`` — a bond graph directly: exact
     ZOH when linear, ``solve_ivp`` on the engine's nonlinear equations otherwise.
 
-Closed loop (:mod:`flexlink.sim.closed_loop`)
-    ``simulate_closed_loop(plant, K, *, reference=θ_ref or Signal, x_ref=None,
-    ref_states="hub_angle", feedforward=None, integral=IntegralAction(...),
-    observer=Observer(A, B, C=None, outputs=None), t_end=5, dt=1e-3, x0=None,
-    delay=0, vmax=None, sample_rate=None) -> SimResult`` for
-    ``u = K (M r - x̂) + N_ff r - K_i z``, ``dz/dt = y_j - r``. Exact (closed-loop
+Controllers and closed loop (:mod:`flexlink.sim.controller`, :mod:`flexlink.sim.closed_loop`)
+    ``Controller`` (``inputs``, ``references``, ``outputs``, ``dt``, ``reset(y0, r0)``,
+    ``step(t, y, r) -> u``) is what the simulator, the batches, the rig and the study
+    run; ``LinearController(n_ref, n_x, n_y, n_u, A, B_r, B_x, B_y, B_u, C, D_r, D_x,
+    D_y, dt=None)`` is the linear one (add them with ``+``; ``.discretize(Ts)``).
+    ``state_feedback(plant, K, *, ref_states="hub_angle", feedforward=None,
+    integral=IntegralAction(...), observer=Observer(A, B, ...)) -> LinearController``
+    for ``u = K (M r - x̂) + N_ff r - K_i z``, ``dz/dt = y_j - r``.
+    ``simulate_loop(plant, controller, reference, *, options=StepOptions(...))`` and
+    ``simulate_closed_loop(plant, K, *, reference, ..., options)`` — exact (closed-loop
     ZOH with ``r`` as input) when continuous with no delay/saturation/sampling;
-    otherwise stepped sample by sample (plant ZOH at dt, controller on the grid or
-    every ``1/sample_rate`` with ZOH, clip ``±vmax``, delay of whole samples).
-    Lower level: ``LinearController(n_ref, n_x, n_y, n_u, A, B_r, B_x, B_y, B_u, C,
-    D_r, D_x, D_y, dt=None)`` (add them with ``+``; ``.discretize(Ts)``),
-    ``state_feedback(plant, K, ...) -> LinearController``,
-    ``simulate_loop(plant, controller, reference, ...)``,
-    ``closed_loop_matrices(plant, controller) -> (A_cl, B_cl, C_cl, D_cl)``
-    with state ``[x; xc]``, input ``r``, outputs ``[y; u]``.
+    otherwise stepped (plant ZOH at dt, ``controller.step`` on the grid or every
+    ``1/sample_rate`` with ZOH, clip ``±vmax``, delay of whole samples).
+    ``closed_loop_matrices(plant, controller) -> (A_cl, B_cl, C_cl, D_cl)`` with state
+    ``[x; xc]``, input ``r``, outputs ``[y; u]``; ``closed_loop_arrays`` does the same
+    for a stack of plants.
 
 Results (:mod:`flexlink.sim.results`)
     ``SimResult(t, x, y, u, states, outputs, inputs, extra, roles, meta)``:
@@ -42,9 +43,8 @@ Results (:mod:`flexlink.sim.results`)
 Batches (:mod:`flexlink.sim.batch`)
     ``batch_step(A, B, C, D, *, amplitude=1, t_end=5, dt=1e-3, reduce=None,
     chunk=None, n_jobs=1)`` — stacked ``(N, n, n)`` closed loops stepped together
-    (batched ``expm``, batch on the fast axis); ``tracking_loops(As, Bs, K,
-    ref_index=, outputs=)`` builds ``A - BK`` etc. for the thesis's loop. Step
-    metrics for a batch: :func:`flexlink.metrics.batch_step_metrics`.
+    (batched ``expm``, batch on the fast axis); with ``reduce`` only e.g. the step
+    metrics (:func:`flexlink.metrics.step_metrics_batch`) of each chunk are kept.
 
 Errors are :class:`SimulationError` (a ``ValueError``) or ``ShapeError``.
 
@@ -55,24 +55,27 @@ Examples
 >>> m = LinearModel(np.array([[0.0, 1.0], [0.0, -2.0]]), np.array([[0.0], [2.0]]),
 ...                 np.eye(2), np.zeros((2, 1)), states=["theta", "w"],
 ...                 outputs=["theta", "w"], roles={"hub_angle": "theta"})
->>> r = simulate_closed_loop(m, [[5.0, 1.0]], reference=np.deg2rad(80), t_end=10.0)
+>>> r = simulate_closed_loop(m, [[5.0, 1.0]], reference=np.deg2rad(80),
+...                          options=StepOptions(t_end=10.0))
 >>> round(float(np.rad2deg(r.output("theta")[-1])), 3)
 80.0
 """
 
 from __future__ import annotations
 
-from .batch import batch_discretize, batch_step, stack_systems, tracking_loops
+from .batch import batch_discretize, batch_step, stack_systems
 from .closed_loop import (
     IntegralAction,
     LinearController,
     Observer,
+    closed_loop_arrays,
     closed_loop_matrices,
     reference_map,
     simulate_closed_loop,
     simulate_loop,
     state_feedback,
 )
+from .controller import Controller
 from .graph import is_nonlinear, simulate_graph
 from .linear import (
     SimulationError,
@@ -84,6 +87,7 @@ from .linear import (
     simulate_nonlinear,
     time_grid,
 )
+from .options import StepOptions
 from .results import SignalNameError, SimResult
 from .signals import (
     Constant,
@@ -127,10 +131,12 @@ __all__ = [
     "state_feedback",
     "reference_map",
     "closed_loop_matrices",
+    "closed_loop_arrays",
+    "Controller",
+    "StepOptions",
     "simulate_loop",
     "simulate_closed_loop",
     "batch_step",
     "batch_discretize",
     "stack_systems",
-    "tracking_loops",
 ]

@@ -4,8 +4,9 @@ Each system ``dx/dt = A_i x + B_i r``, ``y = C_i x + D_i r`` (one input, the
 reference) is discretised exactly by ZOH — one batched :func:`scipy.linalg.expm`
 on the stacked augmented matrices — and all systems are advanced together on the
 grid, the batch as the fast (last) array axis. Results are produced chunk by chunk
-and can be reduced (e.g. to step metrics, see
-:func:`flexlink.metrics.batch_step_metrics`) so that not every trajectory is kept.
+and can be reduced (e.g. to step metrics with :func:`flexlink.metrics.step_metrics_batch`)
+so that not every trajectory is kept. The closed loops of many plants under one
+controller come from :func:`flexlink.sim.closed_loop.closed_loop_arrays`.
 
 Examples
 --------
@@ -29,7 +30,7 @@ import scipy.linalg
 from ..errors import ShapeError
 from .linear import SimulationError, time_grid
 
-__all__ = ["batch_discretize", "batch_step", "stack_systems", "tracking_loops"]
+__all__ = ["batch_discretize", "batch_step", "stack_systems"]
 
 
 def stack_systems(
@@ -100,46 +101,6 @@ def batch_discretize(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarra
     M[:, :n, n:] = B * dt
     E = scipy.linalg.expm(M)
     return E[:, :n, :n], E[:, :n, n:]
-
-
-def tracking_loops(
-    As: Any, Bs: Any, K: Any, *, ref_index: int, outputs: Any
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Closed loops ``u = K (e_ref r - x)`` of many plants for :func:`batch_step`.
-
-    Parameters
-    ----------
-    As, Bs : array_like, shapes (N, n, n) and (N, n, 1)
-        Plant matrices (single input).
-    K : array_like, shape (n,), (1, n) or (N, 1, n)
-        Gain(s).
-    ref_index : int
-        The state that the reference drives (e.g. ``plant.state_index("hub_angle")``).
-    outputs : array_like, shape (q, n) or (N, q, n)
-        Plant output rows to report (e.g. the θ and α rows of ``C``); the input ``u``
-        is appended as the last output.
-
-    Returns
-    -------
-    A_cl, B_cl, C_cl, D_cl
-        ``A - B K``, ``B K e_ref``, ``[C_out; -K]``, ``[0; K e_ref]``.
-    """
-    A_ = np.asarray(As, float)
-    B_ = np.asarray(Bs, float)
-    N, n, _ = A_.shape
-    B_ = np.broadcast_to(B_.reshape(-1, n, 1) if B_.ndim == 3 else B_.reshape(1, n, 1), (N, n, 1))
-    Kb = np.asarray(K, float)
-    Kb = np.broadcast_to(Kb.reshape(-1, 1, n), (N, 1, n))
-    e = np.zeros((n, 1))
-    e[int(ref_index), 0] = 1.0
-    Acl = A_ - B_ @ Kb
-    Ke = Kb @ e  # (N,1,1)
-    Bcl = B_ @ Ke
-    Co = np.asarray(outputs, float)
-    Co = np.broadcast_to(Co if Co.ndim == 3 else Co[None], (N,) + Co.shape[-2:])
-    Ccl = np.concatenate([Co, -Kb], axis=1)
-    Dcl = np.concatenate([np.zeros((N, Co.shape[1], 1)), Ke], axis=1)
-    return Acl, Bcl, Ccl, Dcl
 
 
 def _run_chunk(

@@ -150,15 +150,22 @@ def open_loop(lin: Any, signal: Any, t_end: float) -> dict[str, Any]:
 
 
 def regulated(lin: Any, K: np.ndarray, signal: Any, t_end: float) -> dict[str, Any]:
-    """The thesis's Rayleigh loops (Figs. 5.2, 5.4, 5.7): ``u = u_ol(t) - K x``."""
-    from ..bondgraph.linear import as_dense
-    from ..sim.linear import simulate
+    """The thesis's Rayleigh loops (Figs. 5.2, 5.4, 5.7): ``u = u_ol(t) - K x``.
 
-    A, B = as_dense(lin.A), as_dense(lin.B)
-    cl = lin.replace(A=A - B @ K, name=f"{lin.name}+regulator")
-    r = simulate(cl, signal, t_end=t_end)
-    u = r.u[:, 0] - r.x @ K[0]
+    The regulator is the one controller object (``state_feedback`` with the open-loop
+    input as a feed-forward reference and no state reference).
+    """
+    from ..bondgraph.linear import as_dense
+    from ..sim.closed_loop import simulate_loop, state_feedback
+    from ..sim.options import StepOptions
+
+    m, n = lin.n_inputs, lin.n_states
+    ctrl = state_feedback(lin, K, ref_states=np.zeros((n, m)), feedforward=np.eye(m),
+                          references=list(lin.inputs), kind="regulator")  # fmt: skip
+    r = simulate_loop(lin, ctrl, signal, options=StepOptions(t_end=t_end))
+    u = r.u[:, 0]
     th, al = r.output("theta"), r.output("alpha")
+    A, B = as_dense(lin.A), as_dense(lin.B)
     return {"trace": _trace(r.t, th, al, u), "metrics": _metrics(r.t, th, al, u),
             "closed_loop_eigenvalues": _eig_list(np.linalg.eigvals(A - B @ K))}  # fmt: skip
 
@@ -166,8 +173,9 @@ def regulated(lin: Any, K: np.ndarray, signal: Any, t_end: float) -> dict[str, A
 def tracking(lin: Any, ctrl: Any, t_end: float) -> dict[str, Any]:
     """The tracking loop of Figs. 5.10/5.12, ``u = K (x_ref - x)``, step to 80°."""
     from ..control.simulate import step_response
+    from ..sim.options import StepOptions
 
-    res, m = step_response(lin, ctrl, target_deg=TARGET_DEG, t_end=t_end)
+    res, m = step_response(lin, ctrl, StepOptions.from_deg(TARGET_DEG, t_end=t_end))
     th, al = res.output("theta"), res.output("alpha")
     d = m.to_dict()
     return {"trace": _trace(res.t, th, al, res.u[:, 0]),
@@ -796,12 +804,11 @@ def _rig_closed(
     s: Study, ctrl: Any, lin: Any, sid: str, description: str, *, kalman: bool = False
 ) -> None:
     from ..rig import VirtualRig
-    from ..rig.experiment import KalmanEstimator, RigStateFeedback
+    from ..rig.experiment import reference_of, rig_controller
 
     rig = VirtualRig(seed=s.config.seed)
-    est = KalmanEstimator(lin, rig.dt) if kalman else None
-    fb = RigStateFeedback(ctrl, TARGET, roles=lin.roles, dt=rig.dt, estimator=est)
-    rr = rig.run(fb, s.config.t_end, reference=fb.reference)
+    fb = rig_controller(ctrl, lin, rig.dt, estimator="kalman" if kalman else "differentiator")
+    rr = rig.run(fb, s.config.t_end, reference=reference_of(ctrl, TARGET))
     c = rr.columns
     t, th, al, V = (np.asarray(c[k]) for k in ("t", "theta", "alpha", "applied_voltage"))
     s.study(sid, {"trace": _trace(t, th, al, V), "metrics": _metrics(t, th, al, V),
@@ -814,17 +821,17 @@ def sec_beyond(s: Study) -> None:
     cfg = s.config
     from ..control.auto import auto_design
     from ..control.controller import StateFeedback
-    from ..control.observers import kalman, lqg_closed_loop
+    from ..control.observers import kalman
     from ..control.robust import loop_margins, payload_sweep, stiffness_sweep
     from ..control.shaping import zv
-    from ..sim.linear import simulate
-    from ..sim.signals import Step
+    from ..control.simulate import step_response
+    from ..sim.options import StepOptions
 
     lum = s.model("lumped")
     b = s.results["beyond"]
     n0, nr, npr = cfg.auto_budget
     ad = auto_design(lum, seed=0, n_initial=n0, n_rounds=nr, n_per_round=npr,
-                     t_end=cfg.t_end)  # fmt: skip
+                     options=StepOptions(t_end=cfg.t_end))  # fmt: skip
     ctrl = ad.controller
     d = s.study(
         "lumped_auto",
@@ -852,9 +859,8 @@ def sec_beyond(s: Study) -> None:
                           ["metrics"], "shaped": ds["metrics"]}  # fmt: skip
     # LQG: Kalman filter from the rig's two sensors (theta, alpha) with the auto design
     obs = kalman(lum, outputs=["theta", "alpha"], process_noise=1.0, measurement_noise=1e-6)
-    cl = lqg_closed_loop(lum, ctrl, obs)
-    r = simulate(cl, Step(TARGET), t_end=cfg.t_end)
-    th, al, V = r.output("theta"), r.output("alpha"), r.output(cl.outputs[-1])
+    r, _ = step_response(lum, ctrl, StepOptions(target=TARGET, t_end=cfg.t_end), observer=obs)
+    th, al, V = r.output("theta"), r.output("alpha"), r.u[:, 0]
     dq = s.study("lumped_lqg", {"trace": _trace(r.t, th, al, V), "metrics": _metrics(r.t, th, al,
                                                                                     V)},
                  "auto design with a steady-state Kalman filter on θ and α (LQG)")  # fmt: skip
@@ -869,7 +875,7 @@ def sec_beyond(s: Study) -> None:
     rob: dict[str, Any] = {}
     for label, fn, kw in (("stiffness", stiffness_sweep, {"factors": (0.7, 1.0, 1.3)}),
                           ("payload", payload_sweep, {"masses": (0.0, 0.025, 0.05)})):  # fmt: skip
-        cases = fn("lumped", ctrl, t_end=cfg.t_end, **kw)
+        cases = fn("lumped", ctrl, options=StepOptions(t_end=cfg.t_end), **kw)
         rob[label] = [{"label": c.label, "stable": c.stable, "metrics": {k: c.metrics.get(k)
                        for k in KEEP}, "passed": bool(c.specs.get("passed", False))
                        if isinstance(c.specs, dict) else None,
