@@ -61,10 +61,10 @@ def parse_poles(text: str | Any) -> np.ndarray:
         try:
             # complex() parses a literal only; it never evaluates code
             v = complex(t)
-        except ValueError:
+        except ValueError as exc:
             raise DesignError(
                 f"--place: {s!r} is not a number (write complex poles like -8+23j)"
-            ) from None
+            ) from exc
         if not (np.isfinite(v.real) and np.isfinite(v.imag)):
             raise DesignError(f"--place: pole {s!r} is not finite")
         out.append(v)

@@ -57,11 +57,11 @@ class NIDAQRig(Rig):
         super().__init__(rate_hz=rate_hz, limits=limits, calibration=calibration)
         try:
             self._nidaqmx = importlib.import_module("nidaqmx")
-        except ImportError:
+        except ImportError as exc:
             raise RigError(
                 "NIDAQRig needs the vendor library 'nidaqmx' (pip install nidaqmx, plus NI-DAQmx "
                 "drivers); it is not installed. Use --rig virtual to run on the emulated rig."
-            ) from None
+            ) from exc
         self.device = device
         self.channels = (encoder_counter, sg_channel, motor_channel)
         self._tasks: list[Any] = []
@@ -86,7 +86,7 @@ class NIDAQRig(Rig):
             self._ao.write(0.0)
         except Exception as exc:  # the driver raises DaqError and OSError subclasses
             self.close()
-            raise RigError(f"NIDAQRig {self.device}: cannot open the channels: {exc}") from None
+            raise RigError(f"NIDAQRig {self.device}: cannot open the channels: {exc}") from exc
 
     def close(self) -> None:
         for task in self._tasks:

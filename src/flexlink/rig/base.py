@@ -179,10 +179,10 @@ class Calibration:
         try:
             with open(path, encoding="utf-8") as f:
                 d = json.load(f)
-        except FileNotFoundError:
-            raise DataError(f"{path}: calibration file not found") from None
+        except FileNotFoundError as exc:
+            raise DataError(f"{path}: calibration file not found") from exc
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise DataError(f"{path}: not a JSON calibration file ({exc})") from None
+            raise DataError(f"{path}: not a JSON calibration file ({exc})") from exc
         if not isinstance(d, dict):
             raise DataError(f"{path}: calibration file must hold a JSON object")
         return cls.from_dict(d.get("calibration", d), source=path)

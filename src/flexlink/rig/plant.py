@@ -107,8 +107,8 @@ class RigParameters:
             typ = int if known[k].type in ("int", int) else float
             try:
                 val = typ(float(v)) if typ is int else float(v)
-            except (TypeError, ValueError):
-                raise ParameterError(f"rig parameter {k}={v!r} is not a number") from None
+            except (TypeError, ValueError) as exc:
+                raise ParameterError(f"rig parameter {k}={v!r} is not a number") from exc
             if not math.isfinite(val):
                 raise ParameterError(f"rig parameter {k}={v!r} is not finite")
             vals[k] = val

@@ -61,8 +61,8 @@ def time_grid(t_end: float, dt: float) -> np.ndarray:
     try:
         t_end = float(t_end)
         dt = float(dt)
-    except (TypeError, ValueError):
-        raise SimulationError(f"t_end and dt must be numbers, got {t_end!r}, {dt!r}") from None
+    except (TypeError, ValueError) as exc:
+        raise SimulationError(f"t_end and dt must be numbers, got {t_end!r}, {dt!r}") from exc
     if not (math.isfinite(dt) and dt > 0):
         raise SimulationError(f"time step dt must be finite and > 0, got {dt}")
     if not (math.isfinite(t_end) and t_end >= 0):

@@ -54,8 +54,8 @@ class SignalError(FlexlinkError, ValueError):
 def _finite(name: str, value: float, *, positive: bool = False, nonneg: bool = False) -> float:
     try:
         v = float(value)
-    except (TypeError, ValueError):
-        raise SignalError(f"signal parameter {name!r} must be a number, got {value!r}") from None
+    except (TypeError, ValueError) as exc:
+        raise SignalError(f"signal parameter {name!r} must be a number, got {value!r}") from exc
     if not np.isfinite(v):
         raise SignalError(f"signal parameter {name!r} must be finite, got {v}")
     if positive and v <= 0:
