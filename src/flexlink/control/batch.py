@@ -115,6 +115,10 @@ def closed_loop_metrics(
         controllers = [controllers] * len(plants)
     N = len(plants)
     if o.delay or o.vmax is not None or o.sample_rate is not None:
+        same = all(c is controllers[0] for c in controllers)
+        shapes = {(as_dense(p.A).shape, as_dense(p.C).shape) for p in plants}
+        if same and len(shapes) == 1 and controllers[0].shaper is None:
+            return _stepped_batch(plants, controllers[0], o)
         return _one_at_a_time(plants, controllers, o)
     A, B, C, D, ok = closed_loop_stack(plants, controllers)
     out = _nan_metrics(N)
@@ -131,6 +135,40 @@ def closed_loop_metrics(
     res = batch_step(
         A[idx], B[idx], C[idx], D[idx], amplitude=o.target, t_end=o.t_end, dt=o.dt, reduce=reduce
     )
+    for k, v in res.items():
+        if k not in out:
+            out[k] = np.zeros(N, bool) if v.dtype == bool else np.full(N, np.nan)
+        out[k][idx] = v
+    return out
+
+
+def _stepped_batch(
+    plants: Sequence[LinearModel], design: Any, o: StepOptions
+) -> dict[str, np.ndarray]:
+    """Delay, saturation or sampling: the stepped loop vectorised over the plants."""
+    from ..sim.batch import batch_loop
+
+    for p in plants:
+        design.check_plant(p)
+    p0 = plants[0]
+    ctrl = design.controller(p0)
+    N = len(plants)
+    out = _nan_metrics(N)
+    ev = np.stack([design.closed_loop_eigenvalues(p) for p in plants])
+    ok = np.max(ev.real, axis=1) < 0
+    out["flag_unstable"] = ~ok
+    idx = np.nonzero(ok)[0]
+    if idx.size == 0:
+        return out
+    ih, ia = _rows(p0)
+    pn = p0.n_outputs
+
+    def reduce(t: np.ndarray, Y: np.ndarray, sl: slice) -> dict[str, np.ndarray]:
+        alpha = Y[:, :, ia] if ia is not None else np.zeros_like(Y[:, :, ih])
+        return step_metrics_batch(t, Y[:, :, ih], target=o.target, alpha=alpha, u=Y[:, :, pn:])
+
+    stack = [np.stack([as_dense(getattr(plants[i], k)) for i in idx]) for k in "ABCD"]
+    res = batch_loop(*stack, ctrl, o, reduce=reduce)
     for k, v in res.items():
         if k not in out:
             out[k] = np.zeros(N, bool) if v.dtype == bool else np.full(N, np.nan)

@@ -25,12 +25,11 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 
 from ..errors import ShapeError
 from .linear import SimulationError, time_grid
 
-__all__ = ["batch_discretize", "batch_step", "stack_systems"]
+__all__ = ["batch_discretize", "batch_step", "batch_loop", "stack_systems", "expm_stack"]
 
 
 def stack_systems(
@@ -92,6 +91,52 @@ def stack_systems(
     return A_, B_, C_, D_
 
 
+#: Padé 13 coefficients and the scaling threshold of Higham (2005), as scipy.linalg.expm
+_PADE13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0,
+           1187353796428800.0, 129060195264000.0, 10559470521600.0, 670442572800.0,
+           33522128640.0, 1323241920.0, 40840800.0, 960960.0, 16380.0, 182.0, 1.0)  # fmt: skip
+_THETA13 = 5.371920351148152
+
+
+def expm_stack(M: np.ndarray) -> np.ndarray:
+    """``expm`` of every matrix of a stack ``(N, k, k)``: scaling and squaring with the
+    degree-13 Padé approximant (Higham 2005, the algorithm of :func:`scipy.linalg.expm`),
+    vectorised over the stack (one batched ``matmul``/``solve`` per step instead of one
+    call per matrix).
+
+    Examples
+    --------
+    >>> import numpy as np, scipy.linalg
+    >>> M = np.array([[[0.0, 1.0], [-4.0, -0.4]], [[-30.0, 2.0], [0.0, 7.0]]])
+    >>> bool(np.allclose(expm_stack(M), scipy.linalg.expm(M), rtol=1e-12, atol=0))
+    True
+    """
+    M = np.asarray(M, dtype=float)
+    N, k, _ = M.shape
+    if N == 0:
+        return M.copy()
+    norm = np.abs(M).sum(axis=1).max(axis=1)  # 1-norm of each matrix
+    with np.errstate(divide="ignore"):
+        s = np.maximum(0, np.ceil(np.log2(np.maximum(norm, 1e-300) / _THETA13))).astype(int)
+    A = M * (2.0**-s)[:, None, None]
+    b = _PADE13
+    eye = np.eye(k)
+    A2 = A @ A
+    A4 = A2 @ A2
+    A6 = A4 @ A2
+    U = A @ (A6 @ (b[13] * A6 + b[11] * A4 + b[9] * A2) + b[7] * A6 + b[5] * A4
+             + b[3] * A2 + b[1] * eye)  # fmt: skip
+    V = A6 @ (b[12] * A6 + b[10] * A4 + b[8] * A2) + b[6] * A6 + b[4] * A4 + b[2] * A2 + b[0] * eye
+    R = np.linalg.solve(V - U, V + U)
+    for j in range(int(s.max())):
+        sel = s > j
+        if sel.all():
+            R = R @ R
+        else:
+            R[sel] = R[sel] @ R[sel]
+    return R
+
+
 def batch_discretize(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """ZOH of every system: ``Phi (N,n,n)``, ``Gamma (N,n,m)`` by one stacked ``expm``."""
     N, n, _ = A.shape
@@ -99,7 +144,7 @@ def batch_discretize(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarra
     M = np.zeros((N, n + m, n + m))
     M[:, :n, :n] = A * dt
     M[:, :n, n:] = B * dt
-    E = scipy.linalg.expm(M)
+    E = expm_stack(M)
     return E[:, :n, :n], E[:, :n, n:]
 
 
@@ -111,33 +156,38 @@ def _run_chunk(
     amp: np.ndarray,
     x0: np.ndarray | None,
     T: int,
+    block: int = 64,
 ) -> np.ndarray:
-    """Advance a chunk; return Y of shape (Nc, T, p)."""
+    """Advance a chunk under a constant input; return Y of shape (Nc, T, p).
+
+    Blocked propagation: with ``P_j = Phi^j`` and ``S_j = sum_{i<j} Phi^i g`` for
+    ``j < b`` (computed once), a block of ``b`` samples from the state ``x_k`` is
+    ``y_{k+j} = C P_j x_k + C S_j + D r`` — one batched ``matmul`` per block instead of
+    ``2 n`` vector operations per sample (the same recursion, reordered).
+    """
     Nc, n, _ = Phi.shape
     p = C.shape[1]
-    PhiT = np.ascontiguousarray(Phi.transpose(1, 2, 0))  # (n, n, Nc): batch on the fast axis
-    CT = np.ascontiguousarray(C.transpose(1, 2, 0))  # (p, n, Nc)
-    g = np.ascontiguousarray((Gam[:, :, 0] * amp[:, None]).T)  # (n, Nc)
-    yconst = (D[:, :, 0] * amp[:, None]).T  # (p, Nc)
-    x = np.zeros((n, Nc)) if x0 is None else np.ascontiguousarray(x0.T)
-    Y = np.empty((T, p, Nc))
-    tmp = np.empty((n, Nc))
-    ytmp = np.empty((p, Nc))
-    for k in range(T):
-        # y = C x + D r
-        np.multiply(CT[:, 0], x[0], out=ytmp)
-        for j in range(1, n):
-            ytmp += CT[:, j] * x[j]
-        np.add(ytmp, yconst, out=Y[k])
-        if k == T - 1:
-            break
-        # x = Phi x + Gamma r
-        np.multiply(PhiT[:, 0], x[0], out=tmp)
-        for j in range(1, n):
-            tmp += PhiT[:, j] * x[j]
-        tmp += g
-        x, tmp = tmp, x
-    return np.ascontiguousarray(Y.transpose(2, 0, 1))
+    b = int(max(1, min(block, T)))
+    g = Gam[:, :, 0] * amp[:, None]  # (Nc, n)
+    yconst = D[:, :, 0] * amp[:, None]  # (Nc, p)
+    P = np.empty((Nc, b + 1, n, n))
+    S = np.empty((Nc, b + 1, n))
+    P[:, 0] = np.eye(n)
+    S[:, 0] = 0.0
+    for j in range(b):
+        P[:, j + 1] = Phi @ P[:, j]
+        S[:, j + 1] = np.einsum("cij,cj->ci", Phi, S[:, j]) + g
+    CP = (C[:, None] @ P[:, :b]).reshape(Nc, b * p, n)  # (Nc, b p, n)
+    CS = np.einsum("cpi,cji->cjp", C, S[:, :b]) + yconst[:, None, :]  # (Nc, b, p)
+    Pb, Sb = P[:, b], S[:, b]
+    x = np.zeros((Nc, n)) if x0 is None else np.array(x0, dtype=float)
+    Y = np.empty((Nc, T, p))
+    for k0 in range(0, T, b):
+        m = min(b, T - k0)
+        blk = (CP @ x[:, :, None]).reshape(Nc, b, p)
+        Y[:, k0 : k0 + m] = blk[:, :m] + CS[:, :m]
+        x = np.einsum("cij,cj->ci", Pb, x) + Sb
+    return Y
 
 
 def batch_step(
@@ -211,3 +261,159 @@ def batch_step(
         return np.concatenate(parts, axis=0)
     keys = parts[0].keys()
     return {k: np.concatenate([np.asarray(pt[k]) for pt in parts]) for k in keys}
+
+
+def batch_loop(
+    A: Any,
+    B: Any,
+    C: Any,
+    D: Any,
+    controller: Any,
+    options: Any = None,
+    *,
+    amplitude: Any = None,
+    reduce: Callable[[np.ndarray, np.ndarray, slice], dict[str, np.ndarray]] | None = None,
+    max_bytes: float = 1.2e8,
+) -> Any:
+    """Step responses of many plants under one :class:`LinearController` with delay,
+    saturation or sampling: the stepped loop of :func:`flexlink.sim.simulate_loop`,
+    vectorised over the plants (the batch on the fast axis).
+
+    Parameters
+    ----------
+    A, B, C, D : array_like
+        Plant matrices stacked ``(N, n, n)``, ``(N, n, m)``, ``(N, p, n)``, ``(N, p, m)``.
+    controller : LinearController
+        One controller for every plant (one reference channel).
+    options : StepOptions
+        ``t_end``, ``dt``, ``delay``, ``vmax``, ``sample_rate`` as in ``simulate_loop``.
+    amplitude : float or array_like (N,), optional
+        Step of the reference at ``t = 0`` (default ``options.target``).
+    reduce : callable, optional
+        As :func:`batch_step`; ``Y`` holds the plant outputs then the applied inputs.
+
+    Returns
+    -------
+    ndarray (N, T, p + m) or dict
+        Outputs ``[y; u]`` on the grid (``u`` the applied input), or the reduced results.
+        Equal to :func:`flexlink.sim.simulate_loop` one plant at a time.
+    """
+    from .closed_loop import _sample_ratio
+    from .linear import delay_samples
+    from .options import StepOptions
+
+    o = options if options is not None else StepOptions()
+    A_, B_ = np.asarray(A, float), np.asarray(B, float)
+    N, n, m = B_.shape
+    C_ = np.broadcast_to(np.asarray(C, float), (N,) + np.shape(C)[-2:])
+    D_ = np.broadcast_to(np.asarray(D, float), (N,) + np.shape(D)[-2:])
+    p = C_.shape[1]
+    c = controller
+    if (c.n_x, c.n_y, c.n_u, c.n_ref) != (n, p, m, 1):
+        raise ShapeError(
+            f"controller interface (n_x={c.n_x}, n_y={c.n_y}, n_u={c.n_u}, n_ref={c.n_ref}) "
+            f"does not match the plants (n={n}, p={p}, m={m}, one reference)"
+        )
+    dt = o.dt
+    t = time_grid(o.t_end, dt)
+    T = t.size
+    d = delay_samples(o.delay, dt)
+    if o.sample_rate is not None:
+        ratio = _sample_ratio(o.sample_rate, dt)
+    elif c.dt is not None and c.n_c:
+        ratio = _sample_ratio(1.0 / c.dt, dt)
+    else:
+        ratio = 1
+    cd = c.discretize(ratio * dt) if c.n_c else c
+    ulim = o.vmax if cd.u_limit is None else cd.u_limit
+    amp = np.broadcast_to(
+        np.asarray(o.target if amplitude is None else amplitude, float), (N,)
+    ).astype(float)
+    Phi, Gam = batch_discretize(A_, B_, dt)
+    chunk = int(max(1, min(N, max_bytes // (T * (p + m) * 8 * 3))))
+    slices = [slice(i, min(i + chunk, N)) for i in range(0, N, chunk)]
+    parts = []
+    for sl in slices:
+        Y = _loop_chunk(Phi[sl], Gam[sl], C_[sl], D_[sl], cd, amp[sl], T, ratio, d, o.vmax, ulim)
+        parts.append(Y if reduce is None else reduce(t, Y, sl))
+    if reduce is None:
+        return np.concatenate(parts, axis=0)
+    return {k: np.concatenate([np.asarray(pt[k]) for pt in parts]) for k in parts[0]}
+
+
+def _matvec(M: np.ndarray, v: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``out[i, c] = sum_j M[i, j, c] v[j, c]`` (batch last), or a shared ``M (i, j)``."""
+    if M.ndim == 2:
+        np.matmul(M, v, out=out)
+        return out
+    np.multiply(M[:, 0], v[0], out=out)
+    for j in range(1, v.shape[0]):
+        out += M[:, j] * v[j]
+    return out
+
+
+def _loop_chunk(
+    Phi: np.ndarray,
+    Gam: np.ndarray,
+    C: np.ndarray,
+    D: np.ndarray,
+    c: Any,
+    amp: np.ndarray,
+    T: int,
+    ratio: int,
+    d: int,
+    vmax: float | None,
+    ulim: float | None,
+) -> np.ndarray:
+    """The stepped loop of one chunk (same order of operations as ``simulate_loop``)."""
+    Nc, n, _ = Phi.shape
+    m = Gam.shape[2]
+    p = C.shape[1]
+    PhiT = np.ascontiguousarray(Phi.transpose(1, 2, 0))
+    GamT = np.ascontiguousarray(Gam.transpose(1, 2, 0))
+    CT = np.ascontiguousarray(C.transpose(1, 2, 0))
+    DT = np.ascontiguousarray(D.transpose(1, 2, 0))
+    hasD = bool(np.any(D))
+    nc = c.n_c
+    use_y = bool(np.any(c.D_y)) or bool(np.any(c.B_y))
+    r = amp[None, :]  # (1, Nc): the reference on every sample (a step at t = 0)
+    x = np.zeros((n, Nc))
+    xc = np.repeat(c.x0[:, None], Nc, axis=1) if nc else np.zeros((0, Nc))
+    u_prev = np.zeros((m, Nc))
+    u_hold = np.zeros((m, Nc))
+    hist = np.zeros((d + 1, m, Nc))  # ring buffer of the saturated command
+    Y = np.empty((T, p + m, Nc))
+    tx, ty, tg, tc = np.empty((n, Nc)), np.empty((p, Nc)), np.empty((n, Nc)), np.empty((nc, Nc))
+    for k in range(T):
+        if k % ratio == 0:
+            ym = None
+            if use_y:
+                ym = _matvec(CT, x, ty).copy()
+                if hasD:
+                    ym += _matvec(DT, u_prev, np.empty((p, Nc)))
+            cmd = c.D_r @ r + c.D_x @ x
+            if nc:
+                cmd += c.C @ xc
+            if use_y:
+                cmd += c.D_y @ ym
+            u_hold = cmd if vmax is None else np.clip(cmd, -vmax, vmax)
+            if nc:
+                ufb = cmd if ulim is None else np.clip(cmd, -ulim, ulim)
+                w = c.B_r @ r + c.B_x @ x + c.B_u @ ufb
+                if use_y:
+                    w += c.B_y @ ym
+                np.matmul(c.A, xc, out=tc)
+                xc = tc + w
+                tc = np.empty((nc, Nc))
+        hist[k % (d + 1)] = u_hold
+        u = hist[(k - d) % (d + 1)] if k >= d else np.zeros((m, Nc))
+        yk = _matvec(CT, x, ty)
+        if hasD:
+            yk += _matvec(DT, u, np.empty((p, Nc)))
+        Y[k, :p] = yk
+        Y[k, p:] = u
+        u_prev = u.copy()
+        xn = _matvec(PhiT, x, tx)
+        xn += _matvec(GamT, u, tg)
+        x, tx = xn, x
+    return np.ascontiguousarray(Y.transpose(2, 0, 1))

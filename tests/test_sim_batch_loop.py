@@ -1,0 +1,95 @@
+"""The batch path (perturbed plants, one controller) equals the one-at-a-time path.
+
+References are independent of the batch code: scipy.linalg.expm for the stacked
+exponential and ``simulate_loop``/``step_response`` one plant at a time (whose stepped
+path is itself checked against python-control's ``c2d`` loop in test_sim_core).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg
+from test_control_refs import lumped_model
+
+from flexlink.control.batch import closed_loop_metrics
+from flexlink.control.controller import StateFeedback, lqr_integral
+from flexlink.control.lqr import lqr
+from flexlink.control.simulate import step_response
+from flexlink.metrics import SUMMARY_KEYS
+from flexlink.sim import StepOptions, simulate_loop
+from flexlink.sim.batch import batch_loop, expm_stack
+
+
+def _plants(n: int, seed: int = 7):
+    # the Monte Carlo's perturbed models: lumped with its parameters drawn within ±30 %
+    from flexlink.control.montecarlo import sample_parameters
+    from flexlink.models.registry import load_model
+
+    names, values = sample_parameters("lumped", n, perturb=0.3, seed=seed)
+    plants = [
+        load_model("lumped", dict(zip(names, map(float, row), strict=True))).linearize().dense()
+        for row in values
+    ]
+    return lumped_model().dense(), plants
+
+
+def test_expm_stack_equals_scipy():
+    rng = np.random.default_rng(0)
+    M = rng.normal(size=(50, 5, 5)) * rng.uniform(1e-3, 30, (50, 1, 1))
+    ref = np.stack([scipy.linalg.expm(m) for m in M])
+    assert np.allclose(expm_stack(M), ref, rtol=1e-11, atol=1e-13 * np.abs(ref).max())
+
+
+@pytest.mark.parametrize(
+    "opts",
+    [
+        StepOptions.from_deg(80.0, t_end=1.0, vmax=10.0),
+        StepOptions.from_deg(80.0, t_end=1.0, delay=0.003),
+        StepOptions.from_deg(80.0, t_end=1.0, sample_rate=200.0),
+        StepOptions.from_deg(80.0, t_end=1.0, vmax=8.0, delay=0.002, sample_rate=500.0),
+    ],
+    ids=["vmax", "delay", "sample_rate", "all"],
+)
+def test_stepped_batch_equals_one_at_a_time(opts):
+    lin, plants = _plants(6)
+    # a slower design than Appendix VI's (whose 1.7 krad/s crossover a 1 ms delay destabilises)
+    c = StateFeedback(lqr(lin, Q="diag(10,1,1,1)", R=10.0).K, lin.states, "theta")
+    ctrl = c.controller(lin)
+    Y = batch_loop(*(np.stack([getattr(p, k) for p in plants]) for k in "ABCD"), ctrl, opts)
+    for i, p in enumerate(plants):
+        r = simulate_loop(p, ctrl, options=opts)
+        assert r.meta["method"] == "stepped"
+        assert np.allclose(Y[i, :, :2], r.y, rtol=1e-9, atol=1e-12)
+        assert np.allclose(Y[i, :, 2], r.u[:, 0], rtol=1e-9, atol=1e-12)
+    M = closed_loop_metrics(plants, c, opts)
+    for i, p in enumerate(plants):
+        _, m = step_response(p, c, opts)
+        d = m.to_dict()
+        for k in SUMMARY_KEYS:
+            assert np.isclose(M[k][i], d[k], rtol=1e-9, atol=1e-9), (k, i)
+
+
+def test_stepped_batch_with_controller_state_equals_one_at_a_time():
+    # integral action: a controller with a state, discretised at the sample period
+    lin, plants = _plants(4, seed=2)
+    c = lqr_integral(lin, "diag(150,1,1,3)", 1.0, q_integral=50.0)
+    opts = StepOptions.from_deg(60.0, t_end=1.5, vmax=10.0, sample_rate=500.0)
+    M = closed_loop_metrics(plants, c, opts)
+    for i, p in enumerate(plants):
+        _, m = step_response(p, c, opts)
+        d = m.to_dict()
+        for k in SUMMARY_KEYS:
+            assert np.isclose(M[k][i], d[k], rtol=1e-9, atol=1e-9), (k, i)
+
+
+def test_linear_batch_equals_one_at_a_time():
+    lin, plants = _plants(8, seed=3)
+    c = StateFeedback(lqr(lin, Q="diag(150,1,1,3)", R=1.0).K, lin.states, "theta")
+    opts = StepOptions.from_deg(80.0, t_end=2.0)
+    M = closed_loop_metrics(plants, c, opts)
+    for i, p in enumerate(plants):
+        _, m = step_response(p, c, opts)
+        d = m.to_dict()
+        for k in SUMMARY_KEYS:
+            assert np.isclose(M[k][i], d[k], rtol=1e-9, atol=1e-9), (k, i)
