@@ -231,7 +231,7 @@ def _metrics_core(
     tgt = np.broadcast_to(np.asarray(target, dtype=float), (nb,)).astype(float)
     t_origin = tt[0] if t0 is None else float(t0)
     nonfinite = ~np.all(np.isfinite(Y), axis=1) | ~np.isfinite(tgt)
-    Ys = np.where(np.isfinite(Y), Y, 0.0)
+    Ys = np.where(np.isfinite(Y), Y, 0.0) if nonfinite.any() else Y
     y0 = Ys[:, 0]
     y_sse = Ys[:, -1].copy()  # steady state for the error: y[-1] unless a number is given
     if final_value is None:
@@ -310,8 +310,10 @@ def _metrics_core(
         Al = _as_2d(alpha, "alpha", T)
         if Al.shape[0] != nb:
             raise MetricsError(f"alpha has {Al.shape[0]} rows; y has {nb}")
-        nonfinite |= ~np.all(np.isfinite(Al), axis=1)
-        Al = np.where(np.isfinite(Al), Al, 0.0)
+        bad = ~np.all(np.isfinite(Al), axis=1)
+        nonfinite |= bad
+        if bad.any():
+            Al = np.where(np.isfinite(Al), Al, 0.0)
         ia = np.argmax(np.abs(Al), axis=1)
         max_defl = np.rad2deg(Al[rows, ia])
         if residual_after is None:
@@ -339,8 +341,10 @@ def _metrics_core(
             raise MetricsError(
                 f"u must have shape (B, T) or (B, T, m) = ({nb}, {T}, m); got {Ua.shape}"
             )
-        nonfinite |= ~np.all(np.isfinite(Ua), axis=(1, 2))
-        Ua = np.where(np.isfinite(Ua), Ua, 0.0)
+        bad = ~np.all(np.isfinite(Ua), axis=(1, 2))
+        nonfinite |= bad
+        if bad.any():
+            Ua = np.where(np.isfinite(Ua), Ua, 0.0)
         peak_v = np.abs(Ua).max(axis=(1, 2))
         u2 = (Ua**2).sum(axis=2)
         energy = 0.5 * ((u2[:, 1:] + u2[:, :-1]) * np.diff(tt)[None, :]).sum(axis=1)

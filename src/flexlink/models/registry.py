@@ -9,6 +9,7 @@ True
 
 from __future__ import annotations
 
+import functools
 import importlib
 import importlib.util
 import os
@@ -29,7 +30,9 @@ BUNDLED: dict[str, str] = {
 }
 
 
+@functools.lru_cache(maxsize=1)
 def _available() -> dict[str, str]:
+    # cached: a find_spec per load_model call cost 0.4 ms (a Monte Carlo loads 10,000 models)
     out = {}
     for name, mod in BUNDLED.items():
         if importlib.util.find_spec(mod) is not None:
