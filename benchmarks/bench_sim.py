@@ -4,7 +4,8 @@ Run:  .venv/bin/python benchmarks/bench_sim.py [--n 10000] [--pc-sample 40]
 
 1. Monte Carlo: N closed-loop steps of `lumped` (thesis LQR, Q = diag(150,1,1,3), R = 1;
    the nine Table 3.1 parameters drawn uniformly within +-30 %), 5 s on the 1 ms grid,
-   metrics included, with `flexlink.metrics.batch_step_metrics`; against a loop of
+   metrics included, with the batch path (`closed_loop_arrays` + `batch_step` +
+   `step_metrics_batch`, what `flexlink montecarlo` runs); against a loop of
    python-control `step_response` calls (a subsample timed and extrapolated).
 2. One closed-loop step (5 s, 1 ms) of `beam` N=50 (or a 200-state stand-in if that
    model is unavailable), model building and LQR design excluded.
@@ -18,8 +19,10 @@ import time
 import control
 import numpy as np
 
-from flexlink.metrics import batch_step_metrics, metrics_from_result
-from flexlink.sim import simulate_closed_loop, tracking_loops
+from flexlink.bondgraph.linear import LinearModel
+from flexlink.metrics import metrics_from_result, step_metrics_batch
+from flexlink.sim import StepOptions, batch_step, closed_loop_arrays, simulate_closed_loop
+from flexlink.sim.closed_loop import state_feedback
 
 NOMINAL = dict(
     Ks=1.3, Jeq=9.76e-5, Js=0.0038274, Req=0.015, Rm=2.6, kt=0.0077, km=0.0077, Kg=70.0,
@@ -58,9 +61,16 @@ def bench_montecarlo(n: int, pc_sample: int, seed: int = 0) -> None:
     C = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0]])
     target = np.deg2rad(80.0)
 
+    nominal = LinearModel(A0[0], B0[0], C, np.zeros((2, 1)), states=["theta", "alpha", "td", "ad"],
+                          outputs=["theta", "alpha"], roles={"hub_angle": "theta"})  # fmt: skip
+
+    def reduce(t, Y, sl):
+        return step_metrics_batch(t, Y[:, :, 0], target=target, alpha=Y[:, :, 1], u=Y[:, :, 2])
+
     t0 = time.perf_counter()
-    Acl, Bcl, Ccl, Dcl = tracking_loops(As, Bs, K, ref_index=0, outputs=C)
-    res = batch_step_metrics(Acl, Bcl, Ccl, Dcl, target=target, t_end=5.0, dt=1e-3, n_jobs=2)
+    ctrl = state_feedback(nominal, K)
+    Acl, Bcl, Ccl, Dcl = closed_loop_arrays(As, Bs, C, np.zeros((2, 1)), ctrl)
+    res = batch_step(Acl, Bcl, Ccl, Dcl, amplitude=target, t_end=5.0, dt=1e-3, reduce=reduce)
     t_batch = time.perf_counter() - t0
 
     T = np.arange(5001) * 1e-3
@@ -74,7 +84,7 @@ def bench_montecarlo(n: int, pc_sample: int, seed: int = 0) -> None:
     ok = np.isfinite(res["settling_time"])
     print(f"Monte Carlo, lumped, N = {n}, 5 s at 1 ms (5001 samples), +-30 % on 10 parameters")
     print(
-        f"  flexlink batch_step_metrics (2 threads): {t_batch:.2f} s  ({t_batch / n * 1e3:.3f} ms/case)"
+        f"  flexlink batch path (one process): {t_batch:.2f} s  ({t_batch / n * 1e3:.3f} ms/case)"
     )
     print(
         f"  python-control step_response loop: {per_call * 1e3:.1f} ms/call x {n} = {t_pc:.1f} s "
@@ -97,8 +107,6 @@ def big_model():
         return lin.dense(), "beam N=50"
     except Exception as exc:  # noqa: BLE001 - benchmark falls back to a stand-in
         print(f"  (beam N=50 unavailable: {type(exc).__name__}: {exc}; using a stand-in)")
-    from flexlink.bondgraph.linear import LinearModel
-
     rng = np.random.default_rng(1)
     n = 200
     # 100 lightly damped modes (chain of masses and springs), one input, theta/alpha outputs
@@ -129,14 +137,14 @@ def bench_big() -> None:
     print(f"  closed-loop max Re(eig) = {ev.real.max():.3g}, max |eig| = {abs(ev).max():.3g}")
     x_ref = np.zeros(n)
     x_ref[hub] = np.deg2rad(80)
-    simulate_closed_loop(lin, K, x_ref=x_ref, t_end=0.01)  # warm-up (imports)
+    simulate_closed_loop(lin, K, x_ref=x_ref, options=StepOptions(t_end=0.01))  # warm-up
     times = []
     for _ in range(5):
         from flexlink.sim import clear_cache
 
         clear_cache()
         t0 = time.perf_counter()
-        r = simulate_closed_loop(lin, K, x_ref=x_ref, t_end=5.0)
+        r = simulate_closed_loop(lin, K, x_ref=x_ref, options=StepOptions(t_end=5.0))
         times.append(time.perf_counter() - t0)
     metrics_from_result(r, target=np.deg2rad(80))
     print(f"One closed-loop step, {label} ({n} states), 5 s at 1 ms, exact ZOH:")
