@@ -3,7 +3,8 @@
 - :mod:`~flexlink.control.analysis`: ``ctrb``, ``obsv``, ``controllability``,
   ``observability`` (balanced PBH test with a margin).
 - :mod:`~flexlink.control.place`, :mod:`~flexlink.control.lqr`: ``place``, ``lqr``,
-  ``parse_weight`` ("diag(q1,...)").
+  ``dlqr``, ``lqe`` in python-control's call forms (``lqr(sys, Q, R)`` or
+  ``lqr(A, B, Q, R)``; ``K, S, E = lqr(...)``), ``parse_weight`` ("diag(q1,...)").
 - :mod:`~flexlink.control.controller`: ``StateFeedback`` (u = K(x_ref - x), Figs.
   5.10/5.12), ``with_feedforward``, ``lqr_integral``, ``controller_from_dict``.
 - :mod:`~flexlink.control.mapping`: ``map_gains``, ``thesis_mapping_spec``,
@@ -24,11 +25,11 @@ from __future__ import annotations
 from .analysis import controllability, ctrb, observability, obsv
 from .auto import auto_design
 from .controller import StateFeedback, controller_from_dict, lqr_integral, with_feedforward
-from .lqr import lqr, parse_weight
+from .lqr import LQEResult, LQRResult, dlqr, lqe, lqr, parse_weight
 from .mapping import map_controller, map_gains, thesis_mapping_spec
 from .montecarlo import monte_carlo
 from .observers import FilteredDifferentiator, kalman, lqg_closed_loop, luenberger
-from .place import place
+from .place import PlacementResult, place
 from .robust import loop_margins, parameter_sweep, payload_sweep, stiffness_sweep
 from .shaping import Shaper, ei, zv, zvd
 from .simulate import step_response
@@ -44,6 +45,11 @@ __all__ = [
     "observability",
     "place",
     "lqr",
+    "dlqr",
+    "lqe",
+    "LQRResult",
+    "LQEResult",
+    "PlacementResult",
     "parse_weight",
     "StateFeedback",
     "with_feedforward",

@@ -6,29 +6,29 @@ from typing import Any
 
 import numpy as np
 
-from ..bondgraph.linear import LinearModel, as_dense
+from ..bondgraph.linear import LinearModel
 from ..errors import DesignError, ShapeError
 
 __all__ = ["system_matrices", "as_gain", "parse_poles", "hub_index", "fmt_complex"]
 
 
 def system_matrices(model: Any, B: Any = None) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    """``(A, B, states)`` from a :class:`LinearModel` or from explicit ``A, B``."""
-    if isinstance(model, LinearModel):
-        return as_dense(model.A), as_dense(model.B), list(model.states)
-    if B is None:
-        raise DesignError("give a LinearModel, or both A and B")
-    A = np.atleast_2d(np.asarray(model, dtype=float))
-    Bm = np.asarray(B, dtype=float)
-    if Bm.ndim == 1:
-        Bm = Bm.reshape(-1, 1)
-    if A.shape[0] != A.shape[1]:
-        raise ShapeError(f"A must be square; got {A.shape[0]} x {A.shape[1]}")
-    if Bm.shape[0] != A.shape[0]:
-        raise ShapeError(f"B has {Bm.shape[0]} rows; expected {A.shape[0]} (the size of A)")
-    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(Bm))):
-        raise DesignError("A and B must be finite (NaN or inf found)")
-    return A, Bm, [f"x{i}" for i in range(A.shape[0])]
+    """``(A, B, states)`` from a system (LinearModel, control/scipy StateSpace) or ``A, B``.
+
+    Validation lives in :func:`flexlink.control._system.split_system`.
+    """
+    from ._system import split_system
+
+    if B is not None and _is_system(model):
+        raise DesignError("a B is given together with a model; the model has its own B")
+    ss, _ = split_system("system", (model,) if B is None else (model, B))
+    return ss.A, ss.B, list(ss.states)
+
+
+def _is_system(obj: Any) -> bool:
+    from ._system import is_system
+
+    return is_system(obj)
 
 
 def as_gain(K: Any, m: int, n: int) -> np.ndarray:

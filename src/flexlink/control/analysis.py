@@ -34,9 +34,8 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
-from ..bondgraph.linear import LinearModel, as_dense
 from ..errors import DesignError
-from ._util import system_matrices
+from ._system import split_system
 
 __all__ = [
     "ctrb",
@@ -48,21 +47,49 @@ __all__ = [
 ]
 
 
-def ctrb(A: Any, B: Any) -> np.ndarray:
-    """The controllability matrix ``[B, AB, ..., A^{n-1}B]`` (no scaling)."""
-    A = np.asarray(A, dtype=float)
-    B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
+def ctrb(*args: Any, t: int | None = None) -> np.ndarray:
+    """The controllability matrix ``[B, AB, ..., A^{t-1}B]`` (no scaling).
+
+    ``ctrb(sys)`` or ``ctrb(A, B)`` as python-control; ``t`` columns blocks
+    (default ``n``).
+
+    Examples
+    --------
+    >>> ctrb([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]])
+    array([[0., 1.],
+           [1., 0.]])
+    """
+    ss, rest = split_system("ctrb", args)
+    if rest:
+        raise DesignError("ctrb: give a system, or the matrices A and B (nothing else)")
+    return _ctrb(ss.A, ss.B, t)
+
+
+def _ctrb(A: np.ndarray, B: np.ndarray, t: int | None = None) -> np.ndarray:
+    t = A.shape[0] if t is None else int(t)
+    if t < 1:
+        raise DesignError(f"ctrb: t must be at least 1; got {t}")
     cols = [B]
-    for _ in range(A.shape[0] - 1):
+    for _ in range(t - 1):
         cols.append(A @ cols[-1])
     return np.hstack(cols)
 
 
-def obsv(A: Any, C: Any) -> np.ndarray:
-    """The observability matrix ``[C; CA; ...; CA^{n-1}]`` (no scaling)."""
-    A = np.asarray(A, dtype=float)
-    C = np.asarray(C, dtype=float).reshape(-1, A.shape[0])
-    return ctrb(A.T, C.T).T
+def obsv(*args: Any, t: int | None = None) -> np.ndarray:
+    """The observability matrix ``[C; CA; ...; CA^{t-1}]`` (no scaling).
+
+    ``obsv(sys)`` or ``obsv(A, C)`` as python-control.
+
+    Examples
+    --------
+    >>> obsv([[0.0, 1.0], [0.0, 0.0]], [[1.0, 0.0]])
+    array([[1., 0.],
+           [0., 1.]])
+    """
+    ss, rest = split_system("obsv", args, ("C",))
+    if rest:
+        raise DesignError("obsv: give a system, or the matrices A and C (nothing else)")
+    return _ctrb(ss.A.T, ss.C.T, t).T
 
 
 def balance(A: Any, B: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -176,15 +203,13 @@ def _pbh(A: np.ndarray, B: np.ndarray, tol: float, kind: str, raw_rank: int) -> 
     )
 
 
-def controllability(model: Any, B: Any = None, *, tol: float = 1e-9) -> RankReport:
-    """Test controllability of a :class:`LinearModel` (or of ``A, B``) with balancing + PBH.
+def controllability(*args: Any, tol: float = 1e-9) -> RankReport:
+    """Test controllability with balancing + PBH: ``controllability(sys)`` or ``(A, B)``.
 
     Parameters
     ----------
-    model : LinearModel or array_like
-        The model, or the matrix ``A`` (then give ``B``).
-    B : array_like, optional
-        Input matrix when ``model`` is ``A``.
+    sys : LinearModel, control.StateSpace or scipy.signal.StateSpace
+        The model; or give the matrices ``A, B``.
     tol : float, default 1e-9
         Relative margin below which an eigenvalue counts as uncontrollable.
 
@@ -194,22 +219,28 @@ def controllability(model: Any, B: Any = None, *, tol: float = 1e-9) -> RankRepo
     """
     if tol <= 0:
         raise DesignError(f"tol must be positive, got {tol}")
-    A, Bm, _ = system_matrices(model, B)
-    raw = int(np.linalg.matrix_rank(ctrb(A, Bm))) if A.size else 0
+    ss, rest = split_system("controllability", args)
+    if rest:
+        raise DesignError("controllability: give a system, or the matrices A and B")
+    A, Bm = ss.A, ss.B
+    raw = int(np.linalg.matrix_rank(_ctrb(A, Bm))) if A.size else 0
     return _pbh(A, Bm, tol, "controllability", raw)
 
 
-def observability(model: Any, C: Any = None, *, tol: float = 1e-9) -> RankReport:
-    """Test observability of a :class:`LinearModel` (or of ``A, C``): the dual PBH test."""
+def observability(*args: Any, tol: float = 1e-9) -> RankReport:
+    """Test observability (the dual PBH test): ``observability(sys)`` or ``(A, C)``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> observability(np.array([[0.0, 1.0], [0.0, 0.0]]), [[0.0, 1.0]]).observable
+    False
+    """
     if tol <= 0:
         raise DesignError(f"tol must be positive, got {tol}")
-    if isinstance(model, LinearModel):
-        A = as_dense(model.A)
-        Cm = as_dense(model.C)
-    else:
-        if C is None:
-            raise DesignError("give a LinearModel, or both A and C")
-        A = np.atleast_2d(np.asarray(model, dtype=float))
-        Cm = np.asarray(C, dtype=float).reshape(-1, A.shape[0])
-    raw = int(np.linalg.matrix_rank(obsv(A, Cm))) if A.size else 0
+    ss, rest = split_system("observability", args, ("C",))
+    if rest:
+        raise DesignError("observability: give a system, or the matrices A and C")
+    A, Cm = ss.A, ss.C
+    raw = int(np.linalg.matrix_rank(_ctrb(A.T, Cm.T).T)) if A.size else 0
     return _pbh(A.T, Cm.T, tol, "observability", raw)

@@ -1,5 +1,11 @@
 """Pole placement (full state feedback, Section 5.2) on any model.
 
+Called as python-control's :func:`control.place`: ``place(sys, poles)`` or
+``place(A, B, poles)``; ``sys`` is a LinearModel, ``control.StateSpace`` or
+``scipy.signal.StateSpace``. The result holds what was asked and what was achieved
+(like :func:`scipy.signal.place_poles`) and converts to the gain matrix
+(``np.asarray(place(...))`` is ``K``, as python-control returns).
+
 Uses :func:`scipy.signal.place_poles` on the balanced system (a diagonal similarity
 ``D⁻¹ A D``; the thesis's Rayleigh model has entries from 1 to 1e4 and poles up to
 1.4e4) and maps the gain back, ``K = K_b D⁻¹``. The achieved poles are recomputed
@@ -14,6 +20,8 @@ Examples
 array([[2., 3.]])
 >>> res.K.shape
 (1, 2)
+>>> np.asarray(place(A, B, [-1.0, -2.0])).shape
+(1, 2)
 """
 
 from __future__ import annotations
@@ -22,11 +30,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import scipy.linalg as sla
-from scipy import signal
 
 from ..errors import DesignError
-from ._util import parse_poles, system_matrices
+from ._system import is_system, split_system
+from ._util import parse_poles
 
 __all__ = ["PlacementResult", "place"]
 
@@ -54,6 +61,9 @@ class PlacementResult:
     max_relative_error: float
     states: list[str] = field(default_factory=list)
 
+    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
+        return np.asarray(self.K, dtype=dtype)
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "K": self.K.tolist(),
@@ -72,30 +82,55 @@ def _match_error(req: np.ndarray, got: np.ndarray) -> float:
     return float(cost[r, c].max()) if len(r) else 0.0
 
 
-def place(model: Any, B: Any = None, poles: Any = None, *, method: str = "YT") -> PlacementResult:
+def place(*args: Any, poles: Any = None, B: Any = None, method: str = "YT") -> PlacementResult:
     """Place the closed-loop poles of ``A - B K``.
+
+    ``place(sys, poles)`` or ``place(A, B, poles)`` (python-control's forms);
+    ``poles`` may also be given by keyword.
 
     Parameters
     ----------
-    model : LinearModel or array_like
-        The model, or ``A`` (then give ``B``).
-    B : array_like, optional
-        Input matrix when ``model`` is ``A``.
+    sys : LinearModel, control.StateSpace or scipy.signal.StateSpace
+        The plant; or give the matrices ``A, B``.
     poles : sequence of complex or str
         The desired poles (complex ones in conjugate pairs), or a string such as
         ``"-1,-8+23j,-8-23j"``.
     method : {"YT", "KNV0"}
         Passed to :func:`scipy.signal.place_poles`.
 
+    Returns
+    -------
+    PlacementResult
+        ``.K`` (also ``np.asarray(result)``), ``.requested``, ``.achieved``,
+        ``.max_relative_error``.
+
     Raises
     ------
     DesignError
-        Wrong number of poles, unpaired complex poles, or a placement scipy rejects
-        (uncontrollable system, pole multiplicity above rank B).
+        Wrong number of poles, unpaired complex poles, a B given together with a
+        model, or a placement scipy rejects (uncontrollable system, pole multiplicity
+        above rank B).
     """
+    import scipy.linalg as sla
+    from scipy import signal
+
+    if B is not None and len(args) == 1 and not is_system(args[0]):
+        args, B = (args[0], B), None
+    ss, rest = split_system("place", args)
+    if ss.is_model and B is not None:
+        raise DesignError("place: a B is given together with a model; the model has its own B")
+    if len(rest) > 1 or (rest and poles is not None):
+        if ss.is_model and len(rest) == 2:
+            raise DesignError(
+                "place(sys, poles): a B is not given together with a model; "
+                "write place(sys, poles) or place(A, B, poles)"
+            )
+        raise DesignError("place: give the poles once (place(sys, poles) or place(A, B, poles))")
+    if rest:
+        poles = rest[0]
     if poles is None:
         raise DesignError("place: give the desired poles")
-    A, Bm, states = system_matrices(model, B)
+    A, Bm, states = ss.A, ss.B, list(ss.states)
     P = parse_poles(poles)
     n = A.shape[0]
     if P.size != n:
@@ -110,7 +145,7 @@ def place(model: Any, B: Any = None, poles: Any = None, *, method: str = "YT") -
     try:
         res = signal.place_poles(Ab, Bb, P, method=method)
     except (ValueError, np.linalg.LinAlgError) as exc:
-        raise DesignError(f"place: cannot place poles {P.tolist()}: {exc}") from None
+        raise DesignError(f"place: cannot place poles {P.tolist()}: {exc}") from exc
     K = np.atleast_2d(np.real(res.gain_matrix)) / d[None, :]
     achieved = np.linalg.eigvals(A - Bm @ K)
     achieved = achieved[np.lexsort((achieved.imag, achieved.real))]

@@ -73,7 +73,9 @@ def step_response(
     ``K e_θ θ_ref``.
     """
     from ..sim.closed_loop import simulate_closed_loop
+    from ._system import as_linear_model
 
+    plant = as_linear_model(plant, fn="step_response")  # also a control/scipy StateSpace
     target = float(np.deg2rad(target_deg))
     kw = sim_kwargs(plant, controller, target)
     res = simulate_closed_loop(
