@@ -59,7 +59,8 @@ def load_model(model: str, overrides: Mapping[str, Any] | None = None) -> Model:
     Parameters
     ----------
     model : str
-        A bundled model name (``flexlink models`` lists them) or a path to a ``.toml``
+        A bundled model name (``flexlink models`` lists them), the name of a bundled
+        example model file (``"rlc"``, ``"dc_motor"``, ...) or a path to a ``.toml``
         model file.
     overrides : mapping, optional
         Parameter values (numbers or strings as given to ``--set``).
@@ -70,7 +71,12 @@ def load_model(model: str, overrides: Mapping[str, Any] | None = None) -> Model:
         from .filemodel import load_file_model
 
         return load_file_model(model, overrides=dict(overrides or {}))
+    from .filemodel import bundled_files, load_file_model
+
+    files = bundled_files()  # the example model files, loadable by name ("rlc")
+    if model in files:
+        return load_file_model(files[model], overrides=dict(overrides or {}))
     raise UnknownModelError(
-        f"unknown model {model!r}: not a bundled model ({', '.join(_available())}) "
-        "and not an existing file"
+        f"unknown model {model!r}: not a bundled model ({', '.join(_available())}), "
+        f"not a bundled model file ({', '.join(files)}) and not an existing file"
     )
