@@ -281,3 +281,27 @@ def test_blocks_are_found() -> None:
     cmds = shell_commands(b)
     assert [c.argv for c in cmds] == [["flexlink", "models"], ["flexlink", "a", "b"]]
     assert cmds[0].expect_output == ["x"]
+
+
+def test_public_api_is_curated_and_lazy() -> None:
+    import subprocess
+    import sys
+
+    import flexlink
+    from flexlink import errors
+
+    lazy = set(flexlink._LAZY)
+    assert set(flexlink.__all__) == {"__version__"} | lazy | (
+        set(errors.__all__) - {"ConnectionError_", "OutputDirError"}
+    )
+    for name in flexlink.__all__:
+        assert getattr(flexlink, name) is not None, name
+    assert (ROOT / "src" / "flexlink" / "py.typed").exists()
+    # importing the package loads none of the heavy libraries
+    code = (
+        "import sys, flexlink; "
+        "print(sorted(m for m in ('numpy', 'scipy', 'sympy', 'control', 'matplotlib') "
+        "if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

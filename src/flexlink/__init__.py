@@ -80,7 +80,33 @@ __all__ = [
     "DesignError",
     "DataError",
     "RigError",
-    *_LAZY,
+    # models
+    "load_model",
+    "list_models",
+    "get_spec",
+    "LinearModel",
+    # design and analysis
+    "lqr",
+    "dlqr",
+    "lqe",
+    "place",
+    "ctrb",
+    "obsv",
+    "controllability",
+    "observability",
+    "StateFeedback",
+    "auto_design",
+    "loop_margins",
+    "Specs",
+    # simulation
+    "step_response",
+    "simulate",
+    "simulate_closed_loop",
+    "StepOptions",
+    "Controller",
+    # metrics
+    "step_metrics",
+    "StepMetrics",
 ]
 
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
