@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.linalg as sla
-from test_control_refs import RAY_A, RAY_B, RAY_C, RAY_POLES, lumped_AB, lumped_model
 
 from flexlink.control.analysis import controllability, ctrb, observability, obsv
 from flexlink.control.lqr import lqr, parse_weight
@@ -14,27 +13,27 @@ from flexlink.control.place import place
 from flexlink.errors import DesignError, ShapeError
 
 
-def test_raw_rank_pitfall_on_appendix_iii():
+def test_raw_rank_pitfall_on_appendix_iii(refs):
     # the textbook test on the raw matrix: columns span ~1 to ~1e16 -> numpy says 3
-    P = ctrb(RAY_A, RAY_B)
+    P = ctrb(refs.RAY_A, refs.RAY_B)
     norms = np.linalg.norm(P, axis=0)
     assert norms.max() / norms.min() > 1e15
     assert np.linalg.matrix_rank(P) == 3
 
 
-def test_appendix_iii_is_controllable_and_observable():
-    r = controllability(RAY_A, RAY_B)
+def test_appendix_iii_is_controllable_and_observable(refs):
+    r = controllability(refs.RAY_A, refs.RAY_B)
     assert r.controllable and r.rank == 5 and r.raw_rank == 3
     assert r.margin > 1e-7
-    o = observability(RAY_A, RAY_C)
+    o = observability(refs.RAY_A, refs.RAY_C)
     assert o.observable and o.rank == 5
 
 
-def test_lumped_is_controllable_and_observable():
-    lin = lumped_model()
+def test_lumped_is_controllable_and_observable(refs):
+    lin = refs.lumped_model()
     assert controllability(lin).controllable
     assert observability(lin).observable
-    assert np.linalg.matrix_rank(ctrb(*lumped_AB())) == 4
+    assert np.linalg.matrix_rank(ctrb(*refs.lumped_AB())) == 4
 
 
 def test_uncontrollable_and_unobservable_detected():
@@ -47,17 +46,17 @@ def test_uncontrollable_and_unobservable_detected():
     assert np.allclose(obsv(A, np.array([[1.0, 0.0]])), [[1, 0], [-1, 0]])
 
 
-def test_place_appendix_iii_poles():
-    res = place(RAY_A, RAY_B, RAY_POLES)
+def test_place_appendix_iii_poles(refs):
+    res = place(refs.RAY_A, refs.RAY_B, refs.RAY_POLES)
     assert res.K.shape == (1, 5)
     # independent check: eigenvalues of the printed A minus B K
-    ev = np.sort_complex(np.linalg.eigvals(RAY_A - RAY_B @ res.K))
-    assert np.allclose(ev, np.sort_complex(RAY_POLES), rtol=1e-6)
+    ev = np.sort_complex(np.linalg.eigvals(refs.RAY_A - refs.RAY_B @ res.K))
+    assert np.allclose(ev, np.sort_complex(refs.RAY_POLES), rtol=1e-6)
     assert res.max_relative_error < 1e-6
 
 
-def test_place_parses_strings_and_rejects_bad_input():
-    A, B = lumped_AB()
+def test_place_parses_strings_and_rejects_bad_input(refs):
+    A, B = refs.lumped_AB()
     res = place(A, B, "-10, -8+23j, -8-23j, -900")
     assert res.K.shape == (1, 4)
     assert np.allclose(
@@ -73,12 +72,12 @@ def test_place_parses_strings_and_rejects_bad_input():
         place(A, B[:3], "-1,-2,-3,-4")
 
 
-def test_lqr_lumped_thesis_weights_against_scipy():
-    A, B = lumped_AB()
+def test_lqr_lumped_thesis_weights_against_scipy(refs):
+    A, B = refs.lumped_AB()
     Q = np.diag([150.0, 1.0, 1.0, 3.0])
     P = sla.solve_continuous_are(A, B, Q, np.eye(1))
     K_ref = B.T @ P
-    res = lqr(lumped_model(), Q="diag(150,1,1,3)", R=1)
+    res = lqr(refs.lumped_model(), Q="diag(150,1,1,3)", R=1)
     assert res.K.shape == (1, 4)
     assert np.allclose(res.K, K_ref, rtol=1e-8)
     assert np.allclose(res.P, P, rtol=1e-8)
@@ -88,19 +87,21 @@ def test_lqr_lumped_thesis_weights_against_scipy():
 
 
 @pytest.mark.parametrize("qdiag", [[1, 1, 1, 1, 1], [1, 1, 1, 2.5, 0.001]])
-def test_lqr_appendix_iv_v_weights(qdiag):
+def test_lqr_appendix_iv_v_weights(qdiag, refs):
     Q = np.diag(qdiag)
-    P = sla.solve_continuous_are(RAY_A, RAY_B, Q, np.eye(1))
-    res = lqr(RAY_A, RAY_B, Q, 1.0)
-    assert np.allclose(res.K, RAY_B.T @ P, rtol=1e-6, atol=1e-9)
+    P = sla.solve_continuous_are(refs.RAY_A, refs.RAY_B, Q, np.eye(1))
+    res = lqr(refs.RAY_A, refs.RAY_B, Q, 1.0)
+    assert np.allclose(res.K, refs.RAY_B.T @ P, rtol=1e-6, atol=1e-9)
     assert np.all(res.E.real < 0)
     # Riccati residual
-    resid = A_T_P = RAY_A.T @ res.P + res.P @ RAY_A - res.P @ RAY_B @ RAY_B.T @ res.P + Q
+    resid = A_T_P = (
+        refs.RAY_A.T @ res.P + res.P @ refs.RAY_A - res.P @ refs.RAY_B @ refs.RAY_B.T @ res.P + Q
+    )
     assert np.abs(A_T_P).max() < 1e-6 * max(1.0, np.abs(Q).max()) + 1e-6 * np.abs(res.P).max()
     assert resid.shape == (5, 5)
 
 
-def test_parse_weight_forms_and_errors():
+def test_parse_weight_forms_and_errors(refs):
     assert parse_weight("diag(1, 2.5e-3)", 2).diagonal().tolist() == [1.0, 0.0025]
     assert parse_weight("[[2, 0], [0, 3]]", 2).tolist() == [[2, 0], [0, 3]]
     assert parse_weight([1, 2], 2).tolist() == [[1, 0], [0, 2]]
@@ -116,4 +117,4 @@ def test_parse_weight_forms_and_errors():
     with pytest.raises(DesignError, match="symmetric"):
         parse_weight([[1, 2], [0, 1]], 2)
     with pytest.raises(DesignError, match="positive definite"):
-        lqr(*lumped_AB(), Q=1, R=0)
+        lqr(*refs.lumped_AB(), Q=1, R=0)

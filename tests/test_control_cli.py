@@ -7,7 +7,6 @@ import json
 import numpy as np
 import pytest
 import scipy.linalg as sla
-from test_control_refs import lumped_AB
 
 from flexlink.cli import main
 
@@ -19,12 +18,12 @@ def _run(capsys, argv, rc=0):
     return out
 
 
-def test_design_lqr_json(capsys):
+def test_design_lqr_json(capsys, refs):
     out = _run(
         capsys, ["design", "lumped", "--lqr", "--Q", "diag(150,1,1,3)", "--R", "1", "--json"]
     )
     d = json.loads(out.out)
-    A, B = lumped_AB()
+    A, B = refs.lumped_AB()
     K = B.T @ sla.solve_continuous_are(A, B, np.diag([150.0, 1, 1, 3]), np.eye(1))
     assert np.allclose(d["K"], K, rtol=1e-8)
     assert d["controllable"] is True and d["observable"] is True

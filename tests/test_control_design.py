@@ -1,13 +1,12 @@
 """Automatic design, the thesis's LQR on lumped, robustness and Monte Carlo.
 
 Designs are verified by an independent closed-loop simulation (exact ZOH of the
-loop, test_control_refs.step_sim) with metrics computed here by hand."""
+loop, conftest.py's step_sim fixture helper) with metrics computed here by hand."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_control_refs import lumped_AB, lumped_model, step_sim
 
 from flexlink.control.auto import auto_design
 from flexlink.control.controller import StateFeedback
@@ -42,15 +41,15 @@ def auto_lumped():
     return load_model("lumped").linearize().dense()
 
 
-def test_thesis_lqr_on_lumped_violates_deflection_and_voltage():
-    A, B = lumped_AB()
+def test_thesis_lqr_on_lumped_violates_deflection_and_voltage(refs):
+    A, B = refs.lumped_AB()
     K = lqr(A, B, "diag(150,1,1,3)", 1).K
-    t, x, u = step_sim(A, B, K, 0, R80)
+    t, x, u = refs.step_sim(A, B, K, 0, R80)
     hm = _hand_metrics(t, x, u, R80)
     assert hm["max_deflection_deg"] == pytest.approx(-12.6, abs=0.1)
     assert hm["peak_voltage"] == pytest.approx(17.1, abs=0.1)
     # the tools report the same numbers and the two failed specs
-    lin = lumped_model()
+    lin = refs.lumped_model()
     c = StateFeedback(K, lin.states, "theta")
     _, m = step_response(lin, c, target_deg=80.0)
     md = m.to_dict()
@@ -61,16 +60,16 @@ def test_thesis_lqr_on_lumped_violates_deflection_and_voltage():
     assert {r.name for r in table.rows if not r.passed} == {"max_deflection_deg", "peak_voltage"}
 
 
-def test_auto_design_meets_specs_with_margin_on_lumped(auto_lumped):
+def test_auto_design_meets_specs_with_margin_on_lumped(auto_lumped, refs):
     lin = auto_lumped
     res = auto_design(lin, seed=0)
     assert res.feasible
     assert res.controller.K.shape == (1, 4)
     assert res.controller.shaper is None and res.controller.Ki is None
     # independent verification of the returned gains
-    A, B = lumped_AB()
+    A, B = refs.lumped_AB()
     assert np.allclose(lin.A, A) and np.allclose(lin.B, B)
-    t, x, u = step_sim(A, B, res.controller.K, 0, R80)
+    t, x, u = refs.step_sim(A, B, res.controller.K, 0, R80)
     hm = _hand_metrics(t, x, u, R80)
     assert hm["settling_time"] <= 0.5
     assert abs(hm["max_deflection_deg"]) <= 9.5
@@ -93,10 +92,10 @@ def test_auto_design_with_integral_and_shaping_options(auto_lumped):
     assert rs.feasible
 
 
-def test_loop_margins_against_python_control():
+def test_loop_margins_against_python_control(refs):
     import control
 
-    lin = lumped_model()
+    lin = refs.lumped_model()
     K = lqr(lin, Q="diag(150,1,1,3)").K
     m = loop_margins(lin, K=K)
     L = control.ss(lin.A, lin.B, K, 0)
@@ -107,14 +106,14 @@ def test_loop_margins_against_python_control():
     assert m.gain_crossover == pytest.approx(wcp, rel=1e-6)
 
 
-def test_stiffness_and_payload_sweeps_lumped():
-    lin = lumped_model()
+def test_stiffness_and_payload_sweeps_lumped(refs):
+    lin = refs.lumped_model()
     c = StateFeedback(lqr(lin, Q="diag(150,1,1,3)").K, lin.states, "theta")
     cases = stiffness_sweep("lumped", c, factors=(0.7, 1.0, 1.3))
     assert [cs.overrides["Ks"] for cs in cases] == pytest.approx([0.91, 1.3, 1.69])
     # independent: eigenvalues of the perturbed Appendix I matrices with the same K
     for cs, f in zip(cases, (0.7, 1.0, 1.3), strict=True):
-        A, B = lumped_AB(Ks=1.3 * f)
+        A, B = refs.lumped_AB(Ks=1.3 * f)
         ref = np.sort_complex(np.linalg.eigvals(A - B @ c.K))
         assert np.allclose(np.sort_complex(cs.eigenvalues), ref, rtol=1e-8)
         assert cs.stable and "settling_time" in cs.metrics
@@ -126,8 +125,8 @@ def test_stiffness_and_payload_sweeps_lumped():
         payload_sweep("thesis-rayleigh", c)
 
 
-def test_monte_carlo_reproducible_and_backend_independent():
-    lin = lumped_model()
+def test_monte_carlo_reproducible_and_backend_independent(refs):
+    lin = refs.lumped_model()
     c = StateFeedback(lqr(lin, Q="diag(150,1,1,3)").K, lin.states, "theta")
     a = monte_carlo("lumped", c, n=40, perturb=0.3, seed=3, params=["Ks", "Jeq"])
     b = monte_carlo(
@@ -146,8 +145,8 @@ def test_monte_carlo_reproducible_and_backend_independent():
     assert np.all(np.abs(a.samples[:, 0] / 1.3 - 1) <= 0.3 + 1e-12)
     # sample 0 checked against the independent simulator
     Ks, Jeq = a.samples[0]
-    A, B = lumped_AB(Ks=Ks, Jeq=Jeq)
-    t, x, u = step_sim(A, B, c.K, 0, R80)
+    A, B = refs.lumped_AB(Ks=Ks, Jeq=Jeq)
+    t, x, u = refs.step_sim(A, B, c.K, 0, R80)
     hm = _hand_metrics(t, x, u, R80)
     assert a.metrics["max_deflection_deg"][0] == pytest.approx(hm["max_deflection_deg"], abs=0.02)
     assert a.metrics["peak_voltage"][0] == pytest.approx(hm["peak_voltage"], rel=1e-9)
@@ -156,8 +155,8 @@ def test_monte_carlo_reproducible_and_backend_independent():
     assert set(d["settling_time"]) >= {"mean", "min", "p5", "p50", "p95", "max"}
 
 
-def test_monte_carlo_input_errors():
-    lin = lumped_model()
+def test_monte_carlo_input_errors(refs):
+    lin = refs.lumped_model()
     c = StateFeedback(lqr(lin, Q=1).K, lin.states, "theta")
     with pytest.raises(DesignError, match="not a numeric parameter"):
         sample_parameters("lumped", 3, params=["nope"])

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.linalg as sla
-from test_control_refs import RAY_A, RAY_B, RAY_STATES, lumped_model, rayleigh_model, step_sim
 
 from flexlink.bondgraph.linear import LinearModel
 from flexlink.control.controller import (
@@ -23,21 +22,21 @@ from flexlink.errors import DesignError
 QV = "diag(1,1,1,2.5,0.001)"  # Appendix V
 
 
-def _ray_controller():
-    lin = rayleigh_model()
+def _ray_controller(refs):
+    lin = refs.rayleigh_model()
     return lin, StateFeedback(lqr(lin, Q=QV).K, lin.states, lin.roles["hub_angle"])
 
 
-def test_reference_found_by_role_whatever_the_order():
-    lin = rayleigh_model()
+def test_reference_found_by_role_whatever_the_order(refs):
+    lin = refs.rayleigh_model()
     perm = [4, 0, 3, 1, 2]  # hub rotation first
     P = np.eye(5)[perm]
     lin2 = LinearModel(
-        P @ RAY_A @ P.T,
-        P @ RAY_B,
+        P @ refs.RAY_A @ P.T,
+        P @ refs.RAY_B,
         np.eye(5),
         np.zeros((5, 1)),
-        states=[RAY_STATES[i] for i in perm],
+        states=[refs.RAY_STATES[i] for i in perm],
         roles=lin.roles,
     )
     K = lqr(lin, Q=QV).K
@@ -47,38 +46,38 @@ def test_reference_found_by_role_whatever_the_order():
     assert c1.dc_gain(lin) == pytest.approx(c2.dc_gain(lin2), rel=1e-10)
 
 
-def test_steady_state_error_of_thesis_structure_matches_simulation():
-    lin, c = _ray_controller()
+def test_steady_state_error_of_thesis_structure_matches_simulation(refs):
+    lin, c = _ray_controller(refs)
     r = np.deg2rad(80)
-    _, x, _ = step_sim(RAY_A, RAY_B, c.K, 4, r, t_end=40.0, dt=1e-3)
+    _, x, _ = refs.step_sim(refs.RAY_A, refs.RAY_B, c.K, 4, r, t_end=40.0, dt=1e-3)
     sse_sim = abs(r - x[-1, 4]) / r * 100
     # the plant does not integrate (spurious ground stiffness): a large error remains
     assert c.steady_state_error_pct(lin) == pytest.approx(sse_sim, rel=1e-3)
     assert sse_sim > 3.0
 
 
-def test_feedforward_and_integral_remove_the_error():
-    lin, c = _ray_controller()
+def test_feedforward_and_integral_remove_the_error(refs):
+    lin, c = _ray_controller(refs)
     ff = with_feedforward(c, lin)
     r = np.deg2rad(80)
-    _, x, _ = step_sim(RAY_A, RAY_B, ff.K, 4, r * ff.Nbar, t_end=40.0)
+    _, x, _ = refs.step_sim(refs.RAY_A, refs.RAY_B, ff.K, 4, r * ff.Nbar, t_end=40.0)
     assert x[-1, 4] == pytest.approx(r, rel=1e-6)
     ci = lqr_integral(lin, QV, 1.0, q_integral=100.0)
     assert ci.Ki.shape == (1, 1) and ci.K.shape == (1, 5)
     assert ci.steady_state_error_pct(lin) == pytest.approx(0.0, abs=1e-8)
     # integral closed loop: eigenvalues equal the augmented LQR's
     Aa = np.zeros((6, 6))
-    Aa[:5, :5] = RAY_A
+    Aa[:5, :5] = refs.RAY_A
     Aa[5, 4] = -1.0
-    Ba = np.vstack([RAY_B, [[0.0]]])
+    Ba = np.vstack([refs.RAY_B, [[0.0]]])
     Qa = np.diag([1, 1, 1, 2.5, 0.001, 100.0])
     Ka = Ba.T @ sla.solve_continuous_are(Aa, Ba, Qa, np.eye(1))
     ev_ref = np.sort_complex(np.linalg.eigvals(Aa - Ba @ Ka))
     assert np.allclose(np.sort_complex(ci.closed_loop_eigenvalues(lin)), ev_ref, rtol=1e-6)
 
 
-def test_closed_loop_voltage_output_includes_the_kick():
-    lin = lumped_model()
+def test_closed_loop_voltage_output_includes_the_kick(refs):
+    lin = refs.lumped_model()
     c = StateFeedback(lqr(lin, Q="diag(150,1,1,3)").K, lin.states, "theta")
     cl = c.closed_loop(lin)
     assert cl.outputs[-1] == "V_cmd"
@@ -88,18 +87,18 @@ def test_closed_loop_voltage_output_includes_the_kick():
     assert (cl.D[-1, 0] * r) == pytest.approx(17.1, abs=0.05)
 
 
-def test_controller_json_round_trip_and_errors():
-    lin, c = _ray_controller()
+def test_controller_json_round_trip_and_errors(refs):
+    lin, c = _ray_controller(refs)
     c2 = controller_from_dict(c.to_dict(), lin)
     assert np.array_equal(c2.K, c.K) and c2.ref_state == c.ref_state
     with pytest.raises(DesignError, match="lacks"):
         controller_from_dict({"K": [[1.0]]}, lin)
     with pytest.raises(DesignError, match="map the gains"):
-        controller_from_dict(c.to_dict(), lumped_model())
+        controller_from_dict(c.to_dict(), refs.lumped_model())
 
 
-def test_mapping_single_to_seven_elements_thesis_rule():
-    src = RAY_STATES
+def test_mapping_single_to_seven_elements_thesis_rule(refs):
+    src = refs.RAY_STATES
     tgt = (
         [f"beam.{i}.J2.p" for i in range(7, 0, -1)]
         + ["motor.La.p", "hub.J.p"]
@@ -203,8 +202,8 @@ def test_filtered_differentiator_matches_transfer_function():
     assert np.allclose(tf(1j * w), s_ref(1j * w), rtol=1e-10)
 
 
-def test_luenberger_kalman_and_lqg_closed_loop():
-    lin = lumped_model()
+def test_luenberger_kalman_and_lqg_closed_loop(refs):
+    lin = refs.lumped_model()
     obs = luenberger(lin, "-100,-120,-140,-160")
     assert obs.outputs == ["theta", "alpha"]
     assert np.allclose(

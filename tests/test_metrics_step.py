@@ -5,7 +5,6 @@ from __future__ import annotations
 import control
 import numpy as np
 import pytest
-from test_sim_core import appendix_i_lumped
 
 from flexlink.metrics import (
     METRIC_KEYS,
@@ -59,21 +58,23 @@ def test_second_order_analytic(zeta):
     assert m.rise_time == pytest.approx(t9 - t1, abs=1e-6)
 
 
-def _pc_cases():
-    lumped = appendix_i_lumped()
-    out = []
-    for Q in ([150.0, 1, 1, 3], [500.0, 50, 1, 1], [20.0, 1, 1, 1]):
-        K, _, _ = control.lqr(lumped.A, lumped.B, np.diag(Q), 1.0)
-        out.append(
-            control.ss(lumped.A - lumped.B @ K, lumped.B @ K[:, [0]] * DEG80, lumped.C[:1], 0)
-        )
-    for zeta in (0.2, 0.7, 1.0, 2.0):
-        out.append(control.tf([9.0], [1, 6 * zeta, 9.0]))
-    return out
+_PC_Q = ([150.0, 1, 1, 3], [500.0, 50, 1, 1], [20.0, 1, 1, 1])
+_PC_ZETA = (0.2, 0.7, 1.0, 2.0)
 
 
-@pytest.mark.parametrize("sys", _pc_cases())
-def test_agrees_with_python_control_step_info(sys):
+def _pc_case(refs, case):
+    """Closed-loop LQR steps of Appendix I's lumped model, then second-order systems."""
+    if case < len(_PC_Q):
+        lumped = refs.lumped_model()
+        K, _, _ = control.lqr(lumped.A, lumped.B, np.diag(_PC_Q[case]), 1.0)
+        return control.ss(lumped.A - lumped.B @ K, lumped.B @ K[:, [0]] * DEG80, lumped.C[:1], 0)
+    zeta = _PC_ZETA[case - len(_PC_Q)]
+    return control.tf([9.0], [1, 6 * zeta, 9.0])
+
+
+@pytest.mark.parametrize("case", range(len(_PC_Q) + len(_PC_ZETA)))
+def test_agrees_with_python_control_step_info(case, refs):
+    sys = _pc_case(refs, case)
     t = np.arange(0, 8001) * 1e-3
     _, y = control.step_response(sys, T=t)
     y = np.asarray(y).reshape(-1)
@@ -166,8 +167,8 @@ def test_nonfinite_and_bad_input():
         step_metrics(t, np.ones(11), target=1.0, overshoot_reference="peak")
 
 
-def test_thesis_lqr_on_lumped():
-    lumped = appendix_i_lumped()
+def test_thesis_lqr_on_lumped(refs):
+    lumped = refs.lumped_model()
     K, _, _ = control.lqr(lumped.A, lumped.B, np.diag([150.0, 1, 1, 3]), 1.0)
     r = simulate_closed_loop(lumped, K, reference=DEG80)
     m = metrics_from_result(r, target=DEG80)
@@ -176,8 +177,8 @@ def test_thesis_lqr_on_lumped():
     assert m.steady_state_error_pct == pytest.approx(0.0, abs=1e-6)
 
 
-def test_streaming_batch_metrics_equal_trajectory_metrics():
-    lumped = appendix_i_lumped()
+def test_streaming_batch_metrics_equal_trajectory_metrics(refs):
+    lumped = refs.lumped_model()
     K, _, _ = control.lqr(lumped.A, lumped.B, np.diag([150.0, 1, 1, 3]), 1.0)
     rng = np.random.default_rng(3)
     N = 40

@@ -38,14 +38,13 @@ def test_models_table(capsys):
     assert rc == 0 and "lumped" in out and "payload_mass" in out
 
 
-def test_modes_json_lumped(capsys):
+def test_modes_json_lumped(capsys, refs):
     rc, out, _ = run(capsys, "modes", "lumped", "--json")
     assert rc == 0
     modes = json.loads(out)["modes"]
     # Appendix I: eigenvalues 0, a complex pair, one real
-    from test_models_lumped import appendix_I
 
-    ev = np.linalg.eigvals(appendix_I()[0])
+    ev = np.linalg.eigvals(refs.lumped_AB()[0])
     assert len(modes) == 3
     assert modes[0]["omega_n"] == 0.0
     w = [m["omega_n"] for m in modes]

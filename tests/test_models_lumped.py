@@ -1,4 +1,4 @@
-"""``lumped`` against Appendix I (MATLAB lines recomputed here from the printed formulas)."""
+"""``lumped`` against Appendix I (the printed formulas, typed once in conftest.py: ``refs``)."""
 
 from __future__ import annotations
 
@@ -10,30 +10,10 @@ from flexlink.errors import ParameterError
 from flexlink.models.lumped import lumped_equations
 from flexlink.models.registry import load_model
 
-# Appendix I, as printed
-Ks, Jeq, Js, Req = 1.3, 9.76e-5, 0.0038274, 0.015
-Rm, kt, km, Kg, eta_g, eta_m = 2.6, 0.0077, 0.0077, 70.0, 0.9, 0.69
 
-
-def appendix_I(Js=Js):  # noqa: N802
-    A = np.array(
-        [
-            [0, 0, 1, 0],
-            [0, 0, 0, 1],
-            [0, Ks / Jeq, -Req / Jeq, 0],
-            [0, -Ks * (Jeq + Js) / Jeq / Js, Req / Jeq, 0],
-        ]
-    )
-    Bo = np.array([0, 0, 1 / Jeq, -1 / Jeq])
-    B = eta_g * Kg * eta_m * kt / Rm * Bo
-    A[2, 2] = A[2, 2] - Bo[2] * eta_g * Kg**2 * eta_m * kt * km / Rm
-    A[3, 2] = A[3, 2] - Bo[3] * eta_g * Kg**2 * eta_m * kt * km / Rm
-    return A, B.reshape(4, 1)
-
-
-def test_reproduces_appendix_I():
+def test_reproduces_appendix_I(refs):
     lin = load_model("lumped").linearize()
-    A, B = appendix_I()
+    A, B = refs.lumped_AB()
     np.testing.assert_allclose(lin.A, A, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(lin.B, B, rtol=1e-12)
     np.testing.assert_array_equal(lin.C, [[1, 0, 0, 0], [0, 1, 0, 0]])
@@ -63,10 +43,11 @@ def test_symbolic_matches_hand_derivation():
     assert sp.simplify(A[3, 1] + s["Ks"] * (s["Jeq"] + s["Js"]) / (s["Jeq"] * s["Js"])) == 0
 
 
-def test_payload_adds_inertia_not_stiffness():
+def test_payload_adds_inertia_not_stiffness(refs):
     mp, L = 0.02, 0.42
+    Ks, Js = refs.TABLE31["Ks"], refs.TABLE31["Js"]
     lin = load_model("lumped", {"payload_mass": mp}).linearize()
-    A, B = appendix_I(Js=Js + mp * L**2)
+    A, B = refs.lumped_AB(Js=Js + mp * L**2)
     np.testing.assert_allclose(lin.A, A, rtol=1e-12, atol=1e-12)
     # held-hub frequency sqrt(Ks / Js_eff) drops
     m = load_model("lumped", {"payload_mass": mp})

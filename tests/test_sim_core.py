@@ -12,7 +12,6 @@ import pandas as pd
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_control_refs import lumped_model  # noqa: E402
 
 from flexlink.bondgraph.linear import LinearModel
 from flexlink.errors import FlexlinkError, ShapeError
@@ -41,14 +40,10 @@ from flexlink.sim import (
 DEG80 = np.deg2rad(80.0)
 
 
-def appendix_i_lumped() -> LinearModel:
-    """`lumped` typed in from the thesis's Appendix I and Table 3.1 (independent of the model)."""
-    return lumped_model().replace(name="lumped")
-
-
 @pytest.fixture(scope="module")
-def lumped() -> LinearModel:
-    return appendix_i_lumped()
+def lumped(refs) -> LinearModel:
+    """`lumped` typed in from the thesis's Appendix I and Table 3.1 (conftest.py)."""
+    return refs.lumped_model().replace(name="lumped")
 
 
 @pytest.fixture(scope="module")
