@@ -17,8 +17,6 @@ import tempfile
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
-
 __all__ = ["atomic_write", "to_jsonable"]
 
 
@@ -28,6 +26,8 @@ def to_jsonable(obj: Any, *, sig: int | None = None) -> Any:
     NaN becomes ``None``, infinities ``"inf"``/``"-inf"``, complex numbers ``[re, im]``.
     With ``sig``, floats are rounded to that many significant digits (stable text).
     """
+    import numpy as np  # here, not at the top: the CLI imports this module before numpy
+
     if isinstance(obj, dict):
         return {str(k): to_jsonable(v, sig=sig) for k, v in obj.items()}
     if isinstance(obj, list | tuple):

@@ -22,21 +22,65 @@
 
 from __future__ import annotations
 
-from .analysis import controllability, ctrb, observability, obsv
-from .auto import auto_design
-from .controller import StateFeedback, controller_from_dict, lqr_integral, with_feedforward
-from .lqr import LQEResult, LQRResult, dlqr, lqe, lqr, parse_weight
-from .mapping import map_controller, map_gains, thesis_mapping_spec
-from .montecarlo import monte_carlo
-from .observers import FilteredDifferentiator, kalman, lqg_closed_loop, luenberger
-from .place import PlacementResult, place
-from .robust import loop_margins, parameter_sweep, payload_sweep, stiffness_sweep
-from .shaping import Shaper, ei, zv, zvd
-from .simulate import step_response
-from .specs import Specs
+import importlib
+from typing import TYPE_CHECKING, Any
 
-# the functions ``lqr`` and ``place`` are re-bound above over their submodules' names;
-# import the modules as ``flexlink.control.lqr`` via importlib if you need them.
+# light modules (numpy only) are imported now; ``lqr`` and ``place`` must be, because
+# they re-bind their submodules' names (use importlib for the modules themselves)
+from .analysis import controllability, ctrb, observability, obsv
+from .lqr import LQEResult, LQRResult, dlqr, lqe, lqr, parse_weight
+from .place import PlacementResult, place
+
+#: the rest on first use, so that ``import flexlink.control`` stays fast
+_LAZY: dict[str, str] = {
+    "StateFeedback": "controller",
+    "controller_from_dict": "controller",
+    "lqr_integral": "controller",
+    "with_feedforward": "controller",
+    "map_controller": "mapping",
+    "map_gains": "mapping",
+    "thesis_mapping_spec": "mapping",
+    "monte_carlo": "montecarlo",
+    "FilteredDifferentiator": "observers",
+    "kalman": "observers",
+    "lqg_closed_loop": "observers",
+    "luenberger": "observers",
+    "loop_margins": "robust",
+    "parameter_sweep": "robust",
+    "payload_sweep": "robust",
+    "stiffness_sweep": "robust",
+    "Shaper": "shaping",
+    "ei": "shaping",
+    "zv": "shaping",
+    "zvd": "shaping",
+    "step_response": "simulate",
+    "Specs": "specs",
+    "auto_design": "auto",
+}
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .auto import auto_design
+    from .controller import StateFeedback, controller_from_dict, lqr_integral, with_feedforward
+    from .mapping import map_controller, map_gains, thesis_mapping_spec
+    from .montecarlo import monte_carlo
+    from .observers import FilteredDifferentiator, kalman, lqg_closed_loop, luenberger
+    from .robust import loop_margins, parameter_sweep, payload_sweep, stiffness_sweep
+    from .shaping import Shaper, ei, zv, zvd
+    from .simulate import step_response
+    from .specs import Specs
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _LAZY:
+        raise AttributeError(f"module 'flexlink.control' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
 
 __all__ = [
     "ctrb",

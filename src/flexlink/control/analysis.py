@@ -32,7 +32,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import scipy.linalg as sla
 
 from ..errors import DesignError
 from ._system import split_system
@@ -98,6 +97,8 @@ def balance(A: Any, B: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     ``d`` is the diagonal of ``D``. The columns of ``Bb`` are then scaled to unit norm
     (an input scaling, which changes neither controllability nor the eigenvalues).
     """
+    import scipy.linalg as sla
+
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float).reshape(A.shape[0], -1)
     _, (d, _perm) = sla.matrix_balance(A, permute=False, separate=True)
