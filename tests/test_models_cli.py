@@ -35,7 +35,10 @@ def test_models_json_lists_every_bundled_model(capsys):
 
 def test_models_table(capsys):
     rc, out, _ = run(capsys, "models")
-    assert rc == 0 and "lumped" in out and "payload_mass" in out
+    assert rc == 0 and "lumped" in out
+    # issue 13: the list is short; one model's parameters with `models NAME`
+    rc, out, _ = run(capsys, "models", "lumped")
+    assert rc == 0 and "payload_mass" in out
 
 
 def test_modes_json_lumped(capsys, refs):

@@ -17,7 +17,14 @@ import tempfile
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["atomic_write", "to_jsonable"]
+__all__ = ["atomic_write", "to_jsonable", "current_umask"]
+
+
+def current_umask() -> int:
+    """The process's umask (read without changing it for longer than one call)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def to_jsonable(obj: Any, *, sig: int | None = None) -> Any:
@@ -58,7 +65,8 @@ def atomic_write(
     """Write ``path`` atomically: ``writer(tmp_path)`` in the same folder, then rename.
 
     A failure (or an interrupt) removes the temporary file and leaves any existing
-    ``path`` as it was.
+    ``path`` as it was. The file gets the mode a plain ``open()`` would give it
+    (``0o666`` less the umask), not ``mkstemp``'s private ``0o600``.
     """
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path)) or "."
@@ -66,6 +74,7 @@ def atomic_write(
     os.close(fd)
     try:
         writer(tmp)
+        os.chmod(tmp, 0o666 & ~current_umask())
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -20,6 +20,7 @@ __all__ = [
     "DataError",
     "RigError",
     "OutputDirError",
+    "UsageError",
 ]
 
 
@@ -88,3 +89,7 @@ class RigError(FlexlinkError, RuntimeError):
 
 class OutputDirError(FlexlinkError, ValueError):
     """An output directory cannot be used (it holds files flexlink did not write)."""
+
+
+class UsageError(FlexlinkError, ValueError):
+    """A command-line option or an output path cannot be used (exit status 2)."""

@@ -57,7 +57,20 @@ def build_parser() -> argparse.ArgumentParser:
                 continue
             raise
         mod.register(sub)
+    for sp in sub.choices.values():
+        sp.description = _plain(sp.description)
     return parser
+
+
+def _plain(text: str | None) -> str | None:
+    """A description for ``--help``: no reST markup, no leading "``flexlink x``:"."""
+    if not text:
+        return text
+    import re
+
+    text = re.sub(r"^\s*``flexlink [\w-]+[^`]*``\s*:?\s*", "", text)
+    text = text.replace("``", "")
+    return text[:1].upper() + text[1:]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -43,9 +43,14 @@ def log_from_args(args: argparse.Namespace):  # noqa: ANN201 - RigLog, imported 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("identify", help="identify link frequency/damping/K_s or motor parameters",
-                       description=__doc__)  # fmt: skip
+                       description="Identify, from a rig log, the link's natural frequency, "
+                       "damping and K_s (a free-vibration log) or the motor and friction "
+                       "parameters (a voltage step or pulse).")  # fmt: skip
     add_log_args(p)
-    p.add_argument("--kind", default="auto", choices=("auto", "free-vibration", "voltage"))
+    p.add_argument("--kind", default="auto", choices=("auto", "free-vibration", "voltage"),
+                   help="what the log holds: free-vibration (link frequency, damping, K_s), "
+                   "voltage (a voltage step or pulse: motor and friction parameters) or auto "
+                   "(decide from the log; default)")  # fmt: skip
     p.add_argument("--Js", type=float, help="link inertia J_s (kg m^2) for K_s = J_s w^2")
     p.add_argument("--mass", type=float, help="link mass (kg), J_s = m L^2/3")
     p.add_argument("--length", type=float, help="link length (m), J_s = m L^2/3")
