@@ -62,7 +62,9 @@ def step_response(
     17.1
     """
     from ..sim.closed_loop import simulate_loop
+    from ._system import as_linear_model
 
+    plant = as_linear_model(plant, fn="step_response")  # also a control/scipy StateSpace
     o = options if options is not None else StepOptions()
     ctrl = controller.controller(plant, observer=observer)
     reference = controller.shaper.as_signal(o.target) if controller.shaper is not None else None
