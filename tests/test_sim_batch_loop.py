@@ -10,7 +10,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.linalg
-from test_control_refs import lumped_model
 
 from flexlink.control.batch import closed_loop_metrics
 from flexlink.control.controller import StateFeedback, lqr_integral
@@ -21,7 +20,7 @@ from flexlink.sim import StepOptions, simulate_loop
 from flexlink.sim.batch import batch_loop, expm_stack
 
 
-def _plants(n: int, seed: int = 7):
+def _plants(ref, n: int, seed: int = 7):
     # the Monte Carlo's perturbed models: lumped with its parameters drawn within ±30 %
     from flexlink.control.montecarlo import sample_parameters
     from flexlink.models.registry import load_model
@@ -31,7 +30,7 @@ def _plants(n: int, seed: int = 7):
         load_model("lumped", dict(zip(names, map(float, row), strict=True))).linearize().dense()
         for row in values
     ]
-    return lumped_model().dense(), plants
+    return ref.dense(), plants
 
 
 def test_expm_stack_equals_scipy():
@@ -51,8 +50,8 @@ def test_expm_stack_equals_scipy():
     ],
     ids=["vmax", "delay", "sample_rate", "all"],
 )
-def test_stepped_batch_equals_one_at_a_time(opts):
-    lin, plants = _plants(6)
+def test_stepped_batch_equals_one_at_a_time(opts, lumped_ref):
+    lin, plants = _plants(lumped_ref, 6)
     # a slower design than Appendix VI's (whose 1.7 krad/s crossover a 1 ms delay destabilises)
     c = StateFeedback(lqr(lin, Q="diag(10,1,1,1)", R=10.0).K, lin.states, "theta")
     ctrl = c.controller(lin)
@@ -70,9 +69,9 @@ def test_stepped_batch_equals_one_at_a_time(opts):
             assert np.isclose(M[k][i], d[k], rtol=1e-9, atol=1e-9), (k, i)
 
 
-def test_stepped_batch_with_controller_state_equals_one_at_a_time():
+def test_stepped_batch_with_controller_state_equals_one_at_a_time(lumped_ref):
     # integral action: a controller with a state, discretised at the sample period
-    lin, plants = _plants(4, seed=2)
+    lin, plants = _plants(lumped_ref, 4, seed=2)
     c = lqr_integral(lin, "diag(150,1,1,3)", 1.0, q_integral=50.0)
     opts = StepOptions.from_deg(60.0, t_end=1.5, vmax=10.0, sample_rate=500.0)
     M = closed_loop_metrics(plants, c, opts)
@@ -83,8 +82,8 @@ def test_stepped_batch_with_controller_state_equals_one_at_a_time():
             assert np.isclose(M[k][i], d[k], rtol=1e-9, atol=1e-9), (k, i)
 
 
-def test_linear_batch_equals_one_at_a_time():
-    lin, plants = _plants(8, seed=3)
+def test_linear_batch_equals_one_at_a_time(lumped_ref):
+    lin, plants = _plants(lumped_ref, 8, seed=3)
     c = StateFeedback(lqr(lin, Q="diag(150,1,1,3)", R=1.0).K, lin.states, "theta")
     opts = StepOptions.from_deg(80.0, t_end=2.0)
     M = closed_loop_metrics(plants, c, opts)
