@@ -25,6 +25,7 @@ from flexlink.control import (
 )
 from flexlink.control.controller import StateFeedback
 from flexlink.errors import DesignError, ShapeError
+from flexlink.sim.options import StepOptions
 
 Q4 = np.diag([150.0, 1.0, 1.0, 3.0])
 
@@ -186,6 +187,6 @@ def test_step_response_accepts_a_control_statespace(lumped_ref):
         inputs=["V"],
         outputs=["theta", "alpha"],
     )
-    _, m_ref = step_response(lumped_ref, c, t_end=2.0)
-    _, m = step_response(ss, c, t_end=2.0)
+    _, m_ref = step_response(lumped_ref, c, StepOptions.from_deg(80.0, t_end=2.0))
+    _, m = step_response(ss, c, StepOptions.from_deg(80.0, t_end=2.0))
     assert m.to_dict() == m_ref.to_dict()

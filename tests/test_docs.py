@@ -292,7 +292,7 @@ def test_public_api_is_curated_and_lazy() -> None:
 
     lazy = set(flexlink._LAZY)
     assert set(flexlink.__all__) == {"__version__"} | lazy | (
-        set(errors.__all__) - {"ConnectionError_", "OutputDirError"}
+        set(errors.__all__) - {"ConnectionError_", "OutputDirError", "UsageError"}
     )
     for name in flexlink.__all__:
         assert getattr(flexlink, name) is not None, name
