@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import CausalityError
-from .graph import FlatGraph, natural_key
+from .flat import FlatGraph, natural_key
 
 __all__ = ["Causality", "assign_causality"]
 

@@ -31,18 +31,20 @@ A series RLC circuit driven by a voltage input:
 
 from __future__ import annotations
 
-import math
-import re
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ..errors import ConnectionError_, ModelError, ParameterError
+from .causality import Causality, assign_causality
 from .elements import FIELDS, KINDS, Input
+from .equations import element_diagnostics, linearize
+from .flat import FlatElement, FlatGraph, connect, is_number, resolve_value
+from .symbolic import symbolic_equations
 
-__all__ = ["BondGraph", "Capsule", "Input", "FlatGraph", "FlatElement", "Bond", "natural_key"]
+__all__ = ["BondGraph", "Capsule", "Input"]
 
 
 # ---------------------------------------------------------------------------
@@ -279,49 +281,6 @@ class Capsule(_Container):
         self._exposed[port] = target
 
 
-# ---------------------------------------------------------------------------
-# flattened graph
-
-
-@dataclass
-class Bond:
-    """A bond from ``tail`` (element, port) to ``head``: power flows tail -> head."""
-
-    index: int
-    tail: tuple[str, str]
-    head: tuple[str, str]
-
-
-@dataclass
-class FlatElement:
-    """An element of the flattened graph with resolved parameter values."""
-
-    name: str
-    kind: str
-    params: dict[str, Any]
-    ports: list[str]
-    bonds: dict[str, int] = field(default_factory=dict)  # port -> bond index
-    signs: dict[str, int] = field(default_factory=dict)  # port -> +1 (bond into) / -1
-
-    def port_list(self) -> list[str]:
-        return list(self.bonds) if self.kind in ("0", "1") else list(self.ports)
-
-
-@dataclass
-class FlatGraph:
-    """A flattened bond graph: every capsule expanded, every value resolved."""
-
-    name: str
-    elements: dict[str, FlatElement]
-    bonds: list[Bond]
-    detectors: dict[str, str]  # detector name -> junction name
-    outputs: dict[str, tuple[str, str]]
-    symbolic: bool = False
-
-    def other_end(self, bond: Bond, element: str) -> tuple[str, str]:
-        return bond.head if bond.tail[0] == element else bond.tail
-
-
 class BondGraph(_Container):
     """A bond graph: the top-level container, with parameters and equations.
 
@@ -354,16 +313,16 @@ class BondGraph(_Container):
 
             scope: dict[str, Any] = {}
             for k, v in self._params.items():
-                scope[k] = sympy.Symbol(k, positive=True) if _is_number(v) else v
+                scope[k] = sympy.Symbol(k, positive=True) if is_number(v) else v
         else:
             scope = {}
             for k, v in self._params.items():
-                scope[k] = _resolve(v, scope, f"parameter {k!r}", symbolic=False)
+                scope[k] = resolve_value(v, scope, f"parameter {k!r}", symbolic=False)
         elements: dict[str, FlatElement] = {}
         bonds_raw: list[tuple[tuple[str, str | None], tuple[str, str | None], str]] = []
         outputs: dict[str, tuple[str, str]] = {}
         self._flatten_into(self, "", scope, elements, bonds_raw, outputs, symbolic, depth=0)
-        return _connect(self.name, elements, bonds_raw, outputs, symbolic)
+        return connect(self.name, elements, bonds_raw, outputs, symbolic)
 
     def _flatten_into(
         self,
@@ -383,7 +342,7 @@ class BondGraph(_Container):
         for name, ed in cont._elements.items():
             full = prefix + name
             params = {
-                k: _resolve(v, scope, f"element {full!r} parameter {k!r}", symbolic)
+                k: resolve_value(v, scope, f"element {full!r} parameter {k!r}", symbolic)
                 for k, v in ed.params.items()
             }
             ports = list(ed.port_names)
@@ -396,7 +355,7 @@ class BondGraph(_Container):
             for k, v in cap.params.items():
                 val = inst.params.get(k, v)
                 src_scope = scope if k in inst.params else sub
-                sub[k] = _resolve(
+                sub[k] = resolve_value(
                     val, src_scope, f"capsule {prefix + iname!r} parameter {k!r}", symbolic
                 )
             self._flatten_into(
@@ -431,172 +390,19 @@ class BondGraph(_Container):
         return prefix + name, port
 
     # -- equations --------------------------------------------------------------
-    def causality(self) -> Any:
+    def causality(self) -> Causality:
         """Assign causality (SCAP); return the :class:`~flexlink.bondgraph.causality.Causality`."""
-        from .causality import assign_causality
 
         return assign_causality(self.flatten())
 
     def linearize(self, *, outputs: Mapping[str, tuple[str, str]] | None = None) -> Any:
         """Linear state-space model through the numeric (sparse) path."""
-        from .equations import linearize
-
         return linearize(self, outputs=outputs)
 
     def symbolic(self) -> Any:
         """Symbolic state equations (SymPy), parameters as symbols."""
-        from .symbolic import symbolic_equations
-
         return symbolic_equations(self)
 
     def element_diagnostics(self) -> list[Any]:
         """Non-physical parameters: zero or negative R, C, I (and field matrices)."""
-        from .equations import element_diagnostics
-
         return element_diagnostics(self.flatten())
-
-
-def natural_key(name: str) -> tuple:
-    """Sort key comparing digit runs numerically (``beam.9`` before ``beam.10``)."""
-    return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", name))
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool)
-
-
-def _resolve(value: Any, scope: Mapping[str, Any], where: str, symbolic: bool) -> Any:
-    """Resolve a parameter value: numbers, expressions, matrices, inputs, callables."""
-    if isinstance(value, Input) or callable(value):
-        return value
-    if isinstance(value, bool):
-        raise ParameterError(f"{where}: a boolean is not a valid value")
-    if _is_number(value):
-        f = float(value)
-        if not math.isfinite(f):
-            raise ParameterError(f"{where} = {value!r} is not finite")
-        return f
-    if isinstance(value, str):
-        from .expr import parse_expression
-
-        expr = parse_expression(value)
-        try:
-            if symbolic:
-                return expr.to_sympy(dict(scope))
-            return expr.evaluate(dict(scope))
-        except ModelError as exc:
-            raise ParameterError(f"{where}: {exc}") from None
-    if isinstance(value, np.ndarray) and value.dtype.kind in "fiu":
-        # a numeric matrix (an FE element, a modal damping field): no per-entry parsing
-        arr = np.asarray(value, dtype=float)
-        if not np.all(np.isfinite(arr)):
-            raise ParameterError(f"{where} has non-finite entries")
-        return arr.tolist() if symbolic else arr.copy()
-    if isinstance(value, list | tuple) or hasattr(value, "tolist"):
-        rows = value.tolist() if hasattr(value, "tolist") else value
-        out = []
-        for r in rows:
-            if isinstance(r, list | tuple):
-                out.append([_resolve(x, scope, where, symbolic) for x in r])
-            else:
-                out.append(_resolve(r, scope, where, symbolic))
-        if symbolic:
-            return out
-        return np.array(out, dtype=float)
-    if symbolic:
-        return value  # a SymPy expression
-    raise ParameterError(f"{where}: unsupported value {value!r}")
-
-
-def _connect(
-    name: str,
-    elements: dict[str, FlatElement],
-    bonds_raw: list,
-    outputs: dict,
-    symbolic: bool,
-) -> FlatGraph:
-    bonds: list[Bond] = []
-    detectors: dict[str, str] = {}
-    used: dict[tuple[str, str], int] = {}
-
-    def port_of(elem: str, port: str | None, bond_txt: str) -> tuple[str, str] | None:
-        if elem not in elements:
-            raise ConnectionError_(f"bond {bond_txt}: unknown element {elem!r}")
-        el = elements[elem]
-        if el.kind in ("0", "1"):
-            if port is not None and port != "":
-                raise ConnectionError_(
-                    f"bond {bond_txt}: junction {elem!r} has no named ports (got {port!r})"
-                )
-            return None  # a new junction port
-        if port is None:
-            free = [p for p in el.ports if (elem, p) not in used]
-            if len(el.ports) == 1:
-                port = el.ports[0]
-            elif not free:
-                raise ConnectionError_(f"bond {bond_txt}: every port of {elem!r} is already bonded")
-            else:
-                raise ConnectionError_(
-                    f"bond {bond_txt}: element {elem!r} ({el.kind}) has several ports "
-                    f"({', '.join(el.ports)}): name one as '{elem}:PORT'"
-                )
-        if port not in el.ports:
-            raise ConnectionError_(
-                f"bond {bond_txt}: element {elem!r} ({el.kind}) has no port {port!r}; "
-                f"ports: {', '.join(p or '(single)' for p in el.ports)}"
-            )
-        if (elem, port) in used:
-            where = f"{elem}:{port}" if port else elem
-            raise ConnectionError_(f"port {where!r} is bonded twice (bond {bond_txt})")
-        return elem, port
-
-    for (te, tp), (he, hp), _owner in bonds_raw:
-        txt = f"{te}{':' + tp if tp else ''} -> {he}{':' + hp if hp else ''}"
-        # detectors attach to junctions without power
-        for det, other in ((te, he), (he, te)):
-            if det in elements and elements[det].kind in ("De", "Df"):
-                if other not in elements:
-                    raise ConnectionError_(f"bond {txt}: unknown element {other!r}")
-                okind = elements[other].kind
-                want = "0" if elements[det].kind == "De" else "1"
-                if okind != want:
-                    raise ConnectionError_(
-                        f"detector {det!r} ({elements[det].kind}) must be bonded to a "
-                        f"{want}-junction, not to {other!r} ({okind})"
-                    )
-                if det in detectors:
-                    raise ConnectionError_(f"detector {det!r} is bonded twice (bond {txt})")
-                detectors[det] = other
-                break
-        else:
-            idx = len(bonds)
-            t = port_of(te, tp, txt)
-            h = port_of(he, hp, txt)
-            if t is None:
-                t = (te, f"#{idx}")
-            if h is None:
-                h = (he, f"#{idx}")
-            used[t] = idx
-            used[h] = idx
-            bonds.append(Bond(idx, t, h))
-            elements[t[0]].bonds[t[1]] = idx
-            elements[t[0]].signs[t[1]] = -1
-            elements[h[0]].bonds[h[1]] = idx
-            elements[h[0]].signs[h[1]] = +1
-    for el in elements.values():
-        if el.kind in ("De", "Df"):
-            if el.name not in detectors:
-                raise ConnectionError_(f"detector {el.name!r} is not bonded to a junction")
-            continue
-        if el.kind in ("0", "1"):
-            if not el.bonds:
-                raise ConnectionError_(f"junction {el.name!r} has no bonds (dangling)")
-            continue
-        missing = [p for p in el.ports if p not in el.bonds]
-        if missing:
-            where = ", ".join(f"{el.name}:{p}" if p else el.name for p in missing)
-            raise ConnectionError_(f"dangling port(s) {where} ({el.kind} is not bonded)")
-    for oname, (el, _var) in outputs.items():
-        if el not in elements:
-            raise ModelError(f"output {oname!r} refers to unknown element {el!r}")
-    return FlatGraph(name, elements, bonds, detectors, outputs, symbolic)

@@ -36,10 +36,32 @@ import numpy as np
 from ..errors import CausalityError, ModelError
 from .causality import assign_causality
 from .elements import Input
-from .equations import _field_matrix, _is_zero_source, _state_name, merge_groups
-from .graph import natural_key
+from .flat import merge_groups, natural_key
+from .laws import LAWS, is_zero_source, state_name
 
 __all__ = ["NonlinearSystem"]
+
+
+class _CausalContext:
+    """What a law's ``causal`` method writes into: one operation per variable it sets."""
+
+    def __init__(self, caus: Any, pidx: dict, inputs: list[str]):
+        self.sets = caus.sets_effort
+        self.pidx = pidx
+        self.inputs = inputs
+        self.ops: dict[int, tuple[list[int], Callable[..., float]]] = {}
+
+    def define(self, var: int, deps: list[int], fn: Callable[..., float]) -> None:
+        self.ops[var] = (deps, fn)
+
+    def modulus(self, el: Any) -> Callable[[float, Any, Any], float]:
+        """The modulus of a two-port as a function ``m(t, z, u)``."""
+        mod = el.params["n" if el.kind in ("TF", "MTF") else "r"]
+        if getattr(mod, "state_dependent", False):
+            return mod.value
+        if callable(mod):
+            return lambda t, z, u, fn=mod: float(fn(t))
+        return lambda t, z, u, c=float(mod): c
 
 
 class NonlinearSystem:
@@ -76,7 +98,7 @@ class NonlinearSystem:
         self._group = [group_of[a] for a in range(len(integ))]
         self._usign = [usign[a] for a in range(len(integ))]
         self.states = [
-            _state_name(
+            state_name(
                 els[integ[a][0]].kind, integ[a][0], integ[a][1], len(els[integ[a][0]].ports) == 1
             )
             for a in reps
@@ -84,191 +106,17 @@ class NonlinearSystem:
         self._reps = reps
         pidx = {p: i for i, p in enumerate(integ)}
         self._inputs_src = [
-            n for n in names if els[n].kind in ("Se", "Sf") and not _is_zero_source(els[n])
+            n for n in names if els[n].kind in ("Se", "Sf") and not is_zero_source(els[n])
         ]
         self.inputs = []
         for n in self._inputs_src:
             v = els[n].params.get("effort", els[n].params.get("flow"))
             if isinstance(v, Input):
                 self.inputs.append(v.name)
-        sets = caus.sets_effort
-        ops: dict[int, tuple[list[int], Callable[..., float]]] = {}
-
-        def define(var: int, deps: list[int], fn: Callable[..., float]) -> None:
-            ops[var] = (deps, fn)
-
+        ctx = _CausalContext(caus, pidx, self.inputs)
         for n in names:
-            el = els[n]
-            k = el.kind
-            if k in ("De", "Df"):
-                continue
-            if k in ("Se", "Sf"):
-                p = el.ports[0]
-                var = 2 * el.bonds[p] + (0 if k == "Se" else 1)
-                v = el.params.get("effort", el.params.get("flow"))
-                if isinstance(v, Input):
-                    ui = self.inputs.index(v.name)
-                    define(var, [], lambda env, t, z, u, ui=ui: float(u[ui]))
-                elif callable(v):
-                    define(var, [], lambda env, t, z, u, fn=v: float(fn(t)))
-                else:
-                    define(var, [], lambda env, t, z, u, c=float(v): c)
-            elif k in ("C", "I"):
-                p = el.ports[0]
-                b = el.bonds[p]
-                j = pidx[(n, p)]
-                sg = el.signs[p]
-                law = el.params.get("law")
-                if law is None:
-                    coef = float(_field_matrix(el)[0, 0])
-                    law = lambda x, c=coef: c * x  # noqa: E731
-                if k == "C":
-                    define(2 * b, [], lambda env, t, z, u, j=j, law=law: float(law(z[j])))
-                else:
-                    define(
-                        2 * b + 1,
-                        [],
-                        lambda env, t, z, u, j=j, law=law, sg=sg: sg * float(law(z[j])),
-                    )
-            elif k in ("CF", "IF"):
-                Km = _field_matrix(el)
-                cols = [pidx[(n, p)] for p in el.ports]
-                for i, p in enumerate(el.ports):
-                    b = el.bonds[p]
-                    row = Km[i].copy()
-                    if k == "CF":
-                        define(
-                            2 * b, [], lambda env, t, z, u, row=row, cols=cols: float(row @ z[cols])
-                        )
-                    else:
-                        sg = el.signs[p]
-                        define(
-                            2 * b + 1,
-                            [],
-                            lambda env, t, z, u, row=row, cols=cols, sg=sg: (
-                                sg * float(row @ z[cols])
-                            ),
-                        )
-            elif k == "R":
-                p = el.ports[0]
-                b = el.bonds[p]
-                sg = el.signs[p]
-                law = el.params.get("law")
-                if sets(n, p):
-                    if law is None:
-                        r = float(el.params["R"])
-                        law = lambda x, r=r: r * x  # noqa: E731
-                    define(
-                        2 * b,
-                        [2 * b + 1],
-                        lambda env, t, z, u, fb=2 * b + 1, sg=sg, law=law: float(law(sg * env[fb])),
-                    )
-                else:
-                    if law is not None:
-                        raise CausalityError(
-                            f"nonlinear resistor {n!r} is in conductance causality: give its law "
-                            "as f(e) by writing the model with the resistor in resistance causality"
-                        )
-                    r = float(el.params["R"])
-                    define(
-                        2 * b + 1,
-                        [2 * b],
-                        lambda env, t, z, u, eb=2 * b, sg=sg, r=r: sg * env[eb] / r,
-                    )
-            elif k == "RF":
-                Rm = _field_matrix(el)
-                if not all(sets(n, p) for p in el.ports):
-                    raise CausalityError(
-                        f"R-field {n!r} in mixed causality is not supported on the nonlinear path"
-                    )
-                bs = [el.bonds[p] for p in el.ports]
-                sgs = [el.signs[p] for p in el.ports]
-                for i, p in enumerate(el.ports):
-                    row = Rm[i].copy()
-                    define(
-                        2 * el.bonds[p],
-                        [2 * b + 1 for b in bs],
-                        lambda env, t, z, u, row=row, bs=bs, sgs=sgs: float(
-                            sum(row[j] * sgs[j] * env[2 * bs[j] + 1] for j in range(len(bs)))
-                        ),
-                    )
-            elif k in ("TF", "MTF", "GY", "MGY"):
-                p1, p2 = el.ports
-                b1, b2 = el.bonds[p1], el.bonds[p2]
-                s1, s2 = el.signs[p1], el.signs[p2]
-                key = "n" if k in ("TF", "MTF") else "r"
-                mod = el.params[key]
-                modf = mod if callable(mod) else (lambda t, c=float(mod): c)
-                if k in ("TF", "MTF"):
-                    if sets(n, p1):
-                        define(
-                            2 * b1, [2 * b2], lambda env, t, z, u, m=modf, v=2 * b2: m(t) * env[v]
-                        )
-                        define(
-                            2 * b2 + 1,
-                            [2 * b1 + 1],
-                            lambda env, t, z, u, m=modf, v=2 * b1 + 1, c=-s2 * s1: (
-                                c * m(t) * env[v]
-                            ),
-                        )
-                    else:
-                        define(
-                            2 * b2, [2 * b1], lambda env, t, z, u, m=modf, v=2 * b1: env[v] / m(t)
-                        )
-                        define(
-                            2 * b1 + 1,
-                            [2 * b2 + 1],
-                            lambda env, t, z, u, m=modf, v=2 * b2 + 1, c=-s1 * s2: (
-                                c * env[v] / m(t)
-                            ),
-                        )
-                else:
-                    if sets(n, p1):
-                        define(
-                            2 * b1,
-                            [2 * b2 + 1],
-                            lambda env, t, z, u, m=modf, v=2 * b2 + 1, c=-s2: c * m(t) * env[v],
-                        )
-                        define(
-                            2 * b2,
-                            [2 * b1 + 1],
-                            lambda env, t, z, u, m=modf, v=2 * b1 + 1, c=s1: c * m(t) * env[v],
-                        )
-                    else:
-                        define(
-                            2 * b2 + 1,
-                            [2 * b1],
-                            lambda env, t, z, u, m=modf, v=2 * b1, c=-s2: c * env[v] / m(t),
-                        )
-                        define(
-                            2 * b1 + 1,
-                            [2 * b2],
-                            lambda env, t, z, u, m=modf, v=2 * b2, c=s1: c * env[v] / m(t),
-                        )
-            elif k in ("0", "1"):
-                items = list(el.bonds.items())
-                strong = [(p, b) for p, b in items if sets(n, p) == (k == "1")]
-                ps, bs_ = strong[0]
-                ss = el.signs[ps]
-                rest = [(p, b) for p, b in items if b != bs_]
-                if k == "0":
-                    for _p, b in rest:
-                        define(2 * b, [2 * bs_], lambda env, t, z, u, v=2 * bs_: env[v])
-                    coefs = [(-el.signs[p] / ss, 2 * b + 1) for p, b in rest]
-                    define(
-                        2 * bs_ + 1,
-                        [v for _, v in coefs],
-                        lambda env, t, z, u, cs=coefs: sum(c * env[v] for c, v in cs),
-                    )
-                else:
-                    for _p, b in rest:
-                        define(2 * b + 1, [2 * bs_ + 1], lambda env, t, z, u, v=2 * bs_ + 1: env[v])
-                    coefs = [(-el.signs[p] / ss, 2 * b) for p, b in rest]
-                    define(
-                        2 * bs_,
-                        [v for _, v in coefs],
-                        lambda env, t, z, u, cs=coefs: sum(c * env[v] for c, v in cs),
-                    )
+            LAWS[els[n].kind].causal(els[n], ctx)
+        ops = ctx.ops
         ts = graphlib.TopologicalSorter({v: deps for v, (deps, _) in ops.items()})
         try:
             order = list(ts.static_order())

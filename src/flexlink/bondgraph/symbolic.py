@@ -37,11 +37,39 @@ import numpy as np
 from ..errors import CausalityError, ModelError
 from .causality import assign_causality
 from .elements import Input
-from .equations import _is_zero_source, _state_name, merge_groups
-from .graph import natural_key
+from .flat import merge_groups, natural_key
+from .laws import LAWS, is_zero_source, state_name, sym_matrix
 from .linear import LinearModel
 
 __all__ = ["SymbolicModel", "symbolic_equations"]
+
+
+class _SymbolicContext:
+    """The SymPy symbols a law's ``symbolic`` method writes its equations in."""
+
+    def __init__(self, els, e, f, usym, zsym, dsym, pidx, integral):  # noqa: ANN001
+        self._els, self._e, self._f, self._u = els, e, f, usym
+        self._z, self._d, self._pidx = zsym, dsym, pidx
+        self.integral = integral
+
+    def var(self, v: int) -> Any:
+        """Bond variable ``v`` (effort ``2 b``, flow ``2 b + 1``)."""
+        return self._f[v // 2] if v % 2 else self._e[v // 2]
+
+    def eff(self, el: Any, port: str) -> Any:
+        return self._e[el.bonds[port]]
+
+    def phi(self, el: Any, port: str) -> Any:
+        return el.signs[port] * self._f[el.bonds[port]]
+
+    def z(self, name: str, port: str) -> Any:
+        return self._z[self._pidx[(name, port)]]
+
+    def d(self, name: str, port: str) -> Any:
+        return self._d[self._pidx[(name, port)]]
+
+    def input_symbol(self, source: str) -> Any:
+        return self._u.get(source, 0)
 
 
 @dataclass
@@ -92,32 +120,6 @@ class SymbolicModel:
             outputs=self.outputs,
             name=self.name,
         )
-
-
-def _sym_matrix(el: Any) -> Any:
-    import sympy
-
-    k = el.kind
-    p = el.params
-
-    def s(v: Any) -> Any:
-        return sympy.sympify(v)
-
-    if k == "C":
-        return sympy.Matrix([[s(p["K"])]]) if "K" in p else sympy.Matrix([[1 / s(p["C"])]])
-    if k == "I":
-        return sympy.Matrix([[1 / s(p["I"])]])
-    if k == "R":
-        return sympy.Matrix([[s(p["R"])]])
-    if k == "CF":
-        if "K" in p:
-            return sympy.Matrix(p["K"]).applyfunc(s)
-        return sympy.Matrix(p["C"]).applyfunc(s).inv()
-    if k == "IF":
-        return sympy.Matrix(p["M"]).applyfunc(s).inv()
-    if k == "RF":
-        return sympy.Matrix(p["R"]).applyfunc(s)
-    raise ModelError(f"element {el.name!r}: no matrix for kind {k}")
 
 
 def _sparse_solve(eqs: list[Any], unknowns: list[Any], name: str) -> dict[Any, Any]:
@@ -220,7 +222,7 @@ def symbolic_equations(graph: Any) -> SymbolicModel:
     pidx = {p: i for i, p in enumerate(ports)}
     zsym = [sympy.Symbol(f"z_{i}") for i in range(len(ports))]
     dsym = [sympy.Symbol(f"d_{i}") for i in range(len(ports))]
-    sources = [n for n in names if els[n].kind in ("Se", "Sf") and not _is_zero_source(els[n])]
+    sources = [n for n in names if els[n].kind in ("Se", "Sf") and not is_zero_source(els[n])]
     inputs = []
     for n in sources:
         v = els[n].params.get("effort", els[n].params.get("flow"))
@@ -228,59 +230,12 @@ def symbolic_equations(graph: Any) -> SymbolicModel:
     usym = [sympy.Symbol(f"u_{i}") for i in range(len(sources))]
     integral = set(caus.integral)
 
-    def phi(n: str, p: str) -> Any:
-        return els[n].signs[p] * f[els[n].bonds[p]]
-
-    def eff(n: str, p: str) -> Any:
-        return e[els[n].bonds[p]]
-
+    ctx = _SymbolicContext(
+        els, e, f, {n: usym[i] for i, n in enumerate(sources)}, zsym, dsym, pidx, integral
+    )
     eqs = []
     for n in names:
-        el = els[n]
-        k = el.kind
-        if k in ("De", "Df"):
-            continue
-        if k in ("Se", "Sf"):
-            val = usym[sources.index(n)] if n in sources else 0
-            var = eff(n, el.ports[0]) if k == "Se" else f[el.bonds[el.ports[0]]]
-            eqs.append(var - val)
-        elif k in ("0", "1"):
-            bs = list(el.bonds.items())
-            p0, b0 = bs[0]
-            for _p, b in bs[1:]:
-                eqs.append(e[b] - e[b0] if k == "0" else f[b] - f[b0])
-            if k == "0":
-                eqs.append(sum(el.signs[p] * f[b] for p, b in bs))
-            else:
-                eqs.append(sum(el.signs[p] * e[b] for p, b in bs))
-        elif k in ("TF", "MTF", "GY", "MGY"):
-            p1, p2 = el.ports
-            key = "n" if k in ("TF", "MTF") else "r"
-            mod = el.params[key]
-            if callable(mod) and not isinstance(mod, Input):
-                mod = mod(0.0)
-            mod = sympy.sympify(mod)
-            if k in ("TF", "MTF"):
-                eqs.append(eff(n, p1) - mod * eff(n, p2))
-                eqs.append(phi(n, p2) + mod * phi(n, p1))
-            else:
-                eqs.append(eff(n, p1) + mod * phi(n, p2))
-                eqs.append(eff(n, p2) - mod * phi(n, p1))
-        elif k in ("R", "RF"):
-            Rm = _sym_matrix(el)
-            ph = sympy.Matrix([phi(n, p) for p in el.ports])
-            ev = sympy.Matrix([eff(n, p) for p in el.ports])
-            eqs.extend(list(ev - Rm * ph))
-        else:  # storage
-            Km = _sym_matrix(el)
-            zv = sympy.Matrix([zsym[pidx[(n, p)]] for p in el.ports])
-            co = Km * zv
-            for i, p in enumerate(el.ports):
-                j = pidx[(n, p)]
-                if k in ("C", "CF"):
-                    eqs.append(eff(n, p) - co[i] if (n, p) in integral else phi(n, p) - dsym[j])
-                else:
-                    eqs.append(phi(n, p) - co[i] if (n, p) in integral else eff(n, p) - dsym[j])
+        eqs.extend(LAWS[els[n].kind].symbolic(els[n], ctx))
     unknowns = list(e) + list(f)
     value = _sparse_solve(eqs, unknowns, flat.name) if unknowns else {}
 
@@ -303,7 +258,7 @@ def symbolic_equations(graph: Any) -> SymbolicModel:
         cons = []
         for p in dep:
             el = els[p[0]]
-            Km = _sym_matrix(el)
+            Km = sym_matrix(el)
             i = el.ports.index(p[1])
             zv = sympy.Matrix([zsym[pidx[(p[0], q)]] for q in el.ports])
             b = el.bonds[p[1]]
@@ -344,7 +299,7 @@ def symbolic_equations(graph: Any) -> SymbolicModel:
     A = (Rsel * Ahat * U * Winv).applyfunc(sympy.simplify)
     B = (Rsel * Pu).applyfunc(sympy.simplify)
     states = [
-        _state_name(
+        state_name(
             els[integ[a][0]].kind, integ[a][0], integ[a][1], len(els[integ[a][0]].ports) == 1
         )
         for a in reps
