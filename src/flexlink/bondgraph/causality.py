@@ -85,8 +85,9 @@ class Causality:
 
     def storage_table(self) -> list[dict[str, str]]:
         rows = []
+        integral = set(self.integral)
         for el, port in sorted(self.integral + self.derivative):
-            kind = "integral" if (el, port) in set(self.integral) else "derivative"
+            kind = "integral" if (el, port) in integral else "derivative"
             rows.append({"element": el, "port": port, "causality": kind})
         return rows
 

@@ -37,7 +37,14 @@ from .flat import FlatGraph, merge_groups, natural_key
 from .laws import LAWS, STORAGE, field_matrix, is_zero_source, source_value, state_name
 from .linear import LinearModel
 
-__all__ = ["linearize", "linearize_flat", "element_diagnostics", "Assembly", "assemble"]
+__all__ = [
+    "linearize",
+    "linearize_flat",
+    "element_diagnostics",
+    "negative_elements",
+    "Assembly",
+    "assemble",
+]
 
 
 @dataclass
@@ -151,16 +158,7 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
     Hm.sum_duplicates()
     loops = _algebraic_loops(Gm, flat, caus)
     if not loops:
-        Z = Hm.copy()
-        W = Hm
-        for _ in range(nv + 1):
-            W = Gm @ W
-            W.eliminate_zeros()
-            if W.nnz == 0:
-                break
-            Z = Z + W
-        else:  # pragma: no cover - nilpotent G always terminates
-            raise CausalityError("causal propagation did not terminate")
+        Z = _neumann(Gm, Hm)
     else:
         Msys = (sp.identity(nv, format="csc") - Gm.tocsc()).tocsc()
         try:
@@ -178,6 +176,30 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
     return Assembly(
         flat, caus, ports, pidx, inputs, input_sources, Z.tocsr(), s, m, loops, ctx.time_varying
     )
+
+
+def _neumann(Gm: sp.csr_matrix, Hm: sp.csr_matrix) -> sp.csr_matrix:
+    """``Z = (I - G)^-1 H = sum_k G^k H`` for a nilpotent ``G`` (no algebraic loop).
+
+    The terms ``G^k H`` (the paths of length ``k``) are collected and summed once at
+    the end, so the cost is the number of their entries, not (path length) x nnz(Z).
+    """
+    terms = [Hm.tocoo()]
+    W = Hm
+    for _ in range(Gm.shape[0] + 1):
+        W = Gm @ W
+        W.eliminate_zeros()
+        if W.nnz == 0:
+            break
+        terms.append(W.tocoo())
+    else:  # pragma: no cover - nilpotent G always terminates
+        raise CausalityError("causal propagation did not terminate")
+    rows = np.concatenate([t.row for t in terms])
+    cols = np.concatenate([t.col for t in terms])
+    vals = np.concatenate([t.data for t in terms])
+    Z = sp.csr_matrix((vals, (rows, cols)), shape=Hm.shape)
+    Z.sum_duplicates()
+    return Z
 
 
 def _algebraic_loops(Gm: sp.csr_matrix, flat: FlatGraph, caus: Causality) -> list[list[str]]:
@@ -626,6 +648,26 @@ class _BlockInverse:
             X[:, self.pc] = Xpc @ self.W11inv
         elif len(rows):
             X[np.ix_(rows, self.pc)] = Xpc[rows] @ self.W11inv
+
+
+def negative_elements(flat: FlatGraph) -> list[Diagnostic]:
+    """The R, C and I elements with a negative parameter (a non-physical sign).
+
+    Examples
+    --------
+    >>> from flexlink.bondgraph import BondGraph
+    >>> g = BondGraph("x")
+    >>> for kind, name, kw in [("1", "j", {}), ("I", "m", {"I": -2.0}), ("R", "r", {"R": 1.0})]:
+    ...     _ = g.add(kind, name, **kw)
+    >>> _ = g.bond("j", "m"); _ = g.bond("j", "r")
+    >>> [d.data["element"] for d in negative_elements(g.flatten())]
+    ['m']
+    """
+    return [
+        d
+        for d in element_diagnostics(flat)
+        if d.code == "non-physical-parameter" and d.data.get("value", 0.0) < 0.0
+    ]
 
 
 def element_diagnostics(flat: FlatGraph) -> list[Diagnostic]:

@@ -87,6 +87,7 @@ class _Container:
         self._instances: dict[str, _InstanceDef] = {}
         self._bonds: list[tuple[str, str]] = []
         self._outputs: dict[str, tuple[str, str]] = {}
+        self._version = 0  # bumped by every change (the flattening cache's key)
 
     # -- elements ------------------------------------------------------------
     def add(self, kind: str, name: str, **params: Any) -> str:
@@ -145,6 +146,7 @@ class _Container:
                 raise ParameterError(f"element {self._qual(name)!r}: duplicate port names")
             n_ports = n
         self._elements[name] = _ElementDef(kind, name, dict(params), n_ports, port_names)
+        self._version += 1
         return name
 
     def bond(self, a: str, b: str) -> int:
@@ -160,6 +162,7 @@ class _Container:
                     f"bond {a!r} -> {b!r} in {self.name!r}: unknown element {self._qual(name)!r}"
                 )
         self._bonds.append((a, b))
+        self._version += 1
         return len(self._bonds) - 1
 
     def add_capsule(self, capsule: Capsule, name: str, **params: Any) -> str:
@@ -174,6 +177,7 @@ class _Container:
                     f"parameter {p!r}; it takes {', '.join(capsule.params) or 'none'}"
                 )
         self._instances[name] = _InstanceDef(capsule, name, dict(params))
+        self._version += 1
         return name
 
     def chain(
@@ -220,6 +224,7 @@ class _Container:
         ``"q"``/``"p"`` (``"q[port]"`` for a field).
         """
         self._outputs[name] = (element, variable)
+        self._version += 1
 
     # -- helpers ---------------------------------------------------------------
     def _qual(self, name: str) -> str:
@@ -279,6 +284,7 @@ class Capsule(_Container):
                 f"capsule {self.name!r}: port {port!r} exposes unknown element {name!r}"
             )
         self._exposed[port] = target
+        self._version += 1
 
 
 class BondGraph(_Container):
@@ -300,6 +306,7 @@ class BondGraph(_Container):
         if not isinstance(name, str) or not name.isidentifier():
             raise ParameterError(f"invalid parameter name {name!r}")
         self._params[name] = value
+        self._version += 1
 
     @property
     def params(self) -> dict[str, Any]:
@@ -307,7 +314,36 @@ class BondGraph(_Container):
 
     # -- flattening -----------------------------------------------------------
     def flatten(self, *, symbolic: bool = False) -> FlatGraph:
-        """Expand capsules and resolve every value (floats, or SymPy on the symbolic path)."""
+        """Expand capsules and resolve every value (floats, or SymPy on the symbolic path).
+
+        The numeric result is cached until the graph or one of its capsules changes
+        (causality, linearisation and diagnostics all start from it); treat it as
+        read-only.
+        """
+        if symbolic:
+            return self._flatten(symbolic=True)
+        key = self._structure_key()
+        cached = getattr(self, "_flat_cache", None)
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        flat = self._flatten(symbolic=False)
+        self._flat_cache = (key, flat)
+        return flat
+
+    def _structure_key(self) -> tuple:
+        """The versions of this graph and of every capsule it reaches."""
+        seen: dict[int, int] = {}
+        stack: list[_Container] = [self]
+        while stack:
+            c = stack.pop()
+            for inst in c._instances.values():
+                cap = inst.capsule
+                if id(cap) not in seen:
+                    seen[id(cap)] = cap._version
+                    stack.append(cap)
+        return (self._version, tuple(sorted(seen.items())))
+
+    def _flatten(self, *, symbolic: bool) -> FlatGraph:
         if symbolic:
             import sympy
 

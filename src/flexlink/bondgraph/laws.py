@@ -299,6 +299,19 @@ class Resistor(Law):
 
     def linear(self, el: Any, ctx: Any) -> None:
         n = el.name
+        if el.kind == "R":  # one port: e = R phi, or phi = e / R
+            p = el.ports[0]
+            b, sg, r = el.bonds[p], float(el.signs[p]), float(el.params["R"])
+            if ctx.sets(n, p):
+                ctx.G(E(b), F(b), r * sg)
+            elif r == 0.0:
+                raise CausalityError(
+                    f"resistor {n!r} in conductance causality has a singular resistance "
+                    "(R = 0 cannot give a flow from an effort)"
+                )
+            else:
+                ctx.G(F(b), E(b), sg / r)
+            return
         Rm = field_matrix(el)
         P = list(el.ports)
         Eset = [i for i, p in enumerate(P) if ctx.sets(n, p)]

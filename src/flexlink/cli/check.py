@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from ._common import add_model_arg, add_set_arg, load_from_args, print_json
+from .linearize import add_physics_args, checked_linearize
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -17,12 +18,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_model_arg(p)
     add_set_arg(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_physics_args(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     model = load_from_args(args)
-    lin = model.linearize()
+    lin = checked_linearize(model, args)
     diags = model.diagnostics()
     caus_rows = None
     storage_rows = None

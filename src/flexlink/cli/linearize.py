@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from ..errors import ModelError
+from ..errors import ModelError, ParameterError
 from ._common import add_model_arg, add_set_arg, atomic_write, load_from_args, print_json
 
 
@@ -21,7 +21,47 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_set_arg(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", metavar="FILE", help="write to FILE (.npz or .mat), atomically")
+    add_physics_args(p)
     p.set_defaults(func=run)
+
+
+def add_physics_args(p: argparse.ArgumentParser) -> None:
+    """``--allow-nonphysical`` (shared by ``check`` and ``linearize``)."""
+    p.add_argument(
+        "--allow-nonphysical",
+        action="store_true",
+        help="linearise even with a negative inductance, capacitance or resistance "
+        "(refused by default)",
+    )
+
+
+def checked_linearize(model, args: argparse.Namespace):
+    """``model.linearize()`` after the physics checks of a bond graph.
+
+    A negative R, C or I is refused unless ``--allow-nonphysical``; a two-port whose
+    modulus varies with time is linearised at t = 0, and said so on stderr.
+    """
+    import sys
+
+    graph = getattr(model, "graph", None)
+    if graph is not None and hasattr(graph, "flatten"):
+        from ..bondgraph.equations import negative_elements
+
+        bad = negative_elements(graph.flatten())
+        if bad and not args.allow_nonphysical:
+            what = "; ".join(d.message for d in bad[:5]) + ("; ..." if len(bad) > 5 else "")
+            raise ParameterError(
+                f"{model.name}: {what} (pass --allow-nonphysical to linearise anyway)",
+                file=getattr(model, "path", None),
+            )
+    lin = model.linearize()
+    for name in (lin.meta or {}).get("time_varying_moduli", []):
+        print(
+            f"warning: {name!r} has a time-varying modulus; the linear model uses its "
+            "value at t = 0",
+            file=sys.stderr,
+        )
+    return lin
 
 
 def run(args: argparse.Namespace) -> int:
@@ -30,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
         if ext not in (".npz", ".mat"):
             raise ModelError(f"--out {args.out!r}: the file must end in .npz or .mat")
     model = load_from_args(args)
-    lin = model.linearize()
+    lin = checked_linearize(model, args)
     if args.out:
         write_linear(lin, args.out)
     if args.json or not args.out:

@@ -23,7 +23,7 @@ from typing import Any
 
 from ..bondgraph.linear import LinearModel
 from ..bondgraph.modelfile import ModelFile, load_model_file
-from ..errors import ModelError, ModelFileError, UnknownModelError
+from ..errors import ModelFileError, UnknownModelError
 from .base import Model, ModelSpec
 
 __all__ = ["FileModel", "load_file_model", "file_spec", "bundled_file", "bundled_files"]
@@ -50,10 +50,7 @@ class FileModel(Model):
         self.graph = model_file.build(vals)  # connection errors surface here, with the file
 
     def _build_linear(self) -> LinearModel:
-        try:
-            lin = self.graph.linearize()
-        except ModelError as exc:  # causality conflicts etc.: name the file
-            raise self.file.error(exc) from None
+        lin = self.file.linearize(self.graph)
         lin.name = self.name
         roles = {}
         known = set(lin.states) | set(lin.outputs)
