@@ -22,8 +22,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from flexlink.models.assumed_modes import assumed_modes_structure
-from flexlink.models.beam import beam_structure
-from flexlink.models.fe import clamped_free_betas
+from flexlink.models.fe import beam_structure, clamped_free_betas
 from flexlink.models.registry import load_model
 
 N_LIST = [1, 2, 3, 4, 5, 6, 7, 8, 10, 15, 20, 30, 40, 50, 70, 100]

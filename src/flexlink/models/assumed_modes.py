@@ -33,7 +33,6 @@ from ..bondgraph.linear import LinearModel
 from ..bondgraph.params import Parameter, ParameterSet
 from .base import Model
 from .beam import (
-    BeamStructure,
     LinkSpec,
     _check_mass_density,
     link_flags,
@@ -41,7 +40,7 @@ from .beam import (
     mechanical_linear_model,
     motor_parameters,
 )
-from .fe import clamped_free_betas
+from .fe import BeamStructure, clamped_free_betas
 from .params_sets import second_moment
 
 __all__ = ["SPEC", "AssumedModesModel", "mode_shapes", "assumed_modes_structure"]

@@ -13,7 +13,7 @@ Two assembly paths give the same model (tests check the transfer functions agree
   (:mod:`flexlink.models.beam_bg`). States are the engine's: merged node
   displacements ``el.k.C.q[w2]``, ``el.k.C.q[p2]`` (hub angle ``el.1.C.q[p1]``) and
   generalised momenta ``el.k.M.p[...]``.
-- ``assembly = direct``: :func:`beam_structure` builds ``M, K`` from
+- ``assembly = direct``: :func:`flexlink.models.fe.beam_structure` builds ``M, K`` from
   :mod:`flexlink.models.fe` (banded) and :func:`mechanical_linear_model` adds motor,
   gears, modal damping and outputs. States: ``hub.theta`` (unless ``hub=clamped``),
   ``node1.w``, ``node1.psi``, ..., then their velocities (``hub.theta_dot``, ...), then
@@ -41,7 +41,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.linalg as sla
 import scipy.sparse as sp
 
 from ..bondgraph.diagnostics import Diagnostic
@@ -50,6 +49,7 @@ from ..bondgraph.params import Parameter, ParameterSet
 from ..errors import ParameterError
 from . import fe
 from .base import Model, ModelSpec
+from .beam_bg import beam_graph, beam_linear_from_graph
 from .params_sets import (
     CONSISTENT,
     OMEGA_TABLE,
@@ -65,9 +65,7 @@ from .params_sets import (
 __all__ = [
     "SPEC",
     "BeamModel",
-    "BeamStructure",
     "LinkSpec",
-    "beam_structure",
     "mechanical_linear_model",
     "link_parameters",
     "motor_parameters",
@@ -221,193 +219,10 @@ class LinkSpec(ModelSpec):
 
 
 # ---------------------------------------------------------------------------
-# structure: M, K and output rows over the kept DOFs
-# ---------------------------------------------------------------------------
-@dataclass
-class BeamStructure:
-    """Second-order structure ``M q'' + K q`` over the kept DOFs, with output rows.
-
-    Attributes
-    ----------
-    M, K : scipy.sparse.csr_matrix or ndarray
-        Mass and stiffness over the kept DOFs.
-    dofs : list of str
-        DOF names (``hub.theta``, ``node1.w`` ...).
-    hub : int or None
-        Index of the hub rotation DOF (None when clamped).
-    tip_w : ndarray
-        Row vector: absolute tip transverse displacement ``w(L)`` from ``q``.
-    root_curvature : ndarray
-        Row vector: bending curvature ``kappa(0)`` from ``q``.
-    n_rigid : int
-        Number of rigid-body modes of ``(M, K)`` (1 with a hub that turns, else 0).
-    """
-
-    M: Any
-    K: Any
-    dofs: list[str]
-    hub: int | None
-    tip_w: np.ndarray
-    root_curvature: np.ndarray
-    n_rigid: int
-
-
-def _section(values: Mapping[str, Any]) -> dict[str, float]:
-    b, h = values["width"], values["thickness"]
-    I = second_moment(b, h)  # noqa: E741
-    A = b * h
-    return {
-        "A": A,
-        "I": I,
-        "EI": values["E"] * I,
-        "rhoA": values["rho"] * A,
-        "rhoI": values["rho"] * I,
-        "kGA": values["shear_factor"] * values["G"] * A if "G" in values else float("nan"),
-    }
-
-
-def beam_structure(values: Mapping[str, Any]) -> BeamStructure:
-    """Assemble the finite-element ``M``, ``K`` of the link on its hub (direct assembly)."""
-    N = int(values["N"])
-    L = float(values["L"])
-    s = _section(values)
-    theory = values["theory"]
-    l = L / N
-    Me, Ke = fe.element_matrices(
-        theory,
-        l=l,
-        EI=s["EI"],
-        rhoA=s["rhoA"],
-        rhoI=s["rhoI"] if theory != "euler-bernoulli" else 0.0,
-        kGA=s["kGA"] if theory == "timoshenko" else None,
-    )
-    Mg, Kg = fe.assemble(N, Me, Ke)
-    n = Mg.shape[0]
-    tip_w_dof, tip_psi_dof = n - 2, n - 1
-    Mg = Mg.tolil()
-    Mg[tip_w_dof, tip_w_dof] += values["payload_mass"]
-    Mg[tip_psi_dof, tip_psi_dof] += values["payload_inertia"]
-    hub_mode = values["hub"]
-    if hub_mode == "clamped":
-        keep = np.arange(2, n)
-        hub = None
-    else:
-        Mg[1, 1] += values["J_hub"]
-        keep = np.arange(1, n)
-        hub = 0
-    Mg = Mg.tocsr()
-    M = Mg[keep][:, keep].tocsr()
-    K = Kg[keep][:, keep].tocsr()
-    names = ["hub.w", "hub.theta"] + [f"node{i}.{c}" for i in range(1, N + 1) for c in ("w", "psi")]
-    dofs = [names[k] for k in keep]
-    pos = {int(k): j for j, k in enumerate(keep)}
-    tip_w = np.zeros(len(keep))
-    tip_w[pos[tip_w_dof]] = 1.0
-    # curvature at the root from the first element's end moment: M(0) = -(Ke u)[1],
-    # kappa = M / EI (exact for Hermite cubics and the Timoshenko element)
-    root = np.zeros(len(keep))
-    for j in range(4):
-        if j in pos:
-            root[pos[j]] = -Ke[1, j] / s["EI"]
-    return BeamStructure(
-        M=M,
-        K=K,
-        dofs=dofs,
-        hub=hub,
-        tip_w=tip_w,
-        root_curvature=root,
-        n_rigid=0 if hub is None else 1,
-    )
-
-
-# ---------------------------------------------------------------------------
 # second order -> first-order LinearModel (motor, gears, damping, outputs)
 # ---------------------------------------------------------------------------
-def _bandwidth(M: sp.spmatrix) -> int:
-    coo = M.tocoo()
-    return int(np.max(np.abs(coo.row - coo.col))) if coo.nnz else 0
-
-
-class _MassSolver:
-    """Cholesky ``M = U^T U`` of the mass matrix: banded when ``M`` is sparse, else dense.
-
-    Banded triangular solves use LAPACK ``dtbtrs`` directly on Fortran-ordered blocks
-    (scipy's ``solve_banded`` is a general pivoting solver, several times slower here).
-    """
-
-    def __init__(self, M: Any):
-        self.n = M.shape[0]
-        if sp.issparse(M):
-            n = M.shape[0]
-            u = _bandwidth(M)
-            ab = np.zeros((u + 1, n))
-            Md = M.todia()
-            for off, row in zip(Md.offsets, Md.data, strict=True):
-                if off >= 0:  # DIA data[k, j] = M[j - off, j]
-                    ab[u - off, off:] = row[off:]
-            self.u = u
-            self.banded = True
-            self.U = np.asfortranarray(sla.cholesky_banded(ab, lower=False))
-        else:
-            self.banded = False
-            self.Ud = sla.cholesky(np.asarray(M, float), lower=False)
-
-    def _tb(self, B: np.ndarray, trans: str) -> np.ndarray:
-        if not self.banded:
-            return sla.solve_triangular(self.Ud, B, trans=trans, check_finite=False)
-        x, info = sla.lapack.dtbtrs(self.U, np.asfortranarray(B), uplo="U", trans=trans)
-        if info != 0:  # pragma: no cover - M is positive definite by construction
-            raise ParameterError(f"mass matrix is singular (LAPACK dtbtrs info={info})")
-        return x
-
-    def solve_UT(self, B: np.ndarray) -> np.ndarray:  # noqa: N802
-        """``U^-T B``."""
-        return self._tb(B, "T")
-
-    def solve_U(self, B: np.ndarray) -> np.ndarray:  # noqa: N802
-        """``U^-1 B``."""
-        return self._tb(B, "N")
-
-    def solve(self, B: np.ndarray) -> np.ndarray:
-        """``M^-1 B``."""
-        return self.solve_U(self.solve_UT(B))
-
-
-def _modal_damping_term(
-    solver: _MassSolver, UTK: np.ndarray, zeta: float, n_rigid: int
-) -> np.ndarray:
-    """``M^-1 D`` for modal damping ``D = M Phi diag(2 zeta omega) Phi^T M``.
-
-    ``Phi`` are the mass-normalised modes of ``(M, K)``; the ``n_rigid`` lowest (rigid-body)
-    modes get no damping, so a rigid rotation is not resisted. Since ``Phi^T M Phi = I``,
-    ``M^-1 D = 2 zeta (M^-1 K)^(1/2)`` over the flexible modes. It is computed with the
-    symmetric ``C = U^-T K U^-1`` (``M = U^T U``; ``UTK = U^-T K`` is given), whose
-    eigenvectors ``Q`` give ``(M^-1 K)^(1/2) = U^-1 Q diag(omega) Q^T U``: one standard
-    symmetric eigen-decomposition instead of scipy's slower generalised one.
-    """
-    C = solver.solve_UT(UTK.T).T
-    C = 0.5 * (C + C.T)
-    lam, Q = np.linalg.eigh(C)
-    omega = np.sqrt(np.clip(lam, 0.0, None))
-    omega[:n_rigid] = 0.0
-    half = (Q * (2.0 * zeta * omega)) @ Q.T
-    return solver.solve_U(_right_mul_U(solver, half))
-
-
-def _right_mul_U(solver: _MassSolver, X: np.ndarray) -> np.ndarray:  # noqa: N802
-    """``X U`` = ``(U^T X^T)^T``."""
-    if not solver.banded:
-        return X @ solver.Ud
-    n, u = solver.n, solver.u
-    XT = X.T
-    out = np.zeros_like(XT)
-    for k in range(u + 1):  # (U^T)[j + k, j] = U[j, j + k] = ab[u - k, j + k]
-        out[k:] += solver.U[u - k, k:, None] * XT[: n - k]
-    return out.T
-
-
 def mechanical_linear_model(
-    structure: BeamStructure,
+    structure: fe.BeamStructure,
     values: Mapping[str, Any],
     *,
     name: str,
@@ -428,7 +243,7 @@ def mechanical_linear_model(
     dofs = list(state_prefix_names or structure.dofs)
     hub_mode = values["hub"]
     hub = structure.hub
-    solver = _MassSolver(M)
+    solver = fe.MassSolver(M)
     Kd = K.toarray() if sp.issparse(K) else np.asarray(K, float)
 
     # input and hub-damping vectors in the DOF space
@@ -467,7 +282,7 @@ def mechanical_linear_model(
     A[idx, n + idx] = 1.0
     A[n : 2 * n, :n] = -MinvK
     if values["zeta"] > 0:
-        A[n : 2 * n, n : 2 * n] = -_modal_damping_term(
+        A[n : 2 * n, n : 2 * n] = -fe.modal_damping_term(
             solver, UTK, values["zeta"], structure.n_rigid
         )
     if hub is not None and c_hub:
@@ -564,10 +379,8 @@ class BeamModel(Model):
     def _build_linear(self) -> LinearModel:
         _check_mass_density(self.values)
         if self.assembly() == "bondgraph":
-            from .beam_bg import beam_linear_from_graph
-
             return beam_linear_from_graph(self.values)
-        return mechanical_linear_model(beam_structure(self.values), self.values, name="beam")
+        return mechanical_linear_model(fe.beam_structure(self.values), self.values, name="beam")
 
     def assembly(self) -> str:
         """``bondgraph`` or ``direct``: the path that builds the linear model.
@@ -586,8 +399,6 @@ class BeamModel(Model):
     @property
     def graph(self):  # type: ignore[override]
         """The bond graph of the link (built on demand; None for ``assembly = direct``)."""
-        from .beam_bg import beam_graph
-
         if self.assembly() != "bondgraph":
             return None
         if self._graph is None:
@@ -598,9 +409,9 @@ class BeamModel(Model):
     def graph(self, value):  # the base class assigns None
         self._graph = value
 
-    def structure(self) -> BeamStructure:
+    def structure(self) -> fe.BeamStructure:
         """The second-order structure ``(M, K)`` behind the model."""
-        return beam_structure(self.values)
+        return fe.beam_structure(self.values)
 
     def flags(self) -> list[Diagnostic]:
         return link_flags(self.values)

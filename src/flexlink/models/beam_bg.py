@@ -60,34 +60,15 @@ def element_capsule(Me: np.ndarray, Ke: np.ndarray) -> Capsule:  # noqa: N803
 
 
 def _damping_matrix(values: Mapping[str, Any]) -> np.ndarray:
-    """Modal damping matrix over the DOFs of :func:`beam.beam_structure` (dense)."""
-    from .beam import _MassSolver, _modal_damping_term, beam_structure
-
-    st = beam_structure(values)
-    solver = _MassSolver(st.M)
-    Kd = st.K.toarray() if sp.issparse(st.K) else np.asarray(st.K, float)
-    MinvD = _modal_damping_term(solver, solver.solve_UT(Kd), values["zeta"], st.n_rigid)
-    M = st.M.toarray() if sp.issparse(st.M) else np.asarray(st.M, float)
-    D = M @ MinvD
-    return 0.5 * (D + D.T)
+    """Modal damping matrix over the DOFs of :func:`flexlink.models.fe.beam_structure`."""
+    st = fe.beam_structure(values)
+    return fe.modal_damping_matrix(st.M, st.K, values["zeta"], st.n_rigid)
 
 
 def beam_graph(values: Mapping[str, Any]) -> BondGraph:
     """The bond graph of the ``beam`` model for resolved parameter ``values``."""
-    from .beam import _section
-
     N = int(values["N"])
-    L = float(values["L"])
-    s = _section(values)
-    theory = values["theory"]
-    Me, Ke = fe.element_matrices(
-        theory,
-        l=L / N,
-        EI=s["EI"],
-        rhoA=s["rhoA"],
-        rhoI=s["rhoI"] if theory != "euler-bernoulli" else 0.0,
-        kGA=s["kGA"] if theory == "timoshenko" else None,
-    )
+    Me, Ke, s = fe.link_element_matrices(values)
     g = BondGraph("beam")
     hub_mode = values["hub"]
     g.add("1", "hub")
@@ -164,8 +145,6 @@ def beam_graph(values: Mapping[str, Any]) -> BondGraph:
 
 def beam_linear_from_graph(values: Mapping[str, Any]) -> LinearModel:
     """Linearise :func:`beam_graph` and add the outputs theta, alpha, tip displacement, root strain."""
-    from .beam import _section
-
     N = int(values["N"])
     L = float(values["L"])
     g = beam_graph(values)
@@ -187,16 +166,7 @@ def beam_linear_from_graph(values: Mapping[str, Any]) -> LinearModel:
     theta = q_of(0, "p")
     tip = q_of(N, "w")
     rel_tip = tip - L * theta
-    s = _section(values)
-    theory = values["theory"]
-    Me, Ke = fe.element_matrices(
-        theory,
-        l=L / N,
-        EI=s["EI"],
-        rhoA=s["rhoA"],
-        rhoI=s["rhoI"] if theory != "euler-bernoulli" else 0.0,
-        kGA=s["kGA"] if theory == "timoshenko" else None,
-    )
+    Me, Ke, s = fe.link_element_matrices(values)
     u1 = [q_of(0, "w"), q_of(0, "p"), q_of(1, "w"), q_of(1, "p")]
     curvature = -sum(Ke[1, j] * u1[j] for j in range(4)) / s["EI"]
     C = np.vstack([theta, rel_tip / L, rel_tip, 0.5 * values["thickness"] * curvature])

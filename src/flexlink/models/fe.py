@@ -1,4 +1,8 @@
-"""Finite-element matrices of a planar beam: Euler-Bernoulli, Rayleigh and Timoshenko.
+"""The beam finite-element library: element matrices, assembly, the link on its hub,
+the banded mass solver and modal damping (used by ``beam``, ``beam_bg``,
+``assumed-modes``, the rig plant and ``arm``).
+
+Finite-element matrices of a planar beam: Euler-Bernoulli, Rayleigh and Timoshenko.
 
 Each two-node element has the degrees of freedom ``[w1, psi1, w2, psi2]``: transverse
 displacement ``w`` and cross-section rotation ``psi`` (``psi = dw/dx`` for
@@ -26,8 +30,12 @@ Examples
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse as sp
 from scipy.optimize import brentq
 
@@ -42,6 +50,13 @@ __all__ = [
     "element_matrices",
     "assemble",
     "clamped_free_betas",
+    "section_properties",
+    "link_element_matrices",
+    "BeamStructure",
+    "beam_structure",
+    "MassSolver",
+    "modal_damping_term",
+    "modal_damping_matrix",
 ]
 
 THEORIES = ("euler-bernoulli", "rayleigh", "timoshenko")
@@ -204,3 +219,238 @@ def clamped_free_betas(n: int) -> np.ndarray:
         # each interval ((k-1) pi, k pi) holds exactly one root
         out.append(brentq(f, lo, hi, xtol=1e-14, rtol=1e-15, maxiter=200))
     return np.array(out)
+
+
+# ---------------------------------------------------------------------------
+# a link of N equal elements for a parameter set, on its hub
+# ---------------------------------------------------------------------------
+def link_element_matrices(
+    values: Mapping[str, Any],
+) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+    """Element ``(Me, Ke)`` of one of ``N`` equal elements of a link, and its section.
+
+    ``values`` is a resolved ``beam`` parameter set (``N``, ``L``, ``theory`` and the
+    :func:`section_properties` keys).
+
+    Examples
+    --------
+    >>> v = {"N": 2, "L": 1.0, "theory": "euler-bernoulli", "width": 0.02,
+    ...      "thickness": 0.001, "E": 2e11, "rho": 7800.0}
+    >>> Me, Ke, s = link_element_matrices(v)
+    >>> Me.shape, round(float(Ke[0, 0]) * 0.5**3 / s["EI"], 9)
+    ((4, 4), 12.0)
+    """
+    N = int(values["N"])
+    s = section_properties(values)
+    theory = values["theory"]
+    Me, Ke = element_matrices(
+        theory,
+        l=float(values["L"]) / N,
+        EI=s["EI"],
+        rhoA=s["rhoA"],
+        rhoI=s["rhoI"] if theory != "euler-bernoulli" else 0.0,
+        kGA=s["kGA"] if theory == "timoshenko" else None,
+    )
+    return Me, Ke, s
+
+
+@dataclass
+class BeamStructure:
+    """Second-order structure ``M q'' + K q`` over the kept DOFs, with output rows.
+
+    Attributes
+    ----------
+    M, K : scipy.sparse.csr_matrix or ndarray
+        Mass and stiffness over the kept DOFs.
+    dofs : list of str
+        DOF names (``hub.theta``, ``node1.w`` ...).
+    hub : int or None
+        Index of the hub rotation DOF (None when clamped).
+    tip_w : ndarray
+        Row vector: absolute tip transverse displacement ``w(L)`` from ``q``.
+    root_curvature : ndarray
+        Row vector: bending curvature ``kappa(0)`` from ``q``.
+    n_rigid : int
+        Number of rigid-body modes of ``(M, K)`` (1 with a hub that turns, else 0).
+    """
+
+    M: Any
+    K: Any
+    dofs: list[str]
+    hub: int | None
+    tip_w: np.ndarray
+    root_curvature: np.ndarray
+    n_rigid: int
+
+
+def section_properties(values: Mapping[str, Any]) -> dict[str, float]:
+    """Section ``A``, ``I``, ``EI``, ``rhoA``, ``rhoI``, ``kGA`` of a rectangular link.
+
+    ``values`` holds ``width``, ``thickness``, ``E``, ``rho`` and (for ``kGA``) ``G`` and
+    ``shear_factor``; ``kGA`` is NaN without ``G``.
+
+    Examples
+    --------
+    >>> s = section_properties({"width": 0.02, "thickness": 0.001, "E": 2e11, "rho": 7800.0})
+    >>> round(s["EI"], 6), round(s["rhoA"], 6)
+    (0.333333, 0.156)
+    """
+    b, h = values["width"], values["thickness"]
+    I = b * h**3 / 12.0  # noqa: E741
+    A = b * h
+    return {
+        "A": A,
+        "I": I,
+        "EI": values["E"] * I,
+        "rhoA": values["rho"] * A,
+        "rhoI": values["rho"] * I,
+        "kGA": values["shear_factor"] * values["G"] * A if "G" in values else float("nan"),
+    }
+
+
+def beam_structure(values: Mapping[str, Any]) -> BeamStructure:
+    """Assemble the finite-element ``M``, ``K`` of the link on its hub (direct assembly)."""
+    N = int(values["N"])
+    Me, Ke, s = link_element_matrices(values)
+    Mg, Kg = assemble(N, Me, Ke)
+    n = Mg.shape[0]
+    tip_w_dof, tip_psi_dof = n - 2, n - 1
+    Mg = Mg.tolil()
+    Mg[tip_w_dof, tip_w_dof] += values["payload_mass"]
+    Mg[tip_psi_dof, tip_psi_dof] += values["payload_inertia"]
+    hub_mode = values["hub"]
+    if hub_mode == "clamped":
+        keep = np.arange(2, n)
+        hub = None
+    else:
+        Mg[1, 1] += values["J_hub"]
+        keep = np.arange(1, n)
+        hub = 0
+    Mg = Mg.tocsr()
+    M = Mg[keep][:, keep].tocsr()
+    K = Kg[keep][:, keep].tocsr()
+    names = ["hub.w", "hub.theta"] + [f"node{i}.{c}" for i in range(1, N + 1) for c in ("w", "psi")]
+    dofs = [names[k] for k in keep]
+    pos = {int(k): j for j, k in enumerate(keep)}
+    tip_w = np.zeros(len(keep))
+    tip_w[pos[tip_w_dof]] = 1.0
+    # curvature at the root from the first element's end moment: M(0) = -(Ke u)[1],
+    # kappa = M / EI (exact for Hermite cubics and the Timoshenko element)
+    root = np.zeros(len(keep))
+    for j in range(4):
+        if j in pos:
+            root[pos[j]] = -Ke[1, j] / s["EI"]
+    return BeamStructure(
+        M=M,
+        K=K,
+        dofs=dofs,
+        hub=hub,
+        tip_w=tip_w,
+        root_curvature=root,
+        n_rigid=0 if hub is None else 1,
+    )
+
+
+# ---------------------------------------------------------------------------
+# mass solver and modal damping
+# ---------------------------------------------------------------------------
+def _bandwidth(M: sp.spmatrix) -> int:
+    coo = M.tocoo()
+    return int(np.max(np.abs(coo.row - coo.col))) if coo.nnz else 0
+
+
+class MassSolver:
+    """Cholesky ``M = U^T U`` of the mass matrix: banded when ``M`` is sparse, else dense.
+
+    Banded triangular solves use LAPACK ``dtbtrs`` directly on Fortran-ordered blocks
+    (scipy's ``solve_banded`` is a general pivoting solver, several times slower here).
+    """
+
+    def __init__(self, M: Any):
+        self.n = M.shape[0]
+        if sp.issparse(M):
+            n = M.shape[0]
+            u = _bandwidth(M)
+            ab = np.zeros((u + 1, n))
+            Md = M.todia()
+            for off, row in zip(Md.offsets, Md.data, strict=True):
+                if off >= 0:  # DIA data[k, j] = M[j - off, j]
+                    ab[u - off, off:] = row[off:]
+            self.u = u
+            self.banded = True
+            self.U = np.asfortranarray(sla.cholesky_banded(ab, lower=False))
+        else:
+            self.banded = False
+            self.Ud = sla.cholesky(np.asarray(M, float), lower=False)
+
+    def _tb(self, B: np.ndarray, trans: str) -> np.ndarray:
+        if not self.banded:
+            return sla.solve_triangular(self.Ud, B, trans=trans, check_finite=False)
+        x, info = sla.lapack.dtbtrs(self.U, np.asfortranarray(B), uplo="U", trans=trans)
+        if info != 0:  # pragma: no cover - M is positive definite by construction
+            raise ParameterError(f"mass matrix is singular (LAPACK dtbtrs info={info})")
+        return x
+
+    def solve_UT(self, B: np.ndarray) -> np.ndarray:  # noqa: N802
+        """``U^-T B``."""
+        return self._tb(B, "T")
+
+    def solve_U(self, B: np.ndarray) -> np.ndarray:  # noqa: N802
+        """``U^-1 B``."""
+        return self._tb(B, "N")
+
+    def solve(self, B: np.ndarray) -> np.ndarray:
+        """``M^-1 B``."""
+        return self.solve_U(self.solve_UT(B))
+
+
+def modal_damping_term(
+    solver: MassSolver, UTK: np.ndarray, zeta: float, n_rigid: int
+) -> np.ndarray:
+    """``M^-1 D`` for modal damping ``D = M Phi diag(2 zeta omega) Phi^T M``.
+
+    ``Phi`` are the mass-normalised modes of ``(M, K)``; the ``n_rigid`` lowest (rigid-body)
+    modes get no damping, so a rigid rotation is not resisted. Since ``Phi^T M Phi = I``,
+    ``M^-1 D = 2 zeta (M^-1 K)^(1/2)`` over the flexible modes. It is computed with the
+    symmetric ``C = U^-T K U^-1`` (``M = U^T U``; ``UTK = U^-T K`` is given), whose
+    eigenvectors ``Q`` give ``(M^-1 K)^(1/2) = U^-1 Q diag(omega) Q^T U``: one standard
+    symmetric eigen-decomposition instead of scipy's slower generalised one.
+    """
+    C = solver.solve_UT(UTK.T).T
+    C = 0.5 * (C + C.T)
+    lam, Q = np.linalg.eigh(C)
+    omega = np.sqrt(np.clip(lam, 0.0, None))
+    omega[:n_rigid] = 0.0
+    half = (Q * (2.0 * zeta * omega)) @ Q.T
+    return solver.solve_U(_right_mul_U(solver, half))
+
+
+def _right_mul_U(solver: MassSolver, X: np.ndarray) -> np.ndarray:  # noqa: N802
+    """``X U`` = ``(U^T X^T)^T``."""
+    if not solver.banded:
+        return X @ solver.Ud
+    n, u = solver.n, solver.u
+    XT = X.T
+    out = np.zeros_like(XT)
+    for k in range(u + 1):  # (U^T)[j + k, j] = U[j, j + k] = ab[u - k, j + k]
+        out[k:] += solver.U[u - k, k:, None] * XT[: n - k]
+    return out.T
+
+
+def modal_damping_matrix(M: Any, K: Any, zeta: float, n_rigid: int) -> np.ndarray:
+    """The modal damping matrix ``D = M Phi diag(2 zeta omega) Phi^T M`` (dense, symmetric).
+
+    ``Phi`` are the mass-normalised modes of ``(M, K)``; the ``n_rigid`` lowest get none.
+
+    Examples
+    --------
+    >>> D = modal_damping_matrix(np.eye(2), np.diag([0.0, 4.0]), 0.1, 1)
+    >>> np.round(D, 12).tolist()
+    [[0.0, 0.0], [0.0, 0.4]]
+    """
+    solver = MassSolver(M)
+    Kd = K.toarray() if sp.issparse(K) else np.asarray(K, float)
+    MinvD = modal_damping_term(solver, solver.solve_UT(Kd), zeta, n_rigid)
+    Md = M.toarray() if sp.issparse(M) else np.asarray(M, float)
+    D = Md @ MinvD
+    return 0.5 * (D + D.T)
