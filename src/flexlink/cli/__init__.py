@@ -33,6 +33,8 @@ COMMANDS: tuple[str, ...] = (
     "identify",
     "calibrate",
     "reproduce",
+    "import_",
+    "data",
 )
 
 

@@ -10,35 +10,32 @@ from ._common import print_json
 __all__ = ["register", "run", "add_log_args", "log_from_args"]
 
 
-def add_log_args(p: argparse.ArgumentParser) -> None:
-    """LOG positional and the import options (mapping, units, calibration)."""
-    p.add_argument("log", metavar="LOG", help="log file (.csv, .parquet, .mat) or run directory")
-    p.add_argument("--map", action="append", default=[], metavar="COLUMN=FILECOLUMN",
-                   help="column mapping, e.g. --map theta=enc (repeatable)")  # fmt: skip
-    p.add_argument("--units", action="append", default=[], metavar="COLUMN=UNIT",
-                   help="units: t=s|ms, theta=rad|deg|counts, alpha=rad|deg|V (repeatable)")  # fmt: skip
-    p.add_argument("--calibration", metavar="FILE", help="calibration JSON (counts, volts)")
+def add_log_args(p: argparse.ArgumentParser, *, several: bool = True) -> None:
+    """LOG positional(s) and the import options (profile, mapping, units, calibration)."""
+    from .import_ import add_import_args
+
+    p.add_argument("log", metavar="LOG", nargs="+" if several else None,
+                   help="log file (.csv/.txt, .parquet, .mat) or run directory; several raw "
+                   "files are merged on time")  # fmt: skip
+    add_import_args(p)
 
 
 def _pairs(items: list[str], opt: str) -> dict[str, str]:
-    from ..errors import DataError
+    from .import_ import pairs
 
-    out = {}
-    for it in items:
-        if "=" not in it:
-            raise DataError(f"{opt} expects NAME=VALUE, got {it!r}")
-        k, v = (s.strip() for s in it.split("=", 1))
-        out[k] = v
-    return out
+    return pairs(items, opt)
 
 
-def log_from_args(args: argparse.Namespace):  # noqa: ANN201 - RigLog, imported lazily
+def log_from_args(args: argparse.Namespace, **kw: object):  # noqa: ANN201 - RigLog, imported lazily
+    """Load the log the arguments name, importing raw sources in memory."""
     from ..rig.base import Calibration
     from ..rig.io import load_log
 
     cal = Calibration.load(args.calibration) if args.calibration else None
     return load_log(args.log, mapping=_pairs(args.map, "--map") or None,
-                    units=_pairs(args.units, "--units") or None, calibration=cal)  # fmt: skip
+                    units=_pairs(args.units, "--units") or None, calibration=cal,
+                    profile=getattr(args, "profile", None),
+                    resample=getattr(args, "resample", None), **kw)  # fmt: skip
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -1,4 +1,4 @@
-"""Import rig logs (CSV with a header, Parquet, MATLAB ``.mat``) with validation.
+"""Load rig logs (any format :mod:`flexlink.rig.importer` reads) with validation.
 
 Every log becomes a :class:`RigLog` with columns in SI units: ``t`` (s), ``theta`` (rad),
 ``alpha`` (rad) and, when present, ``applied_voltage`` (V) and ``reference`` (rad).
@@ -20,10 +20,11 @@ Examples
 >>> [round(float(x), 4) for x in log.theta], [round(float(x), 3) for x in log.alpha]
 ([0.0, 6.2832, 12.5664], [0.0, 0.1, 0.2])
 >>> _ = open(p, "w").write("t,theta,alpha\\n0,0,0\\n0.001,0,0\\n0.001,0,0\\n")
->>> load_log(p)
-Traceback (most recent call last):
-...
-flexlink.errors.DataError: ...run.csv: column 't', row 3: duplicated time 0.001 s
+>>> try:
+...     load_log(p)
+... except DataError as exc:
+...     print(str(exc).split("/")[-1])
+run.csv: column 't', row 3: duplicated time 0.001 s (after 0.001 s)
 """
 
 from __future__ import annotations
@@ -31,7 +32,8 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Mapping
+import re
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -63,6 +65,7 @@ class RigLog:
     columns: dict[str, np.ndarray]
     source: str
     meta: dict[str, Any] = field(default_factory=dict)
+    mapping: Any = field(default=None, repr=False)
 
     @property
     def t(self) -> np.ndarray:
@@ -87,6 +90,58 @@ class RigLog:
     def __len__(self) -> int:
         return len(self.t)
 
+    @property
+    def joints(self) -> list[int]:
+        """Joint numbers of a multi-joint log (``theta_1``, ...), ``[1]`` for a single-joint log."""
+        ks = sorted(
+            {int(m.group(1)) for k in self.columns if (m := re.fullmatch(r"theta_(\d+)", k))}
+        )
+        return ks or [1]
+
+    @property
+    def multi_joint(self) -> bool:
+        return any(re.fullmatch(r"theta_\d+", k) for k in self.columns)
+
+    def col(self, name: str, k: int = 1) -> np.ndarray | None:
+        """Column ``name`` of joint ``k`` (``theta_k`` in a multi-joint log, else ``theta``)."""
+        if self.multi_joint:
+            name = "voltage" if name == "applied_voltage" else name
+            return self.columns.get(f"{name}_{k}")
+        if k != 1:
+            return None
+        return self.columns.get(name)
+
+    def joint(self, k: int) -> RigLog:
+        """A single-joint view of joint ``k`` (columns renamed ``theta``, ``alpha``, ...).
+
+        Raises
+        ------
+        DataError
+            If the log has no joint ``k``.
+        """
+        if not self.multi_joint:
+            if k != 1:
+                raise DataError(f"{self.source}: a single-joint log has no joint {k} (--link 1)")
+            return self
+        if k not in self.joints:
+            raise DataError(
+                f"{self.source}: no joint {k} (joints: {', '.join(map(str, self.joints))})"
+            )
+        cols = {"t": self.t}
+        for c in ("theta", "alpha", "reference", "dtheta", "dalpha", "current"):
+            if f"{c}_{k}" in self.columns:
+                cols[c] = self.columns[f"{c}_{k}"]
+        if f"voltage_{k}" in self.columns:
+            cols["applied_voltage"] = self.columns[f"voltage_{k}"]
+        others = {j: self.joint_columns(j) for j in self.joints if j != k}
+        meta = {**self.meta, "joint": k, "other_joints": others}
+        return RigLog(columns=cols, source=f"{self.source} (joint {k})", meta=meta)
+
+    def joint_columns(self, k: int) -> dict[str, np.ndarray]:
+        """The columns of joint ``k`` of a multi-joint log, without the suffix."""
+        return {c.rsplit("_", 1)[0]: v for c, v in self.columns.items()
+                if re.fullmatch(rf"[a-z]+_{k}", c)}  # fmt: skip
+
 
 def resolve_log_path(path: str) -> tuple[str, str | None]:
     """A log file, or a run directory (``log.parquet``, else ``log.csv``); and its meta.json."""
@@ -101,72 +156,6 @@ def resolve_log_path(path: str) -> tuple[str, str | None]:
         raise DataError(f"{path}: log file not found")
     meta = os.path.join(os.path.dirname(os.path.abspath(path)), "meta.json")
     return path, meta if os.path.exists(meta) else None
-
-
-def _read_table(path: str) -> dict[str, np.ndarray]:
-    ext = os.path.splitext(path)[1].lower()
-    if os.path.getsize(path) == 0:
-        raise DataError(f"{path}: empty file")
-    try:
-        if ext == ".mat":
-            return _read_mat(path)
-        import pandas as pd
-
-        if ext in (".parquet", ".pq"):
-            df = pd.read_parquet(path)
-        else:
-            df = pd.read_csv(path)
-    except DataError:
-        raise
-    except Exception as exc:  # pandas/pyarrow/scipy raise many types for malformed files
-        raise DataError(
-            f"{path}: cannot read as {ext or 'CSV'} ({type(exc).__name__}: {exc})"
-        ) from None
-    if len(df) == 0:
-        raise DataError(f"{path}: empty file (a header but no data rows)")
-    out = {}
-    for c in df.columns:
-        try:
-            out[str(c).strip()] = df[c].to_numpy(dtype=float, na_value=np.nan)
-        except (TypeError, ValueError):
-            col = df[c]
-            bad = next(i for i, v in enumerate(col) if not _is_number(v))
-            raise DataError(
-                f"{path}: column {str(c).strip()!r}, row {bad + 1}: not a number ({col.iloc[bad]!r})"
-            ) from None
-    return out
-
-
-def _is_number(v: Any) -> bool:
-    try:
-        float(v)
-        return True
-    except (TypeError, ValueError):
-        return False
-
-
-def _read_mat(path: str) -> dict[str, np.ndarray]:
-    import scipy.io
-
-    try:
-        d = scipy.io.loadmat(path, squeeze_me=True)
-    except Exception as exc:  # scipy raises ValueError/TypeError/MatReadError
-        raise DataError(f"{path}: cannot read as a MATLAB .mat file ({exc})") from None
-    out: dict[str, np.ndarray] = {}
-    for k, v in d.items():
-        if k.startswith("__"):
-            continue
-        a = np.asarray(v)
-        if a.dtype.kind not in "fiub":
-            continue
-        if a.ndim == 1:
-            out[k] = a.astype(float)
-        elif a.ndim == 2:  # a matrix: columns addressable as name:i
-            for i in range(a.shape[1]):
-                out[f"{k}:{i}"] = a[:, i].astype(float)
-    if not out:
-        raise DataError(f"{path}: empty file (no numeric vectors in the .mat file)")
-    return out
 
 
 def validate_columns(
@@ -224,65 +213,75 @@ def validate_columns(
 
 
 def load_log(
-    path: str,
+    path: str | Sequence[str],
     *,
     mapping: Mapping[str, str] | None = None,
     units: Mapping[str, str] | None = None,
     calibration: Calibration | None = None,
     rate_tol: float = 0.01,
+    profile: Any = None,
+    resample: str | None = None,
+    required: tuple[str, ...] | None = None,
 ) -> RigLog:
-    """Read and validate a rig log.
+    """Read and validate a rig log (imported in memory by :mod:`flexlink.rig.importer`).
 
     Parameters
     ----------
-    path : str
-        A ``.csv``, ``.parquet`` or ``.mat`` file, or a run directory of
-        ``flexlink run-experiment``.
+    path : str or sequence of str
+        A ``.csv``/text, ``.parquet`` or ``.mat`` file, several raw files (merged on
+        time), or a run directory of ``flexlink run-experiment``.
     mapping : mapping, optional
-        ``{flexlink column: file column}``; for ``.mat`` matrices ``"var:i"`` is column i.
+        ``{flexlink column: source variable}``; for ``.mat`` matrices ``"var:i"`` is column i.
     units : mapping, optional
-        ``{flexlink column: unit}``: ``t`` s|ms, ``theta`` rad|deg|counts, ``alpha``
-        rad|deg|V, ``reference`` rad|deg.
+        ``{flexlink column: unit}``: ``t`` s|ms, angles rad|deg|counts, deflections
+        rad|deg|V, currents A, voltages V.
     calibration : Calibration, optional
         For counts and volts. For flexlink logs (``encoder_counts`` and ``sg_volts``
         present) a calibration recomputes ``theta`` and ``alpha`` from the raw columns.
     rate_tol : float
         Allowed relative jitter of the sample period (default 1 %).
+    profile : str or Profile, optional
+        An import profile (``2dsfl``, ``rfl`` or a TOML file).
+    resample : str, optional
+        ``METHOD[:DT]`` for sources on different time bases.
+    required : tuple of str, optional
+        Columns that must be present; default ``t``, ``theta``, ``alpha`` (per joint,
+        ``theta_k``/``alpha_k``, in a multi-joint log).
     """
-    file, meta_path = resolve_log_path(path)
-    raw = _read_table(file)
-    cols: dict[str, np.ndarray] = dict(raw)
-    for dest, src in (mapping or {}).items():
-        if src not in raw:
-            raise DataError(
-                f"{file}: missing column {src!r} (mapped to {dest!r}; columns present: "
-                f"{', '.join(raw)})"
-            )
-        cols[dest] = raw[src]
-    cal = calibration or Calibration()
-    if calibration is not None and "encoder_counts" in raw and "sg_volts" in raw and not mapping:
-        cols["theta"] = cal.counts_to_rad(raw["encoder_counts"])
-        cols["alpha"] = cal.volts_to_rad(raw["sg_volts"])
-    for c, unit in (units or {}).items():
-        if c not in _UNITS or unit not in _UNITS[c]:
-            allowed = {k: list(v) for k, v in _UNITS.items()}
-            raise DataError(f"{file}: unknown unit {unit!r} for column {c!r} (allowed: {allowed})")
-        if c not in cols:
-            continue
-        f = _UNITS[c][unit]
-        if f is not None:
-            cols[c] = cols[c] * f
-        elif c == "theta":
-            cols[c] = cal.counts_to_rad(cols[c])
-        else:
-            cols[c] = cal.volts_to_rad(cols[c])
-    validate_columns(cols, file, rate_tol=rate_tol)
-    meta: dict[str, Any] = {}
+    from .importer import import_sources
+
+    paths = [path] if isinstance(path, str) else list(path)
+    meta_path = None
+    files = []
+    for p in paths:
+        f, m = resolve_log_path(p)
+        files.append(f)
+        meta_path = meta_path or m
+    r = import_sources(files, profile=profile, mapping=mapping, units=units,
+                       calibration=calibration, resample=resample, rate_tol=rate_tol)  # fmt: skip
+    cols: dict[str, np.ndarray] = dict(r.columns)
+    if calibration is not None and "encoder_counts" in cols and "sg_volts" in cols and not mapping:
+        cols["theta"] = calibration.counts_to_rad(cols["encoder_counts"])
+        cols["alpha"] = calibration.volts_to_rad(cols["sg_volts"])
+    label = files[0] if len(files) == 1 else ", ".join(files)
+    if required is None:
+        joints = sorted(
+            {int(k.split("_")[1]) for k in cols if re.fullmatch(r"(theta|alpha)_\d+", k)}
+        )
+        required = (
+            ("t", "theta", "alpha")
+            if not joints
+            else ("t",) + tuple(f"{c}_{k}" for k in joints for c in ("theta", "alpha"))
+        )
+    validate_columns(cols, label, required=required, rate_tol=rate_tol)
+    meta: dict[str, Any] = dict(r.meta)
     if meta_path is not None:
         try:
             with open(meta_path, encoding="utf-8") as f:
-                meta = json.load(f)
+                meta.update(json.load(f))
         except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise DataError(f"{meta_path}: cannot read run metadata ({exc})") from None
+            raise DataError(f"{meta_path}: cannot read run metadata ({exc})") from exc
+    meta["import"] = r.summary()
+    meta["import_notes"] = list(r.notes)
     keep = {k: np.asarray(v, float) for k, v in cols.items()}
-    return RigLog(columns=keep, source=file, meta=meta)
+    return RigLog(columns=keep, source=label, meta=meta, mapping=r)
