@@ -564,7 +564,7 @@ def _meta(prof: Profile | None, idx: _Index, sources: list[Source], notes) -> di
     if prof is None:
         return meta
     meta["profile"] = prof.name
-    meta["rig"] = dict(prof.rig)
+    meta["rig_metadata"] = dict(prof.rig)
     params = {}
     missing = [var for var in prof.parameters.values() if idx.other(var) is None]
     if missing:
