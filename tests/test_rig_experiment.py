@@ -60,6 +60,10 @@ def test_compare_closed_loop_json_and_plot(tmp_path, capsys):
 
 
 def test_compare_open_loop_with_lqr_options(capsys):
-    assert main(["compare", reference_path("voltage_step"), "lumped", "--json"]) == 0
+    # issue 11: a log without a reference needs --target (the final angle is not a target)
+    assert main(["compare", reference_path("voltage_step"), "lumped", "--json"]) == 2
+    assert "--target" in capsys.readouterr().err
+    assert main(["compare", reference_path("voltage_step"), "lumped", "--json",
+                 "--target", "60"]) == 0  # fmt: skip
     r = json.loads(capsys.readouterr().out)
     assert r["mode"] == "open-loop" and "alpha_nrmse_pct" in r["fit"]

@@ -1,4 +1,5 @@
-"""``flexlink compare``: replay a rig log through a model; metrics side by side, NRMSE fit."""
+"""``flexlink compare``: replay a rig log through a model from the log's own state; metrics
+per step side by side, NRMSE fit per output."""
 
 from __future__ import annotations
 
@@ -15,49 +16,105 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "compare",
         help="model against experiment: replay a log through a model",
-        description="Replays the logged voltage through MODEL (open loop), or the logged "
-        "reference through the controller around MODEL (with controller options or "
-        "--closed-loop, which reuses the controller recorded in meta.json).",
+        description="Replays the logged input through MODEL (open loop), or the logged "
+        "reference through the controller around MODEL (with controller options, or "
+        "--closed-loop: the controller recorded in meta.json or found by the profile), "
+        "starting from the state estimated at the log's first sample. A log with several "
+        "reference changes is scored step by step.",
     )
     add_log_args(p)
     p.add_argument("model", metavar="MODEL", help="bundled model name or model file")
     add_set_arg(p)
     add_controller_args(p, with_specs=False)
     p.add_argument("--closed-loop", action="store_true",
-                   help="replay the reference through the controller stored in meta.json")  # fmt: skip
+                   help="replay the reference through the controller stored in meta.json or "
+                   "found in the file by the profile")  # fmt: skip
+    p.add_argument("--target", type=float, metavar="DEG",
+                   help="target of the step (deg), for a log without a reference column")  # fmt: skip
+    p.add_argument("--input-kind", choices=("voltage", "current", "torque"),
+                   help="the log's input kind (default: the profile's, else voltage)")  # fmt: skip
+    p.add_argument("--vmax", type=float, metavar="V",
+                   help="actuator limit applied in the replay of a voltage-driven model (V)")  # fmt: skip
+    p.add_argument("--imax", type=float, metavar="A",
+                   help="actuator limit applied in the replay of a current-driven model (A)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print JSON")
-    p.add_argument("--plot", metavar="FILE.png", help="overlay plot of theta and alpha")
+    p.add_argument("--plot", metavar="FILE.png",
+                   help="overlay plot of theta, alpha and the input (png, pdf or svg)")  # fmt: skip
     p.set_defaults(func=run)
 
 
+def _u_max(args: argparse.Namespace, kind: str, log) -> float | None:  # noqa: ANN001
+    from ..errors import DataError
+
+    if args.vmax is not None and args.imax is not None:
+        raise DataError("give --vmax or --imax, not both")
+    if args.vmax is not None:
+        if kind != "voltage":
+            raise DataError(
+                f"--vmax limits a voltage input; this replay's input is {kind} (--imax)"
+            )
+        if not args.vmax > 0:
+            raise DataError(f"--vmax must be > 0 V, got {args.vmax}")
+        return args.vmax
+    if args.imax is not None:
+        if kind != "current":
+            raise DataError(
+                f"--imax limits a current input; this replay's input is {kind} (--vmax)"
+            )
+        if not args.imax > 0:
+            raise DataError(f"--imax must be > 0 A, got {args.imax}")
+        return args.imax
+    return None
+
+
 def run(args: argparse.Namespace) -> int:
+    import math
+
     from ..control.controller import controller_from_dict
-    from ..errors import DesignError
-    from ..rig.compare import compare_log, plot_compare
+    from ..errors import DataError, DesignError
+    from ..rig.compare import compare_log, log_input_kind, plot_compare
     from ._common import load_from_args
     from ._control_args import controller_from_args
 
+    if args.plot and args.plot.rsplit(".", 1)[-1].lower() not in ("png", "pdf", "svg"):
+        raise DataError(f"--plot {args.plot}: choose a .png, .pdf or .svg file")
     log = log_from_args(args)
     lin = load_from_args(args).linearize().dense()
     c = controller_from_args(args, lin)
     if c is None and args.closed_loop:
         d = (log.meta or {}).get("controller")
         if not d:
-            raise DesignError(f"{log.source}: meta.json records no controller; give controller "
-                              "options")  # fmt: skip
-        c = controller_from_dict(d, lin)
-    r = compare_log(log, lin, controller=c)
+            raise DesignError(f"{log.source}: the log records no controller (meta.json or "
+                              "profile); give controller options")  # fmt: skip
+        c = d if isinstance(d, dict) and "stages" in d else controller_from_dict(d, lin)
+    kind = args.input_kind or log_input_kind(log)
+    r = compare_log(log, lin, controller=c,
+                    target=None if args.target is None else math.radians(args.target),
+                    input_kind=kind, u_max=_u_max(args, kind, log))  # fmt: skip
     if args.plot:
         plot_compare(r, log, args.plot)
     pub = {k: v for k, v in r.items() if not k.startswith("_")}
     if args.json:
         print_json(pub)
         return 0
+    lim = "" if r["u_max"] is None else f", limit {r['u_max']:g}"
+    print(f"{r['mode']} replay of {log.source} through {r['model']} ({r['input_kind']} input{lim})")
     me, mm = r["metrics"]["experiment"], r["metrics"]["model"]
-    print(f"{r['mode']} replay of {log.source} through {r['model']}")
-    print(f"{'':24s} {'experiment':>12s} {'model':>12s}")
-    for k in me:
-        print(f"{k:24s} {me[k]:12.4g} {mm[k]:12.4g}")
-    f = r["fit"]
-    print(f"NRMSE fit: theta {f['theta_nrmse_pct']:.1f} %, alpha {f['alpha_nrmse_pct']:.1f} %")
+    blocks = me.items() if isinstance(next(iter(me.values())), dict) else [("", me)]
+    for name, e in blocks:
+        m = mm[name] if name else mm
+        print(f"{name or 'metrics':24s} {'experiment':>12s} {'model':>12s}")
+        for k in e:
+            print(f"  {k:22s} {e[k]:12.4g} {m[k]:12.4g}")
+    if r["steps"]:
+        print(f"{len(r['steps'])} steps:")
+        for s in r["steps"]:
+            j = f"joint {s['joint']} " if "joint" in s else ""
+            e, m = s["experiment"], s["model"]
+            print(f"  {j}{s['t_start']:8.3f}-{s['t_end']:.3f} s  {s['from_deg']:+.1f} -> "
+                  f"{s['target_deg']:+.1f} deg  overshoot {e['overshoot_pct']:.1f} / "
+                  f"{m['overshoot_pct']:.1f} %  settling {e['settling_time']:.3f} / "
+                  f"{m['settling_time']:.3f} s  (experiment / model)")  # fmt: skip
+    f = {k: v for k, v in r["fit"].items() if not k.endswith("_nrmse_pct")}
+    print("NRMSE fit: " + ", ".join(f"{k} {v:.1f} %" for k, v in f.items()))
     return 0
