@@ -60,6 +60,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="a hub counts as held while its peak-to-peak motion stays below R "
                    "times the link's deflection (default 0.2; a looser hold lets a controller "
                    "damp the link through the hub)")  # fmt: skip
+    p.add_argument("--min-r2", type=float, default=None, metavar="R2",
+                   help="quality gate: a window's fit must reach this r2 (default 0.99)")  # fmt: skip
     p.add_argument("--Js", type=float, help="link inertia J_s (kg m^2) for K_s = J_s w^2")
     p.add_argument("--mass", type=float, help="link mass (kg), J_s = m L^2/3")
     p.add_argument("--length", type=float, help="link length (m), J_s = m L^2/3")
@@ -122,6 +124,8 @@ def run(args: argparse.Namespace) -> int:
             log = log_from_args(args)
             src = log.source
             hold = {} if args.hold_ratio is None else {"hold_ratio": args.hold_ratio}
+            if args.min_r2 is not None:
+                hold["min_r2"] = args.min_r2
             r = identify_log(log, kind=args.kind, J_s=args.Js, m=args.mass, L=args.length,
                              link=args.link, t_start=args.t_start, t_end=args.t_end,
                              model=model, **hold)  # fmt: skip

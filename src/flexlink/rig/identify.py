@@ -13,7 +13,7 @@ of a multi-joint log less than :data:`OTHER_HOLD_RATIO` = 1.0 times it, and the 
 :func:`free_vibration`: ``A e^{-ζ ω_n t} cos(ω_d t + φ) + c`` (scipy ``least_squares``, the
 starting guess clamped inside the bounds), and the logarithmic decrement from **all**
 peaks above the noise (least squares on ``log|peak|`` against time, so ζ ω_n is the
-slope). A window passes the quality gates when the fit's r² ≥ :data:`MIN_R2` = 0.9, it has
+slope). A window passes the quality gates when the fit's r² ≥ :data:`MIN_R2` = 0.99, it has
 at least :data:`MIN_PEAKS` = 3 peaks, and the peaks do not grow; otherwise it is listed in
 ``rejected`` with the reason. The result is the median over the windows that pass, with
 the spread (1.4826 × the median absolute deviation, a robust standard deviation; 0 for one
@@ -81,7 +81,7 @@ RING_SNR = 10.0
 #: shortest free-decay window kept (s)
 MIN_WINDOW_S = 0.5
 #: a window's fit must explain at least this fraction of the variance
-MIN_R2 = 0.9
+MIN_R2 = 0.99
 #: a window needs at least this many peaks above the noise
 MIN_PEAKS = 3
 
@@ -542,6 +542,7 @@ def identify_log(
     t_end: float | None = None,
     model: Any = None,
     hold_ratio: float = HOLD_RATIO,
+    min_r2: float = MIN_R2,
 ) -> dict[str, Any]:
     """Identify from a :class:`~flexlink.rig.io.RigLog`: free vibration or a voltage test.
 
@@ -575,7 +576,7 @@ def identify_log(
     if kind == "free-vibration":
         others = [v["theta"] for v in (meta.get("other_joints") or {}).values() if "theta" in v]
         r = identify_free_vibration(log.t, log.alpha, log.theta, other_hubs=others,
-                                    t_start=t_start, t_end=t_end, hold_ratio=hold_ratio,
+                                    t_start=t_start, t_end=t_end, hold_ratio=hold_ratio, min_r2=min_r2,
                                     source=full.source)  # fmt: skip
         Js, how = _link_inertia(meta, J_s, m, L, model, link)
         out.update(r)
