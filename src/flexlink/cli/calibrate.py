@@ -20,6 +20,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "actions are emulated, so it runs unattended; on a real rig it prompts.",
     )
     add_rig_args(p)
+    p.add_argument("--log", nargs="+", metavar="SRC",
+                   help="calibrate on recorded data instead of a rig: the strain-gauge zero "
+                   "from the longest span at rest (raw files are imported in memory)")  # fmt: skip
+    from .import_ import add_import_args
+
+    add_import_args(p)
     p.add_argument("--seed", type=int, default=0, help="seed of the emulated rig (default 0)")
     p.add_argument("--known-deflection-deg", type=float, default=5.0,
                    help="tip deflection of the gain check (deg, default 5)")  # fmt: skip
@@ -29,8 +35,42 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _run_on_log(args: argparse.Namespace) -> int:
+    import datetime
+
+    from .. import __version__
+    from ..rig._util import write_json
+    from ..rig.base import Calibration
+    from ..rig.calibrate import calibration_from_log
+    from .identify import log_from_args
+
+    ns = argparse.Namespace(**{**vars(args), "log": args.log})
+    log = log_from_args(ns)
+    base = Calibration.load(args.calibration) if args.calibration else None
+    cal, checks = calibration_from_log(log, base)
+    doc = {"calibration": cal.to_dict(), "checks": checks, "rig": "recorded log",
+           "log": log.source, "flexlink_version": __version__,
+           "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")}  # fmt: skip
+    write_json(args.out, doc)
+    if args.json:
+        print_json(doc)
+        return 0
+    r = checks["rest"]
+    print(f"rest span {r['t_start']:.3f}-{r['t_end']:.3f} s of {log.source}")
+    for c, v in r["alpha_offset_rad"].items():
+        print(f"  {c} offset at rest {v:.6g} rad ({v * 57.29577951308232:.4g} deg)")
+    print(f"strain gauge: offset {cal.sg_offset:.6g} V, gain {cal.sg_gain:.6g} rad/V (kept); "
+          "counts/rev and direction kept (a recorded log cannot check them)")  # fmt: skip
+    print(f"  note: {checks['note']}")
+    print(f"written to {args.out}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     import datetime
+
+    if args.log:
+        return _run_on_log(args)
 
     from .. import __version__
     from ..bondgraph.params import parse_assignments

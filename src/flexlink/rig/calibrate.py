@@ -34,7 +34,14 @@ import numpy as np
 from ..errors import RigError
 from .base import Calibration, Rig
 
-__all__ = ["Fixture", "OperatorFixture", "VirtualFixture", "calibrate"]
+__all__ = [
+    "Fixture",
+    "OperatorFixture",
+    "VirtualFixture",
+    "calibrate",
+    "rest_offsets",
+    "calibration_from_log",
+]
 
 
 class Fixture(ABC):
@@ -193,3 +200,70 @@ def calibrate(
         },  # fmt: skip
     }
     return cal, checks
+
+
+def rest_offsets(
+    log: Any, *, window_s: float = 0.2, still_rad: float = math.radians(0.05)
+) -> dict[str, Any]:
+    """Strain-gauge zero from a recorded log: the mean deflection where nothing moves.
+
+    The rest span is the longest run of samples (at least ``window_s``) in which every hub
+    and every deflection stays within ``still_rad`` or 8 noise σ, whichever is larger (peak
+    to peak over a sliding ``window_s``). Returns ``t_start``, ``t_end`` and, per deflection column, its mean
+    there (rad): the offset to subtract.
+
+    Raises
+    ------
+    DataError
+        If the log has no such span.
+    """
+    from scipy.ndimage import maximum_filter1d, minimum_filter1d
+
+    from ..errors import DataError
+
+    t = log.t
+    w = max(3, int(round(window_s / log.dt)))
+    cols = [c for c in log.columns if c.split("_")[0] in ("theta", "alpha")]
+    still = np.ones(len(t), bool)
+    for c in cols:
+        v = log.columns[c]
+        d = np.diff(v)
+        noise = 1.4826 * float(np.median(np.abs(d - np.median(d)))) / math.sqrt(2)
+        lim = max(still_rad, 8 * noise)  # a noisy gauge: 8 sigma peak to peak
+        still &= (maximum_filter1d(v, w) - minimum_filter1d(v, w)) <= lim
+    edges = np.flatnonzero(np.diff(np.r_[0, still.astype(np.int8), 0]))
+    spans = [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
+    spans = [s for s in spans if s[1] - s[0] >= w]
+    if not spans:
+        raise DataError(
+            f"{log.source}: no rest span: hubs and links never stay within "
+            f"{math.degrees(still_rad):.3g} deg for {window_s} s; record a few seconds at rest"
+        )
+    a, b = max(spans, key=lambda s: s[1] - s[0])
+    offs = {c: float(np.mean(log.columns[c][a:b])) for c in cols if c.startswith("alpha")}
+    return {"t_start": float(t[a]), "t_end": float(t[b - 1]), "alpha_offset_rad": offs}
+
+
+def calibration_from_log(log: Any, base: Calibration | None = None) -> tuple[Calibration, dict]:
+    """A calibration whose strain-gauge offset zeroes the log's deflection at rest.
+
+    With ``base`` (the calibration the log was imported with), the offset in volts becomes
+    ``base.sg_offset + offset_rad / base.sg_gain``; counts per revolution, direction and gain
+    are kept (a recorded log cannot check them).
+    """
+    from ..errors import DataError
+
+    base = base or Calibration()
+    r = rest_offsets(log)
+    offs = r["alpha_offset_rad"]
+    if not offs:
+        raise DataError(f"{log.source}: no deflection column (alpha) to calibrate")
+    key = "alpha" if "alpha" in offs else sorted(offs)[0]
+    info = getattr(getattr(log, "mapping", None), "info", {}).get(key)
+    raw = ("sg_volts" in log.columns) or (info is not None and info.unit == "V")
+    sg_offset = base.sg_offset + offs[key] / base.sg_gain if raw else base.sg_offset
+    cal = Calibration(counts_per_rev=base.counts_per_rev, encoder_sign=base.encoder_sign,
+                      sg_offset=sg_offset, sg_gain=base.sg_gain)  # fmt: skip
+    note = ("sg_offset corrected from the gauge volts" if raw else
+            f"{key} was recorded in rad, not volts: sg_offset kept; subtract the offsets")  # fmt: skip
+    return cal, {"rest": r, "from_column": key, "base": base.to_dict(), "note": note}
