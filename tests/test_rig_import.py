@@ -311,3 +311,15 @@ def test_data_command_lists_shipped_logs(capsys):
     assert os.path.exists(items["2dsfl"]["path"])
     assert main(["data", "--path", "lqr"]) == 0
     assert os.path.isdir(capsys.readouterr().out.strip())
+
+
+def test_docs_rig_layout_examples_run(capsys):
+    """The import examples of docs/rig.md run and print what their comments say."""
+    import re
+
+    doc = (pathlib.Path(__file__).resolve().parents[1] / "docs" / "rig.md").read_text()
+    block = doc.split("Each layout, runnable")[1].split("```python\n", 1)[1].split("```", 1)[0]
+    expected = [m.group(1).strip() for m in re.finditer(r"^print\(.*\)\s+# (.*)$", block, re.M)]
+    exec(compile(block, "docs/rig.md", "exec"), {})
+    got = capsys.readouterr().out.strip().splitlines()
+    assert got == expected

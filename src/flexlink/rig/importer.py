@@ -1,7 +1,7 @@
 """Turn raw rig files into flexlink's log layout: mapping, units, signs, time base, merging.
 
 flexlink's log columns (SI): ``t`` (s); per joint ``theta``, ``alpha``, ``reference`` (rad),
-``dtheta``, ``dalpha`` (rad/s), ``applied_voltage`` (V), ``current`` (A) for a single-joint
+``dtheta``, ``dalpha`` (rad/s), ``applied_voltage`` (V), ``current`` (A), ``torque`` (N m) for a single-joint
 log, or with a joint suffix ``theta_1``, ``alpha_1``, ``reference_1``, ``voltage_1``,
 ``current_1``, ``dtheta_1``, ... for a multi-joint log.
 
@@ -57,7 +57,8 @@ __all__ = [
 ]
 
 _COLUMN = re.compile(
-    r"^(?:t|(theta|alpha|reference|dtheta|dalpha|current|voltage)(?:_([1-9]\d*))?|applied_voltage)$"
+    r"^(?:t|(theta|alpha|reference|dtheta|dalpha|current|voltage|torque)(?:_([1-9]\d*))?"
+    r"|applied_voltage)$"
 )
 _FAMILY = {
     "theta": "angle",
@@ -67,6 +68,7 @@ _FAMILY = {
     "dalpha": "rate",
     "current": "current",
     "voltage": "voltage",
+    "torque": "torque",
 }
 #: unit -> factor to SI (None: through the calibration), per column family
 UNITS: dict[str, dict[str, float | None]] = {
@@ -76,10 +78,11 @@ UNITS: dict[str, dict[str, float | None]] = {
     "rate": {"rad": 1.0, "deg": math.pi / 180, "rad/s": 1.0, "deg/s": math.pi / 180},
     "voltage": {"V": 1.0},
     "current": {"A": 1.0},
+    "torque": {"N m": 1.0, "Nm": 1.0},
     "other": {"": 1.0},
 }
 _SI = {"t": "s", "angle": "rad", "deflection": "rad", "rate": "rad/s", "voltage": "V",
-       "current": "A"}  # fmt: skip
+       "current": "A", "torque": "N m"}  # fmt: skip
 _RESAMPLE = ("linear", "previous", "nearest")
 
 
