@@ -187,6 +187,6 @@ def test_step_response_accepts_a_control_statespace(lumped_ref):
         inputs=["V"],
         outputs=["theta", "alpha"],
     )
-    _, m_ref = step_response(lumped_ref, c, StepOptions(t_end=2.0))
-    _, m = step_response(ss, c, StepOptions(t_end=2.0))
+    _, m_ref = step_response(lumped_ref, c, StepOptions.from_deg(80.0, t_end=2.0))
+    _, m = step_response(ss, c, StepOptions.from_deg(80.0, t_end=2.0))
     assert m.to_dict() == m_ref.to_dict()
