@@ -32,9 +32,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--backend",
         choices=("auto", "vectorized", "joblib"),
         default="auto",
-        help="auto (default): in-process below 2000 samples, joblib processes above",
+        help="auto (default) = vectorized: in-process, --jobs threads; joblib: --jobs processes",
     )
-    p.add_argument("--jobs", type=int, default=2, help="processes for --backend joblib")
+    p.add_argument("--jobs", type=int, default=2,
+                   help="threads (vectorized) or processes (joblib), default 2")  # fmt: skip
     p.add_argument("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler address")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)

@@ -99,8 +99,13 @@ def closed_loop_metrics(
     plants: Sequence[LinearModel] | LinearModel,
     controllers: Sequence[Any] | Any,
     options: StepOptions | None = None,
+    *,
+    n_jobs: int = 1,
 ) -> dict[str, np.ndarray]:
     """Step metrics of every plant/design pair, keys as :func:`flexlink.metrics.step_metrics_batch`.
+
+    ``n_jobs`` threads share the chunks (numpy releases the GIL in its kernels); the
+    numbers do not depend on it.
 
     One of ``plants``/``controllers`` may be a single object (broadcast). Unstable
     closed loops give NaN metrics (and ``flag_unstable``). The numbers equal
@@ -118,7 +123,7 @@ def closed_loop_metrics(
         same = all(c is controllers[0] for c in controllers)
         shapes = {(as_dense(p.A).shape, as_dense(p.C).shape) for p in plants}
         if same and len(shapes) == 1 and controllers[0].shaper is None:
-            return _stepped_batch(plants, controllers[0], o)
+            return _stepped_batch(plants, controllers[0], o, n_jobs)
         return _one_at_a_time(plants, controllers, o)
     A, B, C, D, ok = closed_loop_stack(plants, controllers)
     out = _nan_metrics(N)
@@ -133,7 +138,15 @@ def closed_loop_metrics(
         return step_metrics_batch(t, Y[:, :, 0], target=o.target, alpha=Y[:, :, 1], u=Y[:, :, 2])
 
     res = batch_step(
-        A[idx], B[idx], C[idx], D[idx], amplitude=o.target, t_end=o.t_end, dt=o.dt, reduce=reduce
+        A[idx],
+        B[idx],
+        C[idx],
+        D[idx],
+        amplitude=o.target,
+        t_end=o.t_end,
+        dt=o.dt,
+        reduce=reduce,
+        n_jobs=n_jobs,
     )
     for k, v in res.items():
         if k not in out:
@@ -143,7 +156,7 @@ def closed_loop_metrics(
 
 
 def _stepped_batch(
-    plants: Sequence[LinearModel], design: Any, o: StepOptions
+    plants: Sequence[LinearModel], design: Any, o: StepOptions, n_jobs: int = 1
 ) -> dict[str, np.ndarray]:
     """Delay, saturation or sampling: the stepped loop vectorised over the plants."""
     from ..sim.batch import batch_loop
@@ -168,7 +181,7 @@ def _stepped_batch(
         return step_metrics_batch(t, Y[:, :, ih], target=o.target, alpha=alpha, u=Y[:, :, pn:])
 
     stack = [np.stack([as_dense(getattr(plants[i], k)) for i in idx]) for k in "ABCD"]
-    res = batch_loop(*stack, ctrl, o, reduce=reduce)
+    res = batch_loop(*stack, ctrl, o, reduce=reduce, n_jobs=n_jobs)
     for k, v in res.items():
         if k not in out:
             out[k] = np.zeros(N, bool) if v.dtype == bool else np.full(N, np.nan)

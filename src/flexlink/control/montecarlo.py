@@ -146,6 +146,7 @@ def _run_chunk(
     values: np.ndarray,
     options: StepOptions,
     specs: dict[str, Any],
+    n_jobs: int = 1,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Metrics (k x len(SUMMARY_KEYS)) and pass flags for a block of samples."""
     from ..models.registry import load_model
@@ -158,12 +159,9 @@ def _run_chunk(
     for row in values:
         over = {**base_overrides, **{k: float(v) for k, v in zip(names, row, strict=True)}}
         plants.append(load_model(model, over).linearize().dense())
-    d = closed_loop_metrics(plants, ctrl, options)
+    d = closed_loop_metrics(plants, ctrl, options, n_jobs=n_jobs)
     M = np.column_stack([d[k] for k in SUMMARY_KEYS])
-    passed = np.array(
-        [sp.check(dict(zip(SUMMARY_KEYS, m, strict=True))).passed for m in M], dtype=bool
-    )
-    return M, passed
+    return M, sp.passed_many({k: d[k] for k in SUMMARY_KEYS})
 
 
 def monte_carlo(
@@ -181,7 +179,6 @@ def monte_carlo(
     n_jobs: int = 2,
     scheduler: str | None = None,
     chunk_size: int = 1000,
-    auto_parallel_n: int = 2000,
 ) -> MonteCarloResult:
     """Run the Monte Carlo study.
 
@@ -196,14 +193,12 @@ def monte_carlo(
     options : StepOptions, optional
         The simulated step (target, horizon, grid, delay, saturation, sample rate).
     backend : {"auto", "vectorized", "joblib", "dask"}
-        ``"vectorized"``: one process, batches of closed loops stepped together.
-        ``"joblib"``: the same chunks over ``n_jobs`` local processes. ``"auto"``
-        (default): vectorised below ``auto_parallel_n`` samples, joblib above (on two
-        cores 10,000 steps of ``lumped`` take 7 s with joblib against 19 s in one
-        process, where multi-threaded BLAS on 5 x 5 matrices costs more than it gives).
+        ``"vectorized"``: one process, batches of closed loops stepped together in
+        ``n_jobs`` threads. ``"joblib"``: the same chunks over ``n_jobs`` local processes
+        (each pays the start-up: slower on two cores). ``"auto"`` (default): vectorized.
         ``"dask"`` is selected when ``scheduler`` is given. The numbers are identical.
     n_jobs : int
-        Processes for ``joblib``.
+        Threads for ``vectorized``, processes for ``joblib``.
     scheduler : str, optional
         Address of a ``dask.distributed`` scheduler (needs the ``distributed`` extra).
     chunk_size : int
@@ -213,7 +208,7 @@ def monte_carlo(
     if scheduler:
         backend = "dask"
     if backend == "auto":
-        backend = "joblib" if n >= auto_parallel_n and n_jobs != 1 else "vectorized"
+        backend = "vectorized"
     if backend not in ("vectorized", "joblib", "dask"):
         raise DesignError(f"backend must be auto, vectorized, joblib or dask, got {backend!r}")
     names, values = sample_parameters(
@@ -225,7 +220,7 @@ def monte_carlo(
     sdict = specs.to_dict()
     chunks = [values[i : i + chunk_size] for i in range(0, n, chunk_size)]
     if backend == "vectorized":
-        parts = [_run_chunk(model, base, cdict, names, c, sim, sdict) for c in chunks]
+        parts = [_run_chunk(model, base, cdict, names, c, sim, sdict, n_jobs) for c in chunks]
     elif backend == "joblib":
         from joblib import Parallel, delayed
 

@@ -20,6 +20,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
+import numpy as np
+
 from ..errors import DesignError
 
 __all__ = ["Specs", "SpecRow", "SpecTable", "SPEC_UNITS"]
@@ -102,6 +104,22 @@ class Specs:
                 passed = False
             rows.append(SpecRow(name, value, float(limit), margin, bool(passed)))
         return SpecTable(rows)
+
+    def passed_many(self, metrics: Mapping[str, Any]) -> np.ndarray:
+        """Whether each case meets every spec: ``metrics`` maps names to arrays ``(N,)``
+        (the batch form of ``check(m).passed``, same rule: ``|value| <= limit``, a
+        non-finite value fails)."""
+        ok: np.ndarray | None = None
+        for name, limit in self.limits().items():
+            if name not in metrics:
+                raise DesignError(f"metrics lack {name!r}; have {sorted(metrics)}")
+            mag = np.abs(np.asarray(metrics[name], dtype=float))
+            row = np.isfinite(mag) & (mag <= limit)
+            ok = row if ok is None else ok & row
+        if ok is None:
+            n = len(next(iter(metrics.values()))) if metrics else 0
+            return np.ones(n, bool)
+        return ok
 
     def to_dict(self) -> dict[str, float | None]:
         return {f.name: getattr(self, f.name) for f in fields(self)}

@@ -21,6 +21,7 @@ True
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from typing import Any
 
@@ -251,16 +252,22 @@ def batch_step(
         Y = _run_chunk(Phi[sl], Gam[sl], C_[sl], D_[sl], amp[sl], None if X0 is None else X0[sl], T)
         return Y if reduce is None else reduce(t, Y, sl)
 
-    if n_jobs != 1 and len(slices) > 1:
-        from joblib import Parallel, delayed
-
-        parts = Parallel(n_jobs=n_jobs, prefer="threads")(delayed(work)(sl) for sl in slices)
-    else:
-        parts = [work(sl) for sl in slices]
+    parts = _map(work, slices, n_jobs)
     if reduce is None:
         return np.concatenate(parts, axis=0)
     keys = parts[0].keys()
     return {k: np.concatenate([np.asarray(pt[k]) for pt in parts]) for k in keys}
+
+
+def _map(work: Callable[[slice], Any], slices: list[slice], n_jobs: int) -> list[Any]:
+    """``[work(sl) for sl in slices]``, in ``n_jobs`` threads when asked (order kept)."""
+    if n_jobs == 1 or len(slices) < 2:
+        return [work(sl) for sl in slices]
+    from concurrent.futures import ThreadPoolExecutor
+
+    workers = (os.cpu_count() or 1) if n_jobs < 0 else int(n_jobs)
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as ex:
+        return list(ex.map(work, slices))
 
 
 def batch_loop(
@@ -274,6 +281,7 @@ def batch_loop(
     amplitude: Any = None,
     reduce: Callable[[np.ndarray, np.ndarray, slice], dict[str, np.ndarray]] | None = None,
     max_bytes: float = 1.2e8,
+    n_jobs: int = 1,
 ) -> Any:
     """Step responses of many plants under one :class:`LinearController` with delay,
     saturation or sampling: the stepped loop of :func:`flexlink.sim.simulate_loop`,
@@ -291,6 +299,8 @@ def batch_loop(
         Step of the reference at ``t = 0`` (default ``options.target``).
     reduce : callable, optional
         As :func:`batch_step`; ``Y`` holds the plant outputs then the applied inputs.
+    n_jobs : int, default 1
+        Chunks run in this many threads.
 
     Returns
     -------
@@ -332,10 +342,15 @@ def batch_loop(
     Phi, Gam = batch_discretize(A_, B_, dt)
     chunk = int(max(1, min(N, max_bytes // (T * (p + m) * 8 * 3))))
     slices = [slice(i, min(i + chunk, N)) for i in range(0, N, chunk)]
-    parts = []
-    for sl in slices:
-        Y = _loop_chunk(Phi[sl], Gam[sl], C_[sl], D_[sl], cd, amp[sl], T, ratio, d, o.vmax, ulim)
-        parts.append(Y if reduce is None else reduce(t, Y, sl))
+
+    def work(sl: slice) -> Any:
+        with np.errstate(over="ignore", invalid="ignore"):  # an unstable loop diverges to inf
+            Y = _loop_chunk(
+                Phi[sl], Gam[sl], C_[sl], D_[sl], cd, amp[sl], T, ratio, d, o.vmax, ulim
+            )
+        return Y if reduce is None else reduce(t, Y, sl)
+
+    parts = _map(work, slices, n_jobs)
     if reduce is None:
         return np.concatenate(parts, axis=0)
     return {k: np.concatenate([np.asarray(pt[k]) for pt in parts]) for k in parts[0]}
