@@ -280,7 +280,7 @@ def batch_loop(
     *,
     amplitude: Any = None,
     reduce: Callable[[np.ndarray, np.ndarray, slice], dict[str, np.ndarray]] | None = None,
-    max_bytes: float = 1.2e8,
+    max_bytes: float = 4e8,
     n_jobs: int = 1,
 ) -> Any:
     """Step responses of many plants under one :class:`LinearController` with delay,
@@ -330,7 +330,7 @@ def batch_loop(
     d = delay_samples(o.delay, dt)
     if o.sample_rate is not None:
         ratio = _sample_ratio(o.sample_rate, dt)
-    elif c.dt is not None and c.n_c:
+    elif c.dt is not None:
         ratio = _sample_ratio(1.0 / c.dt, dt)
     else:
         ratio = 1
@@ -340,7 +340,7 @@ def batch_loop(
         np.asarray(o.target if amplitude is None else amplitude, float), (N,)
     ).astype(float)
     Phi, Gam = batch_discretize(A_, B_, dt)
-    chunk = int(max(1, min(N, max_bytes // (T * (p + m) * 8 * 3))))
+    chunk = int(max(1, min(N, max_bytes // (T * (n + p + 2 * m) * 8))))
     slices = [slice(i, min(i + chunk, N)) for i in range(0, N, chunk)]
 
     def work(sl: slice) -> Any:
@@ -380,7 +380,12 @@ def _loop_chunk(
     vmax: float | None,
     ulim: float | None,
 ) -> np.ndarray:
-    """The stepped loop of one chunk (same order of operations as ``simulate_loop``)."""
+    """The stepped loop of one chunk (same order of operations as ``simulate_loop``).
+
+    Only the state and the applied input are advanced per sample; the outputs
+    ``y = C x + D u`` are formed once at the end from the stored states (unless the
+    controller reads ``y``).
+    """
     Nc, n, _ = Phi.shape
     m = Gam.shape[2]
     p = C.shape[1]
@@ -392,43 +397,46 @@ def _loop_chunk(
     nc = c.n_c
     use_y = bool(np.any(c.D_y)) or bool(np.any(c.B_y))
     r = amp[None, :]  # (1, Nc): the reference on every sample (a step at t = 0)
+    Dr_r = c.D_r @ r  # constant part of the command
+    Br_r = c.B_r @ r if nc else None
     x = np.zeros((n, Nc))
     xc = np.repeat(c.x0[:, None], Nc, axis=1) if nc else np.zeros((0, Nc))
-    u_prev = np.zeros((m, Nc))
     u_hold = np.zeros((m, Nc))
+    zero_u = np.zeros((m, Nc))
     hist = np.zeros((d + 1, m, Nc))  # ring buffer of the saturated command
-    Y = np.empty((T, p + m, Nc))
-    tx, ty, tg, tc = np.empty((n, Nc)), np.empty((p, Nc)), np.empty((n, Nc)), np.empty((nc, Nc))
+    X = np.empty((T, n, Nc))
+    U = np.empty((T, m, Nc))
+    tx, tg, cmd = np.empty((n, Nc)), np.empty((n, Nc)), np.empty((m, Nc))
+    ty = np.empty((p, Nc))
     for k in range(T):
+        X[k] = x
         if k % ratio == 0:
+            np.matmul(c.D_x, x, out=cmd)
+            cmd += Dr_r
             ym = None
             if use_y:
                 ym = _matvec(CT, x, ty).copy()
-                if hasD:
-                    ym += _matvec(DT, u_prev, np.empty((p, Nc)))
-            cmd = c.D_r @ r + c.D_x @ x
+                if hasD and k:
+                    ym += _matvec(DT, U[k - 1], np.empty((p, Nc)))
+                cmd += c.D_y @ ym
             if nc:
                 cmd += c.C @ xc
-            if use_y:
-                cmd += c.D_y @ ym
-            u_hold = cmd if vmax is None else np.clip(cmd, -vmax, vmax)
+            u_hold = cmd.copy() if vmax is None else np.clip(cmd, -vmax, vmax)
             if nc:
                 ufb = cmd if ulim is None else np.clip(cmd, -ulim, ulim)
-                w = c.B_r @ r + c.B_x @ x + c.B_u @ ufb
+                w = Br_r + c.B_x @ x + c.B_u @ ufb
                 if use_y:
                     w += c.B_y @ ym
-                np.matmul(c.A, xc, out=tc)
-                xc = tc + w
-                tc = np.empty((nc, Nc))
+                xc = c.A @ xc + w
         hist[k % (d + 1)] = u_hold
-        u = hist[(k - d) % (d + 1)] if k >= d else np.zeros((m, Nc))
-        yk = _matvec(CT, x, ty)
-        if hasD:
-            yk += _matvec(DT, u, np.empty((p, Nc)))
-        Y[k, :p] = yk
-        Y[k, p:] = u
-        u_prev = u.copy()
+        u = hist[(k - d) % (d + 1)] if k >= d else zero_u
+        U[k] = u
         xn = _matvec(PhiT, x, tx)
         xn += _matvec(GamT, u, tg)
         x, tx = xn, x
-    return np.ascontiguousarray(Y.transpose(2, 0, 1))
+    Y = np.empty((Nc, T, p + m))
+    Y[:, :, :p] = np.einsum("pic,tic->ctp", CT, X, optimize=True)
+    if hasD:
+        Y[:, :, :p] += np.einsum("pjc,tjc->ctp", DT, U, optimize=True)
+    Y[:, :, p:] = U.transpose(2, 0, 1)
+    return Y

@@ -808,7 +808,7 @@ def simulate_loop(
     d = delay_samples(o.delay, dt)
     vmax, sample_rate = o.vmax, o.sample_rate
     lin = isinstance(c, LinearController)
-    exact = lin and d == 0 and vmax is None and sample_rate is None and (c.dt is None or c.n_c == 0)
+    exact = lin and d == 0 and vmax is None and sample_rate is None and c.dt is None
     nref = R.shape[1]
     rnames = ["r"] if nref == 1 else [f"r{i}" for i in range(nref)]
     unames = ["u_cmd"] if m == 1 else [f"u_cmd{i}" for i in range(m)]
@@ -884,7 +884,7 @@ def _stepped(
     lin = isinstance(c, LinearController)
     if sample_rate is not None:
         ratio = _sample_ratio(sample_rate, dt)
-    elif c.dt is not None and (not lin or c.n_c):
+    elif c.dt is not None:
         ratio = _sample_ratio(1.0 / c.dt, dt)
     else:
         ratio = 1
