@@ -73,6 +73,7 @@ def test_docs_option_lists_match_the_parsers(where, command, text):
     parsers = _subparsers()
     assert command in parsers, f"{where}: no command {command!r}"
     known = {o for a in parsers[command]._actions for o in a.option_strings}
+    text = re.sub(r"\$\([^)]*\)", "", text)  # a nested $(flexlink other ...) is not ours
     used = set(re.findall(r"(?<![\w-])(--[a-z][\w-]*)", text))
     unknown = sorted(used - known)
     assert not unknown, f"{where}: flexlink {command} has no option {unknown}"
