@@ -1,0 +1,408 @@
+"""Linear MPC with hard limits on the voltage and the tip deflection, solved by OSQP.
+
+The plant is ZOH-discretised at the controller period ``T`` (``x⁺ = Φ x + Γ u``). At
+every sample the controller solves, in deviations ``x̃ = x − x_s``, ``ũ = u − u_s`` from
+the equilibrium that holds the hub at the reference,
+
+.. code-block:: text
+
+    min  Σ_{k=0}^{N-1} (x̃_k' Q x̃_k + ũ_k' R ũ_k) + x̃_N' P x̃_N + Σ_k (ρ₁ s_k + ρ₂ s_k²)
+    s.t. x̃_{k+1} = Φ x̃_k + Γ ũ_k,  x̃_0 = x − x_s
+         |u_k| ≤ vmax                          (hard)
+         |α_k| ≤ alpha_max + s_k,  s_k ≥ 0     (k = 1..N, softened)
+
+with ``P`` the solution of the discrete algebraic Riccati equation for ``(Φ, Γ, Q, R)``,
+so that without active constraints the first move is exactly the discrete LQR's
+``u = u_s − K x̃``. The sparse QP (states and inputs as variables) is set up once in
+OSQP; each sample only updates the bounds (``x̃_0`` and the reference) and warm-starts
+from the previous solution shifted by one sample.
+
+Infeasibility: the voltage box is always feasible, and the deflection limit is
+softened with an exact L1 penalty ``ρ₁`` (default 1e4 per rad and sample) plus a small
+quadratic ``ρ₂`` (default 1e2), so the QP always has a solution; when the deflection
+limit cannot be met the slack is positive, the sample is counted in
+``softened_samples`` and logged (logger ``flexlink.control.mpc``, level WARNING). For
+``ρ₁`` above the largest Lagrange multiplier of the hard problem the softened problem
+has the same solution as the hard one whenever the hard one is feasible. If OSQP does
+not converge the controller applies the next move of the previous plan (counted in
+``fallback_samples``, logged).
+
+The limits are tightened by ten solver tolerances (``10 eps`` rad, ``10 eps vmax`` V)
+and the returned command is the solver's first move projected on the voltage box (the
+projection changes it by at most the solver tolerance), so the applied voltage never
+needs clamping and ``|α|`` stays within the limit at every sample.
+
+Examples
+--------
+>>> from flexlink.models.registry import load_model
+>>> lin = load_model("lumped").linearize().dense()
+>>> c = mpc(lin, horizon=20, vmax=10.0, alpha_max_deg=10.0)
+>>> c.kind, c.horizon, c.dt, c.assumptions()["feedback"]
+('mpc', 20, 0.001, 'full state')
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse as sp
+
+from ..bondgraph.linear import LinearModel, as_dense
+from ..errors import DesignError
+from ..sim.controller import Controller
+from ._sampled import steady_target
+
+__all__ = ["MPC", "mpc", "default_weights", "SOFT_L1", "SOFT_L2"]
+
+log = logging.getLogger("flexlink.control.mpc")
+
+#: default exact (L1) penalty on the deflection-limit slack, per rad and sample
+SOFT_L1 = 1e4
+#: default quadratic penalty on the slack
+SOFT_L2 = 1e2
+
+
+def default_weights(
+    plant: LinearModel, *, target: float, vmax: float, alpha_max: float, settling_time: float = 1.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Bryson-normalised ``(Q, R)`` from :func:`~flexlink.control.auto.weight_roles`.
+
+    Hub angle normalised by the target and weighted 100, deflection by its limit, the
+    rates by target/settling time (weight 1), other states 1e-3; ``R = 1/vmax²``.
+    """
+    from .auto import weight_roles
+    from .specs import Specs
+
+    roles = weight_roles(
+        plant,
+        target,
+        Specs(settling_time=settling_time, max_deflection_deg=math.degrees(alpha_max)),
+    )
+    q = np.zeros(plant.n_states)
+    for name, (idx, mag) in roles.items():
+        q[idx] = (1e-3 if name == "other" else 100.0 if name == "hub_angle" else 1.0) / mag**2
+    return np.diag(q), np.array([[1.0 / vmax**2]])
+
+
+class MPC(Controller):
+    """Linear MPC of the module docstring (full-state feedback, one input).
+
+    Build it with :func:`mpc`. After a run, :attr:`solve_times` holds the wall time of
+    each sample (s), :attr:`softened_samples` and :attr:`fallback_samples` the counts of
+    samples that needed the slack or the fallback, :attr:`events` their times.
+    """
+
+    kind = "mpc"
+
+    def __init__(
+        self,
+        plant: LinearModel,
+        *,
+        horizon: int,
+        Q: np.ndarray,
+        R: np.ndarray,
+        vmax: float,
+        alpha_max: float | None,
+        rate_hz: float,
+        soft_l1: float = SOFT_L1,
+        soft_l2: float = SOFT_L2,
+        eps: float = 1e-5,
+        max_iter: int = 20000,
+    ) -> None:
+        import osqp
+
+        from .simulate import deflection_output, hub_output
+
+        plant = plant.dense()
+        if plant.n_inputs != 1:
+            raise DesignError("mpc supports single-input plants")
+        if int(horizon) < 2:
+            raise DesignError(f"MPC horizon must be >= 2 samples, got {horizon}")
+        if not (math.isfinite(vmax) and vmax > 0):
+            raise DesignError(f"MPC vmax must be > 0, got {vmax}")
+        if alpha_max is not None and not (math.isfinite(alpha_max) and alpha_max > 0):
+            raise DesignError(f"MPC alpha_max must be > 0, got {alpha_max}")
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise DesignError(f"MPC rate must be > 0 Hz, got {rate_hz}")
+        from ..sim.linear import discretize
+
+        self.plant = plant
+        self.horizon = N = int(horizon)
+        self.rate_hz = float(rate_hz)
+        self.dt = 1.0 / self.rate_hz
+        self.vmax = float(vmax)
+        self.alpha_max = None if alpha_max is None else float(alpha_max)
+        self.soft_l1, self.soft_l2 = float(soft_l1), float(soft_l2)
+        # constraints tightened by 10 solver tolerances so they hold at every sample
+        self.eps = float(eps)
+        self._backoff_u = 10 * self.eps * max(1.0, self.vmax)
+        self._backoff_a = 0.0 if self.alpha_max is None else 10 * self.eps
+        n = plant.n_states
+        self.Q = np.asarray(Q, float)
+        self.R = np.asarray(R, float)
+        if self.Q.shape != (n, n) or self.R.shape != (1, 1):
+            raise DesignError(f"MPC weights: Q must be {n}x{n} and R 1x1")
+        A, B = as_dense(plant.A), as_dense(plant.B)
+        Phi, G = (np.asarray(a) for a in discretize(A, B, self.dt))
+        self.Phi, self.G = Phi, G
+        try:
+            self.P = scipy.linalg.solve_discrete_are(Phi, G, self.Q, self.R)
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            raise DesignError(f"MPC terminal cost: no stabilising DARE solution: {exc}") from exc
+        self.K = np.linalg.solve(self.R + G.T @ self.P @ G, G.T @ self.P @ Phi)
+        C = as_dense(plant.C)
+        self.c_hub = C[plant.outputs.index(hub_output(plant))]
+        a_name = deflection_output(plant)
+        if self.alpha_max is not None and a_name is None:
+            raise DesignError(f"model {plant.name!r} has no tip-deflection output to constrain")
+        self.c_alpha = None if a_name is None else C[plant.outputs.index(a_name)]
+        self.inputs = tuple(plant.states)
+        self.references = ("theta",)
+        self.outputs = tuple(plant.inputs)
+        # -- the sparse QP: z = [x_1..x_N, u_0..u_{N-1}, s_1..s_N] -------------------
+        ns = N if self.alpha_max is not None else 0
+        nx, nu = n * N, N
+        self._nx, self._nu, self._ns = nx, nu, ns
+        Pq = sp.block_diag(
+            [sp.kron(sp.eye(N - 1), self.Q), self.P, sp.kron(sp.eye(N), self.R)]
+            + ([self.soft_l2 * sp.eye(ns)] if ns else []),
+            format="csc",
+        )
+        Pq = 2.0 * Pq
+        q = np.r_[np.zeros(nx + nu), self.soft_l1 * np.ones(ns)]
+        # dynamics: x_{k+1} - Phi x_k - G u_k = 0 (x_0 known: -x_1 + G u_0 = -Phi x0)
+        Ax = sp.kron(sp.eye(N), -sp.eye(n)) + sp.kron(sp.eye(N, k=-1), sp.csc_matrix(Phi))
+        Bu = sp.kron(sp.eye(N), sp.csc_matrix(G))
+        Aeq = sp.hstack([Ax, Bu] + ([sp.csc_matrix((nx, ns))] if ns else []))
+        rows = [Aeq]
+        rows.append(
+            sp.hstack(
+                [sp.csc_matrix((nu, nx)), sp.eye(nu)] + ([sp.csc_matrix((nu, ns))] if ns else [])
+            )
+        )
+        if ns:
+            Ca = sp.kron(sp.eye(N), sp.csc_matrix(self.c_alpha.reshape(1, -1)))
+            rows.append(sp.hstack([Ca, sp.csc_matrix((N, nu)), -sp.eye(ns)]))  # α - s ≤ amax
+            rows.append(sp.hstack([Ca, sp.csc_matrix((N, nu)), sp.eye(ns)]))  # α + s ≥ -amax
+            rows.append(sp.hstack([sp.csc_matrix((ns, nx + nu)), sp.eye(ns)]))  # s ≥ 0
+        self._Acon = sp.vstack(rows, format="csc")
+        self._solver = osqp.OSQP()
+        l, u = self._bounds(np.zeros(n), np.zeros(n), np.zeros(1))
+        self._solver.setup(
+            Pq,
+            q,
+            self._Acon,
+            l,
+            u,
+            eps_abs=eps,
+            eps_rel=eps,
+            polish=True,
+            warm_start=True,
+            verbose=False,
+            max_iter=max_iter,
+        )
+        self._plan: np.ndarray | None = None
+        self._r: float | None = None
+        self._xs = np.zeros(n)
+        self._us = np.zeros(1)
+        self.solve_times: list[float] = []
+        self.softened_samples = 0
+        self.fallback_samples = 0
+        self.events: list[dict[str, Any]] = []
+        self._softening = False
+
+    # -- QP pieces ----------------------------------------------------------------------
+    def _bounds(self, x0t: np.ndarray, xs: np.ndarray, us: np.ndarray) -> tuple[np.ndarray, ...]:
+        N, n = self.horizon, self.plant.n_states
+        beq = np.zeros(N * n)
+        beq[:n] = -self.Phi @ x0t
+        vb = self.vmax - self._backoff_u
+        lu = np.full(N, -vb - us[0])
+        uu = np.full(N, vb - us[0])
+        parts_l, parts_u = [beq, lu], [beq, uu]
+        if self._ns:
+            a_s = float(self.c_alpha @ xs)
+            am = self.alpha_max - self._backoff_a
+            parts_l += [np.full(N, -np.inf), np.full(N, -am - a_s), np.zeros(N)]
+            parts_u += [np.full(N, am - a_s), np.full(N, np.inf), np.full(N, np.inf)]
+        return np.concatenate(parts_l), np.concatenate(parts_u)
+
+    def _set_reference(self, r: float) -> None:
+        if self._r is not None and r == self._r:
+            return
+        xs, us = steady_target(self.Phi, self.G, self.c_hub, r, discrete=True)
+        if abs(us[0]) >= self.vmax:
+            raise DesignError(
+                f"holding the reference {math.degrees(r):g} deg needs {us[0]:.3g} V, beyond vmax"
+            )
+        self._xs, self._us, self._r = xs, us, r
+
+    def solve(self, x: np.ndarray, r: float) -> tuple[np.ndarray, dict[str, Any]]:
+        """Solve the QP for state ``x`` and reference ``r``; return ``(u_0, info)``."""
+        self._set_reference(float(r))
+        x0t = np.asarray(x, float) - self._xs
+        l, u = self._bounds(x0t, self._xs, self._us)
+        self._solver.update(l=l, u=u)
+        if self._plan is not None:
+            self._solver.warm_start(x=self._plan)
+        res = self._solver.solve()
+        status = res.info.status
+        ok = res.info.status_val in (1, 2)  # solved, solved inaccurate
+        nx, nu = self._nx, self._nu
+        if ok and np.all(np.isfinite(res.x)):
+            z = res.x
+            u0 = z[nx] + self._us[0]
+            slack = float(np.max(z[nx + nu :])) if self._ns else 0.0
+            self._plan = self._shift(z)
+        else:
+            slack = 0.0
+            z = self._plan
+            if z is None:
+                u0 = float((self._us - self.K @ x0t)[0])
+            else:
+                u0 = z[nx] + self._us[0]
+        u0 = float(np.clip(u0, -self.vmax, self.vmax))
+        return np.array([u0]), {"status": status, "ok": ok, "slack": slack}
+
+    def _shift(self, z: np.ndarray) -> np.ndarray:
+        """The plan shifted by one sample (warm start), the last step repeated."""
+        n, N = self.plant.n_states, self.horizon
+        nx, nu = self._nx, self._nu
+        X = z[:nx].reshape(N, n)
+        U = z[nx : nx + nu]
+        S = z[nx + nu :]
+        Xs = np.vstack([X[1:], X[-1:]])
+        Us = np.r_[U[1:], U[-1:]]
+        Ss = np.r_[S[1:], S[-1:]] if S.size else S
+        return np.r_[Xs.ravel(), Us, Ss]
+
+    # -- the Controller contract --------------------------------------------------------
+    def reset(self, y0: np.ndarray, r0: np.ndarray) -> None:
+        self._plan = None
+        self.solve_times = []
+        self.softened_samples = 0
+        self.fallback_samples = 0
+        self.events = []
+        self._softening = False
+
+    def step(self, t: float, y: np.ndarray, r: np.ndarray) -> np.ndarray:
+        t0 = time.perf_counter()
+        u, info = self.solve(np.asarray(y, float).ravel(), float(np.asarray(r).ravel()[0]))
+        self.solve_times.append(time.perf_counter() - t0)
+        if not info["ok"]:
+            self.fallback_samples += 1
+            self.events.append({"t": float(t), "event": "fallback", "status": info["status"]})
+            log.warning(
+                "MPC t=%.4f s: OSQP status %r; applying the previous plan", t, info["status"]
+            )
+        elif info["slack"] > 1e-6:
+            self.softened_samples += 1
+            self.events.append({"t": float(t), "event": "softened", "slack_rad": info["slack"]})
+            if not self._softening:
+                log.warning(
+                    "MPC t=%.4f s: deflection limit softened (slack %.3g deg in the prediction)",
+                    t,
+                    math.degrees(info["slack"]),
+                )
+            self._softening = True
+        else:
+            self._softening = False
+        return u
+
+    def solve_time_stats(self) -> dict[str, float]:
+        """``{"median": ..., "max": ...}`` of the per-sample solve times of the last run (s)."""
+        if not self.solve_times:
+            return {"median": math.nan, "max": math.nan}
+        a = np.asarray(self.solve_times)
+        return {"median": float(np.median(a)), "max": float(np.max(a))}
+
+    def assumptions(self) -> dict[str, Any]:
+        return {
+            "feedback": "full state",
+            "sensors": list(self.inputs),
+            "estimator": None,
+            "model": f"{self.plant.name} ZOH-discretised at {self.rate_hz:g} Hz",
+            "constraints": {
+                "vmax": self.vmax,
+                "alpha_max_deg": None if self.alpha_max is None else math.degrees(self.alpha_max),
+                "softening": {"l1": self.soft_l1, "l2": self.soft_l2},
+            },
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "kind": self.kind,
+            "dt": self.dt,
+            "horizon": self.horizon,
+            "Q": self.Q.tolist(),
+            "R": self.R.tolist(),
+            "K_terminal": self.K.tolist(),
+            "states": list(self.inputs),
+            "assumptions": self.assumptions(),
+        }
+
+
+def mpc(
+    plant: LinearModel,
+    *,
+    horizon: int = 50,
+    vmax: float = 10.0,
+    alpha_max_deg: float | None = 10.0,
+    Q: Any = None,
+    R: Any = None,
+    rate_hz: float = 1000.0,
+    target_deg: float = 80.0,
+    soft_l1: float = SOFT_L1,
+    soft_l2: float = SOFT_L2,
+    eps: float = 1e-5,
+) -> MPC:
+    """Build an :class:`MPC` on ``plant``.
+
+    Parameters
+    ----------
+    horizon : int, default 50
+        Prediction horizon, samples.
+    vmax : float, default 10
+        Hard voltage limit, V.
+    alpha_max_deg : float or None, default 10
+        Tip-deflection limit, degrees (softened; ``None``: no deflection constraint).
+    Q, R : weight, optional
+        As for :func:`~flexlink.control.lqr.lqr` (``"diag(...)"``, a number, a matrix);
+        default :func:`default_weights`.
+    rate_hz : float, default 1000
+        Controller rate (the rig's), Hz.
+    target_deg : float
+        Only used to normalise the default weights.
+    soft_l1, soft_l2 : float
+        Slack penalties of the softened deflection limit.
+    eps : float, default 1e-5
+        OSQP's absolute and relative tolerance (the solution is then polished); the
+        limits are tightened by ``10 eps`` (V scaled by ``vmax``) so that they hold at
+        every sample despite the tolerance.
+    """
+    from .lqr import parse_weight
+
+    plant = plant.dense()
+    am = None if alpha_max_deg is None else math.radians(alpha_max_deg)
+    Qd, Rd = default_weights(
+        plant, target=math.radians(target_deg), vmax=vmax, alpha_max=am or math.radians(10.0)
+    )
+    Qm = Qd if Q is None else parse_weight(Q, plant.n_states, name="Q")
+    Rm = Rd if R is None else parse_weight(R, 1, name="R")
+    return MPC(
+        plant,
+        horizon=horizon,
+        Q=Qm,
+        R=Rm,
+        vmax=vmax,
+        alpha_max=am,
+        rate_hz=rate_hz,
+        soft_l1=soft_l1,
+        soft_l2=soft_l2,
+        eps=eps,
+    )
