@@ -201,8 +201,8 @@ class MPC(Controller):
             u,
             eps_abs=eps,
             eps_rel=eps,
-            polish=True,
-            warm_start=True,
+            polishing=True,
+            warm_starting=True,
             verbose=False,
             max_iter=max_iter,
         )
@@ -250,7 +250,7 @@ class MPC(Controller):
         self._solver.update(l=l, u=u)
         if self._plan is not None:
             self._solver.warm_start(x=self._plan)
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         status = res.info.status
         ok = res.info.status_val in (1, 2)  # solved, solved inaccurate
         nx, nu = self._nx, self._nu
