@@ -77,6 +77,9 @@ def add_controller_args(p: argparse.ArgumentParser, *, with_specs: bool = True) 
         default=0.05,
         help="required relative margin on every spec for --auto (default 0.05)",
     )
+    from ._advanced_args import add_advanced_args
+
+    add_advanced_args(g)  # --pid, --mpc, --hinf, --h2, --smc and their options
     if with_specs:
         g.add_argument(
             "--spec",
@@ -95,6 +98,7 @@ def has_controller(args: argparse.Namespace) -> bool:
         or getattr(args, "place", None)
         or getattr(args, "auto", False)
         or getattr(args, "design", None)
+        or any(getattr(args, k, False) for k in ("pid", "mpc", "hinf", "h2", "smc"))
     )
 
 
@@ -120,8 +124,9 @@ def controller_from_args(args: argparse.Namespace, linear_model: Any) -> Any:
 
     Returns
     -------
-    StateFeedback or None
-        ``None`` when no controller option was given. For ``--auto`` the search result
+    StateFeedback, Controller or None
+        ``None`` when no controller option was given; a sampled
+        :class:`flexlink.sim.controller.Controller` for --pid, --mpc, --hinf, --h2, --smc. For ``--auto`` the search result
         is in ``controller.info["auto"]`` (weights, metrics, spec table).
     """
     import json
@@ -142,6 +147,10 @@ def controller_from_args(args: argparse.Namespace, linear_model: Any) -> Any:
     from ..errors import DesignError
 
     lin = linear_model.dense()
+    from ._advanced_args import advanced_controller_from_args, advanced_kind
+
+    if advanced_kind(args) is not None:  # a sampled controller (PID, MPC, H-inf, SMC)
+        return advanced_controller_from_args(args, lin, specs_from_args(args))
     if not has_controller(args):
         for opt in ("Q", "R"):
             if getattr(args, opt, None) is not None:

@@ -62,6 +62,67 @@ def design_dict(lin, c, *, specs=None) -> dict:
     return d
 
 
+def sampled_design_dict(lin, c, args) -> dict:
+    """The ``design --json`` object of a sampled controller (PID, MPC, H-inf, SMC).
+
+    The keys of ``design --auto`` (``K``, ``Q``, ``R`` and ``log_weights`` are ``null``
+    where the controller has none) plus the kind's own: ``"pid"`` (gains, filter, rate)
+    for --pid, ``"hinf"`` (γ, weights, orders) for --hinf/--h2. ``metrics`` and ``specs``
+    are those of the sampled step (``--target-deg``, ``--t-end``) on this model.
+    """
+    import numpy as np
+
+    from ..control._sampled import step_of
+    from ..control._util import fmt_complex
+    from ..control.analysis import controllability, observability
+    from ._control_args import specs_from_args
+
+    specs = specs_from_args(args)
+    info = dict(getattr(c, "design_info", {}) or {})
+    cr, orep = controllability(lin), observability(lin)
+    if c.kind == "pid" and "metrics" in info:
+        metrics = info["metrics"]
+    else:
+        _, m = step_of(lin, c, target_deg=args.target_deg, t_end=args.t_end)
+        metrics = {k: v for k, v in m.to_dict().items() if k != "flags"}
+    table = specs.check(metrics)
+    ev = c.closed_loop_eigenvalues(lin) if hasattr(c, "closed_loop_eigenvalues") else None
+    d = {
+        "K": c.K.tolist() if c.kind == "mpc" else None,
+        "closed_loop_eigenvalues": None
+        if ev is None
+        else [[float(e.real), float(e.imag)] for e in ev],
+        "controllable": cr.controllable,
+        "observable": orep.observable,
+        "states": list(lin.states),
+        "controllability_margin": cr.margin,
+        "observability_margin": orep.margin,
+        "poles": None if ev is None else [fmt_complex(e) for e in ev],
+        "kind": c.kind,
+        "Q": c.Q.tolist() if hasattr(c, "Q") else None,
+        "R": c.R.tolist() if hasattr(c, "R") else None,
+        "specs": table.to_dict(),
+        "metrics": metrics,
+        "feasible": bool(info.get("feasible", table.passed)),
+        "log_weights": None,
+        "controller": c.to_dict(),
+        "assumptions": c.assumptions(),
+    }
+    if c.kind == "pid":
+        d["pid"] = c.gains()
+        d["form"] = c.form
+        if "tried" in info:
+            d["tried"] = info["tried"]
+            d["evaluations"] = info["evaluations"]
+    if c.kind in ("hinf", "h2"):
+        d["hinf"] = info
+    if c.kind == "smc":
+        d["smc"] = info
+    if not np.isfinite(d["specs"]["min_margin"]):
+        d["specs"]["min_margin"] = None
+    return d
+
+
 def run(args: argparse.Namespace) -> int:
     from ..control.analysis import controllability, observability
     from ..errors import DesignError
@@ -80,7 +141,12 @@ def run(args: argparse.Namespace) -> int:
             return 0
         raise DesignError("give a design: --lqr [--Q ... --R ...], --place=LIST or --auto")
     c = controller_from_args(args, lin)
-    d = design_dict(lin, c)
+    from ._advanced_args import is_sampled
+
+    if is_sampled(c):  # PID, MPC, H-inf, SMC
+        d = sampled_design_dict(lin, c, args)
+    else:
+        d = design_dict(lin, c)
     if args.json:
         print_json(d)
     else:
@@ -91,6 +157,9 @@ def run(args: argparse.Namespace) -> int:
 def _print_text(d: dict) -> None:
     print(f"controllable: {d['controllable']} (PBH margin {d['controllability_margin']:.3g})")
     print(f"observable:   {d['observable']} (PBH margin {d['observability_margin']:.3g})")
+    if d.get("K") is None:
+        _print_sampled(d)
+        return
     print("K:")
     for s, k in zip(d["states"], d["K"][0], strict=True):
         print(f"  {s:<20} {k: .6g}")
@@ -107,3 +176,20 @@ def _print_text(d: dict) -> None:
                 f"  {name:<24} {row['value']:>9.4g} {row['unit']:<4} limit {row['limit']:<6g} "
                 f"margin {100 * row['margin']:6.1f}%  {'pass' if row['passed'] else 'FAIL'}"
             )
+
+
+def _print_sampled(d: dict) -> None:
+    print(f"controller: {d['kind']}  ({d['assumptions']['feedback']} feedback)")
+    for key in ("pid", "hinf", "smc"):
+        if key in d:
+            for k, v in d[key].items():
+                if isinstance(v, float | int | str):
+                    print(f"  {k:<22} {v:.6g}" if isinstance(v, float) else f"  {k:<22} {v}")
+    if d.get("poles"):
+        print("closed-loop poles: " + ", ".join(d["poles"]))
+    print(f"specs ({'met' if d['specs']['passed'] else 'NOT met'}):")
+    for name, row in d["specs"]["table"].items():
+        print(
+            f"  {name:<24} {row['value']:>9.4g} {row['unit']:<4} limit {row['limit']:<6g} "
+            f"margin {100 * row['margin']:6.1f}%  {'pass' if row['passed'] else 'FAIL'}"
+        )

@@ -58,16 +58,31 @@ def run(args: argparse.Namespace) -> int:
                 "--voltage is the open-loop step; do not combine it with a controller"
             )
         c = controller_from_args(args, lin)
-        res, m = step_response(
-            lin,
-            c,
-            target_deg=args.target_deg,
-            t_end=args.t_end,
-            dt=args.dt,
-            delay=args.delay,
-            vmax=args.vmax,
-            sample_rate=args.sample_rate,
-        )
+        if _is_sampled(c):  # PID, MPC, H-inf, SMC: run sample by sample at their rate
+            from ..control._sampled import step_of
+
+            if args.sample_rate is not None:
+                raise DesignError(f"--{c.kind} runs at --rate-hz; do not give --sample-rate")
+            res, m = step_of(
+                lin,
+                c,
+                target_deg=args.target_deg,
+                t_end=args.t_end,
+                dt=args.dt,
+                delay=args.delay,
+                vmax=args.vmax,
+            )
+        else:
+            res, m = step_response(
+                lin,
+                c,
+                target_deg=args.target_deg,
+                t_end=args.t_end,
+                dt=args.dt,
+                delay=args.delay,
+                vmax=args.vmax,
+                sample_rate=args.sample_rate,
+            )
     elif args.voltage is not None:
         from ..sim.linear import simulate
         from ..sim.signals import Step
@@ -90,7 +105,9 @@ def run(args: argparse.Namespace) -> int:
     md = m.to_dict()
     out = {k: md[k] for k in md}
     out["specs"] = specs.check(md).to_dict()
-    if c is not None:
+    if c is not None and _is_sampled(c):
+        out.update(_sampled_fields(c, res))
+    elif c is not None:
         out["K"] = c.K.tolist()
         out["states"] = list(c.states)
     if args.csv:
@@ -104,6 +121,28 @@ def run(args: argparse.Namespace) -> int:
             print(f"{k:<24} {v}")
         print(specs.check(md).to_text())
     return 0
+
+
+def _is_sampled(c) -> bool:
+    from ._advanced_args import is_sampled
+
+    return is_sampled(c)
+
+
+def _sampled_fields(c, res) -> dict:
+    """Extra ``step --json`` keys of a sampled controller (kind, timing, clamping)."""
+    d: dict = {"kind": c.kind, "controller": c.to_dict()}
+    d["time_per_sample_s"] = res.meta["time_per_sample_s"]
+    d["clamped_samples"] = int(res.meta["clamped_samples"])
+    if c.kind == "mpc":
+        d["solve_time_s"] = c.solve_time_stats()
+        d["softened_samples"] = int(c.softened_samples)
+        d["fallback_samples"] = int(c.fallback_samples)
+        d["K"] = c.K.tolist()  # the unconstrained MPC is this (discrete) LQR
+        d["states"] = list(c.inputs)
+    elif c.kind == "pid":
+        d["pid"] = c.gains()
+    return d
 
 
 def _plot(res, lin, path: str, target: float) -> None:
