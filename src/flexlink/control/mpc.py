@@ -300,7 +300,7 @@ class MPC(Controller):
             log.warning(
                 "MPC t=%.4f s: OSQP status %r; applying the previous plan", t, info["status"]
             )
-        elif info["slack"] > 1e-6:
+        elif info["slack"] > max(self._backoff_a, 1e-9):
             self.softened_samples += 1
             self.events.append({"t": float(t), "event": "softened", "slack_rad": info["slack"]})
             if not self._softening:

@@ -1,0 +1,117 @@
+"""``flexlink bench-controllers MODEL``: every controller on the same step, judged by the specs."""
+
+from __future__ import annotations
+
+import argparse
+
+from ._common import add_model_arg, add_set_arg, print_json
+
+__all__ = ["register", "run"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "bench-controllers",
+        help="run every controller (LQR, PD, PID, MPC, H-inf, SMC, ...) on the same step",
+        description="Design every applicable controller on MODEL and run the same step on the "
+        "design model, on perturbed plants (stiffness x0.7/x1.3, payload 0/25/50 g) and, with "
+        "--rig virtual, on the emulated rig. Prints one table: the step metrics, the Table 5.1 "
+        "pass/fail with margins, the worst case over the perturbations, the RMS voltage and "
+        "the computation time per sample.",
+    )
+    add_model_arg(p)
+    add_set_arg(p)
+    p.add_argument("--rig", choices=("virtual",), help="also run on the emulated rig")
+    p.add_argument("--target-deg", type=float, default=80.0, help="step target (deg), default 80")
+    p.add_argument("--t-end", type=float, default=3.0, help="simulated time (s), default 3")
+    p.add_argument(
+        "--only",
+        metavar="LIST",
+        help="comma-separated subset of lqr,place,pd,pd-alpha,pid,mpc,hinf,h2,smc",
+    )
+    p.add_argument("--no-perturb", action="store_true", help="skip the perturbed plants")
+    p.add_argument(
+        "--spec",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a spec limit (as for flexlink design); repeatable",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the designs and the rig noise")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--out", metavar="DIR", help="write bench.json, bench.csv, bench.txt and bench.png"
+    )
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import math
+
+    from ..bondgraph.params import parse_assignments
+    from ..control.bench import BENCH_KINDS, bench_controllers
+    from ..errors import DesignError
+    from ._control_args import specs_from_args
+
+    if not (math.isfinite(args.target_deg) and args.target_deg != 0):
+        raise DesignError("--target-deg must be finite and non-zero")
+    if not (math.isfinite(args.t_end) and args.t_end > 0):
+        raise DesignError("--t-end must be > 0")
+    include = None
+    if args.only:
+        include = [s.strip() for s in args.only.split(",") if s.strip()]
+        bad = [k for k in include if k not in BENCH_KINDS]
+        if bad:
+            raise DesignError(f"--only: unknown controller(s) {bad}; known: {list(BENCH_KINDS)}")
+    b = bench_controllers(
+        args.model,
+        parse_assignments(args.set),
+        specs=specs_from_args(args),
+        target_deg=args.target_deg,
+        t_end=args.t_end,
+        include=include,
+        perturb=not args.no_perturb,
+        rig=args.rig,
+        seed=args.seed,
+    )
+    if args.out:
+        _write_out(b, args.out)
+    if args.json:
+        print_json(b.to_dict())
+    else:
+        print(b.to_text())
+    return 0
+
+
+def _write_out(b, out: str) -> None:
+    """Write the table (JSON, CSV, text) and the figure into ``out`` (atomically, per file)."""
+    import json
+    import os
+
+    import pandas as pd
+
+    from .._io import atomic_write, to_jsonable
+    from ..control.bench import plot_bench
+
+    if os.path.exists(out) and not os.path.isdir(out):
+        from ..errors import FlexlinkError
+
+        raise FlexlinkError(f"--out {out!r} exists and is not a directory")
+    os.makedirs(out, exist_ok=True)
+    text = json.dumps(to_jsonable(b.to_dict()), indent=1, allow_nan=False)
+    df = pd.DataFrame(b.to_csv_rows())
+
+    def write_text(s: str):
+        def w(tmp: str) -> None:
+            with open(tmp, "w", encoding="utf-8") as fh:
+                fh.write(s)
+
+        return w
+
+    atomic_write(os.path.join(out, "bench.json"), write_text(text), suffix=".json")
+    atomic_write(os.path.join(out, "bench.csv"), lambda p: df.to_csv(p, index=False), suffix=".csv")
+    atomic_write(os.path.join(out, "bench.txt"), write_text(b.to_text() + "\n"), suffix=".txt")
+    import matplotlib.pyplot as plt
+
+    fig = plot_bench(b, os.path.join(out, "bench.png"))
+    plt.close(fig)
