@@ -99,6 +99,7 @@ def has_controller(args: argparse.Namespace) -> bool:
         or getattr(args, "auto", False)
         or getattr(args, "design", None)
         or any(getattr(args, k, False) for k in ("pid", "mpc", "hinf", "h2", "smc"))
+        or any(getattr(args, k, None) is not None for k in ("kp", "kd", "ki", "k_alpha"))
     )
 
 

@@ -139,7 +139,10 @@ def run(args: argparse.Namespace) -> int:
                 }
             )
             return 0
-        raise DesignError("give a design: --lqr [--Q ... --R ...], --place=LIST or --auto")
+        raise DesignError(
+            "give a design: --lqr [--Q ... --R ...], --place=LIST, --auto, or one of --pid, "
+            "--mpc, --hinf, --h2, --smc"
+        )
     c = controller_from_args(args, lin)
     from ._advanced_args import is_sampled
 
