@@ -27,8 +27,8 @@ has the same solution as the hard one whenever the hard one is feasible. If OSQP
 not converge the controller applies the next move of the previous plan (counted in
 ``fallback_samples``, logged).
 
-The limits are tightened by ten solver tolerances (``10 eps`` rad, ``10 eps vmax`` V)
-and the returned command is the solver's first move projected on the voltage box (the
+The deflection limit is tightened by ten solver tolerances (``10 eps`` rad) and the
+returned command is the solver's first move projected on the voltage box (the
 projection changes it by at most the solver tolerance), so the applied voltage never
 needs clamping and ``|α|`` stays within the limit at every sample.
 
@@ -138,9 +138,10 @@ class MPC(Controller):
         self.vmax = float(vmax)
         self.alpha_max = None if alpha_max is None else float(alpha_max)
         self.soft_l1, self.soft_l2 = float(soft_l1), float(soft_l2)
-        # constraints tightened by 10 solver tolerances so they hold at every sample
+        # the deflection limit tightened by 10 solver tolerances so that it holds at every
+        # sample; the voltage needs none (the first move is projected on the box)
         self.eps = float(eps)
-        self._backoff_u = 10 * self.eps * max(1.0, self.vmax)
+        self._backoff_u = 0.0
         self._backoff_a = 0.0 if self.alpha_max is None else 10 * self.eps
         n = plant.n_states
         self.Q = np.asarray(Q, float)
@@ -202,6 +203,7 @@ class MPC(Controller):
             eps_abs=eps,
             eps_rel=eps,
             polishing=True,
+            polish_refine_iter=20,
             warm_starting=True,
             verbose=False,
             max_iter=max_iter,
@@ -382,8 +384,8 @@ def mpc(
         Slack penalties of the softened deflection limit.
     eps : float, default 1e-5
         OSQP's absolute and relative tolerance (the solution is then polished); the
-        limits are tightened by ``10 eps`` (V scaled by ``vmax``) so that they hold at
-        every sample despite the tolerance.
+        deflection limit is tightened by ``10 eps`` rad so that it holds at every sample
+        despite the tolerance.
     """
     from .lqr import parse_weight
 

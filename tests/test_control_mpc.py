@@ -1,0 +1,107 @@
+"""MPC: unconstrained = discrete LQR (python-control's dlqr), hard limits at every sample,
+closed-loop cost no worse than clamped LQR, softening logged, the step --json contract."""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+
+import control
+import numpy as np
+import pytest
+
+from flexlink.control._sampled import run_sampled
+from flexlink.control.mpc import mpc
+from flexlink.models.registry import load_model
+from flexlink.sim.linear import discretize
+
+
+@pytest.fixture(scope="module")
+def lin():
+    return load_model("lumped").linearize().dense()
+
+
+THESIS_Q = np.diag([150.0, 1.0, 1.0, 3.0])  # Appendix VI weights; LQR asks for ~17 V
+
+
+def test_unconstrained_mpc_equals_dlqr(lin):
+    T = 1e-3
+    c = mpc(lin, horizon=30, vmax=1e6, alpha_max_deg=None, Q=THESIS_Q, R=1.0, eps=1e-9)
+    Phi, G = discretize(lin.A.toarray() if hasattr(lin.A, "toarray") else lin.A, lin.B, T)
+    K, _, _ = control.dlqr(np.asarray(Phi), np.asarray(G), THESIS_Q, np.eye(1))
+    rng = np.random.default_rng(1)
+    r = math.radians(80.0)
+    xs = np.array([r, 0.0, 0.0, 0.0])
+    for _ in range(10):
+        x = xs + rng.normal(scale=[0.5, 0.05, 2.0, 5.0])
+        u, info = c.solve(x, r)
+        assert info["ok"]
+        np.testing.assert_allclose(u, -K @ (x - xs), atol=1e-6, rtol=0)
+
+
+def _cost(res, Q, R, r):
+    xt = res.x - np.array([r, 0, 0, 0])
+    return float(np.einsum("ki,ij,kj->", xt, Q, xt) + np.sum(res.u[:, 0] ** 2) * R)
+
+
+def test_limits_hold_and_cost_no_worse_than_clamped_lqr(lin):
+    r = math.radians(80.0)
+    # the deflection limit is active during the swing (it also keeps V below 10 V here)
+    c = mpc(lin, horizon=50, vmax=10.0, alpha_max_deg=10.0, Q=THESIS_Q, R=1.0)
+    res = run_sampled(lin, c, r, t_end=2.0, vmax=10.0)
+    tol_u, tol_a = 1e-6, math.radians(1e-4)
+    assert np.max(np.abs(res.extra["u_cmd"])) <= 10.0 + tol_u
+    assert np.max(np.abs(res.output("alpha"))) <= math.radians(10.0) + tol_a
+    assert np.max(np.abs(res.output("alpha"))) > math.radians(9.99)  # so was the deflection
+    assert res.meta["clamped_samples"] == 0
+    # cost: voltage limit only, MPC vs the dlqr gain clipped at 10 V (a heavier hub weight:
+    # at 1 kHz the discrete LQR of the thesis's weights asks for only 8.2 V)
+    Qh = np.diag([600.0, 1.0, 1.0, 3.0])
+    c2 = mpc(lin, horizon=50, vmax=10.0, alpha_max_deg=None, Q=Qh, R=1.0)
+    res_mpc = run_sampled(lin, c2, r, t_end=2.0, vmax=10.0)
+    assert np.max(np.abs(res_mpc.extra["u_cmd"])) > 9.99  # the voltage limit is active
+    assert np.max(np.abs(res_mpc.extra["u_cmd"])) <= 10.0 + tol_u
+    assert res_mpc.meta["clamped_samples"] == 0
+
+    from flexlink.control.bench import StateFeedbackController
+    from flexlink.control.controller import StateFeedback
+
+    sf = StateFeedback(c2.K, lin.states, "theta", kind="dlqr")
+    res_lqr = run_sampled(lin, StateFeedbackController(sf), r, t_end=2.0, vmax=10.0)
+    assert res_lqr.meta["clamped_samples"] > 0  # the LQR needed clamping
+    assert _cost(res_mpc, Qh, 1.0, r) <= _cost(res_lqr, Qh, 1.0, r) * (1 + 1e-9)
+
+
+def test_infeasible_deflection_limit_is_softened_and_logged(lin, caplog):
+    c = mpc(lin, horizon=20, vmax=10.0, alpha_max_deg=1.0)
+    x0 = np.array([0.0, math.radians(5.0), 0.0, 0.0])  # already beyond the limit
+    c.reset(x0, np.zeros(1))
+    with caplog.at_level(logging.WARNING, logger="flexlink.control.mpc"):
+        u = c.step(0.0, x0, np.array([0.0]))
+    assert np.isfinite(u).all() and abs(u[0]) <= 10.0
+    assert c.softened_samples == 1 and c.events[0]["event"] == "softened"
+    assert "softened" in caplog.text
+
+
+def test_step_mpc_json_contract(tmp_path, capsys):
+    from flexlink.cli import main
+
+    f = tmp_path / "mpc.csv"
+    argv = ["step", "lumped", "--mpc", "--vmax", "10", "--alpha-max-deg", "10",
+            "--target-deg", "80", "--t-end", "5", "--json", "--csv", str(f)]  # fmt: skip
+    assert main(argv) == 0
+    d = json.loads(capsys.readouterr().out)
+    for k in ("rise_time", "settling_time", "overshoot_pct", "steady_state_error_pct",
+              "max_deflection_deg", "peak_voltage", "flags", "specs"):  # fmt: skip
+        assert k in d
+    assert set(d["solve_time_s"]) == {"median", "max"}
+    assert 0 < d["solve_time_s"]["median"] <= d["solve_time_s"]["max"]
+    assert d["clamped_samples"] == 0
+    assert d["peak_voltage"] <= 10.0 + 1e-6 and abs(d["max_deflection_deg"]) <= 10.0 + 1e-4
+    with open(f, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {"t", "V", "u_cmd"} <= set(rows[0])
+    # the applied voltage is the commanded one (no clamping was needed)
+    assert max(abs(float(r["V"]) - float(r["u_cmd"])) for r in rows) == 0.0
