@@ -224,15 +224,18 @@ def _design(
     CLf = P.lft(K_full)
     if kind == "h2":
         gam = float(control.norm(CLf, p=2))
+    K, n_fast = _residualize_fast(K_full, math.pi * rate_hz)
     if order is not None:
-        if not (1 <= int(order) <= K_full.nstates):
-            raise DesignError(f"--order must be between 1 and {K_full.nstates}, got {order}")
-        if int(order) < K_full.nstates:
+        if not (1 <= int(order) <= K.nstates):
+            raise DesignError(
+                f"--order must be between 1 and {K.nstates} (the controller's order after "
+                f"residualizing {n_fast} mode(s) faster than the Nyquist frequency), got {order}"
+            )
+        if int(order) < K.nstates:
             try:
-                K = control.balred(K_full, int(order), method="truncate")
-            except Exception as exc:
+                K = control.balred(K, int(order), method="truncate")
+            except Exception as exc:  # slycot errors
                 raise DesignError(f"balanced truncation to order {order} failed: {exc}") from exc
-    K, n_fast = _residualize_fast(K, math.pi * rate_hz)
     # python-control's convention: u = K y with y = [e, alpha] (CL = lft(P, K))
     Kd = control.c2d(K, 1.0 / rate_hz, method="tustin")
     Ak, Bk, Ck, Dk = (np.atleast_2d(np.asarray(M, float)) for M in (Kd.A, Kd.B, Kd.C, Kd.D))
