@@ -13,6 +13,7 @@ from flexlink.control._sampled import step_of
 from flexlink.control.hinf import h2, hinf
 from flexlink.errors import DesignError
 from flexlink.models.registry import load_model
+from flexlink.sim.options import StepOptions
 
 
 @pytest.fixture(scope="module")
@@ -69,11 +70,11 @@ def test_balanced_truncation_within_error_bound(lin):
 
 
 def test_sampled_hinf_meets_specs_and_h2_runs(lin, design):
-    _, m = step_of(lin, design.controller, t_end=3.0)
+    _, m = step_of(lin, design.controller, StepOptions.from_deg(80.0, t_end=3.0))
     assert np.isfinite(m.settling_time) and abs(m.final_value - np.deg2rad(80)) < 0.05
     d2 = h2(lin)
     assert np.isfinite(d2.gamma) and d2.gamma > 0
-    _, m2 = step_of(lin, d2.controller, t_end=3.0)
+    _, m2 = step_of(lin, d2.controller, StepOptions.from_deg(80.0, t_end=3.0))
     assert np.isfinite(m2.settling_time)
 
 

@@ -65,11 +65,10 @@ def test_limits_hold_and_cost_no_worse_than_clamped_lqr(lin):
     assert np.max(np.abs(res_mpc.extra["u_cmd"])) <= 10.0 + tol_u
     assert res_mpc.meta["clamped_samples"] == 0
 
-    from flexlink.control.bench import StateFeedbackController
     from flexlink.control.controller import StateFeedback
 
     sf = StateFeedback(c2.K, lin.states, "theta", kind="dlqr")
-    res_lqr = run_sampled(lin, StateFeedbackController(sf), r, t_end=2.0, vmax=10.0)
+    res_lqr = run_sampled(lin, sf.controller(lin).discretize(1e-3), r, t_end=2.0, vmax=10.0)
     assert res_lqr.meta["clamped_samples"] > 0  # the LQR needed clamping
     assert _cost(res_mpc, Qh, 1.0, r) <= _cost(res_lqr, Qh, 1.0, r) * (1 + 1e-9)
 

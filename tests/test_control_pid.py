@@ -14,6 +14,7 @@ from flexlink.control._sampled import step_of
 from flexlink.control.pid import PID, tune_pid
 from flexlink.errors import DesignError
 from flexlink.sim.closed_loop import closed_loop_matrices
+from flexlink.sim.options import StepOptions
 
 # Lumped model written by hand in its physical form (thesis Sec. 3.1 / Appendix I):
 #   θ'' =  a α − b θ' + g V
@@ -90,8 +91,12 @@ def test_sampled_law_equals_zoh_of_continuous_law():
 def test_anti_windup_limits_overshoot_under_saturation():
     plant = hand_plant()
     kw = dict(kp=4.0, ki=20.0, kd=0.1, k_alpha=-8.0)
-    _, with_aw = step_of(plant, PID(**kw, u_max=3.0), t_end=4.0, vmax=3.0)
-    _, without = step_of(plant, PID(**kw, u_max=None), t_end=4.0, vmax=3.0)
+    _, with_aw = step_of(
+        plant, PID(**kw, u_max=3.0), StepOptions.from_deg(80.0, t_end=4.0, vmax=3.0)
+    )
+    _, without = step_of(
+        plant, PID(**kw, u_max=None), StepOptions.from_deg(80.0, t_end=4.0, vmax=3.0)
+    )
     assert with_aw.overshoot_pct < 0.5 * without.overshoot_pct
 
 
@@ -99,7 +104,7 @@ def test_tune_pid_meets_table_5_1_on_lumped(lumped_lin):
     res = tune_pid(lumped_lin)
     assert res.feasible and res.specs.passed
     # re-simulate the returned gains with the sample loop: the reported metrics hold
-    _, m = step_of(lumped_lin, res.controller, t_end=3.0)
+    _, m = step_of(lumped_lin, res.controller, StepOptions.from_deg(80.0, t_end=3.0))
     for k in ("settling_time", "overshoot_pct", "max_deflection_deg", "peak_voltage"):
         assert m.to_dict()[k] == pytest.approx(res.metrics[k], rel=1e-6, abs=1e-9)
     assert max(res.poles.real) < 0

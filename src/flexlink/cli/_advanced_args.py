@@ -210,9 +210,10 @@ def advanced_controller_from_args(args: argparse.Namespace, lin: Any, specs: Any
 
 def is_sampled(c: Any) -> bool:
     """Whether ``c`` is one of the sampled controllers (runs sample by sample)."""
+    from ..sim.closed_loop import LinearController
     from ..sim.controller import Controller
 
-    return isinstance(c, Controller)
+    return isinstance(c, Controller) and not isinstance(c, LinearController)
 
 
 def finite(v: Any) -> Any:

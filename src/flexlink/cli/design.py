@@ -83,7 +83,9 @@ def sampled_design_dict(lin, c, args) -> dict:
     if c.kind == "pid" and "metrics" in info:
         metrics = info["metrics"]
     else:
-        _, m = step_of(lin, c, target_deg=args.target_deg, t_end=args.t_end)
+        from ..sim.options import StepOptions
+
+        _, m = step_of(lin, c, StepOptions.from_deg(args.target_deg, t_end=args.t_end))
         metrics = {k: v for k, v in m.to_dict().items() if k != "flags"}
     table = specs.check(metrics)
     ev = c.closed_loop_eigenvalues(lin) if hasattr(c, "closed_loop_eigenvalues") else None

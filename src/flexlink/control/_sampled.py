@@ -13,7 +13,6 @@
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -123,6 +122,29 @@ class DiscreteLTI(Controller):
         return u
 
 
+class _Timed(Controller):
+    """Delegates to ``inner`` and records the wall time of every :meth:`step`."""
+
+    def __init__(self, inner: Controller) -> None:
+        self.inner = inner
+        self.inputs, self.references, self.outputs = inner.inputs, inner.references, inner.outputs
+        self.dt, self.kind = inner.dt, inner.kind
+        self.times: list[float] = []
+
+    def reset(self, y0: np.ndarray, r0: np.ndarray) -> None:
+        self.times = []
+        self.inner.reset(y0, r0)
+
+    def step(self, t: float, y: np.ndarray, r: np.ndarray) -> np.ndarray:
+        t0 = time.perf_counter()
+        u = self.inner.step(t, y, r)
+        self.times.append(time.perf_counter() - t0)
+        return u
+
+    def assumptions(self) -> dict[str, Any]:
+        return self.inner.assumptions()
+
+
 def run_sampled(
     plant: LinearModel,
     controller: Controller,
@@ -134,102 +156,50 @@ def run_sampled(
     delay: float = 0.0,
     x0: Any = None,
 ) -> Any:
-    """Run ``controller`` on the ZOH-discretised ``plant`` for a step of ``target`` rad.
+    """Run ``controller`` on ``plant`` for a step of ``target`` rad (``flexlink.sim``'s loop).
 
-    The controller is called every ``controller.dt`` (a whole number of grid steps) with
-    the named measurements; its command is held, clipped to ``±vmax`` and delayed by
-    ``delay`` (whole grid steps). ``meta`` holds ``"time_per_sample_s"`` (median and
-    max wall time of :meth:`Controller.step`) and ``"clamped_samples"`` (controller
-    samples whose command exceeded ``vmax``).
+    :func:`flexlink.sim.closed_loop.simulate_loop` runs the controller every
+    ``controller.dt`` against the ZOH-discretised plant (command held, clipped to
+    ``±vmax``, delayed by ``delay``). This adds to ``meta``: ``"time_per_sample_s"``
+    (median and max wall time of :meth:`Controller.step`) and ``"clamped_samples"``
+    (controller samples whose command exceeded ``vmax``).
     """
-    from ..sim.linear import delay_samples, discretize, time_grid
-    from ..sim.results import SimResult
+    from ..sim.closed_loop import LinearController, simulate_loop
+    from ..sim.options import StepOptions
 
-    t = time_grid(t_end, dt)
-    A, B = as_dense(plant.A), as_dense(plant.B)
-    C, D = as_dense(plant.C), as_dense(plant.D)
-    n, m = B.shape
-    Phi, G = (np.asarray(a) for a in discretize(A, B, dt))
+    o = StepOptions(target=float(target), t_end=t_end, dt=dt, vmax=vmax, delay=delay)
+    timed = controller if isinstance(controller, LinearController) else _Timed(controller)
+    t0 = time.perf_counter()
+    res = simulate_loop(plant, timed, options=o, x0=x0)
+    wall = time.perf_counter() - t0
     period = controller.dt if controller.dt is not None else dt
     ratio = sample_ratio(period, dt)
-    d = delay_samples(delay, dt)
-    S = measurement_selector(plant, controller.inputs)
-    x = np.zeros(n) if x0 is None else np.asarray(x0, float).copy()
-    T = t.size
-    X, Y = np.empty((T, n)), np.empty((T, plant.n_outputs))
-    U, Ucmd = np.zeros((T, m)), np.zeros((T, m))
-    r = np.full(len(controller.references) or 1, float(target))
-    controller.reset(S @ x, r)
-    hold = np.zeros(m)
-    cmd = np.zeros(m)
-    sat = np.zeros((T, m))
-    times: list[float] = []
-    clamped = 0
-    lim = None if vmax is None else float(vmax)
-    for k in range(T):
-        X[k] = x
-        if k % ratio == 0:
-            y = S @ x
-            t0 = time.perf_counter()
-            cmd = np.asarray(controller.step(float(t[k]), y, r), float).reshape(m)
-            times.append(time.perf_counter() - t0)
-            if not np.all(np.isfinite(cmd)):
-                raise DesignError(f"controller {controller.kind!r} returned {cmd} at t={t[k]:g}")
-            hold = cmd
-            if lim is not None:
-                if np.any(np.abs(cmd) > lim):
-                    clamped += 1
-                hold = np.clip(cmd, -lim, lim)
-        Ucmd[k] = cmd
-        sat[k] = hold
-        u = sat[k - d] if k >= d else np.zeros(m)
-        U[k] = u
-        Y[k] = C @ x + D @ u
-        x = Phi @ x + G @ u
-    tt = np.asarray(times)
-    meta = {
-        "dt": dt,
-        "loop": "closed",
-        "method": "sampled",
-        "vmax": vmax,
-        "sample_rate": 1.0 / period,
-        "delay_samples": d,
-        "clamped_samples": int(clamped),
-        "time_per_sample_s": {
-            "median": float(np.median(tt)) if tt.size else math.nan,
-            "max": float(np.max(tt)) if tt.size else math.nan,
-        },
-    }
-    extra = {"r": np.full(T, float(target)), "u_cmd": Ucmd[:, 0]}
-    if m > 1:
-        extra = {"r": extra["r"], **{f"u_cmd{i}": Ucmd[:, i] for i in range(m)}}
-    return SimResult(
-        t=t,
-        x=X,
-        y=Y,
-        u=U,
-        states=plant.states,
-        outputs=plant.outputs,
-        inputs=plant.inputs,
-        extra=extra,
-        roles=plant.roles,
-        meta=meta,
+    tt = np.asarray(getattr(timed, "times", []))
+    if tt.size == 0:  # a linear controller: the mean over the run
+        tt = np.array([wall / max(1, res.t.size // ratio)])
+    ucmd = np.column_stack(
+        [res.extra[k] for k in res.extra if k == "u_cmd" or k.startswith("u_cmd")]
     )
+    clamped = 0 if vmax is None else int(np.sum(np.any(np.abs(ucmd[::ratio]) > vmax, axis=1)))
+    res.meta.update(
+        {
+            "sample_rate": 1.0 / period,
+            "clamped_samples": clamped,
+            "time_per_sample_s": {"median": float(np.median(tt)), "max": float(np.max(tt))},
+        }
+    )
+    return res
 
 
-def step_of(
-    plant: LinearModel,
-    controller: Controller,
-    *,
-    target_deg: float = 80.0,
-    t_end: float = 5.0,
-    dt: float = 1e-3,
-    vmax: float | None = None,
-    delay: float = 0.0,
-) -> tuple[Any, Any]:
-    """``(SimResult, StepMetrics)`` of a step of ``target_deg`` (see :func:`run_sampled`)."""
+def step_of(plant: LinearModel, controller: Controller, options: Any = None) -> tuple[Any, Any]:
+    """``(SimResult, StepMetrics)`` of the step in ``options`` (a :class:`StepOptions`)."""
+    from ..sim.options import StepOptions
     from .simulate import metrics_of
 
-    target = math.radians(target_deg)
-    res = run_sampled(plant, controller, target, t_end=t_end, dt=dt, vmax=vmax, delay=delay)
-    return res, metrics_of(res, plant, target)
+    o = options if options is not None else StepOptions()
+    if o.sample_rate is not None:
+        raise DesignError(f"a {controller.kind!r} controller runs at its own rate; no sample_rate")
+    res = run_sampled(
+        plant, controller, o.target, t_end=o.t_end, dt=o.dt, vmax=o.vmax, delay=o.delay
+    )
+    return res, metrics_of(res, plant, o.target)

@@ -45,7 +45,7 @@ __all__ = [
     "bench_controllers",
     "plot_bench",
     "BENCH_KINDS",
-    "StateFeedbackController",
+    "state_feedback_controller",
     "KalmanWrapped",
     "PERTURBATIONS",
 ]
@@ -73,39 +73,11 @@ PERTURBATIONS: tuple[tuple[str, str, float], ...] = (
 )
 
 
-class StateFeedbackController(Controller):
-    """A :class:`~flexlink.control.controller.StateFeedback` (LQR, pole placement) as a
-    sampled full-state :class:`~flexlink.sim.controller.Controller`::
-
-        u = K (N̄ r e_θ − x) + K_i z,   z⁺ = z + T (r − θ)
-    """
-
-    references = ("theta",)
-
-    def __init__(self, sf: Any, *, rate_hz: float = 1000.0, kind: str | None = None) -> None:
-        self.sf = sf
-        self.K = np.asarray(sf.K, float)
-        self.inputs = tuple(sf.states)
-        self.outputs = ("V",)
-        self.dt = 1.0 / float(rate_hz)
-        self.kind = kind or sf.kind
-        self._z = 0.0
-
-    def reset(self, y0: np.ndarray, r0: np.ndarray) -> None:
-        self._z = 0.0
-
-    def step(self, t: float, y: np.ndarray, r: np.ndarray) -> np.ndarray:
-        x = np.asarray(y, float).ravel()
-        rr = float(np.asarray(r).ravel()[0])
-        u = self.sf.command(x, rr, self._z if self.sf.Ki is not None else None)
-        self._z += self.dt * (rr - x[self.sf.ref_index])
-        return np.atleast_1d(np.asarray(u, float)).ravel()
-
-    def assumptions(self) -> dict[str, Any]:
-        return {"feedback": "full state", "sensors": list(self.inputs), "estimator": None}
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"kind": self.kind, "dt": self.dt, **self.sf.to_dict()}
+def state_feedback_controller(sf: Any, plant: LinearModel, *, rate_hz: float, kind: str) -> Any:
+    """A :class:`~flexlink.control.controller.StateFeedback` design (LQR, pole placement) as
+    the loop's runnable :class:`~flexlink.sim.closed_loop.LinearController`, discretised
+    (ZOH) at ``rate_hz``."""
+    return sf.controller(plant).discretize(1.0 / rate_hz).replace(kind=kind)
 
 
 class KalmanWrapped(Controller):
@@ -144,17 +116,23 @@ class KalmanWrapped(Controller):
         P = scipy.linalg.solve_discrete_are(Phi.T, C.T, Qn, Rn)
         self.L = P @ C.T @ np.linalg.inv(C @ P @ C.T + Rn)
         self.Phi, self.G, self.C = Phi, G, C
+        self.C_out = as_dense(plant.C)
+        from ..sim.closed_loop import LinearController
+
+        self._stack_y = isinstance(inner, LinearController)  # it reads [x; y_out]
         self.vmax = vmax
         self._x = np.zeros(A.shape[0])
 
     def reset(self, y0: np.ndarray, r0: np.ndarray) -> None:
         self._x = np.zeros(self.Phi.shape[0])
-        self.inner.reset(self._x, r0)
+        v = np.r_[self._x, self.C_out @ self._x] if self._stack_y else self._x
+        self.inner.reset(v, r0)
 
     def step(self, t: float, y: np.ndarray, r: np.ndarray) -> np.ndarray:
         y = np.asarray(y, float).ravel()
         xh = self._x + self.L @ (y - self.C @ self._x)
-        u = np.asarray(self.inner.step(t, xh, r), float).ravel()
+        v = np.r_[xh, self.C_out @ xh] if self._stack_y else xh
+        u = np.asarray(self.inner.step(t, v, r), float).ravel()
         ua = u if self.vmax is None else np.clip(u, -self.vmax, self.vmax)
         self._x = self.Phi @ xh + self.G @ ua
         return u
@@ -302,9 +280,11 @@ def _design(
     if key in ("lqr", "place"):
         from .auto import auto_design, dominant_mode
 
-        res = auto_design(lin, specs, target_deg=target_deg, seed=seed)
+        from ..sim.options import StepOptions
+
+        res = auto_design(lin, specs, options=StepOptions.from_deg(target_deg), seed=seed)
         if key == "lqr":
-            return StateFeedbackController(res.controller, rate_hz=rate_hz, kind="lqr"), {
+            return state_feedback_controller(res.controller, lin, rate_hz=rate_hz, kind="lqr"), {
                 "feasible": res.feasible,
                 "Q_diag": np.diag(res.Q).tolist(),
             }
@@ -322,7 +302,7 @@ def _design(
             ev[k], ev[j] = p, np.conj(p)
         pr = place(lin, poles=ev)
         sf = StateFeedback(pr.K, lin.states, res.controller.ref_state, kind="place")
-        return StateFeedbackController(sf, rate_hz=rate_hz, kind="place"), {
+        return state_feedback_controller(sf, lin, rate_hz=rate_hz, kind="place"), {
             "poles": [[float(e.real), float(e.imag)] for e in ev]
         }
     if key in ("pd", "pd-alpha", "pid"):
