@@ -175,8 +175,8 @@ def run_sampled(
     period = controller.dt if controller.dt is not None else dt
     ratio = sample_ratio(period, dt)
     tt = np.asarray(getattr(timed, "times", []))
-    if tt.size == 0:  # a linear controller: the mean over the run
-        tt = np.array([wall / max(1, res.t.size // ratio)])
+    if tt.size == 0:  # a linear controller: time its step() on the recorded measurements
+        tt = _replay_times(controller, res, ratio, wall)
     ucmd = np.column_stack(
         [res.extra[k] for k in res.extra if k == "u_cmd" or k.startswith("u_cmd")]
     )
@@ -189,6 +189,22 @@ def run_sampled(
         }
     )
     return res
+
+
+def _replay_times(c: Any, res: Any, ratio: int, wall: float) -> np.ndarray:
+    """Wall time of ``c.step`` replayed on the run's measurements ``[x; y]`` (a linear
+    controller is run by the simulator's own loop, which cannot be timed per sample)."""
+    if c.n_c and c.dt is None:
+        return np.array([wall / max(1, res.t.size)])
+    c.reset(np.r_[res.x[0], res.y[0]], np.atleast_1d(res.extra["r"][0]))
+    out = []
+    for k in range(0, res.t.size, ratio):
+        v = np.r_[res.x[k], res.y[k]]
+        r = np.atleast_1d(res.extra["r"][k])
+        t0 = time.perf_counter()
+        c.step(float(res.t[k]), v, r)
+        out.append(time.perf_counter() - t0)
+    return np.asarray(out)
 
 
 def step_of(plant: LinearModel, controller: Controller, options: Any = None) -> tuple[Any, Any]:

@@ -278,9 +278,8 @@ def _design(
     vmax = specs.peak_voltage or 10.0
     amax = specs.max_deflection_deg or 10.0
     if key in ("lqr", "place"):
-        from .auto import auto_design, dominant_mode
-
         from ..sim.options import StepOptions
+        from .auto import auto_design, dominant_mode
 
         res = auto_design(lin, specs, options=StepOptions.from_deg(target_deg), seed=seed)
         if key == "lqr":
