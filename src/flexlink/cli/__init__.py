@@ -35,6 +35,7 @@ COMMANDS: tuple[str, ...] = (
     "reproduce",
     "import_",
     "data",
+    "bench_controllers",
 )
 
 
