@@ -33,6 +33,7 @@ COMMANDS: tuple[str, ...] = (
     "identify",
     "calibrate",
     "reproduce",
+    "app",
 )
 
 

@@ -8,11 +8,12 @@ steady-state error is still measured against ``--target-deg``).
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from ._common import add_model_arg, add_set_arg, atomic_write, load_from_args, print_json
 from ._control_args import add_controller_args
 
-__all__ = ["register", "run"]
+__all__ = ["register", "run", "step_result"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -40,7 +41,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
+def step_result(args: argparse.Namespace, lin: Any = None) -> tuple:
+    """The object ``step --json`` prints, with the simulation behind it.
+
+    Returns ``(out, res, lin, target, controller)``; ``lin`` (the dense linear model of
+    ``args``) may be given to skip loading the model (``flexlink app`` caches it).
+    """
     import numpy as np
 
     from ..control.simulate import metrics_of, step_response
@@ -48,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
     from ._control_args import controller_from_args, has_controller, specs_from_args
 
     specs = specs_from_args(args)
-    lin = load_from_args(args).linearize().dense()
+    if lin is None:
+        lin = load_from_args(args).linearize().dense()
     target = float(np.deg2rad(args.target_deg))
     if args.target_deg == 0 or not np.isfinite(target):
         raise DesignError("--target-deg must be finite and non-zero")
@@ -93,6 +100,15 @@ def run(args: argparse.Namespace) -> int:
     if c is not None:
         out["K"] = c.K.tolist()
         out["states"] = list(c.states)
+    return out, res, lin, target, c
+
+
+def run(args: argparse.Namespace) -> int:
+    from ._control_args import specs_from_args
+
+    out, res, lin, target, _ = step_result(args)
+    md = {k: v for k, v in out.items() if k not in ("specs", "K", "states")}
+    specs = specs_from_args(args)
     if args.csv:
         res.to_csv(args.csv)
     if args.plot:
