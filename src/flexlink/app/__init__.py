@@ -8,9 +8,11 @@ CLI's own (:mod:`flexlink.app.api`). Needs the optional extra ``flexlink[app]``
 
 from __future__ import annotations
 
+import contextlib
 import sys
+from collections.abc import Iterator
 
-__all__ = ["serve", "is_loopback"]
+__all__ = ["serve", "is_loopback", "background_server"]
 
 
 def is_loopback(host: str) -> bool:
@@ -51,3 +53,37 @@ def serve(host: str = "127.0.0.1", port: int = 8050, *, open_browser: bool = Fal
 
         threading.Timer(1.0, lambda: webbrowser.open(url)).start()
     uvicorn.run(create_app(), host=host, port=port, log_level="warning")
+
+
+@contextlib.contextmanager
+def background_server(host: str = "127.0.0.1", port: int = 0) -> Iterator[str]:
+    """Run the app's server in a thread (for tests and benchmarks); yield its base URL.
+
+    ``port=0`` picks a free port. The server stops when the block ends.
+    """
+    import socket
+    import threading
+    import time
+
+    import uvicorn
+
+    from .server import create_app
+
+    if port == 0:
+        with socket.socket() as s:
+            s.bind((host, 0))
+            port = s.getsockname()[1]
+    config = uvicorn.Config(create_app(), host=host, port=port, log_level="warning")
+    server = uvicorn.Server(config)
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not server.started:
+        if not thread.is_alive() or time.monotonic() > deadline:
+            raise RuntimeError(f"flexlink app did not start on {host}:{port}")
+        time.sleep(0.02)
+    try:
+        yield f"http://{host}:{port}"
+    finally:
+        server.should_exit = True
+        thread.join(timeout=10)

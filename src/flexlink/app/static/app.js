@@ -490,7 +490,10 @@ function unpin() { S.pinned = null; S.pinnedBody = null; $("#unpin").disabled = 
 
 async function exportDesign() {
   try {
-    const { data } = await api("/api/design", S.lastBody || body());
+    // design's options are step's without the simulation ones (see `flexlink design --help`)
+    const b = Object.assign({}, S.lastBody || body());
+    for (const k of ["dt", "delay", "vmax", "sample_rate", "voltage"]) delete b[k];
+    const { data } = await api("/api/design", b);
     download(`design-${(S.lastBody || body()).model}.json`, new Blob([JSON.stringify(data, null, 1)], { type: "application/json" }));
   } catch (e) { showError(e.message); }
 }

@@ -34,6 +34,9 @@ function fmtTick(v) {
 //              vlines: [{x, color, label}], bands: [{y0, y1, color}], xlabel, ylabel})
 function chart(svg, o) {
   while (svg.firstChild) svg.removeChild(svg.firstChild);
+  // draw at the displayed width so that text keeps its size
+  const cw = svg.getBoundingClientRect().width;
+  if (cw > 100 && Math.abs(cw - +svg.getAttribute("width")) > 2) svg.setAttribute("width", Math.round(cw));
   const W = +svg.getAttribute("width"), H = +svg.getAttribute("height");
   svg.setAttribute("viewBox", `0 0 ${W} ${H}`);
   svg.setAttribute("xmlns", SVGNS);
@@ -145,7 +148,7 @@ function polemap(svg, poles, pinned) {
   el("text", { x: W - m, y: Y(0) - 4, "text-anchor": "end" }, g).textContent = "Re";
   el("text", { x: X(0) + 4, y: m + 2 }, g).textContent = "Im";
   el("text", { x: m, y: H - 8 }, g).textContent = `−${fmtTick(R)}`;
-  el("text", { x: X(0) + 4, y: H - m + 12 }, g).textContent = `±${fmtTick(R)} rad/s`;
+  el("text", { x: X(0) + 4, y: H - m + 12 }, g).textContent = `±${fmtTick(R)}`;
   const draw = (p, color) => {
     if (Math.hypot(p.re, p.im) > R) return;
     const cx = X(p.re), cy = Y(p.im), s = 4;
