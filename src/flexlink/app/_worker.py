@@ -38,12 +38,27 @@ def _report_progress(expected: int) -> None:
 
 
 def main() -> int:
+    import base64
+    import pickle
+
     from ..errors import FlexlinkError
     from . import api
 
+    # warm up before the job arrives (the server keeps one such worker spare)
+    api._sub_parser("step")
+    import flexlink.control.auto  # noqa: F401
+
+    text = sys.stdin.read()
+    if not text.strip():  # the server went away without a job
+        return 0
     try:
-        req = json.loads(sys.stdin.read())
+        req = json.loads(text)
         body = req["body"]
+        if req.get("model"):  # the server's derived model: not derived again here
+            key, blob = req["model"]
+            api.MODELS.put(
+                (key[0], tuple(tuple(i) for i in key[1])), pickle.loads(base64.b64decode(blob))
+            )
         shaping = bool(body.get("shaping")) if isinstance(body, dict) else False
         _report_progress((128 + 6 * 32) * (2 if shaping else 1))
         fn = {"run": api.step_run, "step": api.step_json, "design": api.design_json}[

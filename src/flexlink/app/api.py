@@ -24,7 +24,6 @@ flexlink.app.api.RequestError: option 'plot' writes or reads a file on the serve
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import math
 import os
@@ -53,6 +52,8 @@ __all__ = [
     "identify_json",
     "curves_csv",
     "cache_info",
+    "model_key",
+    "MODELS",
 ]
 
 #: per-request limits (documented in docs/app.md)
@@ -305,9 +306,53 @@ def _check_size(model: str, overrides: Mapping[str, str]) -> None:
             )
 
 
-@functools.lru_cache(maxsize=32)
-def _linear(model: str, items: tuple[tuple[str, str], ...]) -> Any:
-    """The dense linear model of ``model`` with ``--set`` items; derived once (LRU)."""
+class _ModelCache:
+    """A thread-safe LRU of dense linear models by (model, sorted ``--set`` items)."""
+
+    def __init__(self, maxsize: int = 32) -> None:
+        from collections import OrderedDict
+
+        self.maxsize = maxsize
+        self._d: OrderedDict[tuple, Any] = OrderedDict()
+        self._lock = threading.Lock()
+        self._modes: dict[tuple, list[dict[str, Any]]] = {}
+        self.hits = self.misses = 0
+
+    def get(self, key: tuple[str, tuple[tuple[str, str], ...]]) -> Any:
+        with self._lock:
+            if key in self._d:
+                self._d.move_to_end(key)
+                self.hits += 1
+                return self._d[key]
+            self.misses += 1
+        lin = _derive(*key)  # outside the lock: two threads may derive the same model once
+        self.put(key, lin)
+        return lin
+
+    def put(self, key: tuple, lin: Any) -> None:
+        with self._lock:
+            self._d[key] = lin
+            self._d.move_to_end(key)
+            while len(self._d) > self.maxsize:
+                old, _ = self._d.popitem(last=False)
+                self._modes.pop(old, None)
+
+    def modes(self, key: tuple) -> list[dict[str, Any]]:
+        import numpy as np
+
+        from ..cli.modes import mode_list
+
+        with self._lock:
+            if key in self._modes:
+                return self._modes[key]
+        m = mode_list(np.linalg.eigvals(np.asarray(self.get(key).A)))
+        with self._lock:
+            self._modes[key] = m
+        return m
+
+
+def _derive(model: str, items: tuple[tuple[str, str], ...]) -> Any:
+    """The dense linear model of ``model`` with ``--set`` items (checked against LIMITS)."""
     from ..models.registry import load_model
 
     overrides = dict(items)
@@ -321,13 +366,23 @@ def _linear(model: str, items: tuple[tuple[str, str], ...]) -> Any:
     return lin
 
 
-@functools.lru_cache(maxsize=32)
+#: the models derived so far (derived once per parameter set)
+MODELS = _ModelCache()
+
+
+def _linear(model: str, items: tuple[tuple[str, str], ...]) -> Any:
+    return MODELS.get((model, items))
+
+
 def _open_loop_modes(model: str, items: tuple[tuple[str, str], ...]) -> list[dict[str, Any]]:
-    import numpy as np
+    return MODELS.modes((model, items))
 
-    from ..cli.modes import mode_list
 
-    return mode_list(np.linalg.eigvals(np.asarray(_linear(model, items).A)))
+def model_key(body: Mapping[str, Any], command: str = "step") -> tuple:
+    """The model-cache key of a request (model and its ``--set`` items)."""
+    args = namespace(command, body)
+    _check_model_name(args.model)
+    return _key(args)
 
 
 def _key(args: argparse.Namespace) -> tuple[str, tuple[tuple[str, str], ...]]:
@@ -344,8 +399,12 @@ def linear_of(args: argparse.Namespace) -> Any:
 
 def cache_info() -> dict[str, Any]:
     """Hits and misses of the model cache."""
-    i = _linear.cache_info()
-    return {"hits": i.hits, "misses": i.misses, "size": i.currsize, "maxsize": i.maxsize}
+    return {
+        "hits": MODELS.hits,
+        "misses": MODELS.misses,
+        "size": len(MODELS._d),
+        "maxsize": MODELS.maxsize,
+    }
 
 
 def _check_points(args: argparse.Namespace) -> None:

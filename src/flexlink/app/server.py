@@ -21,8 +21,11 @@ with a time limit, progress under ``X-Flexlink-Job`` and cancellation by
 from __future__ import annotations
 
 import asyncio
+import base64
+import contextlib
 import json
 import os
+import pickle
 import sys
 import time
 from collections.abc import Callable
@@ -51,6 +54,7 @@ class _State:
         self.jobs: dict[str, dict[str, Any]] = {}
         self.workers = asyncio.Semaphore(2)
         self.limiter = anyio.CapacityLimiter(8)
+        self.spare: asyncio.subprocess.Process | None = None
 
 
 def _error(status: int, message: str) -> JSONResponse:
@@ -63,8 +67,18 @@ def _static_dir() -> str:
 
 def create_app() -> FastAPI:
     """Build the application (one per server; state is per application)."""
-    app = FastAPI(title="flexlink app", docs_url=None, redoc_url=None, openapi_url=None)
     state = _State()
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI):  # noqa: ANN202
+        yield
+        if state.spare is not None and state.spare.returncode is None:
+            state.spare.kill()
+            await state.spare.wait()
+
+    app = FastAPI(
+        title="flexlink app", docs_url=None, redoc_url=None, openapi_url=None, lifespan=lifespan
+    )
     static = _static_dir()
 
     @app.middleware("http")
@@ -92,6 +106,9 @@ def create_app() -> FastAPI:
 
     @app.get("/api/kinds")
     async def kinds() -> JSONResponse:
+        # a page is loading: have a warm worker ready for an automatic design
+        if state.spare is None:
+            state.spare = await spawn()
         return JSONResponse(await anyio.to_thread.run_sync(api.design_kinds))
 
     @app.get("/api/limits")
@@ -160,6 +177,30 @@ def create_app() -> FastAPI:
         resp.headers["X-Flexlink-Compute-Ms"] = f"{1e3 * (time.perf_counter() - t0):.2f}"
         return resp
 
+    def endpoint_command(endpoint: str) -> str:
+        return "design" if endpoint == "design" else "step"
+
+    async def spawn() -> asyncio.subprocess.Process:
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+        return await asyncio.create_subprocess_exec(
+            sys.executable,
+            "-m",
+            "flexlink.app._worker",
+            stdin=asyncio.subprocess.PIPE,
+            stdout=asyncio.subprocess.PIPE,
+            stderr=asyncio.subprocess.PIPE,
+            env=env,
+        )
+
+    async def take_worker() -> asyncio.subprocess.Process:
+        """A warm worker (imports done) if one is spare; start the next spare."""
+        proc = state.spare
+        state.spare = None
+        if proc is None or proc.returncode is not None:
+            proc = await spawn()
+        state.spare = await spawn()
+        return proc
+
     async def run_worker(
         request: Request, endpoint: str, body: Any, ch: tuple[tuple[str, str], int] | None
     ) -> Any:
@@ -173,18 +214,13 @@ def create_app() -> FastAPI:
             if superseded(ch) or job["cancel"]:
                 job["state"] = "cancelled"
                 return _error(409, "superseded by a newer request")
-            env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
-            proc = await asyncio.create_subprocess_exec(
-                sys.executable,
-                "-m",
-                "flexlink.app._worker",
-                stdin=asyncio.subprocess.PIPE,
-                stdout=asyncio.subprocess.PIPE,
-                stderr=asyncio.subprocess.PIPE,
-                env=env,
-            )
+            key = await anyio.to_thread.run_sync(api.model_key, body, endpoint_command(endpoint))
+            lin = await anyio.to_thread.run_sync(api.MODELS.get, key)
+            blob = base64.b64encode(pickle.dumps(lin)).decode()
+            proc = await take_worker()
             job["state"] = "running"
-            proc.stdin.write(json.dumps({"endpoint": endpoint, "body": body}).encode())
+            req = {"endpoint": endpoint, "body": body, "model": [key, blob]}
+            proc.stdin.write(json.dumps(req).encode())
             await proc.stdin.drain()
             proc.stdin.close()
 
