@@ -198,3 +198,32 @@ def test_every_bundled_model_renders(page):
         assert page.locator("[data-metric=settling_time]").count() == 1, name
         assert not page.is_visible("#error"), page.inner_text("#error")
     page.select_option("[name=model]", "lumped")
+
+
+def test_page_stays_responsive_during_an_automatic_design(page):
+    page.select_option("[name=model]", "beam")
+    page.select_option("[name=kind]", "auto")
+    page.wait_for_selector("#progress-box:not([hidden])", timeout=30000)
+    # while the search runs, the page answers and a new choice cancels it
+    assert page.evaluate("1 + 1") == 2
+    n = renders(page)
+    page.select_option("[name=model]", "lumped")
+    page.select_option("[name=kind]", "lqr")
+    set_and_wait(page, "[name=Q]", "diag(150,1,1,3)")
+    assert renders(page) > n
+    page.wait_for_selector("#progress-box", state="hidden")
+    ref = cli_json("step", "lumped", "--lqr", "--Q", "diag(150,1,1,3)", "--R", "1", "--json")
+    assert float(metrics(page)["settling_time"]) == ref["settling_time"]
+
+
+def test_identify_an_uploaded_log(page):
+    run = os.path.join(DATA, "free_vibration")
+    page.set_input_files(
+        "#log-file", [os.path.join(run, "log.parquet"), os.path.join(run, "meta.json")]
+    )
+    page.click("#do-identify")
+    page.wait_for_selector("[data-identify=omega_n]", timeout=30000)
+    ref = cli_json("identify", run, "--json")
+    assert page.inner_text("#log-title").startswith("identify: log.parquet")
+    shown = page.inner_text("[data-identify=omega_n]")
+    assert abs(float(shown) - ref["omega_n"]) <= 5e-4 * abs(ref["omega_n"])  # 4 digits shown

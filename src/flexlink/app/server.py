@@ -171,6 +171,8 @@ def create_app() -> FastAPI:
             return _error(422, str(exc))
         except TimeoutError:
             return _error(504, f"over the time limit of {api.LIMITS['request_seconds']:g} s")
+        except Exception as exc:  # noqa: BLE001 - the server answers, and keeps serving
+            return _error(500, f"internal error ({type(exc).__name__}: {exc})")
         if isinstance(result, str):
             return PlainTextResponse(result, media_type="text/csv")
         resp = JSONResponse(result)

@@ -616,6 +616,8 @@ async function init() {
   $("#play").onclick = play;
   $("#anim-t").addEventListener("input", () => drawLink(+$("#anim-t").value));
   $("#exaggerate").addEventListener("input", () => drawLink(+$("#anim-t").value));
+  let resizeTimer = null;
+  window.addEventListener("resize", () => { clearTimeout(resizeTimer); resizeTimer = setTimeout(render, 150); });
   document.body.dataset.ready = "1";
   compute();
 }
