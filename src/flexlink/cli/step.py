@@ -51,7 +51,12 @@ def step_result(args: argparse.Namespace, lin: Any = None) -> tuple:
 
     from ..control.simulate import metrics_of, step_response
     from ..errors import DesignError
-    from ._control_args import controller_from_args, has_controller, specs_from_args
+    from ._control_args import (
+        controller_from_args,
+        has_controller,
+        options_from_args,
+        specs_from_args,
+    )
 
     specs = specs_from_args(args)
     if lin is None:
@@ -65,16 +70,7 @@ def step_result(args: argparse.Namespace, lin: Any = None) -> tuple:
                 "--voltage is the open-loop step; do not combine it with a controller"
             )
         c = controller_from_args(args, lin)
-        res, m = step_response(
-            lin,
-            c,
-            target_deg=args.target_deg,
-            t_end=args.t_end,
-            dt=args.dt,
-            delay=args.delay,
-            vmax=args.vmax,
-            sample_rate=args.sample_rate,
-        )
+        res, m = step_response(lin, c, options_from_args(args))
     elif args.voltage is not None:
         from ..sim.linear import simulate
         from ..sim.signals import Step
