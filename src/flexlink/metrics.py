@@ -40,7 +40,49 @@ __all__ = [
     "metrics_from_result",
     "batch_step_metrics",
     "METRIC_KEYS",
+    "DEFLECTION_TIE_RTOL",
+    "signed_extremum",
 ]
+
+#: the largest positive and the largest negative swing of alpha count as a tie when they
+#: differ by less than this fraction (0.1 %: below what a 1 ms grid resolves on the
+#: link's modes); the one that came first gives the sign
+DEFLECTION_TIE_RTOL = 1e-3
+
+
+def _pick_extremum(pos: Any, ipos: Any, neg: Any, ineg: Any) -> np.ndarray:
+    """The signed extremum from the largest positive swing ``pos`` (at index ``ipos``) and
+    the largest negative swing's magnitude ``neg`` (at ``ineg``): see signed_extremum."""
+    pos, neg = np.asarray(pos, float), np.asarray(neg, float)
+    tie = np.abs(pos - neg) <= DEFLECTION_TIE_RTOL * np.maximum(pos, neg)
+    take_pos = np.where(tie, np.asarray(ipos) <= np.asarray(ineg), pos > neg)
+    return np.where(take_pos, pos, -neg)
+
+
+def signed_extremum(a: Any, axis: int = -1) -> np.ndarray:
+    """The sign of a maximum: the value at the largest ``|a|`` along ``axis``.
+
+    When the largest positive and the largest negative swing differ by less than
+    :data:`DEFLECTION_TIE_RTOL` (relative), they are a tie and the swing that came first
+    (lowest index) is returned: a response with a negative and a positive swing of equal
+    size reports the sign of the first swing, whatever the last bits of the simulation
+    say.
+
+    Examples
+    --------
+    >>> float(signed_extremum([0.0, -1.8394011, 0.5, 1.8393961]))
+    -1.8394011
+    >>> float(signed_extremum([0.0, -1.8393580, 0.5, 1.8393582]))
+    -1.839358
+    >>> float(signed_extremum([0.0, 1.0, -3.0, 2.0]))
+    -3.0
+    """
+    a = np.moveaxis(np.asarray(a, dtype=float), axis, -1)
+    pos, neg = np.maximum(a, 0.0), np.maximum(-a, 0.0)
+    ip, ineg = np.argmax(pos, axis=-1), np.argmax(neg, axis=-1)
+    pm = np.take_along_axis(pos, ip[..., None], -1)[..., 0]
+    nm = np.take_along_axis(neg, ineg[..., None], -1)[..., 0]
+    return _pick_extremum(pm, ip, nm, ineg)
 
 
 class MetricsError(FlexlinkError, ValueError):
@@ -92,7 +134,9 @@ class StepMetrics:
         ``100 |target - y_final| / |target - y0|`` (% of the commanded step;
         from rest, % of the target).
     max_deflection_deg : float
-        Signed extremum of the tip deflection (deg): the value with the largest magnitude.
+        Signed extremum of the tip deflection (deg): the value with the largest magnitude,
+        near-ties (within :data:`DEFLECTION_TIE_RTOL`) resolved by the first in time
+        (:func:`signed_extremum`).
     peak_voltage : float
         ``max |u|`` (V), including the kick at ``t0``.
     peak_time : float
@@ -309,8 +353,7 @@ def _metrics_core(
             raise MetricsError(f"alpha has {Al.shape[0]} rows; y has {nb}")
         nonfinite |= ~np.all(np.isfinite(Al), axis=1)
         Al = np.where(np.isfinite(Al), Al, 0.0)
-        ia = np.argmax(np.abs(Al), axis=1)
-        max_defl = np.rad2deg(Al[rows, ia])
+        max_defl = np.rad2deg(signed_extremum(Al, axis=1))
         if residual_after is None:
             # samples after the last one outside the band (all samples if never outside)
             first = np.where(anyout, last + 1, 0)
@@ -702,7 +745,8 @@ def _batch_step_metrics(
     y_pk = np.zeros(nb)
     s_min = np.full(nb, np.inf)
     ymax_abs = np.zeros(nb)
-    a_ext = np.zeros(nb)
+    a_pos, a_neg = np.zeros(nb), np.zeros(nb)
+    a_pos_i, a_neg_i = np.zeros(nb, np.int64), np.zeros(nb, np.int64)
     resid = np.full(nb, -np.inf)
     u_pk = np.zeros(nb)
     energy = np.zeros(nb)
@@ -742,7 +786,11 @@ def _batch_step_metrics(
         if has_a:
             a = yk[ia]
             aa = np.abs(a)
-            np.copyto(a_ext, a, where=aa > np.abs(a_ext))
+            # largest swing of each sign and where it was (signed_extremum's rule)
+            np.copyto(a_pos_i, k, where=a > a_pos)
+            np.maximum(a_pos, a, out=a_pos)
+            np.copyto(a_neg_i, k, where=-a > a_neg)
+            np.maximum(a_neg, -a, out=a_neg)
             resid = np.where(out, -np.inf, np.maximum(resid, aa))
         if nu:
             uu = yk[iu]
@@ -762,7 +810,8 @@ def _batch_step_metrics(
 
     nonfinite = ~np.isfinite(ymax_abs) | ~np.isfinite(yf) | ~np.isfinite(tgt)
     if has_a:
-        nonfinite |= ~np.isfinite(a_ext)
+        a_ext = _pick_extremum(a_pos, a_pos_i, a_neg, a_neg_i)
+        nonfinite |= ~np.isfinite(a_ext) | ~np.isfinite(a_pos) | ~np.isfinite(a_neg)
     if nu:
         nonfinite |= ~np.isfinite(energy)
     scale = np.maximum(ymax_abs, np.abs(yf))
