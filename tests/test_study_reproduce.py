@@ -36,7 +36,9 @@ def test_outputs_written(quick_run):
     assert os.path.exists(os.path.join(out, MANIFEST))
     figs = os.listdir(os.path.join(out, "figures"))
     for fid in ("fig3_4", "fig3_10", "fig3_12", "fig4_4", "fig5_3", "fig5_11", "fig5_14"):
-        assert f"{fid}.png" in figs and f"{fid}.svg" in figs
+        assert f"{fid}.csv" in figs and f"{fid}.svg" in figs
+    # PNGs only on request (--png): matplotlib costs about 0.2 s per figure
+    assert not [f for f in figs if f.endswith(".png")]
     # no staging directory left behind
     assert not [d for d in os.listdir(out) if d.startswith(".staging-")]
 
@@ -72,9 +74,10 @@ def test_html_self_contained(quick_run):
     with open(os.path.join(out, "report.html"), encoding="utf-8") as fh:
         html = fh.read()
     assert not re.search(r"""(src|href)\s*=\s*["']?\s*(https?:)?//""", html, re.I)
-    assert "http://" not in html and "https://" not in html
-    assert "<script" not in html.lower()
-    assert html.count("data:image/png;base64,") >= 15
+    # the only URL is the SVG namespace; the one script is inline (zoom and hover)
+    assert not re.search(r"https?://(?!www\.w3\.org/2000/svg)", html)
+    assert html.lower().count("<script") == 1 and not re.search(r"<script[^>]*src", html, re.I)
+    assert html.count("<svg ") >= 15
     for tid in ("3.2", "4.3", "5.6"):
         assert f"Table {tid}" in html
     assert "emulated" in html

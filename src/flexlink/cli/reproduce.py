@@ -14,13 +14,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="run the thesis's whole study and write an HTML report",
         description="Re-create the thesis's figures and tables (Chapters 3-5) and the "
         "studies beyond it; write DIR/report.html (self-contained), DIR/results.json and "
-        "DIR/figures/*.png|svg.",
+        "DIR/figures/*.svg|csv (and *.png with --png).",
     )
     p.add_argument("--out", default="results", metavar="DIR",
                    help="output directory (default: results/)")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.add_argument("--force", action="store_true",
                    help="write even if DIR holds files this command did not write")  # fmt: skip
+    p.add_argument("--png", action="store_true",
+                   help="also write figures/*.png (matplotlib; about 0.2 s per figure)")  # fmt: skip
     p.add_argument("--quick", action="store_true",
                    help="reduced configuration (fewer elements and evaluations; for tests)")  # fmt: skip
     p.set_defaults(func=run)
@@ -33,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     check_out_dir(args.out, force=args.force)  # refuse before any work
     config = StudyConfig.quick_config() if args.quick else StudyConfig()
     if args.quiet:
-        study = reproduce(args.out, config=config, force=args.force)
+        study = reproduce(args.out, config=config, force=args.force, png=args.png)
         return 0
     from rich import box
     from rich.console import Console
@@ -51,7 +53,9 @@ def run(args: argparse.Namespace) -> int:
         def progress(name: str, i: int, n: int) -> None:
             prog.update(task, description=name, completed=i, total=n + 1)
 
-        study = reproduce(args.out, config=config, force=args.force, progress=progress)
+        study = reproduce(
+            args.out, config=config, force=args.force, progress=progress, png=args.png
+        )
         prog.update(task, description="done", completed=prog.tasks[0].total)
     from ..study.report import SUMMARY_HEADER, summary_rows
 

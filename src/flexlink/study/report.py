@@ -9,13 +9,14 @@ Examples
 
 from __future__ import annotations
 
-import base64
 import html
 import json
 import math
+from importlib import resources
 from typing import Any
 
 from .._io import to_jsonable
+from .prose import CONFIG_FIELDS, DIFF_DEFINITION, MARKS_NOTE
 from .thesis_data import METRIC_LABELS, METRICS, TABLE_5_1
 
 __all__ = ["clean", "results_json", "summary_rows", "SUMMARY_HEADER", "render_html", "CSS"]
@@ -126,8 +127,13 @@ td.diff { color: var(--muted); font-size: .9em; }
 .tag.emu { background:#f2d27a; }
 .pass { color: var(--good); font-weight: 600; } .fail { color: var(--bad); font-weight: 600; }
 figure { margin: 1.2em 0 2em; }
-figure img { width: 100%; max-width: 1100px; height: auto; border: 1px solid var(--line); }
-figcaption { color: var(--muted); font-size: .95em; margin-top: .3em; }
+figure svg.fl-fig { display: block; width: 100%; max-width: 960px; height: auto;
+                    border: 1px solid var(--line); }
+figcaption { color: var(--muted); font-size: .95em; margin-top: .3em; max-width: 960px; }
+.fl-hint { font-style: italic; }
+table caption { caption-side: top; text-align: left; color: var(--muted); font-size: .9em;
+                padding-bottom: .3em; }
+.side { display: flex; gap: 2em; flex-wrap: wrap; align-items: flex-start; }
 .reasons { background: #f7f9fb; border-left: 4px solid var(--accent); padding: .4em 1em;
            margin: .5em 0 1.5em; font-size: .95em; }
 .reasons li { margin: .25em 0; }
@@ -145,7 +151,9 @@ def _table_html(tid: str, tb: dict[str, Any]) -> str:
     cols = list(METRICS) + ["peak_voltage"]
     head = "".join(f"<th>{_esc(METRIC_LABELS[c])}</th>" for c in cols)
     h = [f'<h3 id="table-{tid}">Table {tid} — {_esc(tb["caption"])}</h3>',
-         f'<table><tr><th class="l">Row</th><th class="l">Source</th>{head}</tr>']  # fmt: skip
+         f'<table class="thesis-table"><caption>Difference rows: '
+         f'{_esc(tb.get("diff_definition", DIFF_DEFINITION))}.</caption>'
+         f'<tr><th class="l">Row</th><th class="l">Source</th>{head}</tr>']  # fmt: skip
     for row in tb["rows"]:
         h.append(
             '<tr class="thesis"><td class="l">'
@@ -177,47 +185,99 @@ def _table_html(tid: str, tb: dict[str, Any]) -> str:
     if tb.get("reasons"):
         h.append(
             '<div class="reasons"><b>Why the numbers differ</b><ul>'
-            + "".join(f"<li>{_esc(r)}</li>" for r in tb["reasons"])
+            + "".join(f"<li>{_link_tables(_esc(r))}</li>" for r in tb["reasons"])
             + "</ul></div>"
         )
     return "\n".join(h)
 
 
-def _figure_html(fid: str, caption: str, png: bytes) -> str:
-    b64 = base64.b64encode(png).decode("ascii")
+def _link_tables(text: str) -> str:
+    """Escaped text with "Table 4.3" turned into links to that table."""
+    import re
+
+    return re.sub(r"Tables? ((?:\d\.\d(?:, | and )?)+)",
+                  lambda m: re.sub(r"(\d\.\d)", r"<a href='#table-\1'>\1</a>", m.group(0)),
+                  text)  # fmt: skip
+
+
+def _figure_html(fid: str, caption: str, svg: str, interactive: bool) -> str:
+    links = ", ".join(f"<a href='figures/{fid}.{ext}'>{ext.upper()}</a>"
+                      for ext in ("csv", "svg"))  # fmt: skip
+    zoom = " data-zoom='1'" if interactive else ""
     return (
-        f'<figure id="{fid}"><img alt="{_esc(caption)}" src="data:image/png;base64,{b64}">'
-        f"<figcaption>{_esc(caption)} (figures/{fid}.png, .svg)</figcaption></figure>"
+        f"<figure class='fl-figure' id='{fid}'{zoom}>{svg}"
+        f"<figcaption>{_esc(caption)}. Data and files: {links}.</figcaption></figure>"
     )
 
 
+_SPEC_LABELS = {
+    "settling_time": "Settling time",
+    "overshoot_pct": "Overshoot",
+    "steady_state_error_pct": "Steady-state error",
+    "max_deflection_deg": "Max. deflection |α|",
+    "peak_voltage": "Peak |V|",
+}
+
+
 def _spec_html(spec: dict[str, Any]) -> str:
-    rows = spec.get("rows", [])
-    h = ['<table><tr><th class="l">Spec (Table 5.1)</th><th>Value</th><th>Limit</th>'
-         "<th>Margin</th><th>Pass</th></tr>"]  # fmt: skip
-    for r in rows:
+    """Table 5.1 check (``Specs.check(...).to_dict()``: its ``table`` maps spec to entry)."""
+    h = ['<table class="spec"><tr><th class="l">Spec (Table 5.1)</th><th>Value</th>'
+         "<th>Limit</th><th class='l'>Unit</th><th>Margin (%)</th><th>Pass</th></tr>"]  # fmt: skip
+    for name, r in spec.get("table", {}).items():
         ok = r.get("passed")
+        margin = r.get("margin")
         h.append(
-            f'<tr><td class="l">{_esc(r.get("name"))}</td><td>{_fmt(r.get("value"))}</td>'
-            f"<td>{_fmt(r.get('limit'))}</td><td>{_fmt(r.get('margin'))}</td>"
-            f'<td class="{"pass" if ok else "fail"}">{"yes" if ok else "no"}</td></tr>'
+            f'<tr><td class="l">{_esc(_SPEC_LABELS.get(name, name))}</td>'
+            f"<td>{_fmt(r.get('value'))}</td><td>{_fmt(r.get('limit'))}</td>"
+            f"<td class='l'>{_esc(r.get('unit', ''))}</td>"
+            f"<td>{_fmt(None if margin is None else 100 * margin)}</td>"
+            f'<td class="{"pass" if ok else "fail"}">{"pass" if ok else "FAIL"}</td></tr>'
         )
     h.append("</table>")
     return "".join(h)
 
 
-def _metrics_table(items: list[tuple[str, dict[str, Any]]]) -> str:
+def _metrics_table(items: list[tuple[str, dict[str, Any]]],
+                   passed: list[bool | None] | None = None) -> str:  # fmt: skip
     cols = list(METRICS) + ["peak_voltage"]
     head = "".join(f"<th>{_esc(METRIC_LABELS[c])}</th>" for c in cols)
-    h = [f'<table><tr><th class="l">Case</th>{head}</tr>']
-    for label, m in items:
+    tail = "<th>Table 5.1</th>" if passed is not None else ""
+    h = [f'<table><tr><th class="l">Case</th>{head}{tail}</tr>']
+    for i, (label, m) in enumerate(items):
+        cell = ""
+        if passed is not None:
+            ok = passed[i]
+            cell = ("<td>–</td>" if ok is None else
+                    f'<td class="{"pass" if ok else "fail"}">{"pass" if ok else "FAIL"}</td>')  # fmt: skip
         h.append(
             f'<tr><td class="l">{_esc(label)}</td>'
             + "".join(f"<td>{_fmt((m or {}).get(c))}</td>" for c in cols)
+            + cell
             + "</tr>"
         )
     h.append("</table>")
     return "".join(h)
+
+
+def _config_html(cfg: dict[str, Any]) -> str:
+    h = ["<table><tr><th class='l'>Setting</th><th class='l'>Value</th>"
+         "<th class='l'>Meaning</th></tr>"]  # fmt: skip
+    for k, v in cfg.items():
+        if isinstance(v, list | tuple):
+            val = ", ".join(str(x) for x in v)
+        elif v is None:
+            val = "none"
+        else:
+            val = str(v)
+        h.append(f"<tr><td class='l'><code>{_esc(k)}</code></td><td class='l'>{_esc(val)}</td>"
+                 f"<td class='l'>{_esc(CONFIG_FIELDS.get(k, ''))}</td></tr>")  # fmt: skip
+    h.append("</table>")
+    return "".join(h)
+
+
+def plot_script() -> str:
+    """The vendored zoom-and-hover script (``plot.js``), inlined into the report."""
+    return resources.files("flexlink.study").joinpath("plot.js").read_text(encoding="utf-8")
 
 
 def _matrix_html(M: list[list[float]], T: list[list[float]]) -> str:
@@ -230,14 +290,17 @@ def _matrix_html(M: list[list[float]], T: list[list[float]]) -> str:
     return "".join(h)
 
 
-def render_html(study: Any, pngs: dict[str, bytes], findings: list[str]) -> str:
-    """One self-contained HTML page (inline CSS, base64 PNG figures, no remote resources)."""
+def render_html(study: Any, svgs: dict[str, str], findings: list[str]) -> str:
+    """One self-contained HTML page: inline CSS, inline SVG figures and the inline
+    zoom-and-hover script; no remote resources, readable with scripts off."""
     R = study.results
     figs = {f.fid: f for f in study.figures}
 
     def fig(fid: str) -> str:
         f = figs.get(fid)
-        return _figure_html(fid, f.caption, pngs[fid]) if f is not None and fid in pngs else ""
+        if f is None or fid not in svgs:
+            return ""
+        return _figure_html(fid, f.caption, svgs[fid], any(p.interactive for p in f.panels))
 
     st = R["studies"]
     parts: list[str] = []
@@ -248,7 +311,9 @@ def render_html(study: Any, pngs: dict[str, bytes], findings: list[str]) -> str:
       "<body><main>")  # fmt: skip
     a("<h1>Rotary flexible link: the thesis's study, reproduced</h1>")
     a("<p class='sub'>Generated by <code>flexlink reproduce</code>. Every number below is "
-      "also in <code>results.json</code>; figures are in <code>figures/</code> as PNG and SVG. "
+      "also in <code>results.json</code>; every figure's data is in <code>figures/</code> "
+      "as CSV beside its SVG (linked under each figure; PNG too with "
+      "<code>--png</code>). "
       "Rows measured on the thesis's rig are shown beside our <b>emulated</b> rig "
       "(<code>VirtualRig</code>), highlighted in yellow.</p>")  # fmt: skip
     a("<nav><b>Contents</b><ol>"
@@ -283,14 +348,13 @@ def render_html(study: Any, pngs: dict[str, bytes], findings: list[str]) -> str:
       "(ours above, the thesis's below in grey). States: "
       + _esc(", ".join(ap.get("states", []))) + ".</p>")  # fmt: skip
     if ap:
-        a(
-            "<p><b>A</b> (largest relative difference "
-            f"{_fmt(ap['max_rel_err_A'])})</p>" + _matrix_html(ap["A"], ap["A_thesis"])
-        )
-        a(
-            f"<p><b>C</b> (largest relative difference {_fmt(ap['max_rel_err_C'])})</p>"
-            + _matrix_html(ap["C"], ap["C_thesis"])
-        )
+        a("<div class='side'><div><p><b>A</b> (largest relative difference "
+          f"{_fmt(ap['max_rel_err_A'])})</p>" + _matrix_html(ap["A"], ap["A_thesis"])
+          + "</div><div><p><b>B</b> (largest relative difference "
+          f"{_fmt(ap['max_rel_err_B'])})</p>" + _matrix_html(ap["B"], ap["B_thesis"])
+          + "</div><div><p><b>C</b> (largest relative difference "
+          f"{_fmt(ap['max_rel_err_C'])})</p>" + _matrix_html(ap["C"], ap["C_thesis"])
+          + "</div></div>")  # fmt: skip
     a(
         "<table><tr><th class='l'>Model</th><th>States</th><th>DC gain V→θ (rad/V)</th>"
         "<th class='l'>Slowest eigenvalues (1/s)</th><th class='l'>Flags</th></tr>"
@@ -317,6 +381,9 @@ def render_html(study: Any, pngs: dict[str, bytes], findings: list[str]) -> str:
         )
     # chapter 3
     a("<h2 id='ch3'>3. Chapter 3: the two models in open loop</h2>")
+    a(f"<p class='small'>{_esc(MARKS_NOTE)} Colours belong to models, the same in every "
+      "figure: emulated rig black, lumped blue, beam vermilion, assumed-modes green, "
+      "thesis-rayleigh purple; line style and marker tell curves of one model apart.</p>")  # fmt: skip
     for fid in ("fig3_4", "fig3_10", "fig3_12"):
         a(fig(fid))
     for tid in ("3.2", "3.3", "3.4"):
@@ -368,7 +435,7 @@ def render_html(study: Any, pngs: dict[str, bytes], findings: list[str]) -> str:
             a(_table_html(tid, R["tables"][tid]))
     if "lqr_appendix_VI" in ctr and "specs" in ctr["lqr_appendix_VI"]:
         a(
-            "<p>The thesis's lumped LQR against Table 5.1:</p>"
+            "<p>The thesis's lumped LQR (Appendix VI, our simulation) against Table 5.1:</p>"
             + _spec_html(ctr["lqr_appendix_VI"]["specs"])
         )
     # beyond
@@ -378,8 +445,9 @@ def render_html(study: Any, pngs: dict[str, bytes], findings: list[str]) -> str:
         c = ctr["auto_lumped"]
         a(
             "<h3>Automatic spec-meeting design (lumped)</h3><p>LQR weights searched to meet "
-            "Table 5.1 with a 5 % margin while minimising the settling time "
-            f"({c['evaluations']} simulated candidates; feasible: {c['feasible']}). K = ["
+            "Table 5.1 with a 5 % margin while minimising the settling time: exactly "
+            "<code>flexlink design lumped --auto</code> (same defaults and seed, so the same "
+            f"K; {c['evaluations']} simulated candidates; feasible: {c['feasible']}). K = ["
             + ", ".join(_fmt(k, 5) for k in c["K"][0])
             + "]. Loop margins at the plant input: "
             f"gain margin {_fmt(c['margins']['gain_margin'])}, phase margin "
@@ -395,8 +463,9 @@ def render_html(study: Any, pngs: dict[str, bytes], findings: list[str]) -> str:
     for key, lab in (("stiffness", "link stiffness K_s ±30 %"), ("payload", "tip payload")):
         cases = b.get("robustness", {}).get(key, [])
         if cases:
-            a(f"<p>{_esc(lab)}:</p>" + _metrics_table([(c["label"] + (" (stable)" if c["stable"]
-              else " (UNSTABLE)"), c["metrics"]) for c in cases]))  # fmt: skip
+            a(f"<p>{_esc(lab)}:</p>" + _metrics_table(
+                [(c["label"] + (" (stable)" if c["stable"] else " (UNSTABLE)"), c["metrics"])
+                 for c in cases], passed=[c.get("passed") for c in cases]))  # fmt: skip
     a("<h3>The Rayleigh-model gains on the emulated rig (future work item 4)</h3>")
     if "rayleigh_gains_on_rig" in b:
         a(
@@ -438,7 +507,9 @@ def render_html(study: Any, pngs: dict[str, bytes], findings: list[str]) -> str:
     a("</ul><p class='small'>Specs (Table 5.1): " + ", ".join(
         f"{k} ≤ {v:g}" for k, v in TABLE_5_1.items()) + ". Metrics: rise time 10–90 %, "
         "settling 2 % band, overshoot relative to the final value (stepinfo), steady-state "
-        "error in % of the 80° target, signed extremum of α. Configuration: "
-        + _esc(json.dumps(clean(R["config"]))) + "</p>")  # fmt: skip
-    a("</main></body></html>")
+        "error in % of the 80° target; the maximum deflection is signed: the sign at the "
+        "largest |α|, and when the largest positive and negative swings differ by less than "
+        "0.1 %, the sign of the first (flexlink.metrics.signed_extremum).</p>")  # fmt: skip
+    a("<h3>Configuration of this run</h3>" + _config_html(clean(R["config"])))
+    a("</main><script>" + plot_script() + "</script></body></html>")
     return "\n".join(parts)

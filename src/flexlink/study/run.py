@@ -28,24 +28,26 @@ from typing import Any
 
 import numpy as np
 
-from .figures import FigureSpec, Panel, Series
+from . import prose
+from .figures import FigureSpec, Mark, Panel, Series
 from .thesis_data import (
     APPENDIX_II_CTRB_RANK,
     APPENDIX_III_A,
     APPENDIX_III_B,
     APPENDIX_III_C,
     APPENDIX_III_POLES,
-    MAGNITUDE_ONLY,
     METRICS,
     TABLE_5_1,
     TABLES,
 )
 
-__all__ = ["StudyConfig", "Study", "run_study", "SECTIONS"]
+__all__ = ["StudyConfig", "Study", "run_study", "SECTIONS", "OpenLoopInputs", "Designs"]
 
 TARGET_DEG = 80.0
 TARGET = math.radians(TARGET_DEG)
 KEEP = (*METRICS, "peak_voltage")
+#: start of the zoomed tip-deflection figures 5.6 and 5.9 (s): after the voltage ramp
+ZOOM_T0 = 1.0
 
 
 @dataclass(frozen=True)
@@ -62,8 +64,9 @@ class StudyConfig:
         Discretisation of ``beam`` / ``assumed-modes`` in the comparisons.
     conv_N : tuple of int
         Element counts of the convergence study.
-    auto_budget : (int, int, int)
-        ``n_initial, n_rounds, n_per_round`` of the automatic design.
+    auto_budget : (int, int, int) or None
+        ``n_initial, n_rounds, n_per_round`` of the automatic design; ``None`` (the
+        default) uses exactly the search of ``flexlink design lumped --auto``.
     rig : bool
         Run the emulated rig (else its rows are left empty).
     seed : int
@@ -76,7 +79,7 @@ class StudyConfig:
     am_modes: int = 4
     conv_N: tuple[int, ...] = (1, 2, 4, 7, 10, 20, 40)
     am_conv: tuple[int, ...] = (1, 2, 3, 4, 6, 8)
-    auto_budget: tuple[int, int, int] = (64, 4, 16)
+    auto_budget: tuple[int, int, int] | None = None
     rig: bool = True
     seed: int = 2024
     quick: bool = False
@@ -271,6 +274,8 @@ class Study:
 
         ``ours`` maps each published row to ``(kind, study_id)`` (kind ``simulated`` or
         ``emulated rig``); ``extra`` rows ``(label, kind, study_id)`` are ours only.
+        The difference is :data:`~flexlink.study.prose.DIFF_DEFINITION`: ours − thesis,
+        of the magnitudes for the maximum deflection, the same in every table.
         """
         pub = TABLES[tid]
         rows = []
@@ -286,7 +291,7 @@ class Study:
                 o = m.get(k, math.nan)
                 row["ours"][k] = o
                 th = values[k]
-                if k == "max_deflection_deg" and tid in MAGNITUDE_ONLY:
+                if k == "max_deflection_deg":
                     row["diff"][k] = abs(o) - abs(th)
                 else:
                     row["diff"][k] = o - th
@@ -300,34 +305,92 @@ class Study:
                 ex.append({"label": label, "kind": kind, "study": sid,
                            "ours": {k: m.get(k, math.nan) for k in KEEP}})  # fmt: skip
         self.results["tables"][tid] = {"caption": pub["caption"], "rows": rows, "extra_rows": ex,
-                                       "reasons": list(reasons or [])}  # fmt: skip
+                                       "reasons": list(reasons or []),
+                                       "diff_definition": prose.DIFF_DEFINITION}  # fmt: skip
 
     def figure(self, fid: str, caption: str, panels: list[Panel], ncols: int = 2) -> None:
         self.figures.append(FigureSpec(fid, caption, panels, ncols))
 
 
-def _theta_alpha_panels(study: Study, items: list[tuple[str, str]], *, alpha_zoom: bool = False,
-                        t_end: float | None = None) -> list[Panel]:  # fmt: skip
-    """Panels (a) hub angle and (b) tip deflection for the traces ``items`` (sid, label)."""
+#: one curve of a figure: study id, legend label, model (its colour), variant (style)
+Item = tuple[str, str, str, int]
+
+
+@dataclass(frozen=True)
+class OpenLoopInputs:
+    """What Chapter 3 hands on: the inferred open-loop inputs (signals) per model."""
+
+    lumped: Any
+    ray1: Any
+    ray7: Any
+
+
+@dataclass(frozen=True)
+class Designs:
+    """What Chapter 5 hands on: the thesis's controllers the later sections reuse."""
+
+    rayleigh_lqr_K: np.ndarray  # Appendix V on thesis-rayleigh N = 1
+    lumped_lqr: Any  # Appendix VI on lumped (StateFeedback)
+
+
+def _thesis_marks(rows: list[tuple[str, str, str]]) -> tuple[list[Mark], list[Mark]]:
+    """Thesis values drawn on the (θ, α) panels for published rows ``(table, row, model)``:
+    the settling time as a vertical line, the maximum deflection as a horizontal one
+    (± when the thesis printed no sign)."""
     th, al = [], []
-    for sid, label in items:
+    for tid, row, model in rows:
+        v = TABLES[tid]["rows"][row]
+        lab = f"thesis, Table {tid}" + ("" if len(rows) == 1 else f" ({model})")
+        th.append(Mark("thesis", lab, x=v["settling_time"], model=model))
+        a = v["max_deflection_deg"]
+        al += [Mark("thesis", lab, y=a, model=model)]
+        if a > 0:
+            al.append(Mark("thesis", lab, y=-a, model=model))
+    return th, al
+
+
+def _limit_marks() -> tuple[list[Mark], list[Mark]]:
+    lab = "Table 5.1 limit"
+    over = TARGET_DEG * (1 + TABLE_5_1["overshoot_pct"] / 100)
+    amax = TABLE_5_1["max_deflection_deg"]
+    return (
+        [Mark("limit", lab, y=over), Mark("limit", lab, x=TABLE_5_1["settling_time"])],
+        [Mark("limit", lab, y=amax), Mark("limit", lab, y=-amax)],
+    )
+
+
+def _theta_alpha_panels(study: Study, items: list[Item], *,
+                        thesis: list[tuple[str, str, str]] | None = None, limits: bool = False,
+                        zoom: tuple[float, float] | None = None) -> list[Panel]:  # fmt: skip
+    """Panels (a) hub angle and (b) tip deflection for the traces ``items``, with the
+    thesis's printed values of the rows ``thesis`` and, with ``limits``, Table 5.1."""
+    th, al = [], []
+    for sid, label, model, variant in items:
         tr = study.traces.get(sid)
         if tr is None:
             continue
-        th.append(Series(label, tr["t"], np.rad2deg(tr["theta"])))
+        th.append(Series(label, tr["t"], np.rad2deg(tr["theta"]), model=model, variant=variant))
         if tr["alpha"] is not None:
-            al.append(Series(label, tr["t"], np.rad2deg(tr["alpha"])))
+            al.append(Series(label, tr["t"], np.rad2deg(tr["alpha"]), model=model,
+                             variant=variant))  # fmt: skip
+    mth = [Mark("guide", "80° target", y=TARGET_DEG)]
+    mal: list[Mark] = []
+    if limits:
+        lt, la = _limit_marks()
+        mth += lt
+        mal += la
+    if thesis:
+        tt, ta = _thesis_marks(thesis)
+        mth += tt
+        mal += ta
     return [
-        Panel(
-            th,
-            "hub angle θ (deg)",
-            title="(a) angle turned by the hub",
-            hlines=[(TARGET_DEG, "80° target")],
-        ),  # fmt: skip
+        Panel(th, "hub angle θ (deg)", title="(a) angle turned by the hub", marks=mth),
         Panel(
             al,
             "tip deflection α (deg)",
-            title="(b) tip deflection" + (" (zoom)" if alpha_zoom else ""),
+            title="(b) tip deflection" + (f" (zoom: t ≥ {zoom[0]:g} s)" if zoom else ""),
+            marks=[] if zoom else mal,
+            xlim=zoom,
         ),  # fmt: skip
     ]
 
@@ -369,8 +432,10 @@ def sec_models(s: Study) -> None:
            f"{s.results['appendix_III']['max_rel_err_C']:.2e} in C (printed to 6 digits).")  # fmt: skip
 
 
-def sec_ch3(s: Study) -> None:
+def sec_ch3(s: Study) -> OpenLoopInputs:
     """Chapter 3: Figs. 3.4, 3.10, 3.12; Tables 3.2-3.4 with inferred inputs."""
+    from ..sim.signals import Step
+
     cfg = s.config
     lum = s.model("lumped")
     fit = fit_input(lum, pulse, (1.0, 1.0), TABLES["3.2"]["rows"]["Lumped parameter model"],
@@ -382,8 +447,6 @@ def sec_ch3(s: Study) -> None:
         open_loop(lum, sig_l, cfg.t_end),
         f"lumped, voltage pulse {fit['V']:.3f} V for {fit['T']:.3f} s (fitted to Table 3.2)",
     )
-    from ..sim.signals import Step
-
     s.study(
         "lumped_step6",
         open_loop(lum, Step(6.0), cfg.t_end),
@@ -397,7 +460,7 @@ def sec_ch3(s: Study) -> None:
         s.study(
             label,
             open_loop(s.model(name, **over), sig_l, cfg.t_end),
-            f"{name} {over}, the same pulse as Table 3.2",
+            f"{prose.model_label(name, over)}, the same pulse as Table 3.2",
         )
     # Rayleigh, single element: the DC-implied step and Table 4.2's 6 V
     r1 = s.model("thesis-rayleigh", N=1)
@@ -436,64 +499,46 @@ def sec_ch3(s: Study) -> None:
         open_loop(r1, ramp_hold(fit1["V"], fit1["T"]), cfg.t_end),
         f"thesis-rayleigh N = 1, ramp to {fit1['V']:.2f} V over {fit1['T']:.3f} s (fitted)",
     )
-    s._sig = {"lumped": sig_l, "ray1": Step(v80), "ray7": sig_r7}  # type: ignore[attr-defined]
-
-    reasons_l = [
-        "lumped integrates (a zero eigenvalue: a free hub driven by a motor), so a plain "
-        "voltage step never settles (6 V: the hub passes "
-        f"{np.rad2deg(s.traces['lumped_step6']['theta'][-1]):.0f}° at 5 s); the thesis does "
-        f"not state its input. We infer a voltage pulse of {fit['V']:.3f} V for "
-        f"{fit['T']:.3f} s, fitted to the printed metrics (residual {fit['loss']:.3g}).",
-        "Steady-state error 9.03 % with the hub beyond 80° (Fig. 3.4a): final value "
-        "87.2°; overshoot and settling are relative to the final value, as stepinfo.",
-        "The thesis quotes the deflection as a range (6.10° to −6.11°): compared by magnitude.",
-    ]
-    reasons_r = [
-        "The Rayleigh capsule acts on absolute port rotations and drops the transverse "
-        "degrees of freedom: a spurious stiffness to ground gives a finite DC gain "
-        f"({g1:.4f} rad/V for N = 1), so the open-loop hub 'settles'. 80° needs "
-        f"{v80:.2f} V (N = 1), not Table 4.2's 6 V (6 V gives "
-        f"{np.rad2deg(s.traces['ray1_step6']['theta'][-1]):.1f}°).",
-        "Rise time = settling time (0.77 s) is impossible for a monotone response under "
-        "stepinfo's definitions (settling needs 98 % of the step, rise ends at 90 %): the "
-        "thesis's numbers were probably read off its plot. A ramp-and-hold voltage "
-        f"(N = 7: {fit7['V']:.1f} V reached in {fit7['T']:.3f} s) is the closest we find.",
-        "The model's α is the thesis's: the sum of the elements' port-2 rotations "
-        "(absolute rotations, not the deflection relative to the hub), which is why its "
-        "magnitude differs from a physical tip deflection.",
-        "Appendix III implies k = 0.00768 V s/rad (Table 3.1 rounds to 0.0077), "
-        "L_a = 0.18 mH and J = 0.0019 kg m² at port 2; efficiency is folded into the "
-        "gear ratio (motor speed 43.47 × hub speed instead of 70).",
-    ]
+    final6 = {k: float(np.rad2deg(s.traces[k]["theta"][-1])) for k in ("lumped_step6",
+                                                                       "ray1_step6")}  # fmt: skip
     s.table("3.2", {"Lumped parameter model": ("simulated", "lumped_ol")},
             extra=[("lumped, 6 V step (Table 4.2 voltage)", "simulated", "lumped_step6"),
                    ("beam (Table 3.1 as printed), same pulse", "simulated", "beam_ol"),
                    ("beam (consistent set, ζ = 0.03), same pulse", "simulated", "beamc_ol"),
                    ("assumed-modes (Table 3.1), same pulse", "simulated", "am_ol")],
-            reasons=reasons_l)  # fmt: skip
+            reasons=prose.reasons_3_2(V=fit["V"], T=fit["T"], loss=fit["loss"],
+                                      theta6_deg=final6["lumped_step6"]))  # fmt: skip
     s.table("3.3", {"Rayleigh beam model using bond graph": ("simulated", "ray7_ol")},
             extra=[("thesis-rayleigh N = 1, fitted ramp-and-hold", "simulated", "ray1_ol"),
                    (f"thesis-rayleigh N = 1, {v80:.2f} V step", "simulated", "ray1_step"),
                    ("thesis-rayleigh N = 1, 6 V step", "simulated", "ray1_step6")],
-            reasons=reasons_r)  # fmt: skip
+            reasons=prose.reasons_3_3(g1=g1, v80=v80, theta6_deg=final6["ray1_step6"],
+                                      V7=fit7["V"], T7=fit7["T"]))  # fmt: skip
     s.table("3.4", {"Lumped parameter model": ("simulated", "lumped_ol"),
                     "Rayleigh beam model using bond graph": ("simulated", "ray7_ol")},
             extra=[("beam (consistent set), same pulse as lumped", "simulated", "beamc_ol"),
                    ("assumed-modes (Table 3.1), same pulse", "simulated", "am_ol")],
-            reasons=["Rows as in Tables 3.2 and 3.3 (same inferred inputs)."])  # fmt: skip
-    s.figure("fig3_4", "Fig. 3.4 — lumped model, inferred voltage pulse (and the same pulse "
-             "on beam and assumed-modes)",
-             _theta_alpha_panels(s, [("lumped_ol", "lumped"), ("beam_ol", f"beam N={cfg.beam_N}"),
-                                     ("am_ol", f"assumed-modes n={cfg.am_modes}")]))  # fmt: skip
-    s.figure("fig3_10", f"Fig. 3.10 — Rayleigh model, one element: step of {v80:.2f} V "
-             "(80° / DC gain) and the fitted ramp-and-hold",
-             _theta_alpha_panels(s, [("ray1_step", f"{v80:.2f} V step"),
-                                     ("ray1_ol", "ramp-and-hold (fitted)")]))  # fmt: skip
+            reasons=prose.REASONS_3_4)  # fmt: skip
+    s.figure("fig3_4", prose.caption("fig3_4"),
+             _theta_alpha_panels(s, [("lumped_ol", "lumped", "lumped", 0),
+                                     ("beam_ol", f"beam N={cfg.beam_N}", "beam", 0),
+                                     ("am_ol", f"assumed-modes n={cfg.am_modes}",
+                                      "assumed-modes", 1)],
+                                 thesis=[("3.2", "Lumped parameter model", "lumped")]))  # fmt: skip
+    s.figure("fig3_10", prose.caption("fig3_10", v80=v80),
+             _theta_alpha_panels(s, [("ray1_step", f"{v80:.2f} V step", "thesis-rayleigh", 0),
+                                     ("ray1_ol", "ramp-and-hold (fitted)", "thesis-rayleigh",
+                                      1)]))  # fmt: skip
     s.figure(
         "fig3_12",
-        "Fig. 3.12 — Rayleigh model, seven elements, fitted ramp-and-hold",
-        _theta_alpha_panels(s, [("ray7_ol", "thesis-rayleigh N=7")]),
+        prose.caption("fig3_12"),
+        _theta_alpha_panels(
+            s,
+            [("ray7_ol", "thesis-rayleigh N=7", "thesis-rayleigh", 0)],
+            thesis=[("3.3", "Rayleigh beam model using bond graph", "thesis-rayleigh")],
+        ),
     )
+    return OpenLoopInputs(lumped=sig_l, ray1=Step(v80), ray7=sig_r7)
 
 
 def sec_ch4(s: Study) -> None:
@@ -535,6 +580,7 @@ def sec_ch4(s: Study) -> None:
             ("beam", {"N": cfg.beam_N, "params": "consistent", "zeta": 0.03}, "beamc_replay"),
             ("assumed-modes", {"n_modes": cfg.am_modes, "params": "consistent", "zeta": 0.03},
              "amc_replay"),
+            ("thesis-rayleigh", {"N": 7}, "ray7_replay"),
         ]:  # fmt: skip
             lin = s.model(name, **over)
             sim = replay(lin, t, V)
@@ -542,32 +588,23 @@ def sec_ch4(s: Study) -> None:
                           "metrics": _metrics(t, sim["theta"], sim["alpha"], sim["V"]),
                           "fit_theta_nrmse_pct": nrmse_fit(th, sim["theta"]),
                           "fit_alpha_nrmse_pct": nrmse_fit(al, sim["alpha"])},
-                    f"{name} {over}: the emulated rig's logged voltage replayed")  # fmt: skip
+                    f"{prose.model_label(name, over)}: the emulated rig's logged voltage "
+                    "replayed")  # fmt: skip
     rig_row = ("emulated rig", "rig_ol" if cfg.rig else None)
-    reasons = [
-        "The thesis's rig and its raw traces are not available: the row 'Flexible "
-        "manipulator' shows the emulated rig (VirtualRig: consistent parameter set, "
-        "Coulomb friction, backlash, encoder quantisation, strain-gauge noise, 1 ms delay), "
-        "labelled as emulated, beside the thesis's measurement.",
-        "The rig's input is not documented beyond 'a step' and Table 4.2's 6 V; a hub that "
-        "integrates cannot settle under a step, so we fit a voltage pulse "
-        f"({fit['V']:.3f} V for {fit['T']:.3f} s) on the rig's linear stand-in (beam, "
-        "consistent set), then correct the width on the rig once so that the final angle "
-        f"matches the printed 2.11 % ({fit.get('T_rig', fit['T']):.3f} s).",
-        "Model rows repeat Tables 3.2/3.3 (the thesis does the same); the extra rows replay "
-        "the emulated rig's logged voltage through each model, with the NRMSE fit.",
-    ]
     extra = [
         ("lumped, rig voltage replayed", "simulated", "lumped_replay"),
         ("beam (consistent), rig voltage replayed", "simulated", "beamc_replay"),
         ("assumed-modes (consistent), rig voltage replayed", "simulated", "amc_replay"),
+        ("thesis-rayleigh N = 7, rig voltage replayed", "simulated", "ray7_replay"),
     ]
-    s.table("4.3", {"Flexible manipulator": rig_row}, reasons=reasons[:2])
+    s.table("4.3", {"Flexible manipulator": rig_row},
+            reasons=prose.reasons_4_3(V=fit["V"], T=fit["T"],
+                                      T_rig=fit.get("T_rig", fit["T"])))  # fmt: skip
     s.table(
         "4.4",
         {"Lumped parameter model": ("simulated", "lumped_ol"), "Flexible manipulator": rig_row},
         extra=extra[:1],
-        reasons=reasons,
+        reasons=prose.REASONS_4_4,
     )
     s.table(
         "4.5",
@@ -575,31 +612,42 @@ def sec_ch4(s: Study) -> None:
             "Rayleigh beam model using bond graph": ("simulated", "ray7_ol"),
             "Flexible manipulator": rig_row,
         },
-        extra=extra[1:],
-        reasons=reasons,
+        extra=extra[3:] + extra[1:3],
+        reasons=prose.REASONS_4_5_4_6,
     )
     s.table("4.6", {"Rayleigh beam model using bond graph": ("simulated", "ray7_ol"),
                     "Flexible manipulator": rig_row,
                     "Lumped parameter model": ("simulated", "lumped_ol")},
-            extra=extra, reasons=reasons)  # fmt: skip
-    s.figure(
-        "fig4_4",
-        "Fig. 4.4 — emulated rig, open loop (inferred voltage pulse)",
-        _theta_alpha_panels(s, [("rig_ol", "emulated rig")]),
-    )
-    s.figure("fig4_5", "Fig. 4.5 — lumped model against the emulated rig",
-             _theta_alpha_panels(s, [("rig_ol", "emulated rig"),
-                                     ("lumped_replay", "lumped, rig voltage replayed"),
-                                     ("lumped_ol", "lumped, Table 3.2 input")]))  # fmt: skip
-    s.figure("fig4_6", "Fig. 4.6 — Rayleigh (N = 7) and beam models against the emulated rig",
-             _theta_alpha_panels(s, [("rig_ol", "emulated rig"),
-                                     ("ray7_ol", "thesis-rayleigh N=7, Table 3.3 input"),
-                                     ("beamc_replay", "beam (consistent), rig voltage")]))  # fmt: skip
-    s.figure("fig4_7", "Fig. 4.7 — all models against the emulated rig",
-             _theta_alpha_panels(s, [("rig_ol", "emulated rig"),
-                                     ("ray7_ol", "thesis-rayleigh N=7"),
-                                     ("lumped_replay", "lumped (rig voltage)"),
-                                     ("amc_replay", "assumed-modes (rig voltage)")]))  # fmt: skip
+            extra=extra, reasons=prose.REASONS_4_5_4_6)  # fmt: skip
+    rig_th = ("4.3", "Flexible manipulator", "rig")
+    s.figure("fig4_4", prose.caption("fig4_4"),
+             _theta_alpha_panels(s, [("rig_ol", "emulated rig", "rig", 0)],
+                                 thesis=[rig_th]))  # fmt: skip
+    s.figure("fig4_5", prose.caption("fig4_5"),
+             _theta_alpha_panels(s, [("rig_ol", "emulated rig", "rig", 0),
+                                     ("lumped_replay", "lumped, rig voltage replayed", "lumped",
+                                      0),
+                                     ("lumped_ol", "lumped, Table 3.2 input", "lumped", 1)],
+                                 thesis=[rig_th, ("3.2", "Lumped parameter model",
+                                                  "lumped")]))  # fmt: skip
+    s.figure("fig4_6", prose.caption("fig4_6"),
+             _theta_alpha_panels(s, [("rig_ol", "emulated rig", "rig", 0),
+                                     ("ray7_ol", "thesis-rayleigh N=7, Table 3.3 input",
+                                      "thesis-rayleigh", 0),
+                                     ("ray7_replay", "thesis-rayleigh N=7, rig voltage",
+                                      "thesis-rayleigh", 1),
+                                     ("beamc_replay", "beam (consistent), rig voltage", "beam",
+                                      0)],
+                                 thesis=[rig_th, ("3.3", "Rayleigh beam model using bond graph",
+                                                  "thesis-rayleigh")]))  # fmt: skip
+    s.figure("fig4_7", prose.caption("fig4_7"),
+             _theta_alpha_panels(s, [("rig_ol", "emulated rig", "rig", 0),
+                                     ("lumped_replay", "lumped", "lumped", 0),
+                                     ("beamc_replay", "beam (consistent)", "beam", 0),
+                                     ("amc_replay", "assumed-modes (consistent)",
+                                      "assumed-modes", 1),
+                                     ("ray7_replay", "thesis-rayleigh N=7", "thesis-rayleigh",
+                                      0)]))  # fmt: skip
 
 
 def _controller_entry(lin: Any, K: np.ndarray, **extra: Any) -> dict[str, Any]:
@@ -616,7 +664,7 @@ def _spec_table(metrics: dict[str, Any]) -> dict[str, Any]:
     return Specs().check(metrics).to_dict()
 
 
-def sec_ch5(s: Study) -> None:
+def sec_ch5(s: Study, inputs: OpenLoopInputs) -> Designs:
     """Chapter 5: controllability, placement, LQR on both models and on the emulated rig."""
     cfg = s.config
     from ..control.analysis import controllability, observability
@@ -642,15 +690,14 @@ def sec_ch5(s: Study) -> None:
     spec = thesis_mapping_spec(r1.states, r7.states, source_roles=r1.roles,
                                target_roles=r7.roles)  # fmt: skip
     Kp7 = np.asarray(map_gains(Kp, r1.states, r7.states, spec).K)
-    sig = s._sig  # type: ignore[attr-defined]
     s.study(
         "ray1_place",
-        regulated(r1, Kp, sig["ray1"], cfg.t_end),
+        regulated(r1, Kp, inputs.ray1, cfg.t_end),
         "thesis-rayleigh N = 1, Appendix III placement, u = V_step - K x",
     )
     s.study(
         "ray7_place",
-        regulated(r7, Kp7, sig["ray7"], cfg.t_end),
+        regulated(r7, Kp7, inputs.ray7, cfg.t_end),
         "thesis-rayleigh N = 7, the N = 1 placement gains mapped (Section 5.2), u = V_ol(t) - K x",
     )
     pl_track = tracking(r1, StateFeedback(K=Kp, states=list(r1.states),
@@ -678,12 +725,12 @@ def sec_ch5(s: Study) -> None:
         if cid == "lqr_appendix_V":
             s.study(
                 "ray7_lqr",
-                regulated(r7, K7, sig["ray7"], cfg.t_end),
+                regulated(r7, K7, inputs.ray7, cfg.t_end),
                 "thesis-rayleigh N = 7, Appendix V LQR gains mapped, u = V_ol(t) - K x",
             )
             s.study(
                 "ray1_lqr",
-                regulated(r1, K, sig["ray1"], cfg.t_end),
+                regulated(r1, K, inputs.ray1, cfg.t_end),
                 "thesis-rayleigh N = 1, Appendix V LQR, u = V_step - K x",
             )
             ctrl = StateFeedback(K=K, states=list(r1.states), ref_state=r1.roles["hub_angle"],
@@ -693,12 +740,11 @@ def sec_ch5(s: Study) -> None:
                 tracking(r1, ctrl, cfg.t_end),
                 "Appendix V gains in the tracking loop u = K (x_ref - x)",
             )
-            s._ray_lqr = K  # type: ignore[attr-defined]
+            ray_K = K
     # --- LQR on lumped (Appendix VI), Table 5.3
     res = lqr(lum, Q="diag(150,1,1,3)", R=1.0)
     ctrl_l = StateFeedback(K=np.asarray(res.K), states=list(lum.states), ref_state="theta",
                            kind="lqr", info={"Q": "diag(150,1,1,3)", "R": 1.0})  # fmt: skip
-    s._ctrl_l = ctrl_l  # type: ignore[attr-defined]
     d = s.study(
         "lumped_lqr",
         tracking(lum, ctrl_l, cfg.t_end),
@@ -718,78 +764,65 @@ def sec_ch5(s: Study) -> None:
             "states from encoder and strain gauge by filtered differentiation",
         )
     rig_row = ("emulated rig", "rig_lqr" if cfg.rig else None)
-    reasons_r = [
-        "The thesis's Rayleigh loops (Figs. 5.2, 5.4, 5.7) feed the states back at the "
-        "'effort sum junction where the motor voltage is applied': u = V_ol(t) − K x, with "
-        "the open-loop voltage of Table 3.3 still applied. That is why the rise time stays "
-        "0.77 s 'in both models'. We simulate that structure (N = 1 gains mapped to N = 7: "
-        "hub gain on the hub, deflection gain on every port-2 rotation).",
-        "In the tracking loop u = K (x_ref − x) of Figs. 5.10/5.12 the Appendix V gains "
-        "give a hub gain of only "
-        f"{s.results['controllers']['lqr_appendix_V']['K'][0][4]:.3f} V/rad: the hub "
-        f"reaches {100 - s.results['studies']['ray1_lqr_track']['metrics']['steady_state_error_pct']:.1f} % "
-        "of 80° (spurious ground stiffness).",
-    ]
+    rr = s.results["studies"]["ray1_lqr_track"]["metrics"]
+    reasons_r = prose.reasons_5_2(
+        hub_gain=s.results["controllers"]["lqr_appendix_V"]["K"][0][4],
+        reach_pct=100 - rr["steady_state_error_pct"],
+    )
     s.table("5.2", {"Rayleigh beam model (LQR)": ("simulated", "ray7_lqr")},
             extra=[("N = 1, Appendix V, u = V_step − K x", "simulated", "ray1_lqr"),
                    ("N = 1, Appendix V, tracking loop", "simulated", "ray1_lqr_track")],
             reasons=reasons_r)  # fmt: skip
-    reasons_l = [
-        "Same model (Appendix I), same weights, same loop: our simulation gives |α| = "
-        f"{abs(d['metrics']['max_deflection_deg']):.1f}° (outside Table 5.1's 10°) and a "
-        f"peak voltage of {d['metrics']['peak_voltage']:.1f} V at the step (outside 10 V); "
-        "the thesis reports neither the voltage nor a violation. Its 'high gain observers' "
-        "are not specified; with exact states the loop is faster than printed.",
-    ]
+    reasons_l = prose.reasons_5_3(
+        alpha_deg=d["metrics"]["max_deflection_deg"], peak_v=d["metrics"]["peak_voltage"]
+    )
     s.table("5.3", {"Lumped parameter model (LQR)": ("simulated", "lumped_lqr")}, reasons=reasons_l)
     s.table(
         "5.4",
         {"Flexible manipulator": ("emulated rig", "rig_ol" if cfg.rig else None)},
-        reasons=["Same run as Table 4.3 (emulated rig)."],
+        reasons=prose.REASONS_5_4,
     )
-    rig_reasons = [
-        "Emulated rig (VirtualRig, seed fixed): the lumped LQR gains with states from the "
-        "encoder and strain gauge (filtered differentiators, ω_c = 200 rad/s); the "
-        "amplifier clamps the 17 V kick to 10 V (Table 5.1 limit), so the emulated rig "
-        "is slower than the model.",
-    ]
-    s.table("5.5", {"Single link flexible manipulator (LQR)": rig_row}, reasons=rig_reasons)
+    s.table("5.5", {"Single link flexible manipulator (LQR)": rig_row}, reasons=prose.REASONS_5_5)
     s.table("5.6", {"Rayleigh beam model (LQR)": ("simulated", "ray7_lqr"),
                     "Single link flexible manipulator (LQR)": rig_row,
                     "Lumped parameter model (LQR)": ("simulated", "lumped_lqr")},
-            reasons=reasons_r[:1] + rig_reasons)  # fmt: skip
-    # figures
-    s.figure("fig5_3", "Fig. 5.3 — Rayleigh N = 1: Appendix III pole placement (u = V − K x) "
-             "against the uncontrolled model",
-             _theta_alpha_panels(s, [("ray1_step", "uncontrolled"),
-                                     ("ray1_place", "pole placement")]))  # fmt: skip
-    s.figure("fig5_5", "Fig. 5.5 — Rayleigh N = 7 with the N = 1 placement gains mapped",
-             _theta_alpha_panels(s, [("ray7_ol", "uncontrolled"),
-                                     ("ray7_place", "pole placement (mapped gains)")]))  # fmt: skip
-    s.figure("fig5_6", "Fig. 5.6 — tip deflection of Rayleigh N = 7 with placement (zoom)",
-             _theta_alpha_panels(s, [("ray7_place", "pole placement")], alpha_zoom=True)[1:],
-             ncols=1)  # fmt: skip
-    s.figure(
-        "fig5_8",
-        "Fig. 5.8 — Rayleigh N = 7: Appendix V LQR against uncontrolled",
-        _theta_alpha_panels(s, [("ray7_ol", "uncontrolled"), ("ray7_lqr", "LQR")]),
-    )
-    s.figure(
-        "fig5_9",
-        "Fig. 5.9 — tip deflection of the LQR Rayleigh model (zoom)",
-        _theta_alpha_panels(s, [("ray7_lqr", "LQR")], alpha_zoom=True)[1:],
-        ncols=1,
-    )
-    s.figure("fig5_11", "Fig. 5.11 — lumped model with the Appendix VI LQR (tracking loop)",
-             _theta_alpha_panels(s, [("lumped_ol", "uncontrolled (Table 3.2 input)"),
-                                     ("lumped_lqr", "LQR")]))  # fmt: skip
-    s.figure("fig5_13", "Fig. 5.13 — emulated rig with the lumped LQR gains",
-             _theta_alpha_panels(s, [("lumped_lqr", "lumped model"),
-                                     ("rig_lqr", "emulated rig")]))  # fmt: skip
-    s.figure("fig5_14", "Fig. 5.14 — LQR: Rayleigh model, lumped model and emulated rig",
-             _theta_alpha_panels(s, [("ray7_lqr", "Rayleigh N=7 (LQR)"),
-                                     ("lumped_lqr", "lumped (LQR)"),
-                                     ("rig_lqr", "emulated rig (LQR)")]))  # fmt: skip
+            reasons=prose.REASONS_5_6)  # fmt: skip
+    # figures (Table 5.1's limits on every closed loop)
+    R, L = "thesis-rayleigh", "lumped"
+    ray_th = ("5.2", "Rayleigh beam model (LQR)", R)
+    lum_th = ("5.3", "Lumped parameter model (LQR)", L)
+    rig_th = ("5.5", "Single link flexible manipulator (LQR)", "rig")
+    s.figure("fig5_3", prose.caption("fig5_3"),
+             _theta_alpha_panels(s, [("ray1_step", "uncontrolled", R, 1),
+                                     ("ray1_place", "pole placement", R, 0)],
+                                 limits=True))  # fmt: skip
+    s.figure("fig5_5", prose.caption("fig5_5"),
+             _theta_alpha_panels(s, [("ray7_ol", "uncontrolled", R, 1),
+                                     ("ray7_place", "pole placement (mapped gains)", R, 0)],
+                                 limits=True))  # fmt: skip
+    s.figure("fig5_6", prose.caption("fig5_6", t0=ZOOM_T0),
+             _theta_alpha_panels(s, [("ray7_place", "pole placement (mapped gains)", R, 0)],
+                                 zoom=(ZOOM_T0, cfg.t_end))[1:], ncols=1)  # fmt: skip
+    s.figure("fig5_8", prose.caption("fig5_8"),
+             _theta_alpha_panels(s, [("ray7_ol", "uncontrolled", R, 1), ("ray7_lqr", "LQR", R, 0)],
+                                 thesis=[ray_th], limits=True))  # fmt: skip
+    s.figure("fig5_9", prose.caption("fig5_9", t0=ZOOM_T0),
+             _theta_alpha_panels(s, [("ray7_lqr", "LQR", R, 0)],
+                                 zoom=(ZOOM_T0, cfg.t_end))[1:], ncols=1)  # fmt: skip
+    s.figure("fig5_11", prose.caption("fig5_11"),
+             _theta_alpha_panels(s, [("lumped_ol", "uncontrolled (Table 3.2 input)", L, 1),
+                                     ("lumped_lqr", "LQR", L, 0)],
+                                 thesis=[lum_th], limits=True))  # fmt: skip
+    s.figure("fig5_13", prose.caption("fig5_13"),
+             _theta_alpha_panels(s, [("lumped_lqr", "lumped model (LQR)", L, 0),
+                                     ("rig_lqr", "emulated rig (LQR)", "rig", 0)],
+                                 thesis=[rig_th], limits=True))  # fmt: skip
+    s.figure("fig5_14", prose.caption("fig5_14"),
+             _theta_alpha_panels(s, [("ray7_lqr", "Rayleigh N=7 (LQR)", R, 0),
+                                     ("lumped_lqr", "lumped (LQR)", L, 0),
+                                     ("rig_lqr", "emulated rig (LQR)", "rig", 0)],
+                                 thesis=[ray_th, lum_th, rig_th], limits=True))  # fmt: skip
+    return Designs(rayleigh_lqr_K=ray_K, lumped_lqr=ctrl_l)
 
 
 def _rig_closed(
@@ -809,7 +842,7 @@ def _rig_closed(
                   "n_clamped": int(rr.n_clamped)}, description)  # fmt: skip
 
 
-def sec_beyond(s: Study) -> None:
+def sec_beyond(s: Study, designs: Designs) -> None:
     """Beyond the thesis: auto design, shaping, LQG, robustness, Rayleigh gains on the rig."""
     cfg = s.config
     from ..control.auto import auto_design
@@ -822,21 +855,23 @@ def sec_beyond(s: Study) -> None:
 
     lum = s.model("lumped")
     b = s.results["beyond"]
-    n0, nr, npr = cfg.auto_budget
-    ad = auto_design(lum, seed=0, n_initial=n0, n_rounds=nr, n_per_round=npr,
-                     t_end=cfg.t_end)  # fmt: skip
+    # exactly `flexlink design lumped --auto` (its defaults) unless a budget is configured
+    keys = ("n_initial", "n_rounds", "n_per_round")
+    budget = {} if cfg.auto_budget is None else dict(zip(keys, cfg.auto_budget, strict=True))
+    ad = auto_design(lum, seed=0, t_end=cfg.t_end, **budget)
     ctrl = ad.controller
     d = s.study(
         "lumped_auto",
         tracking(lum, ctrl, cfg.t_end),
-        "lumped, automatic spec-meeting LQR design (5 % margin on Table 5.1)",
+        "lumped, automatic spec-meeting LQR design (flexlink design lumped --auto: 5 % "
+        "margin on Table 5.1)",
     )
     s.results["controllers"]["auto_lumped"] = _controller_entry(
         lum, ctrl.K, Q=np.asarray(ad.Q).tolist(), R=np.asarray(ad.R).tolist(),
         feasible=bool(ad.feasible), evaluations=int(ad.evaluations),
         specs=_spec_table(d["metrics"]), margins=loop_margins(lum, K=ctrl.K).to_dict())  # fmt: skip
     # input shaping on the thesis LQR: ZV on the least-damped closed-loop mode
-    ctrl_l = s._ctrl_l  # type: ignore[attr-defined]
+    ctrl_l = designs.lumped_lqr
     ev = ctrl_l.closed_loop_eigenvalues(lum)
     osc = [z for z in ev if z.imag > 1e-6]
     z0 = min(osc, key=lambda z: -z.real / abs(z))
@@ -877,12 +912,10 @@ def sec_beyond(s: Study) -> None:
     b["robustness"] = rob
     # the Rayleigh-model gains on the emulated rig (future work item 4)
     if cfg.rig:
-        Kr = s._ray_lqr[0]  # type: ignore[attr-defined]
+        Kr = designs.rayleigh_lqr_K[0]
         r1 = s.model("thesis-rayleigh", N=1)
-        vals = s.results["models"]["thesis-rayleigh,N=1"]
         st = r1.states
         J2, Jeq = 0.0019, 9.76e-5
-        del vals
         Km = np.array([[Kr[st.index("beam.1.C.q[1]")], Kr[st.index("beam.1.C.q[2]")],
                         Kr[st.index("hub.J.p")] * Jeq, Kr[st.index("beam.1.J2.p")] * J2]])  # fmt: skip
         rc = StateFeedback(K=Km, states=["theta", "alpha", "theta_dot", "alpha_dot"],
@@ -897,17 +930,21 @@ def sec_beyond(s: Study) -> None:
         )
         b["rayleigh_gains_on_rig"] = {"K_rig": Km.tolist(), "metrics":
                                       s.results["studies"]["rig_rayleigh_lqr"]["metrics"]}  # fmt: skip
-    s.figure("fig_auto", "Beyond: automatic design, ZV shaping and LQG on lumped; the auto "
-             "design on the emulated rig",
-             _theta_alpha_panels(s, [("lumped_lqr", "thesis LQR"),
-                                     ("lumped_lqr_zv", "thesis LQR + ZV shaper"),
-                                     ("lumped_auto", "auto design"),
-                                     ("lumped_lqg", "auto design + Kalman (LQG)"),
-                                     ("rig_auto", "auto design on emulated rig"),
-                                     ("rig_lqg", "LQG on emulated rig")]))  # fmt: skip
-    s.figure("fig_rayleigh_rig", "Beyond (future work 4): Rayleigh-model LQR gains on the "
-             "emulated rig", _theta_alpha_panels(s, [("rig_rayleigh_lqr", "Rayleigh gains"),
-                                                     ("rig_lqr", "lumped gains")]))  # fmt: skip
+    s.figure("fig_auto", prose.caption("fig_auto"),
+             _theta_alpha_panels(s, [("lumped_lqr", "lumped: thesis LQR", "lumped", 0),
+                                     ("lumped_lqr_zv", "lumped: thesis LQR + ZV shaper",
+                                      "lumped", 1),
+                                     ("lumped_auto", "lumped: auto design", "lumped", 2),
+                                     ("lumped_lqg", "lumped: auto design + Kalman (LQG)",
+                                      "lumped", 3),
+                                     ("rig_auto", "emulated rig: auto design", "rig", 2),
+                                     ("rig_lqg", "emulated rig: LQG", "rig", 3)],
+                                 limits=True))  # fmt: skip
+    s.figure("fig_rayleigh_rig", prose.caption("fig_rayleigh_rig"),
+             _theta_alpha_panels(s, [("rig_rayleigh_lqr", "emulated rig, Rayleigh gains", "rig",
+                                      1),
+                                     ("rig_lqr", "emulated rig, lumped gains", "rig", 0)],
+                                 limits=True))  # fmt: skip
 
 
 def _flex_freqs(lin: Any, n: int) -> list[float]:
@@ -950,9 +987,10 @@ def sec_convergence(s: Study) -> None:
     ser = []
     for k in range(3):
         xs, ys = rel(conv["beam"], k)
-        ser.append(Series(f"beam mode {k + 1}", xs, ys))
+        ser.append(Series(f"beam mode {k + 1}", xs, ys, model="beam", variant=k))
         xs, ys = rel(conv["assumed_modes"], k)
-        ser.append(Series(f"assumed-modes mode {k + 1}", xs, ys, style="--"))
+        ser.append(Series(f"assumed-modes mode {k + 1}", xs, ys, model="assumed-modes",
+                          variant=k))  # fmt: skip
     panels.append(
         Panel(
             ser,
@@ -965,47 +1003,59 @@ def sec_convergence(s: Study) -> None:
         )
     )
     ser2 = []
-    for key, lab in (("thesis_rayleigh", "thesis-rayleigh ω_R∝N²"),
-                     ("thesis_rayleigh_literal", "thesis-rayleigh ω_R=ω")):  # fmt: skip
+    for v, (key, lab) in enumerate((("thesis_rayleigh", "thesis-rayleigh ω_R∝N²"),
+                                    ("thesis_rayleigh_literal", "thesis-rayleigh ω_R=ω"))):  # fmt: skip
         xs = [r["N"] for r in conv[key] if r["omega"]]
         ys = [r["omega"][0] for r in conv[key] if r["omega"]]
-        ser2.append(Series(lab, xs, ys))
+        ser2.append(Series(lab, xs, ys, model="thesis-rayleigh", variant=v))
     xs = [r["N"] for r in conv["beam"]]
-    ser2.append(Series("beam (clamped), mode 1", xs, [r["omega"][0] for r in conv["beam"]]))
+    ser2.append(Series("beam (clamped), mode 1", xs, [r["omega"][0] for r in conv["beam"]],
+                       model="beam"))  # fmt: skip
     panels.append(Panel(ser2, "lowest oscillatory |λ| (rad/s)", xlabel="elements N", logx=True,
                         logy=True, kind="marker", title="(b) lowest oscillatory mode",
-                        hlines=[(exact[0], "EB clamped 27.75 rad/s")]))  # fmt: skip
-    s.figure(
-        "fig_convergence", "Beyond (future work 1): convergence in the number of elements", panels
-    )
+                        marks=[Mark("guide", f"Euler-Bernoulli, clamped: {exact[0]:.2f} rad/s",
+                                    y=exact[0])]))  # fmt: skip
+    s.figure("fig_convergence", prose.caption("fig_convergence"), panels)
 
 
-#: (name, function) in run order; each takes the Study
-SECTIONS: tuple[tuple[str, Callable[[Study], None]], ...] = (
-    ("models and Appendix III", sec_models),
-    ("Chapter 3: open-loop models", sec_ch3),
-    ("Chapter 4: emulated rig", sec_ch4),
-    ("Chapter 5: control", sec_ch5),
-    ("beyond: design, shaping, LQG, robustness", sec_beyond),
-    ("beyond: convergence in N", sec_convergence),
+#: the sections in run order (names shown by the progress display)
+SECTIONS: tuple[str, ...] = (
+    "models and Appendix III",
+    "Chapter 3: open-loop models",
+    "Chapter 4: emulated rig",
+    "Chapter 5: control",
+    "beyond: design, shaping, LQG, robustness",
+    "beyond: convergence in N",
 )
 
 
 def run_study(config: StudyConfig | None = None, *,
               progress: Callable[[str, int, int], None] | None = None) -> Study:  # fmt: skip
-    """Run every section; ``progress(name, i, n)`` is called before each."""
+    """Run every section; ``progress(name, i, n)`` is called before each.
+
+    The sections hand their results to the next explicitly: Chapter 3 the inferred
+    inputs (:class:`OpenLoopInputs`), Chapter 5 the thesis's controllers
+    (:class:`Designs`).
+    """
     s = Study(config or StudyConfig())
     n = len(SECTIONS)
-    for i, (name, fn) in enumerate(SECTIONS):
+    names = iter(enumerate(SECTIONS))
+
+    def section(fn: Callable[..., Any], *args: Any) -> Any:
+        i, name = next(names)
         if progress is not None:
             progress(name, i, n)
         t0 = time.perf_counter()
-        fn(s)
+        out = fn(s, *args)
         s.timings[name] = time.perf_counter() - t0
+        return out
+
+    section(sec_models)
+    inputs = section(sec_ch3)
+    section(sec_ch4)
+    designs = section(sec_ch5, inputs)
+    section(sec_beyond, designs)
+    section(sec_convergence)
     if progress is not None:
         progress("done", n, n)
     return s
-
-
-def _unused() -> Any:  # keep TABLE_5_1 referenced for the report module
-    return TABLE_5_1

@@ -1,0 +1,280 @@
+"""The words of the report, apart from the computations.
+
+Every function here takes numbers computed by :mod:`flexlink.study.run` and returns
+text: the "why the numbers differ" notes of each thesis table, the figure captions
+that depend on a run, model labels and the findings of the summary. Nothing here
+computes a result.
+
+Examples
+--------
+>>> model_label("beam", {"N": 6, "params": "consistent", "zeta": 0.03})
+'beam (N = 6, consistent set, ζ = 0.03)'
+>>> model_label("lumped", {})
+'lumped'
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = [
+    "model_label",
+    "DIFF_DEFINITION",
+    "MARKS_NOTE",
+    "reasons_3_2",
+    "reasons_3_3",
+    "REASONS_3_4",
+    "reasons_4_3",
+    "REASONS_4_4",
+    "REASONS_4_5_4_6",
+    "reasons_5_2",
+    "reasons_5_3",
+    "REASONS_5_4",
+    "REASONS_5_5",
+    "REASONS_5_6",
+    "CONFIG_FIELDS",
+    "CAPTIONS",
+    "caption",
+    "findings",
+]
+
+#: how the "difference" rows of every table are defined (stated in their header)
+DIFF_DEFINITION = (
+    "difference = ours − thesis, signed; for the maximum deflection, of the magnitudes "
+    "(|α|ours − |α|thesis), because the thesis prints most deflections without a sign"
+)
+
+#: how the thesis's printed values and Table 5.1 appear in the figures
+MARKS_NOTE = (
+    "The thesis prints metrics, not traces: where it printed a settling time, it is "
+    "drawn as a dotted vertical line in the model's colour, and its maximum deflection "
+    "as a dotted horizontal line (at ± the value when it printed no sign). Table 5.1's "
+    "limits are dashed red: 80° + 3 % overshoot, the 1 s settling time and |α| = 10°."
+)
+
+_PARAM_WORDS = {"params": lambda v: f"{v} set", "zeta": lambda v: f"ζ = {v:g}"}
+
+
+def model_label(name: str, over: dict[str, Any]) -> str:
+    """A readable name for a bundled model with overrides (no Python reprs)."""
+    parts = []
+    for k, v in over.items():
+        f = _PARAM_WORDS.get(k)
+        parts.append(f(v) if f else f"{k} = {v}")
+    return name + (f" ({', '.join(parts)})" if parts else "")
+
+
+def reasons_3_2(*, V: float, T: float, loss: float, theta6_deg: float) -> list[str]:
+    return [
+        "lumped integrates (a zero eigenvalue: a free hub driven by a motor), so a plain "
+        f"voltage step never settles (6 V: the hub passes {theta6_deg:.0f}° at 5 s); the "
+        f"thesis does not state its input. We infer a voltage pulse of {V:.3f} V for "
+        f"{T:.3f} s, fitted to the printed metrics (residual {loss:.3g}).",
+        "Steady-state error 9.03 % with the hub beyond 80° (Fig. 3.4a): final value "
+        "87.2°; overshoot and settling are relative to the final value, as stepinfo.",
+        "The thesis quotes the deflection as a range (6.10° to −6.11°): compared by "
+        "magnitude. A pulse gives two swings of almost equal size (one when it starts, "
+        "one when it stops); the sign of a maximum is the sign of the larger swing, and "
+        "of the first when they differ by less than 0.1 %.",
+    ]
+
+
+def reasons_3_3(*, g1: float, v80: float, theta6_deg: float, V7: float, T7: float) -> list[str]:
+    return [
+        "The Rayleigh capsule acts on absolute port rotations and drops the transverse "
+        "degrees of freedom: a spurious stiffness to ground gives a finite DC gain "
+        f"({g1:.4f} rad/V for N = 1), so the open-loop hub 'settles'. 80° needs "
+        f"{v80:.2f} V (N = 1), not Table 4.2's 6 V (6 V gives {theta6_deg:.1f}°).",
+        "Rise time = settling time (0.77 s) is impossible for a monotone response under "
+        "stepinfo's definitions (settling needs 98 % of the step, rise ends at 90 %): the "
+        "thesis's numbers were probably read off its plot. A ramp-and-hold voltage "
+        f"(N = 7: {V7:.1f} V reached in {T7:.3f} s) is the closest we find.",
+        "The model's α is the thesis's: the sum of the elements' port-2 rotations "
+        "(absolute rotations, not the deflection relative to the hub), which is why its "
+        "magnitude differs from a physical tip deflection.",
+        "Appendix III implies k = 0.00768 V s/rad (Table 3.1 rounds to 0.0077), "
+        "L_a = 0.18 mH and J = 0.0019 kg m² at port 2; efficiency is folded into the "
+        "gear ratio (motor speed 43.47 × hub speed instead of 70).",
+    ]
+
+
+REASONS_3_4 = ["Rows as in Tables 3.2 and 3.3 (same inferred inputs; see there)."]
+
+
+def reasons_4_3(*, V: float, T: float, T_rig: float) -> list[str]:
+    return [
+        "The thesis's rig and its raw traces are not available: the row 'Flexible "
+        "manipulator' shows the emulated rig (VirtualRig: consistent parameter set, "
+        "Coulomb friction, backlash, encoder quantisation, strain-gauge noise, 1 ms delay), "
+        "labelled as emulated, beside the thesis's measurement.",
+        "The rig's input is not documented beyond 'a step' and Table 4.2's 6 V; a hub that "
+        "integrates cannot settle under a step, so we fit a voltage pulse "
+        f"({V:.3f} V for {T:.3f} s) on the rig's linear stand-in (beam, consistent set), "
+        "then correct the width on the rig once so that the final angle matches the "
+        f"printed 2.11 % ({T_rig:.3f} s).",
+    ]
+
+
+REASONS_4_4 = [
+    "The rig row is the run of Table 4.3, the model rows repeat Tables 3.2/3.3 (the thesis "
+    "does the same); see those tables for why each differs.",
+    "The extra rows replay the emulated rig's logged voltage through each model; the fit "
+    "of each replay is in the table after Table 4.6.",
+]
+REASONS_4_5_4_6 = ["Same rows and reasons as Tables 4.3 and 4.4."]
+
+
+def reasons_5_2(*, hub_gain: float, reach_pct: float) -> list[str]:
+    return [
+        "The thesis's Rayleigh loops (Figs. 5.2, 5.4, 5.7) feed the states back at the "
+        "'effort sum junction where the motor voltage is applied': u = V_ol(t) − K x, with "
+        "the open-loop voltage of Table 3.3 still applied. That is why the rise time stays "
+        "0.77 s 'in both models'. We simulate that structure (N = 1 gains mapped to N = 7: "
+        "hub gain on the hub, deflection gain on every port-2 rotation).",
+        "In the tracking loop u = K (x_ref − x) of Figs. 5.10/5.12 the Appendix V gains "
+        f"give a hub gain of only {hub_gain:.3f} V/rad: the hub reaches {reach_pct:.1f} % "
+        "of 80° (spurious ground stiffness).",
+    ]
+
+
+def reasons_5_3(*, alpha_deg: float, peak_v: float) -> list[str]:
+    return [
+        "Same model (Appendix I), same weights, same loop: our simulation gives |α| = "
+        f"{abs(alpha_deg):.1f}° (outside Table 5.1's 10°) and a peak voltage of "
+        f"{peak_v:.1f} V at the step (outside 10 V); the thesis reports neither the voltage "
+        "nor a violation. Its 'high gain observers' are not specified; with exact states "
+        "the loop is faster than printed.",
+    ]
+
+
+REASONS_5_4 = ["Same run as Table 4.3 (emulated rig)."]
+REASONS_5_5 = [
+    "Emulated rig (VirtualRig, seed fixed): the lumped LQR gains with states from the "
+    "encoder and strain gauge (filtered differentiators, ω_c = 200 rad/s); the amplifier "
+    "clamps the 17 V kick to 10 V (Table 5.1 limit), so the emulated rig is slower than "
+    "the model.",
+]
+REASONS_5_6 = ["Same rows and reasons as Tables 5.2, 5.3 and 5.5."]
+
+#: figure captions (``str.format`` fields filled from the run by :func:`caption`)
+CAPTIONS: dict[str, str] = {
+    "fig3_4": "Fig. 3.4 — lumped model, inferred voltage pulse, and the same pulse on beam "
+    "and assumed-modes (which coincide: assumed-modes dashed over beam)",
+    "fig3_10": "Fig. 3.10 — Rayleigh model, one element: step of {v80:.2f} V (80° / DC gain) "
+    "and the fitted ramp-and-hold",
+    "fig3_12": "Fig. 3.12 — Rayleigh model, seven elements, fitted ramp-and-hold",
+    "fig4_4": "Fig. 4.4 — emulated rig, open loop (inferred voltage pulse)",
+    "fig4_5": "Fig. 4.5 — lumped model against the emulated rig: the rig's logged voltage "
+    "replayed, and Table 3.2's input",
+    "fig4_6": "Fig. 4.6 — Rayleigh (N = 7: Table 3.3's input and the rig's voltage) and beam "
+    "(rig's voltage) against the emulated rig",
+    "fig4_7": "Fig. 4.7 — every model against the emulated rig, each driven by the rig's "
+    "logged voltage",
+    "fig5_3": "Fig. 5.3 — Rayleigh N = 1: Appendix III pole placement (u = V − K x) against "
+    "the uncontrolled model",
+    "fig5_5": "Fig. 5.5 — Rayleigh N = 7 with the N = 1 placement gains mapped",
+    "fig5_6": "Fig. 5.6 — tip deflection of Rayleigh N = 7 with placement, zoomed on "
+    "t ≥ {t0:g} s (after the voltage ramp)",
+    "fig5_8": "Fig. 5.8 — Rayleigh N = 7: Appendix V LQR against uncontrolled",
+    "fig5_9": "Fig. 5.9 — tip deflection of the LQR Rayleigh model, zoomed on t ≥ {t0:g} s "
+    "(after the voltage ramp)",
+    "fig5_11": "Fig. 5.11 — lumped model with the Appendix VI LQR (tracking loop)",
+    "fig5_13": "Fig. 5.13 — emulated rig with the lumped LQR gains",
+    "fig5_14": "Fig. 5.14 — LQR: Rayleigh model, lumped model and emulated rig",
+    "fig_auto": "Beyond: automatic design, ZV shaping and LQG on lumped; the auto design and "
+    "LQG on the emulated rig (colour: model; line style and marker: controller)",
+    "fig_rayleigh_rig": "Beyond (future work 4): Rayleigh-model LQR gains on the emulated rig",
+    "fig_convergence": "Beyond (future work 1): convergence in the number of elements",
+}
+
+
+def caption(fid: str, **numbers: Any) -> str:
+    """The caption of figure ``fid`` with the run's ``numbers`` filled in."""
+    return CAPTIONS[fid].format(**numbers)
+
+
+#: the study's configuration, explained (rendered as a table in the report)
+CONFIG_FIELDS: dict[str, str] = {
+    "t_end": "simulation horizon of every step (s)",
+    "fit_evals": "Nelder-Mead evaluations per inferred input",
+    "beam_N": "elements of beam in the comparisons",
+    "am_modes": "modes of assumed-modes in the comparisons",
+    "conv_N": "element counts of the convergence study",
+    "am_conv": "mode counts of the convergence study",
+    "auto_budget": "automatic design: n_initial, n_rounds, n_per_round (none: the "
+    "defaults of flexlink design --auto)",
+    "rig": "emulated rig run",
+    "seed": "seed of the emulated rig",
+    "quick": "reduced configuration (tests)",
+}
+
+
+def findings(R: dict[str, Any]) -> list[str]:
+    """Plain-language findings about the thesis, with numbers from the results ``R``."""
+    st = R["studies"]
+    out = []
+    ap = R.get("appendix_III")
+    if ap:
+        out.append(
+            f"Appendix III is reproduced by the bond graph of Fig. 3.9 (largest "
+            f"relative difference {ap['max_rel_err_A']:.1e}), with k = 0.00768 V s/rad "
+            "(Table 3.1 prints 0.0077), L_a = 0.18 mH and 0.0019 kg m² at port 2."
+        )
+    g = R["models"].get("thesis-rayleigh,N=1", {}).get("dc_gain_theta_rad_per_V")
+    v80 = R.get("rayleigh_voltage_for_80deg", {}).get("N=1")
+    if g and v80:
+        out.append(
+            f"The Rayleigh capsule ties the link to ground: finite DC gain {g:.4f} rad/V "
+            f"(a motor on a free hub integrates), so 80° needs {v80:.2f} V, not 6 V."
+        )
+    cr = R.get("controllability", {}).get("thesis-rayleigh N=1")
+    if cr:
+        out.append(
+            f"Controllability: numpy's matrix_rank of the raw controllability matrix "
+            f"says {cr['numpy_matrix_rank_raw']}, the balanced PBH test says "
+            f"{cr['ctrb']['rank']} (the thesis's tool: 5)."
+        )
+    m = st.get("lumped_lqr", {}).get("metrics")
+    if m:
+        out.append(
+            f"The thesis's LQR on lumped (Q = diag(150, 1, 1, 3)) gives |α| = "
+            f"{abs(m['max_deflection_deg']):.1f}° and {m['peak_voltage']:.1f} V at the "
+            "step: outside Table 5.1 (10°, 10 V), though Table 5.3 reports 9.99°."
+        )
+    c = R["controllers"].get("auto_lumped")
+    if c:
+        ma = st["lumped_auto"]["metrics"]
+        out.append(
+            "The automatic LQR search (exactly flexlink design lumped --auto) meets every "
+            f"Table 5.1 spec with a 5 % margin: settling {ma['settling_time']:.3f} s, |α| = "
+            f"{abs(ma['max_deflection_deg']):.1f}°, {ma['peak_voltage']:.1f} V "
+            f"(feasible: {c['feasible']})."
+        )
+    sh = R["beyond"].get("input_shaping")
+    if sh:
+        out.append(
+            f"A ZV shaper on the thesis's LQR reduces |α| from "
+            f"{abs(sh['unshaped']['max_deflection_deg']):.1f}° to "
+            f"{abs(sh['shaped']['max_deflection_deg']):.1f}° and the peak voltage from "
+            f"{sh['unshaped']['peak_voltage']:.1f} V to {sh['shaped']['peak_voltage']:.1f} V."
+        )
+    rr = st.get("rig_rayleigh_lqr", {}).get("metrics")
+    if rr:
+        out.append(
+            f"The Rayleigh-model LQR gains on the emulated rig (future work 4) leave a "
+            f"{rr['steady_state_error_pct']:.0f} % steady-state error: they do not transfer."
+        )
+    conv = R["beyond"].get("convergence")
+    if conv and conv["beam"]:
+        last = conv["beam"][-1]
+        ex = conv["euler_bernoulli_clamped_rad_s"][0]
+        out.append(
+            f"beam (clamped) converges to Euler-Bernoulli: ω₁ = {last['omega'][0]:.3f} "
+            f"rad/s at N = {last['N']} vs {ex:.3f} rad/s; Table 3.1's link as described "
+            "has 27.75 rad/s, not 18.5 rad/s."
+        )
+    out.append(
+        "Rows measured on the thesis's rig are compared with an emulated rig; its "
+        "numbers describe our emulator, not the thesis's hardware."
+    )
+    return out
