@@ -269,8 +269,11 @@ def _axes(panel: Panel, x0: float, y0: float, w: float, h: float) -> _Axes:
         xlo, xhi, xt = nice_ticks(xlo, xhi)
     if panel.logy:
         ylo, yhi, yt = _log_ticks(ylo - 0.05, yhi + 0.05)
-    else:
-        ylo, yhi, yt = nice_ticks(ylo - pad, yhi + pad)
+    else:  # the data range plus 3 %, ticks inside it
+        ylo, yhi = ylo - pad, yhi + pad
+        if yhi - ylo <= 1e-12 * max(abs(ylo), abs(yhi), 1.0):
+            ylo, yhi = ylo - max(abs(ylo) * 0.05, 1e-3), yhi + max(abs(yhi) * 0.05, 1e-3)
+        yt = [v for v in nice_ticks(ylo, yhi)[2] if ylo - 1e-12 <= v <= yhi + 1e-12]
     return _Axes(x0, y0, w, h, xlo, xhi, ylo, yhi, xt, yt, panel.logx, panel.logy)
 
 

@@ -144,9 +144,12 @@
       }
     });
     if (!isFinite(lo)) return;
-    var pad = 0.03 * (hi - lo), yt = niceTicks(lo - pad, hi + pad, 6);
+    var pad = 0.03 * (hi - lo);
+    if (!(hi - lo > 1e-12 * Math.max(Math.abs(lo), Math.abs(hi), 1))) {
+      pad = Math.max(Math.abs(lo) * 0.05, 1e-3);
+    }
     this.xl = [a, b];
-    this.yl = [yt.lo, yt.hi];
+    this.yl = [lo - pad, hi + pad];
     this.redraw();
   };
 

@@ -161,7 +161,7 @@ def _table_html(tid: str, tb: dict[str, Any]) -> str:
             + '</td><td class="l">'
             + ("thesis (measured on its rig)" if row["measured"] else "thesis")
             + "</td>"
-            + "".join(f"<td>{_fmt(row['thesis'].get(c))}</td>" for c in cols)
+            + "".join(f"<td>{_printed(row['thesis'].get(c))}</td>" for c in cols)
             + "</tr>"
         )
         emu = row["kind"] == "emulated rig"
@@ -192,12 +192,27 @@ def _table_html(tid: str, tb: dict[str, Any]) -> str:
 
 
 def _link_tables(text: str) -> str:
-    """Escaped text with "Table 4.3" turned into links to that table."""
+    """Escaped text with "Table 4.3" turned into links to that table (when the report
+    has it)."""
     import re
 
-    return re.sub(r"Tables? ((?:\d\.\d(?:, | and )?)+)",
-                  lambda m: re.sub(r"(\d\.\d)", r"<a href='#table-\1'>\1</a>", m.group(0)),
-                  text)  # fmt: skip
+    from .thesis_data import TABLES
+
+    def link(m: re.Match) -> str:
+        t = m.group(1)
+        return f"<a href='#table-{t}'>{t}</a>" if t in TABLES else t
+
+    return re.sub(r"Tables? ((?:\d\.\d(?:, | and |/)?)+)",
+                  lambda m: re.sub(r"(\d\.\d)", link, m.group(0)), text)  # fmt: skip
+
+
+def _printed(v: Any) -> str:
+    """A thesis value as the thesis printed it (0.065 stays 0.065, 6.10 stays 6.10)."""
+    if v is None:
+        return "–"
+    f = float(v)
+    s = f"{f:.2f}" if abs(round(f * 100) - f * 100) < 1e-9 else f"{f:g}"
+    return "0" if f == 0 else s.replace("-", "−")
 
 
 def _figure_html(fid: str, caption: str, svg: str, interactive: bool) -> str:
@@ -486,11 +501,13 @@ def render_html(study: Any, svgs: dict[str, str], findings: list[str]) -> str:
             + " rad/s.</p>"
         )
         a("<table><tr><th class='l'>Model</th><th>N</th><th>ω₁</th><th>ω₂</th><th>ω₃</th></tr>")
-        for key in ("beam", "assumed_modes", "thesis_rayleigh", "thesis_rayleigh_literal"):
+        for key, name in (("beam", "beam (clamped)"), ("assumed_modes", "assumed-modes (clamped)"),
+                          ("thesis_rayleigh", "thesis-rayleigh, ω_R ∝ N²"),
+                          ("thesis_rayleigh_literal", "thesis-rayleigh, ω_R = ω")):  # fmt: skip
             for r in conv[key]:
                 ws = list(r["omega"]) + [None] * 3
                 a(
-                    f"<tr><td class='l'>{_esc(key)}</td><td>{r['N']}</td>"
+                    f"<tr><td class='l'>{_esc(name)}</td><td>{r['N']}</td>"
                     + "".join(f"<td>{_fmt(w, 5)}</td>" for w in ws[:3])
                     + "</tr>"
                 )

@@ -842,10 +842,19 @@ def _rig_closed(
                   "n_clamped": int(rr.n_clamped)}, description)  # fmt: skip
 
 
+def auto_design_lumped(lum: Any, cfg: StudyConfig) -> Any:
+    """The study's automatic design: exactly ``flexlink design lumped --auto`` (the same
+    defaults and seed 0) unless ``cfg.auto_budget`` sets a smaller search (tests)."""
+    from ..control.auto import auto_design
+
+    keys = ("n_initial", "n_rounds", "n_per_round")
+    budget = {} if cfg.auto_budget is None else dict(zip(keys, cfg.auto_budget, strict=True))
+    return auto_design(lum, seed=0, t_end=cfg.t_end, **budget)
+
+
 def sec_beyond(s: Study, designs: Designs) -> None:
     """Beyond the thesis: auto design, shaping, LQG, robustness, Rayleigh gains on the rig."""
     cfg = s.config
-    from ..control.auto import auto_design
     from ..control.controller import StateFeedback
     from ..control.observers import kalman, lqg_closed_loop
     from ..control.robust import loop_margins, payload_sweep, stiffness_sweep
@@ -855,10 +864,7 @@ def sec_beyond(s: Study, designs: Designs) -> None:
 
     lum = s.model("lumped")
     b = s.results["beyond"]
-    # exactly `flexlink design lumped --auto` (its defaults) unless a budget is configured
-    keys = ("n_initial", "n_rounds", "n_per_round")
-    budget = {} if cfg.auto_budget is None else dict(zip(keys, cfg.auto_budget, strict=True))
-    ad = auto_design(lum, seed=0, t_end=cfg.t_end, **budget)
+    ad = auto_design_lumped(lum, cfg)
     ctrl = ad.controller
     d = s.study(
         "lumped_auto",

@@ -2,8 +2,8 @@
 
 Values are typed from the thesis text (shared/seeds/000_e25cde9418461265.txt). Where
 the thesis prints a deflection as "(negative)" the value here is negative; elsewhere it
-prints a magnitude (Table 3.2: "between 6.10° and -6.11°"), kept positive and compared
-by magnitude (:data:`MAGNITUDE_ONLY`).
+prints a magnitude (Table 3.2: "between 6.10° and -6.11°"), kept positive. The report
+compares every deflection by magnitude (:data:`flexlink.study.prose.DIFF_DEFINITION`).
 
 Examples
 --------
@@ -27,7 +27,6 @@ __all__ = [
     "APPENDIX_III_C",
     "APPENDIX_III_POLES",
     "APPENDIX_II_CTRB_RANK",
-    "MAGNITUDE_ONLY",
 ]
 
 #: the five metrics of the thesis's tables, in the column order of Chapters 4-5
@@ -168,9 +167,6 @@ TABLES: dict[str, dict[str, Any]] = {
         "measured": ["Single link flexible manipulator (LQR)"],
     },
 }
-
-#: tables whose deflection the thesis prints as a magnitude (compared by |value|)
-MAGNITUDE_ONLY: frozenset[str] = frozenset({"3.2", "3.3", "3.4", "5.2"})
 
 #: Table 5.1 (the specs)
 TABLE_5_1: dict[str, float] = {
