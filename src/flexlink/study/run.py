@@ -1,8 +1,10 @@
 """The thesis's study end to end: every reproduced figure and table, and what goes beyond.
 
-:func:`run_study` runs the sections in order (each a function of :class:`Study`),
-collecting numbers in ``study.results`` (what ``results.json`` holds), figures in
-``study.figures`` and report text in ``study.sections``. Everything is seeded; no
+:func:`run_study` runs the sections in order, collecting numbers in ``study.results``
+(what ``results.json`` holds), traces in ``study.traces`` and figures in
+``study.figures``; a section hands what a later one needs explicitly, as a typed
+result (:class:`OpenLoopInputs`, :class:`Designs`). The words of the report (table
+notes, captions) come from :mod:`flexlink.study.prose`. Everything is seeded; no
 timestamps enter the results.
 
 Inferred inputs (the thesis does not document them) are fitted here, stated in the
@@ -212,13 +214,12 @@ def fit_input(lin: Any, family: Callable[[float, float], Any], x0: tuple[float, 
 # ----------------------------------------------------------------------------------
 @dataclass
 class Study:
-    """State of one run: configuration, numbers, traces, figures and report text."""
+    """State of one run: configuration, numbers (``results``), traces and figures."""
 
     config: StudyConfig = field(default_factory=StudyConfig)
     results: dict[str, Any] = field(default_factory=dict)
     traces: dict[str, dict[str, Any]] = field(default_factory=dict)
     figures: list[FigureSpec] = field(default_factory=list)
-    notes: dict[str, list[str]] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
     _models: dict[str, Any] = field(default_factory=dict)
 
@@ -253,9 +254,6 @@ class Study:
             self.results["models"][key] = entry
             self._models[key] = lin
         return self._models[key]
-
-    def note(self, section: str, text: str) -> None:
-        self.notes.setdefault(section, []).append(text)
 
     def study(self, sid: str, data: dict[str, Any], description: str) -> dict[str, Any]:
         """Record a simulated study: metrics in the results, the trace for figures."""
@@ -427,9 +425,6 @@ def sec_models(s: Study) -> None:
     s.model("assumed-modes", n_modes=cfg.am_modes, params="consistent", zeta=0.03)
     g1 = s.results["models"]["thesis-rayleigh,N=1"]["dc_gain_theta_rad_per_V"]
     s.results["rayleigh_voltage_for_80deg"] = {"N=1": TARGET / g1}
-    s.note("models", f"thesis-rayleigh N = 1 reproduces Appendix III: largest relative "
-           f"difference {s.results['appendix_III']['max_rel_err_A']:.2e} in A, "
-           f"{s.results['appendix_III']['max_rel_err_C']:.2e} in C (printed to 6 digits).")  # fmt: skip
 
 
 def sec_ch3(s: Study) -> OpenLoopInputs:
