@@ -51,20 +51,11 @@ def test_tie_tolerance_and_batch_axis():
 
 
 def test_batch_path_same_rule():
-    """The batched closed-loop metrics use the same rule as step_metrics."""
-    from flexlink.metrics import batch_step_metrics
+    """The batched metrics (one row per simulation) use the same rule as step_metrics."""
+    from flexlink.metrics import step_metrics_batch
 
-    # y = [theta, alpha]: a lightly damped oscillator driven by the step as alpha, so the
-    # first (negative) swing is the largest; the hub is a first-order lag
-    w, z = 20.0, 0.05
-    A = np.array([[-5.0, 0, 0], [0, 0, 1], [0, -(w**2), -2 * z * w]])
-    B = np.array([[5.0], [0.0], [-1.0]])
-    C = np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 0]])
-    D = np.zeros((3, 1))
-    m = batch_step_metrics(A[None], B[None], C[None], D[None], target=1.0, t_end=3.0)
-    t = np.arange(0, 3.0 + 5e-4, 1e-3)
-    wd = w * np.sqrt(1 - z**2)
-    alpha = -(1 / w**2) * (1 - np.exp(-z * w * t) * (np.cos(wd * t) + z * w / wd * np.sin(wd * t)))
-    want = np.rad2deg(signed_extremum(alpha))
-    assert want < 0
-    assert m["max_deflection_deg"][0] == pytest.approx(want, rel=1e-3)
+    t, a1 = _two_swings(-1.8394011, 1.8393961)
+    _, a2 = _two_swings(-1.0, 1.5)
+    y = np.vstack([1.0 - np.exp(-5 * t)] * 2)
+    m = step_metrics_batch(t, y, target=1.0, alpha=np.vstack([a1, a2]))
+    np.testing.assert_allclose(m["max_deflection_deg"], [-1.8394011, 1.5], rtol=1e-6)
