@@ -79,7 +79,7 @@ def summary_rows(results: dict[str, Any]) -> list[tuple[str, ...]]:
         for row in tb["rows"]:
             cells = [row["label"], row["kind"]]
             for k in SUMMARY_KEYS:
-                cells.append(f"{_fmt(row['thesis'].get(k))} / {_fmt(row['ours'].get(k))}")
+                cells.append(f"{_printed(row['thesis'].get(k))} / {_fmt(row['ours'].get(k))}")
             key = tuple(cells)
             if key not in tables:
                 tables[key] = []
