@@ -39,7 +39,50 @@ __all__ = [
     "metrics_from_result",
     "METRIC_KEYS",
     "SUMMARY_KEYS",
+    "DEFLECTION_TIE_RTOL",
+    "signed_extremum",
 ]
+
+
+#: the largest positive and the largest negative swing of alpha count as a tie when they
+#: differ by less than this fraction (0.1 %: below what a 1 ms grid resolves on the
+#: link's modes); the one that came first gives the sign
+DEFLECTION_TIE_RTOL = 1e-3
+
+
+def _pick_extremum(pos: Any, ipos: Any, neg: Any, ineg: Any) -> np.ndarray:
+    """The signed extremum from the largest positive swing ``pos`` (at index ``ipos``) and
+    the largest negative swing's magnitude ``neg`` (at ``ineg``): see signed_extremum."""
+    pos, neg = np.asarray(pos, float), np.asarray(neg, float)
+    tie = np.abs(pos - neg) <= DEFLECTION_TIE_RTOL * np.maximum(pos, neg)
+    take_pos = np.where(tie, np.asarray(ipos) <= np.asarray(ineg), pos > neg)
+    return np.where(take_pos, pos, -neg)
+
+
+def signed_extremum(a: Any, axis: int = -1) -> np.ndarray:
+    """The sign of a maximum: the value at the largest ``|a|`` along ``axis``.
+
+    When the largest positive and the largest negative swing differ by less than
+    :data:`DEFLECTION_TIE_RTOL` (relative), they are a tie and the swing that came first
+    (lowest index) is returned: a response with a negative and a positive swing of equal
+    size reports the sign of the first swing, whatever the last bits of the simulation
+    say.
+
+    Examples
+    --------
+    >>> float(signed_extremum([0.0, -1.8394011, 0.5, 1.8393961]))
+    -1.8394011
+    >>> float(signed_extremum([0.0, -1.8393580, 0.5, 1.8393582]))
+    -1.839358
+    >>> float(signed_extremum([0.0, 1.0, -3.0, 2.0]))
+    -3.0
+    """
+    a = np.moveaxis(np.asarray(a, dtype=float), axis, -1)
+    pos, neg = np.maximum(a, 0.0), np.maximum(-a, 0.0)
+    ip, ineg = np.argmax(pos, axis=-1), np.argmax(neg, axis=-1)
+    pm = np.take_along_axis(pos, ip[..., None], -1)[..., 0]
+    nm = np.take_along_axis(neg, ineg[..., None], -1)[..., 0]
+    return _pick_extremum(pm, ip, nm, ineg)
 
 
 class MetricsError(FlexlinkError, ValueError):
@@ -95,7 +138,9 @@ class StepMetrics:
         ``100 |target - y_final| / |target - y0|`` (% of the commanded step;
         from rest, % of the target).
     max_deflection_deg : float
-        Signed extremum of the tip deflection (deg): the value with the largest magnitude.
+        Signed extremum of the tip deflection (deg): the value with the largest magnitude,
+        near-ties (within :data:`DEFLECTION_TIE_RTOL`) resolved by the first in time
+        (:func:`signed_extremum`).
     peak_voltage : float
         ``max |u|`` (V), including the kick at ``t0``.
     peak_time : float
@@ -312,8 +357,7 @@ def _metrics_core(
             raise MetricsError(f"alpha has {Al.shape[0]} rows; y has {nb}")
         nonfinite |= ~np.all(np.isfinite(Al), axis=1)
         Al = np.where(np.isfinite(Al), Al, 0.0)
-        ia = np.argmax(np.abs(Al), axis=1)
-        max_defl = np.rad2deg(Al[rows, ia])
+        max_defl = np.rad2deg(signed_extremum(Al, axis=1))
         if residual_after is None:
             # samples after the last one outside the band (all samples if never outside)
             first = np.where(anyout, last + 1, 0)
