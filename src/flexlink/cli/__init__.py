@@ -35,6 +35,8 @@ COMMANDS: tuple[str, ...] = (
     "reproduce",
     "import_",
     "data",
+    "bench_controllers",
+    "app",
 )
 
 
