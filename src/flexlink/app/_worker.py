@@ -21,7 +21,7 @@ def _report_progress(expected: int) -> None:
         from ..control import batch
     except ImportError:  # pragma: no cover - layout changed: no progress, still a result
         return
-    orig = getattr(batch, "batch_step_metrics", None)
+    orig = getattr(batch, "closed_loop_metrics", None)
     if orig is None:  # pragma: no cover
         return
     done = [0]
@@ -34,7 +34,7 @@ def _report_progress(expected: int) -> None:
         sys.stderr.flush()
         return out
 
-    batch.batch_step_metrics = counted
+    batch.closed_loop_metrics = counted
 
 
 def main() -> int:
