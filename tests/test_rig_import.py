@@ -168,9 +168,10 @@ def test_2dsfl_profile_matches_the_scope_buffers():
     assert log.meta["parameters"]["Ks1"] == pytest.approx(39.957, rel=1e-4)
 
 
-def test_2dsfl_workspace_dump_lists_every_variable(capsys):
-    assert main(["import", LQR, "--out", "/nonexistent-dir/x.csv"]) == 2
+def test_2dsfl_workspace_dump_lists_every_variable(tmp_path, capsys):
+    assert main(["import", LQR, "--out", str(tmp_path / "x.csv")]) == 2
     err = capsys.readouterr().err
+    assert not (tmp_path / "x.csv").exists()
     for name in ("stage1_X1_meas (Structure With Time)", "stage2_X2_sim", "data_th11 10000×3",
                  "K1 4", "A1 4×4"):  # fmt: skip
         assert name in err
@@ -302,6 +303,13 @@ def test_profile_errors_name_the_key(tmp_path):
         load_profile(str(p))
     with pytest.raises(DataError, match="unknown profile 'nope'"):
         load_profile("nope")
+
+
+def test_out_checked_before_reading(tmp_path, capsys):
+    assert main(["import", LQR, "--profile", "2dsfl", "--out", str(tmp_path / "x.xlsx")]) == 2
+    assert "use one of .parquet, .csv" in capsys.readouterr().err
+    assert main(["import", LQR, "--out", "/nonexistent-dir/x.csv"]) == 2
+    assert "does not exist" in capsys.readouterr().err
 
 
 def test_data_command_lists_shipped_logs(capsys):

@@ -71,13 +71,13 @@ def run(args: argparse.Namespace) -> int:
     import math
 
     from ..control.controller import controller_from_dict
-    from ..errors import DataError, DesignError
+    from ..errors import DesignError
     from ..rig.compare import compare_log, log_input_kind, plot_compare
-    from ._common import load_from_args
+    from ._common import PLOT_FORMATS, check_output_path, load_from_args
     from ._control_args import controller_from_args
 
-    if args.plot and args.plot.rsplit(".", 1)[-1].lower() not in ("png", "pdf", "svg"):
-        raise DataError(f"--plot {args.plot}: choose a .png, .pdf or .svg file")
+    if args.plot:
+        check_output_path(args.plot, "--plot", formats=PLOT_FORMATS)
     log = log_from_args(args)
     lin = load_from_args(args).linearize().dense()
     c = controller_from_args(args, lin)

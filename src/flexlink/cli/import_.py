@@ -55,12 +55,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..errors import DataError
     from ..rig.base import Calibration
     from ..rig.importer import import_sources, write_log
+    from ._common import check_output_path
 
-    if not args.out.lower().endswith((".parquet", ".csv")):
-        raise DataError(f"--out {args.out}: give a .parquet or .csv file")
+    check_output_path(args.out, "--out", formats=("parquet", "csv"))
     cal = Calibration.load(args.calibration) if args.calibration else None
     r = import_sources(args.sources, profile=args.profile, mapping=pairs(args.map, "--map"),
                        units=pairs(args.units, "--units"), calibration=cal,

@@ -509,5 +509,9 @@ def plot_compare(result: dict[str, Any], log: Any, path: str) -> None:
         a[0].set_title(f"{result['mode']}: fit θ{sfx} {f[f'theta{sfx}']:.1f} %, "
                        f"α{sfx} {f[f'alpha{sfx}']:.1f} %")  # fmt: skip
     fig.tight_layout()
-    fig.savefig(path, dpi=100, format=ext)
-    plt.close(fig)
+    from .._io import atomic_write
+
+    try:
+        atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100, format=ext), suffix="." + ext)
+    finally:
+        plt.close(fig)
