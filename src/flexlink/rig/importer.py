@@ -282,9 +282,10 @@ def import_sources(
         if is_log_column(s.stem) and s.stem not in chosen and len(data) == 1:
             chosen[s.stem] = (s, data[0])
     if not any(c != "t" for c in chosen):
+        hint = "" if prof is not None else _matching_profiles(idx)
         raise DataError(
             f"{', '.join(s.label for s in sources)}: cannot tell which variables hold the log's "
-            "columns (theta, alpha, ...): give --map COLUMN=SOURCE or --profile; numeric "
+            f"columns (theta, alpha, ...): give --map COLUMN=SOURCE or --profile{hint}; numeric "
             f"variables:\n{idx.listing()}"
         )
     if "t" not in chosen:
@@ -294,9 +295,41 @@ def import_sources(
     cal, cal_note = _calibration(calibration, prof)
     _convert(cols, info, units or {}, prof, sources, chosen, cal, cal_note, notes)
     _check_values(cols, info, rate_tol, res is not None, notes)
+    rate = (prof.rig.get("sample_rate_hz") if prof is not None else None) or None
+    if rate:
+        got = 1.0 / float(np.median(np.diff(cols["t"])))
+        if abs(got - float(rate)) > 0.01 * float(rate):
+            notes.append(f"sample rate {got:.6g} Hz, the profile {prof.name} says {rate} Hz")
     meta = _meta(prof, idx, sources, notes)
     return ImportResult(columns=cols, info=info, sources=[s.label for s in sources], meta=meta,
                         notes=notes)  # fmt: skip
+
+
+def _matching_profiles(idx: _Index) -> str:
+    """`` (the bundled profile NAME maps N columns of these files)`` or ""."""
+    from .profile import bundled_profiles
+
+    hits = []
+    for name in bundled_profiles():
+        try:
+            prof = load_profile(name)
+            n = sum(1 for c, alts in prof.columns.items() if c != "t" and any(
+                _safe_find(idx, a) for a in alts))  # fmt: skip
+        except DataError:
+            continue
+        if n:
+            hits.append((n, name))
+    if not hits:
+        return ""
+    n, name = max(hits)
+    return f" (the bundled profile {name!r} maps {n} column{'' if n == 1 else 's'} of these files: --profile {name})"
+
+
+def _safe_find(idx: _Index, addr: str) -> bool:
+    try:
+        return idx.find(addr) is not None
+    except DataError:
+        return False
 
 
 def _check_column_name(col: str, where: str) -> None:

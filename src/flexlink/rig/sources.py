@@ -77,8 +77,13 @@ class Source:
         return os.path.basename(self.path)
 
     def describe(self) -> str:
-        """Every numeric variable with its shape, one per line."""
-        return "\n".join(f"  {self.label}: {x}" for x in self.listing)
+        """Every numeric variable with its shape, one per line (scalars on one line)."""
+        scal = [x[: -len(" scalar")] for x in self.listing if x.endswith(" scalar")]
+        rest = [x for x in self.listing if not x.endswith(" scalar")]
+        lines = [f"  {self.label}: {x}" for x in rest]
+        if scal:
+            lines.append(f"  {self.label}: scalars: {', '.join(scal)}")
+        return "\n".join(lines)
 
 
 def describe_array(a: np.ndarray) -> str:
