@@ -18,6 +18,7 @@ SCRIPTS = [
     "bench_sim.py",
     "bench_montecarlo.py",
     "bench_rig.py",
+    "bench_import.py",
 ]
 
 
