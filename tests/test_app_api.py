@@ -115,11 +115,13 @@ def test_exported_design_is_what_run_experiment_reads(client, tmp_path):
 
 def test_compare_and_identify_an_uploaded_log_equal_cli(client):
     log = os.path.join(DATA, "voltage_step")
-    ref = cli_json("compare", log, "lumped", "--json")
+    # a log without a reference needs a target (issue 11)
+    ref = cli_json("compare", log, "lumped", "--target", "60", "--json")
     r = client.post(
         "/api/compare",
-        json={"model": "lumped", "log": upload("log.parquet", "voltage_step", meta=True)},
-    )
+        json={"model": "lumped", "target": 60,
+              "log": upload("log.parquet", "voltage_step", meta=True)},
+    )  # fmt: skip
     assert r.status_code == 200, r.text
     got = r.json()["compare"]
     assert got["log"] == "log.parquet"  # the uploaded file's name, not a server path

@@ -633,8 +633,13 @@ def compare_json(body: Mapping[str, Any], *, traces: bool = True) -> dict[str, A
             d = (log.meta or {}).get("controller")
             if not d:
                 raise RequestError("the log's meta.json records no controller; give a kind")
-            c = controller_from_dict(d, lin)
-        r = compare_log(log, lin, controller=c)
+            c = d if isinstance(d, dict) and "stages" in d else controller_from_dict(d, lin)
+        target = getattr(args, "target", None)
+        u_max = getattr(args, "vmax", None)
+        u_max = getattr(args, "imax", None) if u_max is None else u_max
+        r = compare_log(log, lin, controller=c,
+                        target=None if target is None else math.radians(target),
+                        input_kind=getattr(args, "input_kind", None), u_max=u_max)  # fmt: skip
         pub = {k: v for k, v in r.items() if not k.startswith("_")}
         if traces:
             t = np.asarray(r["_t"])

@@ -213,6 +213,7 @@ def import_sources(
     resample: str | tuple[str, float | None] | None = None,
     rate_tol: float = 0.01,
     keep_unmapped: bool = True,
+    required: tuple[str, ...] | str | None = None,
 ) -> ImportResult:
     """Read ``paths`` and build one log in flexlink's layout (see the module docstring).
 
@@ -229,6 +230,9 @@ def import_sources(
         1/16.5 rad/V, offset 0), which the notes then name.
     resample : str, optional
         ``METHOD[:DT]``; without it, columns on different time bases are an error.
+    required : tuple of str or "log", optional
+        Columns that must be there (checked before the values); ``"log"``: ``t``,
+        ``theta``, ``alpha``, or per joint ``theta_k``, ``alpha_k`` in a multi-joint log.
     keep_unmapped : bool
         Keep table columns that are not log columns (e.g. a flexlink log's ``encoder_counts``)
         when they share the log's time base.
@@ -294,6 +298,7 @@ def import_sources(
     _keep_extra(cols, info, sources, chosen, keep_unmapped)
     cal, cal_note = _calibration(calibration, prof)
     _convert(cols, info, units or {}, prof, sources, chosen, cal, cal_note, notes)
+    _check_required(cols, sources, required)
     _check_values(cols, info, rate_tol, res is not None, notes)
     rate = (prof.rig.get("sample_rate_hz") if prof is not None else None) or None
     if rate:
@@ -330,6 +335,24 @@ def _safe_find(idx: _Index, addr: str) -> bool:
         return idx.find(addr) is not None
     except DataError:
         return False
+
+
+def _check_required(cols, sources, required) -> None:  # noqa: ANN001
+    if required is None:
+        return
+    if required == "log":
+        joints = sorted(
+            {int(k.split("_")[1]) for k in cols if re.fullmatch(r"(theta|alpha)_\d+", k)}
+        )
+        required = ("t", "theta", "alpha") if not joints else ("t",) + tuple(
+            f"{c}_{k}" for k in joints for c in ("theta", "alpha"))  # fmt: skip
+    missing = [c for c in required if c not in cols]
+    if missing:
+        label = ", ".join(s.path for s in sources)
+        raise DataError(
+            f"{label}: missing column {missing[0]!r} (columns present: {', '.join(cols)}); "
+            "give a column mapping"
+        )
 
 
 def _check_column_name(col: str, where: str) -> None:

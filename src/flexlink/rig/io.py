@@ -258,7 +258,8 @@ def load_log(
         files.append(f)
         meta_path = meta_path or m
     r = import_sources(files, profile=profile, mapping=mapping, units=units,
-                       calibration=calibration, resample=resample, rate_tol=rate_tol)  # fmt: skip
+                       calibration=calibration, resample=resample, rate_tol=rate_tol,
+                       required="log" if required is None else required)  # fmt: skip
     cols: dict[str, np.ndarray] = dict(r.columns)
     if calibration is not None and "encoder_counts" in cols and "sg_volts" in cols and not mapping:
         cols["theta"] = calibration.counts_to_rad(cols["encoder_counts"])
