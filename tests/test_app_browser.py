@@ -177,13 +177,16 @@ def test_export_design_json_reads_back_in_the_cli(page, tmp_path):
 
 def test_upload_a_bundled_log_and_see_the_comparison(page):
     page.select_option("[name=model]", "lumped")
-    run = os.path.join(DATA, "voltage_step")
+    # the closed-loop run replayed through its recorded controller (issue 11: an open-loop
+    # log without a reference now needs a target, which the page does not ask for)
+    run = os.path.join(DATA, "lqr")
     page.set_input_files(
         "#log-file", [os.path.join(run, "log.parquet"), os.path.join(run, "meta.json")]
     )
+    page.check("#closed-loop")
     page.click("#do-compare")
     page.wait_for_selector("[data-fit=theta_nrmse_pct]", timeout=30000)
-    ref = cli_json("compare", run, "lumped", "--json")
+    ref = cli_json("compare", run, "lumped", "--closed-loop", "--json")
     shown = float(page.get_attribute("[data-fit=theta_nrmse_pct]", "data-value"))
     assert shown == ref["fit"]["theta_nrmse_pct"]
     assert page.locator("#plot-log-theta path").count() == 2
