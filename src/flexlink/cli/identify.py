@@ -48,12 +48,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "parameters (a voltage step or pulse).")  # fmt: skip
     add_log_args(p)
     p.add_argument("--kind", default="auto",
-                   choices=("auto", "free-vibration", "voltage", "frequency-response"),
+                   choices=("auto", "free-vibration", "voltage", "voltage-step",
+                            "frequency-response"),
                    help="free-vibration: free-decay windows found in the log (default for a "
                    "closed-loop log); voltage: an open-loop voltage step or pulse; "
                    "frequency-response: a table with columns omega, magnitude, phase; auto "
                    "(default) picks voltage for an open-loop log whose hub moves under a "
-                   "logged voltage, else free-vibration")  # fmt: skip
+                   "logged voltage, else free-vibration; voltage-step is another name for voltage")  # fmt: skip
     p.add_argument("--link", type=int, default=1, metavar="K",
                    help="joint/link K of a multi-joint log (default 1)")  # fmt: skip
     p.add_argument("--t-start", type=float, metavar="S", help="search from this time (s)")
@@ -128,7 +129,8 @@ def run(args: argparse.Namespace) -> int:
             hold = {} if args.hold_ratio is None else {"hold_ratio": args.hold_ratio}
             if args.min_r2 is not None:
                 hold["min_r2"] = args.min_r2
-            r = identify_log(log, kind=args.kind, J_s=args.Js, m=args.mass, L=args.length,
+            kind = "voltage" if args.kind == "voltage-step" else args.kind
+            r = identify_log(log, kind=kind, J_s=args.Js, m=args.mass, L=args.length,
                              link=args.link, t_start=args.t_start, t_end=args.t_end,
                              model=model, **hold)  # fmt: skip
     except NotIdentifiable as exc:
