@@ -26,6 +26,7 @@ BUNDLED: dict[str, str] = {
     "thesis-rayleigh": "flexlink.models.thesis_rayleigh",
     "beam": "flexlink.models.beam",
     "assumed-modes": "flexlink.models.assumed_modes",
+    "arm": "flexlink.models.arm",
 }
 
 

@@ -1,0 +1,706 @@
+"""``arm``: a planar serial chain of flexible links with full nonlinear rigid-body coupling.
+
+Each link ``k`` is a beam in a *floating frame* attached to its root tangent: the frame's
+origin is the root point ``R_k`` and its absolute angle is
+``phi_k = theta_1 + sum_{j<k} (psi_j + theta_{j+1})`` where ``theta_k`` is the joint angle
+(relative to link ``k-1``'s tip tangent) and ``psi_j`` is link ``j``'s elastic tip slope. In
+its frame a material point at ``x`` sits at ``(x, w(x))``: linear elasticity, transverse
+deflection only (no foreshortening, no geometric stiffening; ``docs/arm.md``). ``w`` is
+discretised with the finite elements of ``beam`` (:mod:`flexlink.models.fe`, clamped at
+the root) or with clamped-free assumed modes.
+
+**Equations (derived once, structured numeric assembly).** Each link is one body with
+coordinates ``p_k = (R_k, phi_k, e_k)``. Its kinetic energy depends on a few constant
+integrals of the link (with the point masses it carries):
+``m``, ``s_x = int rhoA x``, ``S0 = int rhoA N``, ``g = int (rhoA x N + rhoI N_beta)``,
+``J = int (rhoA x^2 + rhoI)``, the mass matrix ``Me`` and its translational part ``Mte``
+(all from the assembled FE matrices and the rigid translation/rotation vectors, so every
+beam theory is handled alike). The body's mass matrix (``A`` the rotation by ``phi``,
+``Jh`` the rotation by 90 degrees, ``u = (s_x, S0.e)``) and velocity terms are
+
+``M_RR = m I``, ``M_Rphi = A Jh u``, ``M_Re = A ey S0^T``, ``M_phiphi = J + e^T Mte e``,
+``M_phie = g^T``, ``M_ee = Me``;
+``h_R = A(-phi'^2 u - 2 phi' (S0.e') ex)``, ``h_phi = 2 phi' e^T Mte e'``,
+``h_e = -phi'^2 Mte e``
+
+(d'Alembert on the point acceleration ``R'' + A(Jh ubar phi'' - ubar phi'^2
++ 2 phi' Jh (0, w') + (0, w''))``). The chain is a velocity transformation
+``p' = B(z) z'``, ``p'' = B z'' + gamma(z, z')`` with the independent coordinates
+``z = (theta_1, e_1, ..., theta_n, e_n)``; the equations of motion are
+``B^T M_b B z'' = B^T (Q - h - M_b gamma) + Q_joints``, so the configuration-dependent mass
+matrix, centrifugal and Coriolis terms all follow from the per-body expressions. Gravity
+(``plane = vertical``) acts along ``-y``; energy is ``1/2 z'^T M z' + sum 1/2 e^T K e +
+g sum (m R_y + s_x sin phi + S0.e cos phi)`` (+ ``1/2 La i^2`` for inductive drives).
+
+Locked joints keep ``theta_k`` at the pose ``q_k`` (``joint_1 = locked``: the root clamped).
+Driven joints take ``tau_k`` (N m), ``current_k`` (A; ``tau = eta_g eta_m Kg kt i``) or
+``voltage_k`` (V; the armature of ``beam``: ``i = (V - km Kg theta_k') / Rm``, or a current
+state when ``La > 0``); every joint has viscous friction ``b_k``. The joint torque acts
+on ``theta_k`` and reacts on link ``k-1``'s tip.
+
+Examples
+--------
+>>> from flexlink.models.registry import load_model
+>>> lin = load_model("arm", {"N": 2}).linearize()
+>>> lin.inputs, lin.outputs[:4]
+(['tau_1', 'tau_2'], ['theta_1', 'theta_2', 'w_tip_1', 'w_tip_2'])
+>>> lin.states[:3]
+['theta_1', 'link1.node1.w', 'link1.node1.psi']
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.linalg as sla
+
+from ..bondgraph.linear import LinearModel
+from ..errors import ParameterError
+from . import fe
+from .arm_params import ArmConfig, arm_parameters, resolve_arm
+from .assumed_modes import _gauss, mode_shapes
+from .base import Model, ModelSpec
+
+__all__ = [
+    "SPEC",
+    "ArmModel",
+    "ArmSystem",
+    "LinkBody",
+    "link_body",
+    "ArmSpec",
+]
+
+_JH = np.array([[0.0, -1.0], [1.0, 0.0]])
+
+
+# ---------------------------------------------------------------------------
+# one link: the constant integrals of its floating-frame kinetic energy
+# ---------------------------------------------------------------------------
+@dataclass
+class LinkBody:
+    """A link in its floating frame, with the point masses and inertias it carries.
+
+    Attributes
+    ----------
+    L, m, sx, J : float
+        Length, mass, first and second moments ``int rhoA x``, ``int (rhoA x^2 + rhoI)``
+        about the root (point masses and rotor included).
+    S0, g, cw, cpsi : ndarray (ne,)
+        ``int rhoA N``; ``int (rhoA x N + rhoI N_beta)``; the tip deflection and tip slope
+        rows (``w_tip = cw . e``, ``psi_tip = cpsi . e``).
+    Me, Mte, Ke, De : ndarray (ne, ne)
+        Elastic mass (translational plus rotary), its translational part, stiffness and
+        modal damping of the link clamped at its root.
+    names : list of str
+        Elastic coordinate names (``node1.w``, ``node1.psi`` ... or ``mode1.q`` ...).
+    """
+
+    L: float
+    m: float
+    sx: float
+    J: float
+    S0: np.ndarray
+    g: np.ndarray
+    cw: np.ndarray
+    cpsi: np.ndarray
+    Me: np.ndarray
+    Mte: np.ndarray
+    Ke: np.ndarray
+    De: np.ndarray
+    names: list[str] = field(default_factory=list)
+
+    @property
+    def ne(self) -> int:
+        return int(self.Me.shape[0])
+
+
+def _fe_full(cfg: ArmConfig, k: int) -> tuple[np.ndarray, ...]:
+    lk = cfg.links[k]
+    N = lk.N
+    l = lk.L / N
+    theory = cfg.theory
+    kw = dict(l=l, EI=lk.EI, rhoA=lk.rhoA, kGA=lk.kGA if theory == "timoshenko" else None)
+    Me, Ke = fe.element_matrices(theory, rhoI=lk.rhoI, **kw)
+    Mt, _ = fe.element_matrices(theory, rhoI=0.0, **kw)
+    Mg, Kg = fe.assemble(N, Me, Ke)
+    Mtg, _ = fe.assemble(N, Mt, Ke)
+    n = 2 * (N + 1)
+    x = np.linspace(0.0, lk.L, N + 1)
+    u_tr = np.zeros(n)
+    u_tr[0::2] = 1.0
+    u_rot = np.zeros(n)
+    u_rot[0::2] = x
+    u_rot[1::2] = 1.0
+    cw = np.zeros(n)
+    cw[n - 2] = 1.0
+    cpsi = np.zeros(n)
+    cpsi[n - 1] = 1.0
+    names = [f"node{i}.{c}" for i in range(1, N + 1) for c in ("w", "psi")]
+    return Mg.toarray(), Mtg.toarray(), Kg.toarray(), u_tr, u_rot, cw, cpsi, names
+
+
+def _am_full(cfg: ArmConfig, k: int) -> tuple[np.ndarray, ...]:
+    lk = cfg.links[k]
+    n = lk.n_modes
+    L = lk.L
+    xs, ws = _gauss(L, panels=8 * n + 8)
+    phi, dphi, beta = mode_shapes(xs, L, n)
+    S = np.vstack([np.ones_like(xs), xs, phi])
+    dS = np.vstack([np.zeros_like(xs), np.ones_like(xs), dphi])
+    Mt = lk.rhoA * (S * ws) @ S.T
+    Mr = lk.rhoI * (dS * ws) @ dS.T
+    K = np.zeros((n + 2, n + 2))
+    Kq = lk.EI * (beta[:, None] ** 4) * ((phi * ws) @ phi.T)
+    K[2:, 2:] = 0.5 * (Kq + Kq.T)
+    phiL, dphiL, _ = mode_shapes(np.array([L]), L, n)
+    cw = np.concatenate([[1.0, L], phiL[:, 0]])
+    cpsi = np.concatenate([[0.0, 1.0], dphiL[:, 0]])
+    u_tr = np.zeros(n + 2)
+    u_tr[0] = 1.0
+    u_rot = np.zeros(n + 2)
+    u_rot[1] = 1.0
+    names = [f"mode{i}.q" for i in range(1, n + 1)]
+    return Mt + Mr, Mt, K, u_tr, u_rot, cw, cpsi, names
+
+
+def link_body(cfg: ArmConfig, k: int) -> LinkBody:
+    """The :class:`LinkBody` of link ``k`` (0-based) of a resolved arm."""
+    build = _fe_full if cfg.discretisation == "fe" else _am_full
+    M, Mt, K, u_tr, u_rot, cw_f, cpsi_f, names = build(cfg, k)
+    M = M.copy()
+    Mt = Mt.copy()
+    last = k == cfg.n_links - 1
+    m_tip = cfg.payload_mass if last else cfg.joints[k + 1].m_hub
+    J_tip = cfg.payload_inertia if last else cfg.joints[k + 1].J_stator
+    Mt += m_tip * np.outer(cw_f, cw_f)
+    M += m_tip * np.outer(cw_f, cw_f) + J_tip * np.outer(cpsi_f, cpsi_f)
+    # the rotor turns with the link's root tangent: it adds to J only
+    J = float(u_rot @ M @ u_rot) + cfg.joints[k].J_rotor
+    keep = slice(2, None)
+    Me = M[keep, keep]
+    Ke = K[keep, keep]
+    zeta = cfg.links[k].zeta
+    De = fe.modal_damping_matrix(Me, Ke, zeta, 0) if zeta > 0 else np.zeros_like(Me)
+    return LinkBody(
+        L=cfg.links[k].L,
+        m=float(u_tr @ Mt @ u_tr),
+        sx=float(u_tr @ Mt @ u_rot),
+        J=J,
+        S0=(Mt @ u_tr)[keep].copy(),
+        g=(M @ u_rot)[keep].copy(),
+        cw=cw_f[keep].copy(),
+        cpsi=cpsi_f[keep].copy(),
+        Me=0.5 * (Me + Me.T),
+        Mte=0.5 * (Mt[keep, keep] + Mt[keep, keep].T),
+        Ke=0.5 * (Ke + Ke.T),
+        De=De,
+        names=names,
+    )
+
+
+# ---------------------------------------------------------------------------
+# the chain: mass matrix, forces, energy, outputs
+# ---------------------------------------------------------------------------
+class ArmSystem:
+    """The nonlinear equations of a resolved arm, ``x = (q, q', i)``.
+
+    ``q`` are the independent coordinates that move: ``theta_k`` of joints that are not
+    locked and every link's elastic coordinates ``e_k``; ``i`` the armature currents of
+    voltage-driven joints with ``La_k > 0``.
+
+    Parameters
+    ----------
+    cfg : ArmConfig
+        The resolved parameters (:func:`flexlink.models.arm_params.resolve_arm`).
+    """
+
+    def __init__(self, cfg: ArmConfig):
+        self.cfg = cfg
+        n = cfg.n_links
+        self.n = n
+        self.bodies = [link_body(cfg, k) for k in range(n)]
+        self.i_theta: list[int] = []
+        self.e_idx: list[np.ndarray] = []
+        pos = 0
+        for b in self.bodies:
+            self.i_theta.append(pos)
+            self.e_idx.append(np.arange(pos + 1, pos + 1 + b.ne))
+            pos += 1 + b.ne
+        nz = pos
+        self.nz = nz
+        # absolute frame angles are linear in z: phi = Phi z
+        Phi = np.zeros((n, nz))
+        for k in range(n):
+            if k > 0:
+                Phi[k] = Phi[k - 1]
+                Phi[k, self.e_idx[k - 1]] += self.bodies[k - 1].cpsi
+            Phi[k, self.i_theta[k]] += 1.0
+        self.Phi = Phi
+        locked = [self.i_theta[k] for k in range(n) if cfg.joints[k].joint == "locked"]
+        self.free = np.array([i for i in range(nz) if i not in locked], dtype=int)
+        self.nq = len(self.free)
+        self.z_pose = np.zeros(nz)
+        for k in range(n):
+            self.z_pose[self.i_theta[k]] = cfg.joints[k].q
+        # stiffness, damping (modal, joint friction, back-emf of La = 0 voltage drives)
+        Kz = np.zeros((nz, nz))
+        Dz = np.zeros((nz, nz))
+        for k, b in enumerate(self.bodies):
+            ix = np.ix_(self.e_idx[k], self.e_idx[k])
+            Kz[ix] = b.Ke
+            Dz[ix] = b.De
+            jk = cfg.joints[k]
+            if jk.joint != "locked":
+                Dz[self.i_theta[k], self.i_theta[k]] += jk.b
+                if jk.joint == "driven" and jk.drive == "voltage" and jk.La == 0:
+                    Dz[self.i_theta[k], self.i_theta[k]] += jk.torque_gain * jk.Kg * jk.km / jk.Rm
+        self.Kz = Kz
+        self.Dz = Dz
+        # inputs: one per driven joint; F maps inputs (and currents) to joint torques
+        self.inputs: list[str] = []
+        self.input_joint: list[int] = []
+        self.current_joint: list[int] = []
+        F = []
+        Fi = []
+        for k, jk in enumerate(cfg.joints):
+            if jk.joint != "driven":
+                continue
+            self.inputs.append(f"{jk.input_name_base}_{k + 1}")
+            self.input_joint.append(k)
+            col = np.zeros(nz)
+            if jk.drive == "torque":
+                col[self.i_theta[k]] = 1.0
+            elif jk.drive == "current":
+                col[self.i_theta[k]] = jk.torque_gain
+            elif jk.La == 0:
+                col[self.i_theta[k]] = jk.torque_gain / jk.Rm
+            else:
+                self.current_joint.append(k)
+                ci = np.zeros(nz)
+                ci[self.i_theta[k]] = jk.torque_gain
+                Fi.append(ci)
+            F.append(col)
+        self.F = np.array(F).T if F else np.zeros((nz, 0))
+        self.Fi = np.array(Fi).T if Fi else np.zeros((nz, 0))
+        self.ni = len(self.current_joint)
+        self.nx = 2 * self.nq + self.ni
+        self.g = cfg.g
+        self._precompute()
+
+    # -- names ----------------------------------------------------------------
+    def coordinate_names(self) -> list[str]:
+        """Names of ``z`` (all coordinates, locked ones included)."""
+        out = []
+        for k, b in enumerate(self.bodies):
+            out.append(f"theta_{k + 1}")
+            out.extend(f"link{k + 1}.{nm}" for nm in b.names)
+        return out
+
+    def state_names(self) -> list[str]:
+        """Names of ``x = (q, q', i)``."""
+        z = self.coordinate_names()
+        q = [z[i] for i in self.free]
+        qd = [("d" + nm) if nm.startswith("theta_") else nm + "_dot" for nm in q]
+        return q + qd + [f"motor{k + 1}.i" for k in self.current_joint]
+
+    def output_names(self) -> list[str]:
+        n = self.n
+        r = range(1, n + 1)
+        return (
+            [f"theta_{k}" for k in r]
+            + [f"w_tip_{k}" for k in r]
+            + [f"alpha_{k}" for k in r]
+            + ["x_tip", "y_tip"]
+            + [f"dtheta_{k}" for k in r]
+        )
+
+    # -- kinematics and dynamics ------------------------------------------------
+    def _z(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        z = self.z_pose.copy()
+        zd = np.zeros(self.nz)
+        z[self.free] = x[: self.nq]
+        zd[self.free] = x[self.nq : 2 * self.nq]
+        return z, zd
+
+    def _precompute(self) -> None:
+        """Constant arrays of the vectorised chain (rows per link over ``z``)."""
+        n, nz = self.n, self.nz
+        bodies = self.bodies
+        self._S0z = np.zeros((n, nz))
+        self._CWz = np.zeros((n, nz))
+        self._Gz = np.zeros((n, nz))
+        self._Lind = np.zeros((n, nz))
+        self._Mtez = np.zeros((nz, nz))
+        Mc = np.zeros((nz, nz))
+        for k, b in enumerate(bodies):
+            ek = self.e_idx[k]
+            self._S0z[k, ek] = b.S0
+            self._CWz[k, ek] = b.cw
+            self._Gz[k, ek] = b.g
+            self._Lind[k, ek] = 1.0
+            self._Mtez[np.ix_(ek, ek)] = b.Mte
+            Mc[np.ix_(ek, ek)] = b.Me
+        self._m = np.array([b.m for b in bodies])
+        self._sx = np.array([b.sx for b in bodies])
+        self._L = np.array([b.L for b in bodies])
+        self._J = np.array([b.J for b in bodies])
+        P = self.Phi
+        Mc += P.T @ (self._J[:, None] * P) + P.T @ self._Gz + self._Gz.T @ P
+        self._Mconst = Mc
+        self._m2 = np.repeat(self._m, 2)
+
+    def _chain(self, z: np.ndarray, zd: np.ndarray, *, need_mass: bool = True) -> tuple:
+        """Mass matrix ``M(z)``, forces ``f(z, z')`` without inputs, the tip point and its rows.
+
+        Vectorised over the links: every per-body expression of the module docstring is
+        evaluated for all links at once and the chain's ``R_k``, ``B_R,k`` and ``gamma_k``
+        are exclusive cumulative sums of the per-link increments.
+        """
+        n = self.n
+        P = self.Phi
+        phi = P @ z
+        w = P @ zd
+        c = np.cos(phi)
+        s = np.sin(phi)
+        s0e = self._S0z @ z
+        s0ed = self._S0z @ zd
+        cwe = self._CWz @ z
+        cwed = self._CWz @ zd
+        Mtez = self._Mtez @ z
+        sx, L, m = self._sx, self._L, self._m
+        w2 = w * w
+        # per-link vectors (n, 2)
+        AJu = np.stack([-c * s0e - s * sx, -s * s0e + c * sx], axis=1)
+        ey = np.stack([-s, c], axis=1)
+        AJub = np.stack([-c * cwe - s * L, -s * cwe + c * L], axis=1)
+        Aub = np.stack([c * L - s * cwe, s * L + c * cwe], axis=1)
+        dgam = -w2[:, None] * Aub + (-2.0 * w * cwed)[:, None] * np.stack([c, s], axis=1)
+        dBR = AJub[:, :, None] * P[:, None, :] + ey[:, :, None] * self._CWz[:, None, :]
+        BRall = np.zeros((n + 1, 2, self.nz))
+        np.cumsum(dBR, axis=0, out=BRall[1:])
+        gam = np.zeros((n + 1, 2))
+        np.cumsum(dgam, axis=0, out=gam[1:])
+        Rall = np.zeros((n + 1, 2))
+        np.cumsum(Aub, axis=0, out=Rall[1:])
+        BRs = BRall[:n].reshape(2 * n, self.nz)
+        gk = gam[:n]
+        M = None
+        if need_mass:
+            Ws = (AJu[:, :, None] * P[:, None, :] + ey[:, :, None] * self._S0z[:, None, :]).reshape(
+                2 * n, self.nz
+            )
+            eMe = self._Lind @ (z * Mtez)
+            M = (
+                self._Mconst
+                + BRs.T @ (self._m2[:, None] * BRs + Ws)
+                + Ws.T @ BRs
+                + P.T @ (eMe[:, None] * P)
+            )
+        # body forces: velocity terms, chain acceleration, gravity
+        a = -w2 * sx - 2.0 * w * s0ed
+        bb = -w2 * s0e
+        rR = -np.stack([c * a - s * bb, s * a + c * bb], axis=1) - m[:, None] * gk
+        eyg = np.einsum("ij,ij->i", ey, gk)
+        rphi = -2.0 * w * (self._Lind @ (Mtez * zd)) - np.einsum("ij,ij->i", AJu, gk)
+        g = self.g
+        if g:
+            rR[:, 1] -= g * m
+            rphi -= g * (sx * c - s0e * s)
+            eyg = eyg + g * c
+        f = (
+            -self.Kz @ z
+            - self.Dz @ zd
+            + BRs.T @ rR.ravel()
+            + P.T @ rphi
+            + (self._Lind.T @ w2) * Mtez
+            - self._S0z.T @ eyg
+        )
+        return M, f, Rall[n], BRall[n]
+
+    def _currents_torque(self, x: np.ndarray) -> np.ndarray:
+        if not self.ni:
+            return np.zeros(self.nz)
+        return self.Fi @ x[2 * self.nq :]
+
+    def rhs(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """``x' = f(x, u)``."""
+        z, zd = self._z(x)
+        M, f, _, _ = self._chain(z, zd)
+        f = f + self.F @ u + self._currents_torque(x)
+        fr = self.free
+        qdd = np.linalg.solve(M[np.ix_(fr, fr)], f[fr])
+        out = np.empty(self.nx)
+        out[: self.nq] = x[self.nq : 2 * self.nq]
+        out[self.nq : 2 * self.nq] = qdd
+        if self.ni:
+            out[2 * self.nq :] = self._current_rates(x, u, zd)
+        return out
+
+    def _current_rates(self, x: np.ndarray, u: np.ndarray, zd: np.ndarray) -> np.ndarray:
+        cur = x[2 * self.nq :]
+        out = np.empty(self.ni)
+        for j, k in enumerate(self.current_joint):
+            jk = self.cfg.joints[k]
+            V = u[self.input_joint.index(k)]
+            out[j] = (V - jk.Rm * cur[j] - jk.km * jk.Kg * zd[self.i_theta[k]]) / jk.La
+        return out
+
+    def mass_matrix(self, x: np.ndarray) -> np.ndarray:
+        """``M(q)`` over the free coordinates."""
+        z, zd = self._z(x)
+        M = self._chain(z, zd * 0.0)[0]
+        return M[np.ix_(self.free, self.free)]
+
+    def energy(self, x: np.ndarray) -> float:
+        """Kinetic + elastic + gravitational (+ magnetic) energy; gravity's zero at the base."""
+        z, zd = self._z(x)
+        M = self._chain(z, zd * 0.0)[0]
+        E = 0.5 * float(zd @ M @ zd) + 0.5 * float(z @ self.Kz @ z)
+        if self.g:
+            E += self.g * self._gravity_height(z)
+        for j, k in enumerate(self.current_joint):
+            E += 0.5 * self.cfg.joints[k].La * float(x[2 * self.nq + j]) ** 2
+        return E
+
+    def _gravity_height(self, z: np.ndarray) -> float:
+        """``sum m_k y_cg,k`` (kg m): the mass-weighted height of every body."""
+        phi = self.Phi @ z
+        Ry = 0.0
+        out = 0.0
+        for k, b in enumerate(self.bodies):
+            e = z[self.e_idx[k]]
+            c, s = math.cos(phi[k]), math.sin(phi[k])
+            s0e = float(b.S0 @ e)
+            out += b.m * Ry + b.sx * s + s0e * c
+            Ry += b.L * s + float(b.cw @ e) * c
+        return out
+
+    def outputs(self, x: np.ndarray) -> np.ndarray:
+        """``theta_k, w_tip_k, alpha_k, x_tip, y_tip, dtheta_k`` at state ``x``."""
+        z, zd = self._z(x)
+        _, _, R, _ = self._chain(z, zd, need_mass=False)
+        return self._outputs_from(z, zd, R)
+
+    def _outputs_from(self, z: np.ndarray, zd: np.ndarray, R: np.ndarray) -> np.ndarray:
+        th = np.array([z[i] for i in self.i_theta])
+        wt = np.array([float(b.cw @ z[self.e_idx[k]]) for k, b in enumerate(self.bodies)])
+        al = wt / np.array([b.L for b in self.bodies])
+        dth = np.array([zd[i] for i in self.i_theta])
+        out = np.concatenate([th, wt, al, R, dth])
+        return out
+
+    # -- operating point and linearisation --------------------------------------
+    def initial_state(self, x0: Mapping[str, float] | None = None) -> np.ndarray:
+        """At rest and undeflected at the pose; ``x0`` overrides ``theta_k``/``dtheta_k``."""
+        x = np.zeros(self.nx)
+        x[: self.nq] = self.z_pose[self.free]
+        names = self.state_names()
+        idx = {nm: i for i, nm in enumerate(names)}
+        for name, val in (x0 or {}).items():
+            if name not in idx:
+                m = name.rsplit("_", 1)
+                if len(m) == 2 and m[1].isdigit() and m[0] in ("theta", "dtheta"):
+                    k = int(m[1])
+                    if not 1 <= k <= self.n:
+                        raise ParameterError(
+                            f"--x0 {name}: joint {k} does not exist (n_links = {self.n})"
+                        )
+                    raise ParameterError(
+                        f"--x0 {name}: joint {k} is locked (its angle is the pose q_{k})"
+                    )
+                raise ParameterError(
+                    f"--x0 {name}: not a state of the arm; states: {', '.join(names)}"
+                )
+            x[idx[name]] = float(val)
+        return x
+
+    def static_equilibrium(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(x0, u0)``: at rest at the pose, links deflected by gravity, driven joints held.
+
+        Without gravity the undeflected pose with ``u0 = 0``. With gravity, Newton on the
+        elastic coordinates (joint angles fixed); ``u0`` holds the driven joints (free
+        joints are not held: the pose is then not an equilibrium).
+        """
+        x = self.initial_state()
+        u0 = np.zeros(len(self.inputs))
+        if not self.g:
+            return x, u0
+        z = self.z_pose.copy()
+        eall = np.concatenate(self.e_idx)
+        zero = np.zeros(self.nz)
+        for _ in range(30):
+            f = self._chain(z, zero, need_mass=False)[1]
+            r = f[eall]
+            h = 1e-7
+            Jm = np.empty((eall.size, eall.size))
+            for j, i in enumerate(eall):
+                zp = z.copy()
+                zp[i] += h
+                zm = z.copy()
+                zm[i] -= h
+                Jm[:, j] = (
+                    self._chain(zp, zero, need_mass=False)[1][eall]
+                    - self._chain(zm, zero, need_mass=False)[1][eall]
+                ) / (2 * h)
+            step = np.linalg.solve(Jm, -r)
+            z[eall] += step
+            if np.max(np.abs(step)) < 1e-14 * max(1.0, np.max(np.abs(z[eall]))):
+                break
+        f = self._chain(z, zero, need_mass=False)[1]
+        x[: self.nq] = z[self.free]
+        for j, k in enumerate(self.input_joint):
+            jk = self.cfg.joints[k]
+            tau = -f[self.i_theta[k]]  # the torque that holds joint k
+            if jk.drive == "torque":
+                u0[j] = tau
+            elif jk.drive == "current":
+                u0[j] = tau / jk.torque_gain
+            else:  # at rest: V = Rm i
+                u0[j] = tau * jk.Rm / jk.torque_gain
+                if k in self.current_joint:
+                    x[2 * self.nq + self.current_joint.index(k)] = tau / jk.torque_gain
+        return x, u0
+
+    def linearize(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
+        """``A, B, C, D`` about :meth:`static_equilibrium` (deviation variables)."""
+        x0, u0 = self.static_equilibrium()
+        nq, ni, fr = self.nq, self.ni, self.free
+        z0, zd0 = self._z(x0)
+        M, f0, R, BR = self._chain(z0, zd0)
+        Mf = M[np.ix_(fr, fr)]
+        lu = sla.cho_factor(Mf)
+        nx = self.nx
+        A = np.zeros((nx, nx))
+        A[:nq, nq : 2 * nq] = np.eye(nq)
+        if self.g:
+            # position derivatives of M^-1 (gravity + elastic + held input): central
+            # differences of the position-only acceleration (gravity loads, and M when the
+            # pose is not an equilibrium)
+            def acc(q: np.ndarray) -> np.ndarray:
+                xx = x0.copy()
+                xx[:nq] = q
+                xx[nq : 2 * nq] = 0.0
+                return self.rhs(0.0, xx, u0)[nq : 2 * nq]
+
+            h = 1e-6
+            for j in range(nq):
+                qp = x0[:nq].copy()
+                qp[j] += h
+                qm = x0[:nq].copy()
+                qm[j] -= h
+                A[nq : 2 * nq, j] = (acc(qp) - acc(qm)) / (2 * h)
+        else:
+            A[nq : 2 * nq, :nq] = -sla.cho_solve(lu, self.Kz[np.ix_(fr, fr)])
+        A[nq : 2 * nq, nq : 2 * nq] = -sla.cho_solve(lu, self.Dz[np.ix_(fr, fr)])
+        B = np.zeros((nx, len(self.inputs)))
+        if self.F.shape[1]:
+            B[nq : 2 * nq] = sla.cho_solve(lu, self.F[fr])
+        if ni:
+            A[nq : 2 * nq, 2 * nq :] = sla.cho_solve(lu, self.Fi[fr])
+            for j, k in enumerate(self.current_joint):
+                jk = self.cfg.joints[k]
+                A[2 * nq + j, 2 * nq + j] = -jk.Rm / jk.La
+                col = int(np.where(fr == self.i_theta[k])[0][0])
+                A[2 * nq + j, nq + col] = -jk.km * jk.Kg / jk.La
+                B[2 * nq + j, self.input_joint.index(k)] = 1.0 / jk.La
+        # outputs
+        n = self.n
+        ny = 4 * n + 2
+        Cz = np.zeros((ny, self.nz))  # position part over z
+        Czd = np.zeros((ny, self.nz))
+        for k, b in enumerate(self.bodies):
+            Cz[k, self.i_theta[k]] = 1.0
+            Cz[n + k, self.e_idx[k]] = b.cw
+            Cz[2 * n + k, self.e_idx[k]] = b.cw / b.L
+            Czd[3 * n + 2 + k, self.i_theta[k]] = 1.0
+        Cz[3 * n : 3 * n + 2] = BR
+        C = np.zeros((ny, nx))
+        C[:, :nq] = Cz[:, fr]
+        C[:, nq : 2 * nq] = Czd[:, fr]
+        D = np.zeros((ny, len(self.inputs)))
+        y0 = self._outputs_from(z0, zd0, R)
+        resid = self.rhs(0.0, x0, u0)
+        scale = max(1.0, self.g)
+        op = {
+            "x0": x0,
+            "u0": u0,
+            "y0": y0,
+            "equilibrium": bool(np.max(np.abs(resid)) < 1e-6 * scale),
+        }
+        return A, B, C, D, op
+
+
+# ---------------------------------------------------------------------------
+# the model
+# ---------------------------------------------------------------------------
+class ArmModel(Model):
+    """The ``arm`` model (see module docstring); :attr:`system` holds the nonlinear equations."""
+
+    def __init__(self, cfg: ArmConfig):
+        super().__init__("arm", cfg.values, description=SPEC_DESCRIPTION)
+        self.cfg = cfg
+        self._system: ArmSystem | None = None
+
+    @property
+    def system(self) -> ArmSystem:
+        """The nonlinear equations (:class:`ArmSystem`, built on demand)."""
+        if self._system is None:
+            self._system = ArmSystem(self.cfg)
+        return self._system
+
+    def _build_linear(self) -> LinearModel:
+        sysm = self.system
+        A, B, C, D, op = sysm.linearize()
+        roles = {"hub_angle_output": "theta_1", "tip_deflection_output": "alpha_1"}
+        if self.cfg.joints[0].joint != "locked":
+            roles["hub_angle"] = "theta_1"
+        n_rigid = sum(1 for j in self.cfg.joints if j.joint != "locked")
+        return LinearModel(
+            A,
+            B,
+            C,
+            D,
+            states=sysm.state_names(),
+            inputs=list(sysm.inputs),
+            outputs=sysm.output_names(),
+            name="arm",
+            roles=roles,
+            meta={
+                "operating_point": {
+                    k: np.asarray(v).tolist() if k != "equilibrium" else v for k, v in op.items()
+                },
+                "n_rigid": n_rigid,
+                "discretisation": self.cfg.discretisation,
+                "n_links": self.cfg.n_links,
+            },
+        )
+
+
+SPEC_DESCRIPTION = (
+    "Planar serial chain of 1-6 flexible links (floating frames, FE or assumed modes) with "
+    "full nonlinear rigid-body coupling; params = deluca | 2dsfl | thesis"
+)
+
+
+@dataclass(frozen=True)
+class ArmSpec(ModelSpec):
+    """:class:`ModelSpec` whose ``load`` takes ``NAME_k`` link/joint parameters."""
+
+    def load(self, overrides: Mapping[str, Any] | None = None) -> Model:
+        return self.build(dict(overrides or {}))
+
+
+def _build(overrides: dict[str, Any]) -> Model:
+    return ArmModel(resolve_arm(overrides))
+
+
+SPEC = ArmSpec(
+    name="arm",
+    description=SPEC_DESCRIPTION,
+    parameters=arm_parameters(),
+    build=_build,
+)
