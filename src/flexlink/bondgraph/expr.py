@@ -4,7 +4,7 @@ Expressions in model files (``I = "2*L0"``, ``m = "mtot/N"``) are parsed with
 Python's :mod:`ast` module and only a whitelist of node types is accepted:
 numbers, the operators ``+ - * / **`` and unary ``-``/``+``, parentheses, named
 parameters, the constant ``pi`` and the functions ``sqrt exp log sin cos tan abs
-min max``. Anything else -- attribute access, subscripts, calls to anything not
+min max`` and ``window(t, t0, t1)`` (1 for t0 <= t < t1, else 0), ``step(t, t0)``. Anything else -- attribute access, subscripts, calls to anything not
 on the list, lambdas, comprehensions, strings, f-strings, comparisons, ... -- is
 rejected before any evaluation, so a model file can never execute code.
 
@@ -102,6 +102,8 @@ def _sympy_funcs() -> dict[str, Any]:
         "abs": sympy.Abs,
         "min": sympy.Min,
         "max": sympy.Max,
+        "window": lambda t, t0, t1: sympy.Piecewise((1, (t >= t0) & (t < t1)), (0, True)),
+        "step": lambda t, t0: sympy.Piecewise((1, t >= t0), (0, True)),
     }
 
 
@@ -116,6 +118,8 @@ FUNCTIONS: dict[str, tuple[int, int | None]] = {
     "abs": (1, 1),
     "min": (1, None),
     "max": (1, None),
+    "window": (3, 3),
+    "step": (2, 2),
 }
 
 _FLOAT_FUNCS: dict[str, Any] = {
@@ -128,6 +132,9 @@ _FLOAT_FUNCS: dict[str, Any] = {
     "abs": abs,
     "min": lambda *a: min(a),
     "max": lambda *a: max(a),
+    # window(t, t0, t1) = 1 for t0 <= t < t1, else 0; step(t, t0) = 1 for t >= t0, else 0
+    "window": lambda t, t0, t1: 1.0 if t0 <= t < t1 else 0.0,
+    "step": lambda t, t0: 1.0 if t >= t0 else 0.0,
 }
 
 #: named constants

@@ -25,6 +25,7 @@ COMMANDS: tuple[str, ...] = (
     "check",
     "linearize",
     "modes",
+    "simulate",
     "design",
     "step",
     "montecarlo",

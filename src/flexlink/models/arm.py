@@ -374,11 +374,22 @@ class ArmSystem:
         sx, L, m = self._sx, self._L, self._m
         w2 = w * w
         # per-link vectors (n, 2)
-        AJu = np.stack([-c * s0e - s * sx, -s * s0e + c * sx], axis=1)
-        ey = np.stack([-s, c], axis=1)
-        AJub = np.stack([-c * cwe - s * L, -s * cwe + c * L], axis=1)
-        Aub = np.stack([c * L - s * cwe, s * L + c * cwe], axis=1)
-        dgam = -w2[:, None] * Aub + (-2.0 * w * cwed)[:, None] * np.stack([c, s], axis=1)
+        AJu = np.empty((n, 2))
+        AJu[:, 0] = -c * s0e - s * sx
+        AJu[:, 1] = -s * s0e + c * sx
+        ey = np.empty((n, 2))
+        ey[:, 0] = -s
+        ey[:, 1] = c
+        AJub = np.empty((n, 2))
+        AJub[:, 0] = -c * cwe - s * L
+        AJub[:, 1] = -s * cwe + c * L
+        Aub = np.empty((n, 2))
+        Aub[:, 0] = c * L - s * cwe
+        Aub[:, 1] = s * L + c * cwe
+        k2 = -2.0 * w * cwed
+        dgam = -w2[:, None] * Aub
+        dgam[:, 0] += k2 * c
+        dgam[:, 1] += k2 * s
         dBR = AJub[:, :, None] * P[:, None, :] + ey[:, :, None] * self._CWz[:, None, :]
         BRall = np.zeros((n + 1, 2, self.nz))
         np.cumsum(dBR, axis=0, out=BRall[1:])
@@ -403,9 +414,11 @@ class ArmSystem:
         # body forces: velocity terms, chain acceleration, gravity
         a = -w2 * sx - 2.0 * w * s0ed
         bb = -w2 * s0e
-        rR = -np.stack([c * a - s * bb, s * a + c * bb], axis=1) - m[:, None] * gk
-        eyg = np.einsum("ij,ij->i", ey, gk)
-        rphi = -2.0 * w * (self._Lind @ (Mtez * zd)) - np.einsum("ij,ij->i", AJu, gk)
+        rR = -m[:, None] * gk
+        rR[:, 0] -= c * a - s * bb
+        rR[:, 1] -= s * a + c * bb
+        eyg = ey[:, 0] * gk[:, 0] + ey[:, 1] * gk[:, 1]
+        rphi = -2.0 * w * (self._Lind @ (Mtez * zd)) - (AJu[:, 0] * gk[:, 0] + AJu[:, 1] * gk[:, 1])
         g = self.g
         if g:
             rR[:, 1] -= g * m

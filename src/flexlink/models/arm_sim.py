@@ -1,0 +1,217 @@
+"""Time integration of the nonlinear ``arm``: implicit midpoint rule, modified Newton.
+
+The arm's finite elements make the equations stiff (highest FE frequencies ~1e4 rad/s)
+while the motion of interest is slow, so an explicit method would need steps of ~1e-4 s.
+The implicit midpoint rule is A-stable, second order, symplectic and preserves quadratic
+invariants (a linear undamped arm's energy exactly; the nonlinear arm's to O(h^2) with no
+drift). Per step of length ``h`` with ``v_m = (v_0 + v_1)/2`` and ``q_m = q_0 + h v_m / 2``:
+
+``M(q_m) (v_1 - v_0) = h f(q_m, v_m, u)``, ``q_1 = q_0 + h v_m``,
+
+solved for ``v_1`` by Newton iterations with the matrix ``M + h/2 D + h^2/4 K`` (the exact
+Jacobian less the small velocity and configuration terms), factored once per step.
+Armature currents (``La > 0``) follow the same rule in closed form. Inputs are held
+constant over each output interval (zero-order hold, as for the linear models).
+
+Examples
+--------
+>>> import numpy as np
+>>> from flexlink.models.registry import load_model
+>>> sysm = load_model("arm", {"N": 2}).system
+>>> t = np.arange(0.0, 0.1 + 1e-12, 0.01)
+>>> res = integrate(sysm, t, np.zeros((t.size, 2)), sysm.initial_state({"dtheta_1": 1.0}))
+>>> res.message is None, res.x.shape
+(True, (11, 28))
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import lapack
+
+from .arm import ArmSystem
+
+__all__ = ["ArmTrajectory", "integrate"]
+
+
+@dataclass
+class ArmTrajectory:
+    """States on the output grid (rows up to where the simulation stopped).
+
+    Attributes
+    ----------
+    t : ndarray (nt,)
+    x : ndarray (nt, nx)
+    message : str or None
+        Why the simulation stopped early (non-finite state, Newton failure), else None.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    message: str | None = None
+
+
+def _step(
+    s: ArmSystem, x0: np.ndarray, u: np.ndarray, h: float, tol: float, max_iter: int
+) -> np.ndarray | None:
+    nq, fr = s.nq, s.free
+    q0 = x0[:nq]
+    v0 = x0[nq : 2 * nq]
+    i0 = x0[2 * nq :]
+    Kf = s._Kf
+    Df = s._Df
+    Fu = (s.F @ u)[fr] if s.F.shape[1] else np.zeros(nq)
+    v1 = v0 + s._dv_prev if s._dv_prev is not None else v0.copy()
+    fac = None
+    allfree = s._allfree
+    # closed-form midpoint update of the currents: i1 = a i0 + b (V - km Kg thetadot_m)
+    cur = s._cur
+    for _ in range(max_iter):
+        vm = 0.5 * (v0 + v1)
+        qm = q0 + 0.5 * h * vm
+        if allfree:
+            M, f, _, _ = s._chain(qm, vm)
+            Mf = M
+            fq = f + Fu
+        else:
+            z = s.z_pose.copy()
+            zd = np.zeros(s.nz)
+            z[fr] = qm
+            zd[fr] = vm
+            M, f, _, _ = s._chain(z, zd)
+            Mf = M[np.ix_(fr, fr)]
+            fq = f[fr] + Fu
+        i1 = None
+        if s.ni:
+            V = u[cur["input"]]
+            thd = vm[cur["col"]]
+            i1 = cur["a"] * i0 + cur["b"] * (V - cur["kmKg"] * thd)
+            fq = fq + (s.Fi[fr] @ (0.5 * (i0 + i1)))
+        r = Mf @ (v1 - v0) - h * fq
+        if fac is None:
+            S = Mf + 0.5 * h * Df + 0.25 * h * h * Kf
+            if s.ni:
+                # d(torque of i_m)/dv1 = G/2 * b * (-km Kg / 2)
+                S[cur["col"], cur["col"]] += h * cur["G"] * 0.25 * cur["b"] * cur["kmKg"]
+            if not np.all(np.isfinite(S)):
+                return None
+            lu, piv, info = lapack.dgetrf(S)
+            if info != 0:
+                return None
+            fac = (lu, piv)
+        dv, info = lapack.dgetrs(fac[0], fac[1], r)
+        v1 = v1 - dv
+        if not np.all(np.isfinite(v1)):
+            return None
+        if np.max(np.abs(dv)) <= tol * (1.0 + np.max(np.abs(v1))):
+            vm = 0.5 * (v0 + v1)
+            out = np.empty_like(x0)
+            out[:nq] = q0 + h * vm
+            out[nq : 2 * nq] = v1
+            s._dv_prev = v1 - v0
+            if s.ni:
+                V = u[cur["input"]]
+                out[2 * nq :] = cur["a"] * i0 + cur["b"] * (V - cur["kmKg"] * vm[cur["col"]])
+            return out
+    return None
+
+
+def _prepare(s: ArmSystem, h: float) -> None:
+    fr = s.free
+    s._allfree = len(fr) == s.nz
+    s._dv_prev = None
+    s._Kf = s.Kz[np.ix_(fr, fr)]
+    s._Df = s.Dz[np.ix_(fr, fr)]
+    if s.ni:
+        js = [s.cfg.joints[k] for k in s.current_joint]
+        La = np.array([j.La for j in js])
+        Rm = np.array([j.Rm for j in js])
+        den = 1.0 + 0.5 * h * Rm / La
+        s._cur = {
+            "input": np.array([s.input_joint.index(k) for k in s.current_joint]),
+            "col": np.array([int(np.where(fr == s.i_theta[k])[0][0]) for k in s.current_joint]),
+            "a": (1.0 - 0.5 * h * Rm / La) / den,
+            "b": (h / La) / den,
+            "kmKg": np.array([j.km * j.Kg for j in js]),
+            "G": np.array([j.torque_gain for j in js]),
+        }
+    else:
+        s._cur = {}
+
+
+def integrate(
+    s: ArmSystem,
+    t: np.ndarray,
+    u: np.ndarray,
+    x0: np.ndarray,
+    *,
+    h_max: float = 1e-3,
+    tol: float = 1e-10,
+    max_iter: int = 25,
+) -> ArmTrajectory:
+    """Integrate ``s`` on the grid ``t`` with inputs ``u[i]`` held over ``[t_i, t_i+1)``.
+
+    Parameters
+    ----------
+    s : ArmSystem
+    t : ndarray (nt,)
+        Uniform output grid starting at the initial time.
+    u : ndarray (nt, n_inputs)
+    x0 : ndarray (nx,)
+    h_max : float, default 1e-3
+        Largest internal step (s); each output interval is split into equal steps.
+    tol : float, default 1e-10
+        Newton tolerance on the velocity update (relative).
+    max_iter : int, default 25
+
+    Returns
+    -------
+    ArmTrajectory
+        With ``message`` set (and the rows computed so far) if the state became non-finite
+        or a step did not converge even with the step halved four times.
+    """
+    t = np.asarray(t, float)
+    u = np.asarray(u, float).reshape(t.size, -1)
+    X = np.empty((t.size, s.nx))
+    X[0] = x0
+    if t.size < 2:
+        return ArmTrajectory(t, X)
+    dt = float(t[1] - t[0])
+    m = max(1, math.ceil(dt / h_max - 1e-9))
+    h = dt / m
+    _prepare(s, h)
+    x = np.asarray(x0, float).copy()
+    with np.errstate(invalid="ignore", over="ignore"):  # a blow-up is reported, not warned
+        return _run(s, t, u, x, X, m, h, tol, max_iter)
+
+
+def _run(s, t, u, x, X, m, h, tol, max_iter) -> ArmTrajectory:  # noqa: ANN001
+    for i in range(t.size - 1):
+        for _ in range(m):
+            nx = _step(s, x, u[i], h, tol, max_iter)
+            if nx is None:  # retry with smaller steps
+                for level in range(1, 5):
+                    hs = h / 2**level
+                    _prepare(s, hs)
+                    y = x.copy()
+                    for _ in range(2**level):
+                        y = _step(s, y, u[i], hs, tol, max_iter)
+                        if y is None:
+                            break
+                    _prepare(s, h)
+                    if y is not None:
+                        nx = y
+                        break
+            if nx is None or not np.all(np.isfinite(nx)):
+                msg = (
+                    f"simulation stopped at t = {t[i]:.6g} s: the state became non-finite or "
+                    "the implicit step did not converge (the motion blew up); the results "
+                    "up to that time are kept"
+                )
+                return ArmTrajectory(t[: i + 1], X[: i + 1], msg)
+            x = nx
+        X[i + 1] = x
+    return ArmTrajectory(t, X)
