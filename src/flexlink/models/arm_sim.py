@@ -21,7 +21,7 @@ Examples
 >>> t = np.arange(0.0, 0.1 + 1e-12, 0.01)
 >>> res = integrate(sysm, t, np.zeros((t.size, 2)), sysm.initial_state({"dtheta_1": 1.0}))
 >>> res.message is None, res.x.shape
-(True, (11, 28))
+(True, (11, 20))
 """
 
 from __future__ import annotations
