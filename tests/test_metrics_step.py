@@ -5,17 +5,17 @@ from __future__ import annotations
 import control
 import numpy as np
 import pytest
-from test_sim_core import appendix_i_lumped
 
 from flexlink.metrics import (
     METRIC_KEYS,
+    SUMMARY_KEYS,
     MetricsError,
-    batch_step_metrics,
     metrics_from_result,
     step_metrics,
     step_metrics_batch,
 )
-from flexlink.sim import batch_step, simulate_closed_loop, tracking_loops
+from flexlink.sim import batch_step, closed_loop_arrays, simulate_closed_loop, state_feedback
+from flexlink.sim.options import StepOptions
 
 DEG80 = np.deg2rad(80.0)
 T20 = np.linspace(0.0, 20.0, 200001)
@@ -59,21 +59,23 @@ def test_second_order_analytic(zeta):
     assert m.rise_time == pytest.approx(t9 - t1, abs=1e-6)
 
 
-def _pc_cases():
-    lumped = appendix_i_lumped()
-    out = []
-    for Q in ([150.0, 1, 1, 3], [500.0, 50, 1, 1], [20.0, 1, 1, 1]):
-        K, _, _ = control.lqr(lumped.A, lumped.B, np.diag(Q), 1.0)
-        out.append(
-            control.ss(lumped.A - lumped.B @ K, lumped.B @ K[:, [0]] * DEG80, lumped.C[:1], 0)
-        )
-    for zeta in (0.2, 0.7, 1.0, 2.0):
-        out.append(control.tf([9.0], [1, 6 * zeta, 9.0]))
-    return out
+_PC_Q = ([150.0, 1, 1, 3], [500.0, 50, 1, 1], [20.0, 1, 1, 1])
+_PC_ZETA = (0.2, 0.7, 1.0, 2.0)
 
 
-@pytest.mark.parametrize("sys", _pc_cases())
-def test_agrees_with_python_control_step_info(sys):
+def _pc_case(refs, case):
+    """Closed-loop LQR steps of Appendix I's lumped model, then second-order systems."""
+    if case < len(_PC_Q):
+        lumped = refs.lumped_model()
+        K, _, _ = control.lqr(lumped.A, lumped.B, np.diag(_PC_Q[case]), 1.0)
+        return control.ss(lumped.A - lumped.B @ K, lumped.B @ K[:, [0]] * DEG80, lumped.C[:1], 0)
+    zeta = _PC_ZETA[case - len(_PC_Q)]
+    return control.tf([9.0], [1, 6 * zeta, 9.0])
+
+
+@pytest.mark.parametrize("case", range(len(_PC_Q) + len(_PC_ZETA)))
+def test_agrees_with_python_control_step_info(case, refs):
+    sys = _pc_case(refs, case)
     t = np.arange(0, 8001) * 1e-3
     _, y = control.step_response(sys, T=t)
     y = np.asarray(y).reshape(-1)
@@ -166,8 +168,8 @@ def test_nonfinite_and_bad_input():
         step_metrics(t, np.ones(11), target=1.0, overshoot_reference="peak")
 
 
-def test_thesis_lqr_on_lumped():
-    lumped = appendix_i_lumped()
+def test_thesis_lqr_on_lumped(refs):
+    lumped = refs.lumped_model()
     K, _, _ = control.lqr(lumped.A, lumped.B, np.diag([150.0, 1, 1, 3]), 1.0)
     r = simulate_closed_loop(lumped, K, reference=DEG80)
     m = metrics_from_result(r, target=DEG80)
@@ -176,31 +178,41 @@ def test_thesis_lqr_on_lumped():
     assert m.steady_state_error_pct == pytest.approx(0.0, abs=1e-6)
 
 
-def test_streaming_batch_metrics_equal_trajectory_metrics():
-    lumped = appendix_i_lumped()
+def test_chunked_batch_metrics_equal_trajectory_metrics(refs):
+    # metrics are defined once (step_metrics_batch); the batch path reduces each chunk of
+    # trajectories to metrics, which must not depend on the chunking and must equal the
+    # single-simulation metrics
+    lumped = refs.lumped_model()
     K, _, _ = control.lqr(lumped.A, lumped.B, np.diag([150.0, 1, 1, 3]), 1.0)
     rng = np.random.default_rng(3)
     N = 40
     As = np.repeat(lumped.A[None], N, 0) * rng.uniform(0.7, 1.3, (N, 1, 1))
     As[:, :2] = lumped.A[:2]  # keep the kinematic rows
     Bs = np.repeat(lumped.B[None], N, 0) * rng.uniform(0.7, 1.3, (N, 1, 1))
-    Acl, Bcl, Ccl, Dcl = tracking_loops(As, Bs, K, ref_index=0, outputs=lumped.C)
+    Acl, Bcl, Ccl, Dcl = closed_loop_arrays(As, Bs, lumped.C, lumped.D, state_feedback(lumped, K))
     Acl[0] = lumped.A  # one open-loop-like (no feedback) case: drifts, never settles
     Acl[0][2, 0] += 1.0  # make it unstable
+    t = np.arange(2001) * 1e-3
     for interp in (True, False):
-        st = batch_step_metrics(
-            Acl, Bcl, Ccl, Dcl, target=DEG80, t_end=2.0, interpolate=interp, n_jobs=2
-        )
+
+        def reduce(tt, Y, sl, interp=interp):
+            return step_metrics_batch(
+                tt, Y[:, :, 0], target=DEG80, alpha=Y[:, :, 1], u=Y[:, :, 2], interpolate=interp
+            )
+
+        st = batch_step(Acl, Bcl, Ccl, Dcl, amplitude=DEG80, t_end=2.0, reduce=reduce, chunk=7)
         Y = batch_step(Acl, Bcl, Ccl, Dcl, amplitude=DEG80, t_end=2.0)
-        t = np.arange(2001) * 1e-3
         ref = step_metrics_batch(
             t, Y[:, :, 0], target=DEG80, alpha=Y[:, :, 1], u=Y[:, :, 2], interpolate=interp
         )
         for k in ref:
             assert np.allclose(st[k], ref[k], rtol=1e-9, atol=1e-9, equal_nan=True), k
+    assert set(SUMMARY_KEYS) <= set(st)
     # a single one agrees with step_metrics on the simulate_closed_loop result
     m = metrics_from_result(
-        simulate_closed_loop(lumped.replace(A=As[5], B=Bs[5]), K, reference=DEG80, t_end=2.0),
+        simulate_closed_loop(
+            lumped.replace(A=As[5], B=Bs[5]), K, reference=DEG80, options=StepOptions(t_end=2.0)
+        ),
         target=DEG80,
         interpolate=False,
     )

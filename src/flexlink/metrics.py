@@ -23,7 +23,6 @@ Examples
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -38,9 +37,52 @@ __all__ = [
     "step_metrics",
     "step_metrics_batch",
     "metrics_from_result",
-    "batch_step_metrics",
     "METRIC_KEYS",
+    "SUMMARY_KEYS",
+    "DEFLECTION_TIE_RTOL",
+    "signed_extremum",
 ]
+
+
+#: the largest positive and the largest negative swing of alpha count as a tie when they
+#: differ by less than this fraction (0.1 %: below what a 1 ms grid resolves on the
+#: link's modes); the one that came first gives the sign
+DEFLECTION_TIE_RTOL = 1e-3
+
+
+def _pick_extremum(pos: Any, ipos: Any, neg: Any, ineg: Any) -> np.ndarray:
+    """The signed extremum from the largest positive swing ``pos`` (at index ``ipos``) and
+    the largest negative swing's magnitude ``neg`` (at ``ineg``): see signed_extremum."""
+    pos, neg = np.asarray(pos, float), np.asarray(neg, float)
+    tie = np.abs(pos - neg) <= DEFLECTION_TIE_RTOL * np.maximum(pos, neg)
+    take_pos = np.where(tie, np.asarray(ipos) <= np.asarray(ineg), pos > neg)
+    return np.where(take_pos, pos, -neg)
+
+
+def signed_extremum(a: Any, axis: int = -1) -> np.ndarray:
+    """The sign of a maximum: the value at the largest ``|a|`` along ``axis``.
+
+    When the largest positive and the largest negative swing differ by less than
+    :data:`DEFLECTION_TIE_RTOL` (relative), they are a tie and the swing that came first
+    (lowest index) is returned: a response with a negative and a positive swing of equal
+    size reports the sign of the first swing, whatever the last bits of the simulation
+    say.
+
+    Examples
+    --------
+    >>> float(signed_extremum([0.0, -1.8394011, 0.5, 1.8393961]))
+    -1.8394011
+    >>> float(signed_extremum([0.0, -1.8393580, 0.5, 1.8393582]))
+    -1.839358
+    >>> float(signed_extremum([0.0, 1.0, -3.0, 2.0]))
+    -3.0
+    """
+    a = np.moveaxis(np.asarray(a, dtype=float), axis, -1)
+    pos, neg = np.maximum(a, 0.0), np.maximum(-a, 0.0)
+    ip, ineg = np.argmax(pos, axis=-1), np.argmax(neg, axis=-1)
+    pm = np.take_along_axis(pos, ip[..., None], -1)[..., 0]
+    nm = np.take_along_axis(neg, ineg[..., None], -1)[..., 0]
+    return _pick_extremum(pm, ip, nm, ineg)
 
 
 class MetricsError(FlexlinkError, ValueError):
@@ -74,6 +116,10 @@ METRIC_KEYS: tuple[str, ...] = (
     "peak_value",
 )
 
+#: the six metrics every step summary reports (``flexlink step``, ``montecarlo``,
+#: ``run-experiment``, the design search), in this order
+SUMMARY_KEYS: tuple[str, ...] = METRIC_KEYS[:6]
+
 
 @dataclass(frozen=True)
 class StepMetrics:
@@ -92,7 +138,9 @@ class StepMetrics:
         ``100 |target - y_final| / |target - y0|`` (% of the commanded step;
         from rest, % of the target).
     max_deflection_deg : float
-        Signed extremum of the tip deflection (deg): the value with the largest magnitude.
+        Signed extremum of the tip deflection (deg): the value with the largest magnitude,
+        near-ties (within :data:`DEFLECTION_TIE_RTOL`) resolved by the first in time
+        (:func:`signed_extremum`).
     peak_voltage : float
         ``max |u|`` (V), including the kick at ``t0``.
     peak_time : float
@@ -309,8 +357,7 @@ def _metrics_core(
             raise MetricsError(f"alpha has {Al.shape[0]} rows; y has {nb}")
         nonfinite |= ~np.all(np.isfinite(Al), axis=1)
         Al = np.where(np.isfinite(Al), Al, 0.0)
-        ia = np.argmax(np.abs(Al), axis=1)
-        max_defl = np.rad2deg(Al[rows, ia])
+        max_defl = np.rad2deg(signed_extremum(Al, axis=1))
         if residual_after is None:
             # samples after the last one outside the band (all samples if never outside)
             first = np.where(anyout, last + 1, 0)
@@ -527,306 +574,3 @@ def metrics_from_result(
         raise MetricsError(f"result has no output {output!r}; outputs are {result.outputs}")
     a = get(deflection, "alpha") if deflection is not None else None
     return step_metrics(result.t, y, target=target, alpha=a, u=result.u, **kwargs)
-
-
-def _final_states(Phi: np.ndarray, g: np.ndarray, x0: np.ndarray, steps: int) -> np.ndarray:
-    """``x[steps]`` of ``x[k+1] = Phi x[k] + g`` for a batch, by binary powering (exact)."""
-    nb, n, _ = Phi.shape
-    P = np.broadcast_to(np.eye(n), (nb, n, n)).copy()  # Phi^acc
-    S = np.zeros((nb, n))  # sum_{i<acc} Phi^i g
-    Pb, Sb = Phi.copy(), g.copy()  # Phi^(2^j), sum_{i<2^j} Phi^i g
-    k = int(steps)
-    while k:
-        if k & 1:
-            S = S + np.einsum("bij,bj->bi", P, Sb)
-            P = P @ Pb
-        Sb = Sb + np.einsum("bij,bj->bi", Pb, Sb)
-        Pb = Pb @ Pb
-        k >>= 1
-    return np.einsum("bij,bj->bi", P, x0) + S
-
-
-def batch_step_metrics(
-    A: Any,
-    B: Any = None,
-    C: Any = None,
-    D: Any = None,
-    *,
-    target: Any,
-    amplitude: Any = None,
-    outputs: Sequence[int] = (0, 1, 2),
-    t_end: float = 5.0,
-    dt: float = 1e-3,
-    rise_limits: tuple[float, float] = (0.1, 0.9),
-    settling_threshold: float = 0.02,
-    overshoot_reference: str = "final",
-    interpolate: bool = True,
-    n_jobs: int = 1,
-) -> dict[str, np.ndarray]:
-    """Step many closed loops at once and return their metrics, without storing trajectories.
-
-    The systems are closed loops with the reference as their single input (e.g. from
-    :func:`flexlink.sim.batch.tracking_loops`); the reference steps from 0 to
-    ``amplitude`` (default ``target``) at ``t = 0`` and the loops start at rest. Each
-    is discretised exactly (ZOH, one batched ``expm``) and all are advanced together on
-    the grid ``0, dt, ..., t_end``; the metrics are accumulated sample by sample with
-    the definitions of :func:`step_metrics_batch` (the final value, ``y[-1]``, is
-    computed first by binary powering of the transition matrix). Memory is
-    O(batch x states), independent of the number of samples.
-
-    Parameters
-    ----------
-    A, B, C, D
-        Stacked arrays or a list of ``(A, B, C, D)`` tuples, as
-        :func:`flexlink.sim.batch.stack_systems`.
-    target : float or array_like (N,)
-        θ_ref for every system.
-    outputs : sequence of int, default (0, 1, 2)
-        Rows of ``C`` holding the hub angle, the tip deflection (-1: none) and the
-        plant input(s) (the rest of the tuple; none: no voltage metrics).
-    rise_limits, settling_threshold, overshoot_reference, interpolate
-        As :func:`step_metrics` (the final value is always the last sample).
-    n_jobs : int, default 1
-        Split the batch into this many parts run in threads (numpy releases the GIL).
-
-    Returns
-    -------
-    dict
-        Arrays of shape (N,), keys as :func:`step_metrics_batch`.
-    """
-    with np.errstate(all="ignore"):
-        return _batch_step_metrics(
-            A,
-            B,
-            C,
-            D,
-            target=target,
-            amplitude=amplitude,
-            outputs=outputs,
-            t_end=t_end,
-            dt=dt,
-            rise_limits=rise_limits,
-            settling_threshold=settling_threshold,
-            overshoot_reference=overshoot_reference,
-            interpolate=interpolate,
-            n_jobs=n_jobs,
-        )
-
-
-def _batch_step_metrics(
-    A, B, C, D, *, target, amplitude, outputs, t_end, dt, rise_limits, settling_threshold,
-    overshoot_reference, interpolate, n_jobs,
-):  # fmt: skip
-    from .sim.batch import batch_discretize, stack_systems
-    from .sim.linear import time_grid
-
-    A_, B_, C_, D_ = stack_systems(A, B, C, D)
-    nb, n, _ = A_.shape
-    if n_jobs != 1 and nb > 1:
-        from joblib import Parallel, cpu_count, delayed
-
-        nj = min(nb, cpu_count() if n_jobs < 0 else int(n_jobs))
-        edges = np.linspace(0, nb, nj + 1).astype(int)
-        tg = np.broadcast_to(np.asarray(target, float), (nb,))
-        am = None if amplitude is None else np.broadcast_to(np.asarray(amplitude, float), (nb,))
-        kw = dict(
-            outputs=outputs,
-            t_end=t_end,
-            dt=dt,
-            rise_limits=rise_limits,
-            settling_threshold=settling_threshold,
-            overshoot_reference=overshoot_reference,
-            interpolate=interpolate,
-            n_jobs=1,
-        )
-        parts = Parallel(n_jobs=nj, prefer="threads")(
-            delayed(_batch_step_metrics)(
-                A_[a:b],
-                B_[a:b],
-                C_[a:b],
-                D_[a:b],
-                target=tg[a:b],
-                amplitude=None if am is None else am[a:b],
-                **kw,
-            )
-            for a, b in zip(edges[:-1], edges[1:], strict=True)
-        )
-        return {k: np.concatenate([pt[k] for pt in parts]) for k in parts[0]}
-    t = time_grid(t_end, dt)
-    T = t.size
-    if T < 2:
-        raise MetricsError("need at least 2 samples (t_end >= dt)")
-    lo_f, hi_f, thr = _check_thresholds(rise_limits, settling_threshold, overshoot_reference)
-    outs = [int(i) for i in outputs]
-    p = C_.shape[1]
-    for i in outs:
-        if not (-1 <= i < p):
-            raise MetricsError(f"output row {i} out of range for {p} outputs")
-    tgt = np.broadcast_to(np.asarray(target, dtype=float), (nb,)).astype(float)
-    amp = tgt if amplitude is None else np.broadcast_to(np.asarray(amplitude, float), (nb,))
-    Phi, Gam = batch_discretize(A_, B_, dt)
-    g = Gam[:, :, 0] * amp[:, None]
-    # output rows: hub, deflection, inputs -> (q, n, nb) with the batch on the fast axis
-    rows = [outs[0]] + ([outs[1]] if outs[1] >= 0 else []) + outs[2:]
-    Cq = np.ascontiguousarray(C_[:, rows, :].transpose(1, 2, 0))
-    dq = (D_[:, rows, 0] * amp[:, None]).T.copy()
-    has_a = outs[1] >= 0
-    nu = len(outs) - 2
-    ia = 1 if has_a else None
-    iu = slice(2 if has_a else 1, None)
-    PhiT = np.ascontiguousarray(Phi.transpose(1, 2, 0))
-    gT = np.ascontiguousarray(g.T)
-
-    # final value y[-1] first (exact recurrence result by binary powering)
-    xN = _final_states(Phi, g, np.zeros((nb, n)), T - 1)
-    yf = np.einsum("bj,bj->b", C_[:, outs[0], :], xN) + D_[:, outs[0], 0] * amp
-    y0 = dq[0].copy()  # x0 = 0
-    step = yf - y0
-    sgn = np.where(step >= 0, 1.0, -1.0)
-    astep = np.abs(step)
-    safe = np.where(astep > 0, astep, 1.0)
-    inv = sgn / safe
-
-    x = np.zeros((n, nb))
-    tmp = np.empty((n, nb))
-    yk = np.empty((len(rows), nb))
-    inf = np.full(nb, np.inf)
-    t_lo, t_hi = inf.copy(), inf.copy()
-    s_prev = np.zeros(nb)
-    e_last = np.zeros(nb)
-    e_next = np.zeros(nb)
-    last = np.full(nb, -1)
-    prev_out = np.zeros(nb, bool)
-    s_pk = np.full(nb, -np.inf)
-    i_pk = np.zeros(nb, dtype=np.int64)
-    y_pk = np.zeros(nb)
-    s_min = np.full(nb, np.inf)
-    ymax_abs = np.zeros(nb)
-    a_ext = np.zeros(nb)
-    resid = np.full(nb, -np.inf)
-    u_pk = np.zeros(nb)
-    energy = np.zeros(nb)
-    u2_prev = np.zeros(nb)
-    for k in range(T):
-        np.multiply(Cq[:, 0], x[0], out=yk)
-        for j in range(1, n):
-            yk += Cq[:, j] * x[j]
-        yk += dq
-        yh = yk[0]
-        s = (yh - y0) * inv
-        tk = t[k]
-        # rise levels (first reaching, linear interpolation from the previous sample)
-        for lev, tl in ((lo_f, t_lo), (hi_f, t_hi)):
-            new = (s >= lev) & np.isinf(tl)
-            if new.any():
-                if interpolate and k > 0:
-                    ds = s - s_prev
-                    fr = np.where(ds != 0, (lev - s_prev) / np.where(ds != 0, ds, 1.0), 1.0)
-                    tl[new] = (t[k - 1] + np.clip(fr, 0.0, 1.0) * (tk - t[k - 1]))[new]
-                else:
-                    tl[new] = tk
-        # settling band
-        e = np.abs(s - 1.0)
-        out = e > thr
-        np.copyto(e_next, e, where=prev_out)
-        np.copyto(e_last, e, where=out)
-        np.copyto(last, k, where=out)
-        prev_out = out
-        # peak and undershoot
-        better = s > s_pk
-        np.copyto(s_pk, s, where=better)
-        np.copyto(i_pk, k, where=better)
-        np.copyto(y_pk, yh, where=better)
-        np.minimum(s_min, s, out=s_min)
-        np.maximum(ymax_abs, np.abs(yh), out=ymax_abs)
-        if has_a:
-            a = yk[ia]
-            aa = np.abs(a)
-            np.copyto(a_ext, a, where=aa > np.abs(a_ext))
-            resid = np.where(out, -np.inf, np.maximum(resid, aa))
-        if nu:
-            uu = yk[iu]
-            np.maximum(u_pk, np.abs(uu).max(axis=0), out=u_pk)
-            u2 = (uu * uu).sum(axis=0)
-            if k:
-                energy += 0.5 * (u2 + u2_prev) * (tk - t[k - 1])
-            u2_prev = u2
-        s_prev = s
-        if k == T - 1:
-            break
-        np.multiply(PhiT[:, 0], x[0], out=tmp)
-        for j in range(1, n):
-            tmp += PhiT[:, j] * x[j]
-        tmp += gT
-        x, tmp = tmp, x
-
-    nonfinite = ~np.isfinite(ymax_abs) | ~np.isfinite(yf) | ~np.isfinite(tgt)
-    if has_a:
-        nonfinite |= ~np.isfinite(a_ext)
-    if nu:
-        nonfinite |= ~np.isfinite(energy)
-    scale = np.maximum(ymax_abs, np.abs(yf))
-    zero_step = (astep <= 1e-12 * np.maximum(scale, 1e-300)) & ~nonfinite
-    no_rise = np.isinf(t_hi) & ~zero_step
-    rise = np.where(no_rise, np.inf, t_hi - t_lo)
-    anyout = last >= 0
-    not_settled = anyout & (last == T - 1) & ~zero_step
-    lastc = np.clip(last, 0, T - 1)
-    nxt = np.minimum(lastc + 1, T - 1)
-    ts = t[nxt].astype(float)
-    if interpolate:
-        e0 = e_last - thr
-        e1 = e_next - thr
-        fr = np.where(e0 != e1, e0 / np.where(e0 != e1, e0 - e1, 1.0), 1.0)
-        ts = np.where(nxt > lastc, t[lastc] + np.clip(fr, 0, 1) * (t[nxt] - t[lastc]), ts)
-    ts = np.where(anyout, ts, t[0])
-    settling = np.where(not_settled, np.inf, ts - t[0])
-    if overshoot_reference == "final":
-        os_pct = 100.0 * np.maximum(s_pk - 1.0, 0.0)
-    else:
-        ts_ = tgt - y0
-        okt = np.abs(ts_) > 0
-        rel = np.where(okt, (y_pk - tgt) * np.sign(ts_) / np.where(okt, np.abs(ts_), 1.0), 0)
-        os_pct = np.where(okt, 100.0 * np.maximum(rel, 0.0), np.nan)
-    us_pct = 100.0 * np.maximum(-s_min, 0.0)
-    tstep = tgt - y0
-    zero_target = (np.abs(tstep) == 0) & ~nonfinite
-    sse = np.where(
-        zero_target, np.nan, 100.0 * np.abs(tgt - yf) / np.where(zero_target, 1.0, np.abs(tstep))
-    )
-    peak_time = t[i_pk] - t[0]
-    for arr in (rise, settling, os_pct, us_pct, peak_time):
-        arr[zero_step] = np.nan
-    if has_a:
-        max_defl = np.rad2deg(a_ext)
-        resid = np.where(~not_settled & ~zero_step & np.isfinite(resid), np.rad2deg(resid), np.nan)
-    else:
-        max_defl = np.full(nb, np.nan)
-        resid = np.full(nb, np.nan)
-    res = {
-        "rise_time": rise,
-        "settling_time": settling,
-        "overshoot_pct": os_pct,
-        "steady_state_error_pct": sse,
-        "max_deflection_deg": max_defl,
-        "peak_voltage": u_pk if nu else np.full(nb, np.nan),
-        "peak_time": peak_time,
-        "control_energy": energy if nu else np.full(nb, np.nan),
-        "residual_vibration_deg": resid,
-        "undershoot_pct": us_pct,
-        "final_value": yf,
-        "peak_value": y_pk,
-    }
-    res = _mask_nonfinite(res, nonfinite)
-    flags = {
-        "nonfinite": nonfinite,
-        "zero_step": zero_step,
-        "no_rise": no_rise & ~nonfinite,
-        "not_settled": not_settled & ~nonfinite,
-        "zero_target": zero_target,
-        "no_deflection": np.full(nb, not has_a),
-        "no_voltage": np.full(nb, not nu),
-    }
-    for k, v in flags.items():
-        res[f"flag_{k}"] = np.asarray(v, dtype=bool)
-    return res

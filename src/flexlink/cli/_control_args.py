@@ -18,7 +18,13 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-__all__ = ["add_controller_args", "controller_from_args", "specs_from_args", "has_controller"]
+__all__ = [
+    "add_controller_args",
+    "controller_from_args",
+    "specs_from_args",
+    "has_controller",
+    "options_from_args",
+]
 
 
 def add_controller_args(p: argparse.ArgumentParser, *, with_specs: bool = True) -> None:
@@ -77,6 +83,9 @@ def add_controller_args(p: argparse.ArgumentParser, *, with_specs: bool = True) 
         default=0.05,
         help="required relative margin on every spec for --auto (default 0.05)",
     )
+    from ._advanced_args import add_advanced_args
+
+    add_advanced_args(g)  # --pid, --mpc, --hinf, --h2, --smc and their options
     if with_specs:
         g.add_argument(
             "--spec",
@@ -95,7 +104,24 @@ def has_controller(args: argparse.Namespace) -> bool:
         or getattr(args, "place", None)
         or getattr(args, "auto", False)
         or getattr(args, "design", None)
+        or any(getattr(args, k, False) for k in ("pid", "mpc", "hinf", "h2", "smc"))
+        or any(getattr(args, k, None) is not None for k in ("kp", "kd", "ki", "k_alpha"))
     )
+
+
+def options_from_args(args: argparse.Namespace, **over: Any) -> Any:
+    """:class:`flexlink.sim.StepOptions` from ``--target-deg``, ``--t-end``, ``--dt``,
+    ``--delay``, ``--vmax`` and ``--sample-rate`` (those the command has); degrees are
+    converted here, at the edge."""
+    from ..sim.options import StepOptions
+
+    kw: dict[str, Any] = {}
+    for opt in ("t_end", "dt", "delay", "vmax", "sample_rate"):
+        v = getattr(args, opt, None)
+        if v is not None:
+            kw[opt] = float(v)
+    kw.update(over)
+    return StepOptions.from_deg(float(getattr(args, "target_deg", 80.0)), **kw)
 
 
 def specs_from_args(args: argparse.Namespace) -> Any:
@@ -110,8 +136,8 @@ def specs_from_args(args: argparse.Namespace) -> Any:
         k, v = (s.strip() for s in item.split("=", 1))
         try:
             over[k] = float(v)
-        except ValueError:
-            raise DesignError(f"--spec {k}: {v!r} is not a number") from None
+        except ValueError as exc:
+            raise DesignError(f"--spec {k}: {v!r} is not a number") from exc
     return Specs.from_dict({**Specs().to_dict(), **over})
 
 
@@ -120,8 +146,9 @@ def controller_from_args(args: argparse.Namespace, linear_model: Any) -> Any:
 
     Returns
     -------
-    StateFeedback or None
-        ``None`` when no controller option was given. For ``--auto`` the search result
+    StateFeedback, Controller or None
+        ``None`` when no controller option was given; a sampled
+        :class:`flexlink.sim.controller.Controller` for --pid, --mpc, --hinf, --h2, --smc. For ``--auto`` the search result
         is in ``controller.info["auto"]`` (weights, metrics, spec table).
     """
     import json
@@ -142,6 +169,10 @@ def controller_from_args(args: argparse.Namespace, linear_model: Any) -> Any:
     from ..errors import DesignError
 
     lin = linear_model.dense()
+    from ._advanced_args import advanced_controller_from_args, advanced_kind
+
+    if advanced_kind(args) is not None:  # a sampled controller (PID, MPC, H-inf, SMC)
+        return advanced_controller_from_args(args, lin, specs_from_args(args))
     if not has_controller(args):
         for opt in ("Q", "R"):
             if getattr(args, opt, None) is not None:
@@ -153,14 +184,15 @@ def controller_from_args(args: argparse.Namespace, linear_model: Any) -> Any:
     integral = bool(getattr(args, "integral", False))
     shaping = getattr(args, "shaping", None)
     if args.auto:
+        from ..sim.options import StepOptions
+
         target = float(getattr(args, "target_deg", 80.0) or 80.0)
         t_end = float(getattr(args, "t_end", 5.0) or 5.0)
         res = auto_mod.auto_design(
             lin,
             specs_from_args(args),
             margin=float(args.margin),
-            target_deg=target,
-            t_end=max(t_end, 2.0),
+            options=StepOptions.from_deg(target, t_end=max(t_end, 2.0)),
             shaping=shaping or False,
             integral=integral,
             seed=int(args.seed),
@@ -177,7 +209,7 @@ def controller_from_args(args: argparse.Namespace, linear_model: Any) -> Any:
             with open(args.design, encoding="utf-8") as fh:
                 data = json.load(fh)
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise DesignError(f"--design {args.design!r}: not a JSON design file: {exc}") from None
+            raise DesignError(f"--design {args.design!r}: not a JSON design file: {exc}") from exc
         try:
             if getattr(args, "map_gains", None) == "thesis":
                 # Sections 5.2-5.3: gains designed on one model (e.g. one Rayleigh element)
@@ -189,7 +221,7 @@ def controller_from_args(args: argparse.Namespace, linear_model: Any) -> Any:
             else:
                 c = controller_from_dict(data, lin)
         except DesignError as exc:
-            raise DesignError(f"--design {args.design!r}: {exc}") from None
+            raise DesignError(f"--design {args.design!r}: {exc}") from exc
     elif args.place:
         if integral:
             raise DesignError("--integral needs --lqr or --auto (not --place)")
