@@ -9,7 +9,8 @@ drift). Per step of length ``h`` with ``v_m = (v_0 + v_1)/2`` and ``q_m = q_0 + 
 ``M(q_m) (v_1 - v_0) = h f(q_m, v_m, u)``, ``q_1 = q_0 + h v_m``,
 
 solved for ``v_1`` by Newton iterations with the matrix ``M + h/2 D + h^2/4 K`` (the exact
-Jacobian less the small velocity and configuration terms), factored once per step.
+Jacobian less the small velocity and configuration terms), factored once per step; the
+iteration stops when the error estimated from the observed contraction is below ``tol``.
 Armature currents (``La > 0``) follow the same rule in closed form. Inputs are held
 constant over each output interval (zero-order hold, as for the linear models).
 
@@ -66,6 +67,7 @@ def _step(
     Fu = (s.F @ u)[fr] if s.F.shape[1] else np.zeros(nq)
     v1 = v0 + s._dv_prev if s._dv_prev is not None else v0.copy()
     fac = None
+    prev = None
     allfree = s._allfree
     # closed-form midpoint update of the currents: i1 = a i0 + b (V - km Kg thetadot_m)
     cur = s._cur
@@ -106,7 +108,15 @@ def _step(
         v1 = v1 - dv
         if not np.all(np.isfinite(v1)):
             return None
-        if np.max(np.abs(dv)) <= tol * (1.0 + np.max(np.abs(v1))):
+        # converged when the remaining error, estimated from the observed contraction
+        # rho = |dv_k| / |dv_k-1| as rho/(1 - rho) |dv_k|, is below the tolerance
+        ndv = float(np.max(np.abs(dv)))
+        err = ndv
+        if prev is not None and prev > 0:
+            rho = ndv / prev
+            err = ndv * rho / (1.0 - rho) if rho < 0.5 else ndv
+        prev = ndv
+        if err <= tol * (1.0 + np.max(np.abs(v1))):
             vm = 0.5 * (v0 + v1)
             out = np.empty_like(x0)
             out[:nq] = q0 + h * vm
