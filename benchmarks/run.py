@@ -15,6 +15,7 @@ import time
 SCRIPTS = [
     "bench_engine.py",
     "bench_models.py",
+    "bench_arm.py",
     "bench_sim.py",
     "bench_montecarlo.py",
     "bench_rig.py",
