@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.linalg import lapack
@@ -48,11 +49,14 @@ class ArmTrajectory:
     x : ndarray (nt, nx)
     message : str or None
         Why the simulation stopped early (non-finite state, Newton failure), else None.
+    u : ndarray (nt, n_inputs) or None
+        The inputs applied (with a controller: its commands plus the given ``u``).
     """
 
     t: np.ndarray
     x: np.ndarray
     message: str | None = None
+    u: np.ndarray | None = None
 
 
 def _step(
@@ -161,6 +165,8 @@ def integrate(
     h_max: float = 1e-3,
     tol: float = 1e-10,
     max_iter: int = 25,
+    controller: Any = None,
+    reference: np.ndarray | None = None,
 ) -> ArmTrajectory:
     """Integrate ``s`` on the grid ``t`` with inputs ``u[i]`` held over ``[t_i, t_i+1)``.
 
@@ -176,6 +182,11 @@ def integrate(
     tol : float, default 1e-10
         Newton tolerance on the velocity update (relative).
     max_iter : int, default 25
+    controller : flexlink.sim.controller.Controller, optional
+        Sampled at every output time with the full state ``x`` (``controller.inputs`` are
+        the state names) and ``reference``; its command is added to ``u`` and held.
+    reference : ndarray, optional
+        The controller's reference vector (constant).
 
     Returns
     -------
@@ -184,22 +195,27 @@ def integrate(
         or a step did not converge even with the step halved four times.
     """
     t = np.asarray(t, float)
-    u = np.asarray(u, float).reshape(t.size, -1)
+    u = np.array(u, float).reshape(t.size, -1)
     X = np.empty((t.size, s.nx))
     X[0] = x0
     if t.size < 2:
-        return ArmTrajectory(t, X)
+        return ArmTrajectory(t, X, None, u)
     dt = float(t[1] - t[0])
     m = max(1, math.ceil(dt / h_max - 1e-9))
     h = dt / m
     _prepare(s, h)
     x = np.asarray(x0, float).copy()
+    r = np.zeros(0) if reference is None else np.asarray(reference, float)
+    if controller is not None:
+        controller.reset(x, r)
     with np.errstate(invalid="ignore", over="ignore"):  # a blow-up is reported, not warned
-        return _run(s, t, u, x, X, m, h, tol, max_iter)
+        return _run(s, t, u, x, X, m, h, tol, max_iter, controller, r)
 
 
-def _run(s, t, u, x, X, m, h, tol, max_iter) -> ArmTrajectory:  # noqa: ANN001
+def _run(s, t, u, x, X, m, h, tol, max_iter, controller, r) -> ArmTrajectory:  # noqa: ANN001
     for i in range(t.size - 1):
+        if controller is not None:
+            u[i] = u[i] + np.asarray(controller.step(float(t[i]), x, r), float)
         for _ in range(m):
             nx = _step(s, x, u[i], h, tol, max_iter)
             if nx is None:  # retry with smaller steps
@@ -221,7 +237,9 @@ def _run(s, t, u, x, X, m, h, tol, max_iter) -> ArmTrajectory:  # noqa: ANN001
                     "the implicit step did not converge (the motion blew up); the results "
                     "up to that time are kept"
                 )
-                return ArmTrajectory(t[: i + 1], X[: i + 1], msg)
+                return ArmTrajectory(t[: i + 1], X[: i + 1], msg, u[: i + 1])
             x = nx
         X[i + 1] = x
-    return ArmTrajectory(t, X)
+    if controller is not None and t.size:
+        u[-1] = u[-1] + np.asarray(controller.step(float(t[-1]), x, r), float)
+    return ArmTrajectory(t, X, None, u)
