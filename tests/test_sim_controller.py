@@ -96,3 +96,24 @@ def test_any_controller_runs_in_the_simulator_and_on_the_rig():
     rr = rig.run(BangPD(rig.dt), 3.0, reference=lambda t: math.radians(30.0))
     assert rr.trip is None
     assert rr.columns["theta"][-1] == pytest.approx(math.radians(30.0), abs=math.radians(2.0))
+
+
+def test_rig_differentiator_is_the_one_filtered_differentiator():
+    # the rig's estimator (an Observer in the rig controller) gives the same rates as
+    # FilteredDifferentiator.update, whose exactness on a ramp is checked in its doctest
+    from flexlink.control.observers import FilteredDifferentiator, differentiator_observer
+    from flexlink.rig.design import design_model
+
+    lin = design_model("lumped")
+    dt = 1e-3
+    obs = differentiator_observer(
+        lin, dt, ["theta", "alpha", "theta_dot", "alpha_dot"], outputs=["theta", "alpha"]
+    )
+    fd = FilteredDifferentiator(200.0, dt)
+    rng = np.random.default_rng(0)
+    ys = np.cumsum(rng.normal(size=(50, 2)) * 1e-3, axis=0)
+    xo = obs.x0_y @ ys[0]
+    for y in ys:
+        est = obs.C_est @ xo + obs.D_est @ y
+        assert np.allclose(est, fd.update(y), rtol=1e-12, atol=1e-15)
+        xo = obs.A @ xo + obs.B @ np.r_[0.0, y]
