@@ -92,3 +92,35 @@ def test_linear_batch_equals_one_at_a_time(lumped_ref):
         d = m.to_dict()
         for k in SUMMARY_KEYS:
             assert np.isclose(M[k][i], d[k], rtol=1e-9, atol=1e-9), (k, i)
+
+
+def test_linearize_many_equals_one_model_per_sample():
+    from flexlink.control.montecarlo import sample_parameters
+    from flexlink.models.registry import load_model
+
+    names, values = sample_parameters("lumped", 50, perturb=0.3, seed=4)
+    A, B, C, D = load_model("lumped").linearize_many({k: values[:, j] for j, k in enumerate(names)})
+    for i, row in enumerate(values):
+        lin = load_model("lumped", dict(zip(names, map(float, row), strict=True))).linearize()
+        for got, ref in zip((A[i], B[i], C[i], D[i]), (lin.A, lin.B, lin.C, lin.D), strict=True):
+            assert np.array_equal(got, np.asarray(ref))
+
+
+@pytest.mark.parametrize("design", ["lqr", "slow"])
+def test_monte_carlo_summary_equals_one_at_a_time(design, lumped_ref):
+    # the Monte Carlo's summary path stops each simulation where a Lyapunov bound proves
+    # the rest cannot change a summary metric: compare with full step_response runs
+    from flexlink.control.montecarlo import monte_carlo
+
+    lin = lumped_ref.dense()
+    Q, R = ("diag(150,1,1,3)", 1.0) if design == "lqr" else ("diag(10,1,1,1)", 10.0)
+    c = StateFeedback(lqr(lin, Q=Q, R=R).K, lin.states, "theta")
+    opts = StepOptions.from_deg(80.0)
+    n = 60
+    res = monte_carlo("lumped", c, n=n, perturb=0.3, seed=5, options=opts, chunk_size=25)
+    _, plants = _plants(lumped_ref, n, seed=5)
+    for i, p in enumerate(plants):
+        _, m = step_response(p, c, opts)
+        d = m.to_dict()
+        for k in SUMMARY_KEYS:
+            assert np.isclose(res.metrics[k][i], d[k], rtol=1e-9, atol=1e-9), (k, i)

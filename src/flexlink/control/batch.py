@@ -11,7 +11,9 @@ handled by superposing the step response delayed by each impulse time (rounded t
 grid), which is what the sampled reference does in :mod:`flexlink.sim` as well.
 
 Loops that are not linear time-invariant at the grid (``delay``, ``vmax`` or
-``sample_rate`` in the options) run one at a time through :func:`step_response`.
+``sample_rate`` in the options) are stepped together by
+:func:`flexlink.sim.batch.batch_loop` (one design on plants of one shape), else one
+at a time through :func:`step_response`.
 """
 
 from __future__ import annotations
@@ -22,11 +24,11 @@ from typing import Any
 import numpy as np
 
 from ..bondgraph.linear import LinearModel, as_dense
-from ..metrics import METRIC_KEYS, step_metrics_batch
+from ..metrics import METRIC_KEYS, SUMMARY_KEYS, step_metrics_batch
 from ..sim.options import StepOptions
 from .simulate import deflection_output, hub_output
 
-__all__ = ["closed_loop_metrics", "closed_loop_stack"]
+__all__ = ["closed_loop_metrics", "closed_loop_stack", "stack_metrics"]
 
 
 def _rows(plant: LinearModel) -> tuple[int, int | None]:
@@ -101,6 +103,7 @@ def closed_loop_metrics(
     options: StepOptions | None = None,
     *,
     n_jobs: int = 1,
+    keys: Sequence[str] | None = None,
 ) -> dict[str, np.ndarray]:
     """Step metrics of every plant/design pair, keys as :func:`flexlink.metrics.step_metrics_batch`.
 
@@ -109,29 +112,107 @@ def closed_loop_metrics(
 
     One of ``plants``/``controllers`` may be a single object (broadcast). Unstable
     closed loops give NaN metrics (and ``flag_unstable``). The numbers equal
-    :func:`step_response` one case at a time.
+    :func:`step_response` one case at a time. ``keys`` (default all of
+    :data:`~flexlink.metrics.METRIC_KEYS`) limits the metrics returned (the flags are
+    always there); asking only for :data:`~flexlink.metrics.SUMMARY_KEYS` lets one
+    design on many plants stop each simulation where its tail provably cannot change
+    them (:func:`stack_metrics`).
     """
-    from ..sim.batch import batch_step
-
     o = options if options is not None else StepOptions()
     if isinstance(plants, LinearModel):
         plants = [plants] * len(controllers)
     if not isinstance(controllers, Sequence):
         controllers = [controllers] * len(plants)
-    N = len(plants)
+    same = all(c is controllers[0] for c in controllers)
+    shapes = {(as_dense(p.A).shape, as_dense(p.C).shape) for p in plants}
+    if same and len(shapes) == 1:
+        for p in plants[1:]:
+            controllers[0].check_plant(p)
+        stack = [np.stack([as_dense(getattr(p, k)) for p in plants]) for k in "ABCD"]
+        return stack_metrics(plants[0], *stack, controllers[0], o, n_jobs=n_jobs, keys=keys)
     if o.delay or o.vmax is not None or o.sample_rate is not None:
-        same = all(c is controllers[0] for c in controllers)
-        shapes = {(as_dense(p.A).shape, as_dense(p.C).shape) for p in plants}
-        if same and len(shapes) == 1 and controllers[0].shaper is None:
-            return _stepped_batch(plants, controllers[0], o, n_jobs)
-        return _one_at_a_time(plants, controllers, o)
+        return _select(_one_at_a_time(plants, controllers, o), keys)
     A, B, C, D, ok = closed_loop_stack(plants, controllers)
+    shapers = [c.shaper for c in controllers]
+    return _select(_continuous(A, B, C, D, ok, shapers, o, n_jobs), keys)
+
+
+def _select(out: dict[str, np.ndarray], keys: Sequence[str] | None) -> dict[str, np.ndarray]:
+    if keys is None:
+        return out
+    bad = [k for k in keys if k not in METRIC_KEYS]
+    if bad:
+        raise ValueError(f"unknown metric {bad[0]!r}; choose among {list(METRIC_KEYS)}")
+    return {k: v for k, v in out.items() if k in keys or k.startswith("flag_")}
+
+
+def stack_metrics(
+    template: LinearModel,
+    A: np.ndarray,
+    B: np.ndarray,
+    C: np.ndarray,
+    D: np.ndarray,
+    design: Any,
+    options: StepOptions | None = None,
+    *,
+    n_jobs: int = 1,
+    keys: Sequence[str] | None = None,
+) -> dict[str, np.ndarray]:
+    """Step metrics of one design on stacked plant matrices ``A (N, n, n)``, ...
+
+    ``template`` gives the states, inputs and outputs shared by every plant (e.g. the
+    nominal model of a Monte Carlo study whose samples come from
+    :meth:`flexlink.models.base.Model.linearize_many`). The numbers equal
+    :func:`closed_loop_metrics` on the plants one by one.
+
+    When only :data:`~flexlink.metrics.SUMMARY_KEYS` are asked for, a continuous loop
+    without shaping is simulated only until a rigorous Lyapunov bound on the rest of
+    its response (:func:`flexlink.sim.batch.step_tail_bounds`) shows that no later
+    sample can change any of them (settled inside the band, below the peak, the
+    deflection and the voltage extremes); cases without such a proof run to the end.
+    """
+    o = options if options is not None else StepOptions()
+    design.check_plant(template)
+    A, B, C, D = (np.asarray(M, dtype=float) for M in (A, B, C, D))
+    if o.delay or o.vmax is not None or o.sample_rate is not None:
+        if design.shaper is None:
+            return _select(_stepped_batch(template, (A, B, C, D), design, o, n_jobs), keys)
+        plants = [template.replace(A=A[i], B=B[i], C=C[i], D=D[i]) for i in range(A.shape[0])]
+        return _select(_one_at_a_time(plants, [design] * len(plants), o), keys)
+    from ..sim.closed_loop import closed_loop_arrays
+
+    Acl, Bcl, Ccl, Dcl = closed_loop_arrays(A, B, C, D, design.controller(template))
+    ih, ia = _rows(template)
+    rows = [ih, ia if ia is not None else ih, template.n_outputs]
+    Cs, Ds = Ccl[:, rows], Dcl[:, rows]
+    if ia is None:
+        Cs[:, 1] = 0.0
+        Ds[:, 1] = 0.0
+    ok = np.max(np.linalg.eigvals(Acl).real, axis=-1) < 0
+    if (
+        keys is not None
+        and set(keys) <= set(SUMMARY_KEYS)
+        and design.shaper is None
+        and Acl.shape[1] <= _TAIL_MAX_STATES
+    ):
+        return _select(_truncated(Acl, Bcl, Cs, Ds, ok, o, n_jobs), keys)
+    return _select(_continuous(Acl, Bcl, Cs, Ds, ok, [design.shaper] * len(ok), o, n_jobs), keys)
+
+
+def _continuous(
+    A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, ok: np.ndarray,
+    shapers: Sequence[Any], o: StepOptions, n_jobs: int,
+) -> dict[str, np.ndarray]:  # fmt: skip
+    """Every stable closed loop simulated over the whole horizon, then measured."""
+    from ..sim.batch import batch_step
+
+    N = len(ok)
     out = _nan_metrics(N)
     out["flag_unstable"] = ~ok
     idx = np.nonzero(ok)[0]
     if idx.size == 0:
         return out
-    shapers = [controllers[i].shaper for i in idx]
+    shapers = [shapers[i] for i in idx]
 
     def reduce(t: np.ndarray, Y: np.ndarray, sl: slice) -> dict[str, np.ndarray]:
         Y = _shape_block(Y, shapers[sl], o.dt)
@@ -148,27 +229,202 @@ def closed_loop_metrics(
         reduce=reduce,
         n_jobs=n_jobs,
     )
+    _scatter(out, res, idx)
+    return out
+
+
+def _scatter(out: dict[str, np.ndarray], res: dict[str, np.ndarray], idx: np.ndarray) -> None:
+    N = len(out["flag_unstable"])
     for k, v in res.items():
         if k not in out:
             out[k] = np.zeros(N, bool) if v.dtype == bool else np.full(N, np.nan)
         out[k][idx] = v
+
+
+#: the tail bound solves an n^2 x n^2 Lyapunov system per loop: small loops only
+_TAIL_MAX_STATES = 12
+#: loops per group whose tail bounds are formed together (threads share the groups)
+_TAIL_GROUP = 500
+
+
+def _truncated(
+    A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, ok: np.ndarray,
+    o: StepOptions, n_jobs: int,
+) -> dict[str, np.ndarray]:  # fmt: skip
+    """The summary metrics, each loop simulated only as far as they can still change."""
+    from ..sim.batch import _map, batch_discretize
+
+    N = len(ok)
+    out = _nan_metrics(N)
+    out["flag_unstable"] = ~ok
+    idx = np.nonzero(ok)[0]
+    if idx.size == 0:
+        return out
+    Phi, Gam = batch_discretize(A[idx], B[idx], o.dt)
+    groups = [slice(g0, min(g0 + _TAIL_GROUP, idx.size)) for g0 in range(0, idx.size, _TAIL_GROUP)]
+
+    def group(g: slice) -> list[tuple[np.ndarray, dict[str, np.ndarray]]]:
+        return _truncated_group(Phi[g], Gam[g], C[idx[g]], D[idx[g]], o, g.start)
+
+    for parts in _map(group, groups, n_jobs):  # type: ignore[arg-type]
+        for sel, m in parts:
+            _scatter(out, m, idx[sel])
     return out
 
 
-def _stepped_batch(
-    plants: Sequence[LinearModel], design: Any, o: StepOptions, n_jobs: int = 1
-) -> dict[str, np.ndarray]:
-    """Delay, saturation or sampling: the stepped loop vectorised over the plants."""
-    from ..sim.batch import batch_loop
+def _truncated_group(
+    Phi: np.ndarray, Gam: np.ndarray, Cs: np.ndarray, Ds: np.ndarray, o: StepOptions,
+    offset: int,
+) -> list[tuple[np.ndarray, dict[str, np.ndarray]]]:  # fmt: skip
+    """One group of loops: tail bounds, a horizon per loop, the windows simulated in
+    blocks of similar length, longer windows where the bound is not yet conclusive."""
+    from ..sim.batch import step_tail_bounds
+    from ..sim.linear import time_grid
 
-    for p in plants:
-        design.check_plant(p)
-    p0 = plants[0]
+    t = time_grid(o.t_end, o.dt)
+    T = t.size
+    n = Phi.shape[0]
+    amp = np.full(n, float(o.target))
+    tb = step_tail_bounds(Phi, Gam, Cs, Ds, amp, T, block=_BLOCK)
+    bound, y_inf, starts = tb["bound"], tb["y_inf"], tb["starts"]
+    ops = (tb["P"], tb["S"])
+    y0 = Ds[:, 0, 0] * amp
+    # first guess: the first block start after which every sample is inside the band
+    step_lo = np.abs(y_inf[:, 0] - y0) - bound[:, -1, 0]
+    need = _horizon(2 * bound[:, :, 0] < _THR * step_lo[:, None] * (1 - 1e-9), starts, T)
+    done: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []
+    todo = np.arange(n)
+    # loops whose only open question is a peak after the window (a response that
+    # approaches its final value from below): the rest of the first output is scanned
+    peak_tail = np.zeros(n, bool)
+    for attempt in range(_ATTEMPTS):
+        if todo.size == 0:
+            break
+        if attempt == _ATTEMPTS - 1:
+            need[todo] = T  # still no proof: the whole horizon
+        redo = []
+        subsets = [(scan, todo[peak_tail[todo] == scan]) for scan in (False, True)]
+        for scan, sub in subsets:
+            if sub.size == 0:
+                continue
+            order = sub[np.argsort(need[sub], kind="stable")]
+            per = max(1, int(_WINDOW_VALUES // (3 * max(1, int(np.median(need[order]))))))
+            for i in range(0, order.size, per):
+                sel = order[i : i + per]
+                ok, m = _window(Phi[sel], Gam[sel], Cs[sel], Ds[sel], amp[sel], t,
+                                int(need[sel].max()), bound[sel], y_inf[sel], starts,
+                                scan, ops[0][sel], ops[1][sel], need, peak_tail, sel)  # fmt: skip
+                done.append((sel[ok] + offset, {k: v[ok] for k, v in m.items()}))
+                redo.append(sel[~ok])
+        todo = np.concatenate(redo) if redo else np.zeros(0, int)
+    return done
+
+
+def _window(
+    Phi: np.ndarray, Gam: np.ndarray, Cs: np.ndarray, Ds: np.ndarray, amp: np.ndarray,
+    t: np.ndarray, To: int, bound: np.ndarray, y_inf: np.ndarray, starts: np.ndarray,
+    scan: bool, P: np.ndarray, S: np.ndarray, need: np.ndarray, peak_tail: np.ndarray,
+    sel: np.ndarray,
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:  # fmt: skip
+    """Simulate and measure the first ``To`` samples of some loops; which are proved
+    (``need`` and ``peak_tail`` are updated for the others)."""
+    from ..sim.batch import _run_chunk
+
+    T = t.size
+    res = _run_chunk(Phi, Gam, Cs, Ds, amp, None, T, _BLOCK, T_out=To, ops=(P, S),
+                     tail_extremes=scan and To < T)  # fmt: skip
+    Y, y_last = res[0], res[1]
+    m = step_metrics_batch(
+        t[:To], Y[:, :, 0], target=float(amp[0]), alpha=Y[:, :, 1], u=Y[:, :, 2],
+        final_value=y_last[:, 0],
+    )  # fmt: skip
+    if To >= T:
+        return np.ones(len(Y), bool), m
+    req_all, req_rest = _tail_horizon(Y, y_last, bound, y_inf, m, starts, T)
+    if scan:
+        # the overshoot with the scanned rest: S = (y - y0) sgn / |step| is monotone in
+        # y, so its maximum is that of y (or of -y), computed as step_metrics_batch does
+        hi, lo = res[2]
+        y0 = Y[:, 0, 0]
+        step = y_last[:, 0] - y0
+        fac = np.where(step >= 0, 1.0, -1.0) / np.where(step == 0, 1.0, np.abs(step))
+        s_tail = np.where(fac > 0, (hi - y0) * fac, (lo - y0) * fac)
+        s_win = (m["peak_value"] - y0) * fac
+        m["overshoot_pct"] = 100.0 * np.maximum(np.maximum(s_win, s_tail) - 1.0, 0.0)
+        ok = req_rest <= To
+    else:
+        ok = req_all <= To
+        peak_tail[sel[~ok & (req_rest <= To)]] = True
+    grow = ~ok & (req_rest > To)
+    need[sel[grow]] = np.maximum(req_rest[grow], To + 1)
+    return ok, m
+
+
+#: windows tried per loop (each as long as the last one's bound asks), the last one whole
+_ATTEMPTS = 5
+#: samples per block of the propagation (and of the tail bounds)
+_BLOCK = 64
+#: the settling band of step_response's metrics (step_metrics_batch's default)
+_THR = 0.02
+#: output values per simulated window chunk (cache-sized)
+_WINDOW_VALUES = 7.5e5
+
+
+def _horizon(cond: np.ndarray, starts: np.ndarray, T: int) -> np.ndarray:
+    """Samples to simulate: up to the first block start from which ``cond`` holds at
+    every later block start (the whole horizon ``T`` if it never does)."""
+    tail = np.flip(np.logical_and.accumulate(np.flip(cond, 1), axis=1), 1)
+    k = np.argmax(tail, axis=1)
+    return np.where(tail.any(axis=1), np.minimum(starts[k] + 1, T), T)
+
+
+def _tail_horizon(
+    Y: np.ndarray, y_last: np.ndarray, bound: np.ndarray, y_inf: np.ndarray,
+    m: dict[str, np.ndarray], starts: np.ndarray, T: int,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Samples after which no later sample can change a summary metric (per loop),
+    from the window's values and the tail bounds (``bound[:, s]`` bounds
+    ``|y_j - y_inf|`` for every ``j >= starts[s]``); ``T`` where nothing is proved.
+    Returned twice: for every summary metric, and for all but the overshoot."""
+    y = Y[:, :, 0]
+    y0, yf = y[:, 0], y_last[:, 0]
+    step = yf - y0
+    sgn = np.where(step >= 0, 1.0, -1.0)
+    b0, b1, b2 = bound[:, :, 0], bound[:, :, 1], bound[:, :, 2]
+    # settled: |y_j - yf| <= |y_j - y_inf| + |yf - y_inf| stays inside the band
+    cond = (b0 + b0[:, -1:]) < _THR * np.abs(step)[:, None] * (1 - 1e-9)
+    # the peak in the step direction (overshoot) is in the window
+    smax = ((y - y0[:, None]) * sgn[:, None]).max(axis=1)
+    peak = ((y_inf[:, 0] - y0) * sgn)[:, None] + b0 < (smax * (1 - 1e-12))[:, None]
+    # the deflection's signed extremum cannot change (metrics.signed_extremum's tie rule)
+    al = Y[:, :, 1]
+    big = np.maximum(np.maximum(al.max(axis=1), 0.0), np.maximum(-al.min(axis=1), 0.0))
+    ta = np.abs(y_inf[:, 1])[:, None] + b1
+    cond &= (ta == 0) | (ta < (big * (1 - 2e-3))[:, None])
+    # the voltage peak
+    tu = np.abs(y_inf[:, 2])[:, None] + b2
+    cond &= (tu == 0) | (tu < (np.abs(Y[:, :, 2]).max(axis=1) * (1 - 1e-12))[:, None])
+    bad = ~np.isfinite(m["rise_time"]) | ~np.isfinite(m["settling_time"])
+    bad |= m["flag_zero_step"] | m["flag_nonfinite"] | m["flag_not_settled"]
+    req_all = np.where(bad, T, _horizon(cond & peak, starts, T))
+    return req_all, np.where(bad, T, _horizon(cond, starts, T))
+
+
+def _stepped_batch(
+    p0: LinearModel, stack: tuple[np.ndarray, ...], design: Any, o: StepOptions, n_jobs: int = 1
+) -> dict[str, np.ndarray]:
+    """Delay, saturation or sampling: the stepped loop vectorised over the plants
+    (``stack`` = the plants' ``(A, B, C, D)`` stacked; ``p0`` names their signals)."""
+    from ..sim.batch import batch_loop
+    from ..sim.closed_loop import closed_loop_arrays
+
     ctrl = design.controller(p0)
-    N = len(plants)
+    A, B, C, D = stack
+    N = A.shape[0]
     out = _nan_metrics(N)
-    ev = np.stack([design.closed_loop_eigenvalues(p) for p in plants])
-    ok = np.max(ev.real, axis=1) < 0
+    # stability of the continuous loop, as design.closed_loop_eigenvalues(plant)
+    Acl = closed_loop_arrays(A, B, C, D, ctrl)[0]
+    ok = np.max(np.linalg.eigvals(Acl).real, axis=-1) < 0
     out["flag_unstable"] = ~ok
     idx = np.nonzero(ok)[0]
     if idx.size == 0:
@@ -180,12 +436,8 @@ def _stepped_batch(
         alpha = Y[:, :, ia] if ia is not None else np.zeros_like(Y[:, :, ih])
         return step_metrics_batch(t, Y[:, :, ih], target=o.target, alpha=alpha, u=Y[:, :, pn:])
 
-    stack = [np.stack([as_dense(getattr(plants[i], k)) for i in idx]) for k in "ABCD"]
-    res = batch_loop(*stack, ctrl, o, reduce=reduce, n_jobs=n_jobs)
-    for k, v in res.items():
-        if k not in out:
-            out[k] = np.zeros(N, bool) if v.dtype == bool else np.full(N, np.nan)
-        out[k][idx] = v
+    res = batch_loop(A[idx], B[idx], C[idx], D[idx], ctrl, o, reduce=reduce, n_jobs=n_jobs)
+    _scatter(out, res, idx)
     return out
 
 

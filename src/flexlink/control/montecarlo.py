@@ -150,16 +150,23 @@ def _run_chunk(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Metrics (k x len(SUMMARY_KEYS)) and pass flags for a block of samples."""
     from ..models.registry import load_model
-    from .batch import closed_loop_metrics
+    from .batch import stack_metrics
     from .controller import controller_from_dict
 
     ctrl = controller_from_dict(controller)
     sp = Specs.from_dict(specs)
-    plants = []
-    for row in values:
-        over = {**base_overrides, **{k: float(v) for k, v in zip(names, row, strict=True)}}
-        plants.append(load_model(model, over).linearize().dense())
-    d = closed_loop_metrics(plants, ctrl, options, n_jobs=n_jobs)
+    nominal = load_model(model, dict(base_overrides))
+    template = nominal.linearize().dense()
+    stack = nominal.linearize_many({k: values[:, j] for j, k in enumerate(names)})
+    if stack is None:  # no vectorised parameter map: load the samples one at a time
+        plants = []
+        for row in values:
+            over = {**base_overrides, **{k: float(v) for k, v in zip(names, row, strict=True)}}
+            plants.append(load_model(model, over).linearize().dense())
+        for p in plants:
+            ctrl.check_plant(p)
+        stack = tuple(np.stack([getattr(p, k) for p in plants]) for k in "ABCD")
+    d = stack_metrics(template, *stack, ctrl, options, n_jobs=n_jobs, keys=SUMMARY_KEYS)
     M = np.column_stack([d[k] for k in SUMMARY_KEYS])
     return M, sp.passed_many({k: d[k] for k in SUMMARY_KEYS})
 

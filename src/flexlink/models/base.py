@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
+
+import numpy as np
 
 from ..bondgraph.diagnostics import Diagnostic, linear_diagnostics
 from ..bondgraph.linear import LinearModel
@@ -38,6 +40,18 @@ class Model(ABC):
     @abstractmethod
     def _build_linear(self) -> LinearModel:  # pragma: no cover - abstract
         ...
+
+    def linearize_many(self, samples: Mapping[str, Any]) -> tuple[np.ndarray, ...] | None:
+        """Stacked ``(A, B, C, D)`` of this model with parameters replaced by sample arrays.
+
+        The batch hook of the Monte Carlo study: ``samples`` maps parameter names to
+        arrays of shape ``(N,)`` (the other parameters keep this model's values); the
+        result holds ``A (N, n, n)``, ``B (N, n, m)``, ``C (N, p, n)``, ``D (N, p, m)`` with
+        this model's states, inputs and outputs, equal to loading and linearising each
+        sample. Models with a vectorised parameter map override it; the default returns
+        ``None``, and the caller then loads the samples one at a time.
+        """
+        return None
 
     def diagnostics(self) -> list[Diagnostic]:
         """Generic diagnostics plus the model's own flags (override :meth:`flags`)."""

@@ -211,6 +211,9 @@ def numeric_functions() -> tuple[Any, Any]:
     return ns["A_fn"], ns["B_fn"]
 
 
+_C = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0]])
+
+
 class LumpedModel(Model):
     """The ``lumped`` model (see module docstring)."""
 
@@ -226,7 +229,7 @@ class LumpedModel(Model):
         args = [float(vals[n]) for n in PARAM_ORDER]
         A = np.asarray(A_fn(*args), dtype=float)
         B = np.asarray(B_fn(*args), dtype=float).reshape(4, 1)
-        C = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0]])
+        C = _C.copy()
         return LinearModel(
             A,
             B,
@@ -243,6 +246,41 @@ class LumpedModel(Model):
                 "tip_deflection_output": "alpha",
             },
         )
+
+    def linearize_many(self, samples: Any) -> tuple[np.ndarray, ...]:
+        """Stacked ``(A, B, C, D)`` for parameter sample arrays: the generated numeric
+        functions evaluated once on the arrays (the same expressions as one sample at a
+        time, element by element).
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from flexlink.models.registry import load_model
+        >>> m = load_model("lumped")
+        >>> A, B, C, D = m.linearize_many({"Ks": np.array([1.0, 2.0])})
+        >>> A.shape, float(A[1, 2, 1]) == float(load_model("lumped", {"Ks": 2.0}).linearize().A[2, 1])
+        ((2, 4, 4), True)
+        """
+        arrs = {k: np.asarray(v, dtype=float).reshape(-1) for k, v in samples.items()}
+        unknown = sorted(set(arrs) - set(self.values))
+        if unknown:
+            raise KeyError(f"lumped has no parameter {unknown[0]!r}")
+        sizes = {a.size for a in arrs.values()}
+        if len(sizes) > 1:
+            raise ValueError(f"parameter sample arrays differ in length: {sorted(sizes)}")
+        N = sizes.pop() if sizes else 1
+        v = {k: arrs.get(k, self.values[k]) for k in self.values}
+        v["Js"] = v["Js"] + v["payload_mass"] * v["L"] ** 2 + v["payload_inertia"]
+        A_fn, B_fn = numeric_functions()
+        args = [np.broadcast_to(np.asarray(v[n], dtype=float), (N,)) for n in PARAM_ORDER]
+        A = np.stack(
+            [np.stack([np.broadcast_to(e, (N,)) for e in row], -1) for row in A_fn(*args)], 1
+        )
+        B = np.stack(
+            [np.stack([np.broadcast_to(e, (N,)) for e in row], -1) for row in B_fn(*args)], 1
+        )
+        C = np.broadcast_to(_C, (N, 2, 4)).copy()
+        return A.astype(float), B.astype(float), C, np.zeros((N, 2, 1))
 
     def flags(self) -> list[Diagnostic]:
         v = self.values

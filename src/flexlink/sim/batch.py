@@ -30,7 +30,14 @@ import numpy as np
 from ..errors import ShapeError
 from .linear import SimulationError, time_grid
 
-__all__ = ["batch_discretize", "batch_step", "batch_loop", "stack_systems", "expm_stack"]
+__all__ = [
+    "batch_discretize",
+    "batch_step",
+    "batch_loop",
+    "stack_systems",
+    "expm_stack",
+    "step_tail_bounds",
+]
 
 
 def stack_systems(
@@ -149,6 +156,19 @@ def batch_discretize(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarra
     return E[:, :n, :n], E[:, :n, n:]
 
 
+def _block_operators(Phi: np.ndarray, g: np.ndarray, b: int) -> tuple[np.ndarray, np.ndarray]:
+    """``P_j = Phi^j`` and ``S_j = sum_{i<j} Phi^i g`` for ``j = 0..b`` (stacked)."""
+    Nc, n, _ = Phi.shape
+    P = np.empty((Nc, b + 1, n, n))
+    S = np.empty((Nc, b + 1, n))
+    P[:, 0] = np.eye(n)
+    S[:, 0] = 0.0
+    for j in range(b):
+        P[:, j + 1] = Phi @ P[:, j]
+        S[:, j + 1] = np.einsum("cij,cj->ci", Phi, S[:, j]) + g
+    return P, S
+
+
 def _run_chunk(
     Phi: np.ndarray,
     Gam: np.ndarray,
@@ -158,37 +178,112 @@ def _run_chunk(
     x0: np.ndarray | None,
     T: int,
     block: int = 64,
-) -> np.ndarray:
+    T_out: int | None = None,
+    ops: tuple[np.ndarray, np.ndarray] | None = None,
+    tail_extremes: bool = False,
+) -> Any:
     """Advance a chunk under a constant input; return Y of shape (Nc, T, p).
 
     Blocked propagation: with ``P_j = Phi^j`` and ``S_j = sum_{i<j} Phi^i g`` for
     ``j < b`` (computed once), a block of ``b`` samples from the state ``x_k`` is
     ``y_{k+j} = C P_j x_k + C S_j + D r`` — one batched ``matmul`` per block instead of
     ``2 n`` vector operations per sample (the same recursion, reordered).
+
+    With ``T_out < T``, only the first ``T_out`` outputs are formed (the state still
+    runs to the end) and ``(Y, y_last)`` is returned, ``y_last`` the output at ``T - 1``.
+    ``ops`` are the block operators ``(P, S)`` if already formed (:func:`step_tail_bounds`).
+    ``tail_extremes`` adds ``(max, min)`` of the first output over samples ``T_out..T-1``
+    (only that output is formed there): ``(Y, y_last, (max, min))``.
     """
     Nc, n, _ = Phi.shape
     p = C.shape[1]
     b = int(max(1, min(block, T)))
     g = Gam[:, :, 0] * amp[:, None]  # (Nc, n)
     yconst = D[:, :, 0] * amp[:, None]  # (Nc, p)
-    P = np.empty((Nc, b + 1, n, n))
-    S = np.empty((Nc, b + 1, n))
-    P[:, 0] = np.eye(n)
-    S[:, 0] = 0.0
-    for j in range(b):
-        P[:, j + 1] = Phi @ P[:, j]
-        S[:, j + 1] = np.einsum("cij,cj->ci", Phi, S[:, j]) + g
+    P, S = _block_operators(Phi, g, b) if ops is None else ops
     CP = (C[:, None] @ P[:, :b]).reshape(Nc, b * p, n)  # (Nc, b p, n)
     CS = np.einsum("cpi,cji->cjp", C, S[:, :b]) + yconst[:, None, :]  # (Nc, b, p)
     Pb, Sb = P[:, b], S[:, b]
     x = np.zeros((Nc, n)) if x0 is None else np.array(x0, dtype=float)
-    Y = np.empty((Nc, T, p))
+    To = T if T_out is None else int(min(T_out, T))
+    Y = np.empty((Nc, To, p))
+    y_last = None
+    if tail_extremes:
+        CP0 = np.ascontiguousarray(CP.reshape(Nc, b, p, n)[:, :, 0])
+        CS0 = CS[:, :, 0]
+        hi = np.full(Nc, -np.inf)
+        lo = np.full(Nc, np.inf)
     for k0 in range(0, T, b):
         m = min(b, T - k0)
-        blk = (CP @ x[:, :, None]).reshape(Nc, b, p)
-        Y[:, k0 : k0 + m] = blk[:, :m] + CS[:, :m]
+        if tail_extremes and k0 + m > To:
+            j0 = max(0, To - k0)
+            y0 = (CP0[:, j0:m] @ x[:, :, None])[:, :, 0] + CS0[:, j0:m]
+            np.maximum(hi, y0.max(axis=1), out=hi)
+            np.minimum(lo, y0.min(axis=1), out=lo)
+        if k0 < To or k0 + m >= T:
+            blk = (CP @ x[:, :, None]).reshape(Nc, b, p)
+            if k0 < To:
+                mo = min(m, To - k0)
+                Y[:, k0 : k0 + mo] = blk[:, :mo] + CS[:, :mo]
+            if k0 + m >= T:
+                y_last = blk[:, m - 1] + CS[:, m - 1]
         x = np.einsum("cij,cj->ci", Pb, x) + Sb
-    return Y
+    if T_out is None:
+        return Y
+    return (Y, y_last, (hi, lo)) if tail_extremes else (Y, y_last)
+
+
+def step_tail_bounds(
+    Phi: np.ndarray, Gam: np.ndarray, C: np.ndarray, D: np.ndarray, amp: np.ndarray,
+    T: int, block: int = 64,
+) -> dict[str, np.ndarray]:  # fmt: skip
+    """Rigorous bounds on the tail of each step response (stable ``Phi`` only).
+
+    With ``P`` solving the discrete Lyapunov equation ``P - Phi^T P Phi = I``, the
+    norm ``|z|_P = sqrt(z^T P z)`` of the state's distance ``z_k = x_k - x_inf`` to its
+    final value never grows, so for every ``j >= k``
+    ``|y_{p,j} - y_inf,p| <= w_p |z_k|_P`` with ``w_p = sqrt(c_p^T P^-1 c_p)``.
+
+    Returns
+    -------
+    dict
+        ``starts`` (block start indices), ``bound`` ``(N, n_blocks, p)`` (the bound on
+        ``|y_j - y_inf|`` for all ``j >= starts[i]``), ``y_inf`` ``(N, p)``;
+        ``bound`` is ``inf`` where ``P`` could not be formed (an unstable or
+        ill-conditioned system); ``P``, ``S`` the block operators of the propagation
+        (``Phi^j`` and the accumulated input for ``j = 0..block``).
+    """
+    N, n, _ = Phi.shape
+    b = int(max(1, min(block, T)))
+    g = Gam[:, :, 0] * amp[:, None]
+    eye = np.eye(n)
+    x_inf = np.linalg.solve(eye - Phi, g[:, :, None])[:, :, 0]
+    y_inf = np.einsum("cpi,ci->cp", C, x_inf) + D[:, :, 0] * amp[:, None]
+    PhiT = Phi.transpose(0, 2, 1)
+    K = np.einsum("cij,ckl->cikjl", PhiT, PhiT).reshape(N, n * n, n * n)
+    vecP = np.linalg.solve(
+        np.eye(n * n) - K, np.broadcast_to(eye.reshape(-1), (N, n * n))[..., None]
+    )
+    Pm = vecP.reshape(N, n, n)
+    Pm = 0.5 * (Pm + Pm.transpose(0, 2, 1))
+    ok = np.all(np.isfinite(Pm.reshape(N, -1)), axis=1)
+    Pinv_C = np.linalg.solve(Pm, C.transpose(0, 2, 1))  # (N, n, p)
+    w = np.sqrt(np.maximum(np.einsum("cpi,cip->cp", C, Pinv_C), 0.0))
+    # positive definite (the Lyapunov solution of a stable Phi) or no bound
+    ok &= np.all(np.linalg.eigvalsh(Pm) > 0, axis=1)
+    P1, S1 = _block_operators(Phi, g, b)
+    Pb, Sb = P1[:, b], S1[:, b]
+    starts = np.arange(0, T, b)
+    x = np.zeros((N, n))
+    nz = np.empty((N, starts.size))
+    for i in range(starts.size):
+        z = x - x_inf
+        nz[:, i] = np.sqrt(np.maximum(np.einsum("ci,cij,cj->c", z, Pm, z), 0.0))
+        x = np.einsum("cij,cj->ci", Pb, x) + Sb
+    # a margin for rounding in P and in the recursion
+    bound = (nz[:, :, None] * w[:, None, :]) * (1 + 1e-6) + 1e-12 * np.abs(y_inf)[:, None, :]
+    bound[~ok] = np.inf
+    return {"starts": starts, "bound": bound, "y_inf": y_inf, "P": P1, "S": S1}
 
 
 def batch_step(
