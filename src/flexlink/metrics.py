@@ -23,6 +23,7 @@ Examples
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -78,10 +79,14 @@ def signed_extremum(a: Any, axis: int = -1) -> np.ndarray:
     -3.0
     """
     a = np.moveaxis(np.asarray(a, dtype=float), axis, -1)
-    pos, neg = np.maximum(a, 0.0), np.maximum(-a, 0.0)
-    ip, ineg = np.argmax(pos, axis=-1), np.argmax(neg, axis=-1)
-    pm = np.take_along_axis(pos, ip[..., None], -1)[..., 0]
-    nm = np.take_along_axis(neg, ineg[..., None], -1)[..., 0]
+    # argmax of max(a, 0) is the first maximum of a where that is positive, else 0
+    # (all of max(a, 0) is then 0): the same indices without forming max(a, 0)
+    ia, ib = np.argmax(a, axis=-1), np.argmin(a, axis=-1)
+    amax = np.take_along_axis(a, ia[..., None], -1)[..., 0]
+    amin = np.take_along_axis(a, ib[..., None], -1)[..., 0]
+    pm, nm = np.maximum(amax, 0.0), np.maximum(-amin, 0.0)
+    ip = np.where(amax > 0, ia, 0)
+    ineg = np.where(amin < 0, ib, 0)
     return _pick_extremum(pm, ip, nm, ineg)
 
 
@@ -219,6 +224,7 @@ def step_metrics_batch(
     overshoot_reference: str = "final",
     interpolate: bool = True,
     residual_after: float | None = None,
+    keys: Sequence[str] | None = None,
 ) -> dict[str, np.ndarray]:
     """Vectorised :func:`step_metrics` over a batch of responses on one time grid.
 
@@ -233,14 +239,17 @@ def step_metrics_batch(
         Tip deflection (rad) for ``max_deflection_deg`` and ``residual_vibration_deg``.
     u : array_like, shape (B, T) or (B, T, m), optional
         Plant input (V) for ``peak_voltage`` and ``control_energy``.
+    keys : sequence of str, optional
+        Only these metrics (default all of :data:`METRIC_KEYS`; the flags always):
+        the undershoot, residual vibration and control energy are skipped when not asked for.
     Other parameters
         As :func:`step_metrics`.
 
     Returns
     -------
     dict
-        One array of shape (B,) per key of :data:`METRIC_KEYS`, plus ``"flag_<name>"``
-        boolean arrays for each flag of :data:`FLAGS`.
+        One array of shape (B,) per key of :data:`METRIC_KEYS` (or of ``keys``), plus
+        ``"flag_<name>"`` boolean arrays for each flag of :data:`FLAGS`.
     """
     tt = np.asarray(t, dtype=float).reshape(-1)
     T = tt.size
@@ -249,8 +258,13 @@ def step_metrics_batch(
     if not np.all(np.isfinite(tt)) or np.any(np.diff(tt) <= 0):
         raise MetricsError("time must be finite and strictly increasing")
     lo_f, hi_f, thr = _check_thresholds(rise_limits, settling_threshold, overshoot_reference)
+    want = set(METRIC_KEYS if keys is None else keys)
+    if want - set(METRIC_KEYS):
+        raise MetricsError(
+            f"unknown metric {sorted(want - set(METRIC_KEYS))[0]!r}; choose among {list(METRIC_KEYS)}"
+        )
     with np.errstate(all="ignore"):
-        return _metrics_core(
+        out = _metrics_core(
             tt,
             _as_2d(y, "y", T),
             target,
@@ -264,12 +278,14 @@ def step_metrics_batch(
             overshoot_reference,
             interpolate,
             residual_after,
+            want,
         )
+    return {k: v for k, v in out.items() if k in want or k.startswith("flag_")}
 
 
 def _metrics_core(
     tt, Y, target, alpha, u, final_value, t0, lo_f, hi_f, thr,
-    overshoot_reference, interpolate, residual_after,
+    overshoot_reference, interpolate, residual_after, want=frozenset(METRIC_KEYS),
 ):  # fmt: skip
     T = tt.size
     nb = Y.shape[0]
@@ -337,7 +353,9 @@ def _metrics_core(
             ok, (peak_value - tgt) * np.sign(tstep) / np.where(ok, np.abs(tstep), 1.0), 0
         )
         os_pct = np.where(ok, 100.0 * np.maximum(rel, 0.0), np.nan)
-    us_pct = 100.0 * np.maximum(-S.min(axis=1), 0.0)
+    us_pct = (
+        100.0 * np.maximum(-S.min(axis=1), 0.0) if "undershoot_pct" in want else np.full(nb, np.nan)
+    )
 
     # steady-state error: % of the commanded step (= % of target from rest)
     tstep = tgt - y0
@@ -360,16 +378,19 @@ def _metrics_core(
         if bad.any():
             Al = np.where(np.isfinite(Al), Al, 0.0)
         max_defl = np.rad2deg(signed_extremum(Al, axis=1))
-        if residual_after is None:
+        if "residual_vibration_deg" not in want:
+            resid = np.full(nb, np.nan)
+        elif residual_after is None:
             # samples after the last one outside the band (all samples if never outside)
             first = np.where(anyout, last + 1, 0)
             ok_res = ~not_settled & ~zero_step
         else:
             first = np.full(nb, np.searchsorted(tt, float(residual_after), side="left"))
             ok_res = first < T
-        after = np.arange(T)[None, :] >= first[:, None]
-        resid = np.where(after, np.abs(Al), -np.inf).max(axis=1)
-        resid = np.where(ok_res & after.any(axis=1), np.rad2deg(resid), np.nan)
+        if "residual_vibration_deg" in want:
+            after = np.arange(T)[None, :] >= first[:, None]
+            resid = np.where(after, np.abs(Al), -np.inf).max(axis=1)
+            resid = np.where(ok_res & after.any(axis=1), np.rad2deg(resid), np.nan)
         no_defl = np.zeros(nb, bool)
     else:
         max_defl = np.full(nb, np.nan)
@@ -390,8 +411,11 @@ def _metrics_core(
         if bad.any():
             Ua = np.where(np.isfinite(Ua), Ua, 0.0)
         peak_v = np.abs(Ua).max(axis=(1, 2))
-        u2 = (Ua**2).sum(axis=2)
-        energy = 0.5 * ((u2[:, 1:] + u2[:, :-1]) * np.diff(tt)[None, :]).sum(axis=1)
+        if "control_energy" in want:
+            u2 = (Ua**2).sum(axis=2)
+            energy = 0.5 * ((u2[:, 1:] + u2[:, :-1]) * np.diff(tt)[None, :]).sum(axis=1)
+        else:
+            energy = np.full(nb, np.nan)
         no_u = np.zeros(nb, bool)
     else:
         peak_v = np.full(nb, np.nan)

@@ -336,7 +336,7 @@ def _window(
     Y, y_last = res[0], res[1]
     m = step_metrics_batch(
         t[:To], Y[:, :, 0], target=float(amp[0]), alpha=Y[:, :, 1], u=Y[:, :, 2],
-        final_value=y_last[:, 0],
+        final_value=y_last[:, 0], keys=_WINDOW_KEYS,
     )  # fmt: skip
     if To >= T:
         return np.ones(len(Y), bool), m
@@ -360,6 +360,8 @@ def _window(
     return ok, m
 
 
+#: what a window measures: the summary, and the peak for a scanned rest
+_WINDOW_KEYS = (*SUMMARY_KEYS, "peak_value")
 #: windows tried per loop (each as long as the last one's bound asks), the last one whole
 _ATTEMPTS = 5
 #: samples per block of the propagation (and of the tail bounds)
