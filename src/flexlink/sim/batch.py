@@ -278,8 +278,9 @@ def step_tail_bounds(
     nz = np.empty((N, starts.size))
     for i in range(starts.size):
         z = x - x_inf
-        nz[:, i] = np.sqrt(np.maximum(np.einsum("ci,cij,cj->c", z, Pm, z), 0.0))
-        x = np.einsum("cij,cj->ci", Pb, x) + Sb
+        Pz = (Pm @ z[:, :, None])[:, :, 0]
+        nz[:, i] = np.sqrt(np.maximum((Pz * z).sum(axis=1), 0.0))
+        x = (Pb @ x[:, :, None])[:, :, 0] + Sb
     # a margin for rounding in P and in the recursion
     bound = (nz[:, :, None] * w[:, None, :]) * (1 + 1e-6) + 1e-12 * np.abs(y_inf)[:, None, :]
     bound[~ok] = np.inf
