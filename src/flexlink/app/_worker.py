@@ -16,25 +16,28 @@ __all__ = ["main"]
 
 
 def _report_progress(expected: int) -> None:
-    """Count the automatic design's candidate evaluations (a wrapper of the batch)."""
+    """Count the automatic design's candidate evaluations (wrappers of the batch functions
+    :func:`flexlink.control.auto.auto_design` imports when it runs)."""
     try:
         from ..control import batch
     except ImportError:  # pragma: no cover - layout changed: no progress, still a result
         return
-    orig = getattr(batch, "batch_step_metrics", None)
-    if orig is None:  # pragma: no cover
-        return
     done = [0]
 
-    def counted(plant: Any, controllers: Any, *a: Any, **k: Any) -> Any:
-        out = orig(plant, controllers, *a, **k)
-        done[0] += len(controllers)
-        frac = min(0.99, done[0] / max(1, expected))
-        sys.stderr.write(json.dumps({"progress": frac, "evaluations": done[0]}) + "\n")
-        sys.stderr.flush()
-        return out
+    def wrap(orig: Any) -> Any:
+        def counted(plant: Any, controllers: Any, *a: Any, **k: Any) -> Any:
+            out = orig(plant, controllers, *a, **k)
+            done[0] += len(controllers) if isinstance(controllers, list | tuple) else 1
+            frac = min(0.99, done[0] / max(1, expected))
+            sys.stderr.write(json.dumps({"progress": frac, "evaluations": done[0]}) + "\n")
+            sys.stderr.flush()
+            return out
 
-    batch.batch_step_metrics = counted
+        return counted
+
+    for name in ("closed_loop_metrics", "batch_step_metrics"):
+        if callable(getattr(batch, name, None)):
+            setattr(batch, name, wrap(getattr(batch, name)))
 
 
 def main() -> int:
