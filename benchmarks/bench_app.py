@@ -2,10 +2,14 @@
 
 Run: ``.venv/bin/python benchmarks/bench_app.py`` (``--api-only`` skips the browser).
 
+The server is ``flexlink app`` in a subprocess (as a user runs it).
+
 1. API: ``POST /api/run`` (what the page asks on every input change) on a running
    server, for ``lumped`` and ``beam`` N = 10, each request a new Q weight (the model is
-   cached, the design and simulation are not). ``server`` is the handler's own time
-   (``X-Flexlink-Compute-Ms``), ``round trip`` the client's (httpx, localhost).
+   cached, the design and simulation are not). ``server`` is the handler's own wall time
+   (``X-Flexlink-Compute-Ms``), ``server CPU`` the computing thread's CPU time
+   (``X-Flexlink-Cpu-Ms``: what an idle machine would need), ``round trip`` the
+   client's (httpx, localhost).
 2. Page: Playwright drives Debian's chromium; a Q-weight slider is moved (an ``input``
    event) and the time until the new curves are drawn is read in the page
    (``performance.now()`` from the event to the end of rendering; it includes the 30 ms
@@ -16,15 +20,16 @@ Issue target: new curves within 150 ms of a slider move, server computation with
 
 from __future__ import annotations
 
+import contextlib
 import os
 import platform
+import socket
 import statistics
+import subprocess
 import sys
 import time
 
 import httpx
-
-from flexlink.app import background_server
 
 CASES = [
     ("lumped", {"model": "lumped", "kind": "lqr", "R": "1"}, 4),
@@ -47,19 +52,24 @@ def pct(xs: list[float], p: float) -> float:
 
 def bench_api(url: str, reps: int = 30) -> None:
     print(f"API: POST /api/run, {reps} requests per model, each with a new Q")
-    print(f"{'model':<12} {'server median':>14} {'p90':>8} {'round trip median':>18} {'p90':>8}")
+    print(
+        f"{'model':<12} {'server median':>14} {'p90':>8} {'server CPU median':>18} "
+        f"{'round trip median':>18} {'p90':>8}"
+    )
     with httpx.Client(base_url=url, timeout=60) as c:
         for name, body, n in CASES:
             c.post("/api/run", json={**body, "Q": q_text(n, 1.0)})  # warm: derive the model
-            srv, rt = [], []
+            srv, rt, cpu = [], [], []
             for i in range(reps):
                 t0 = time.perf_counter()
                 r = c.post("/api/run", json={**body, "Q": q_text(n, 10 + 7 * i)})
                 rt.append(1e3 * (time.perf_counter() - t0))
                 r.raise_for_status()
                 srv.append(float(r.headers["x-flexlink-compute-ms"]))
+                cpu.append(float(r.headers["x-flexlink-cpu-ms"]))
             print(
                 f"{name:<12} {statistics.median(srv):>11.1f} ms {pct(srv, 90):>5.1f} ms "
+                f"{statistics.median(cpu):>15.1f} ms "
                 f"{statistics.median(rt):>15.1f} ms {pct(rt, 90):>5.1f} ms"
             )
 
@@ -109,11 +119,33 @@ def main() -> int:
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
         f"load average {os.getloadavg()[0]:.1f}, Python {platform.python_version()}"
     )
-    with background_server() as url:
+    with app_server() as url:
         bench_api(url)
         if "--api-only" not in sys.argv:
             bench_page(url)
     return 0
+
+
+@contextlib.contextmanager
+def app_server():
+    """``flexlink app`` itself, in a subprocess on a free port."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    exe = os.path.join(os.path.dirname(sys.executable), "flexlink")
+    proc = subprocess.Popen([exe, "app", "--port", str(port)], stderr=subprocess.DEVNULL)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        for _ in range(300):
+            try:
+                httpx.get(url + "/api/limits", timeout=1)
+                break
+            except httpx.HTTPError:
+                time.sleep(0.1)
+        yield url
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
 
 
 if __name__ == "__main__":

@@ -160,8 +160,8 @@ HOSTILE = [
     ({**THESIS, "set": {"Ks": "().__class__.__base__"}}, 422, "must be a number"),
     ({**THESIS, "model": "beam", "set": {"N": 10**9}}, 413, "limit"),
     ({**THESIS, "model": "thesis-rayleigh", "set": {"N": 100000}}, 413, "limit"),
-    ({**THESIS, "model": "/etc/passwd"}, 400, "never files"),
-    ({**THESIS, "model": "../../models/data/x.toml"}, 400, "never files"),
+    ({**THESIS, "model": "/etc/passwd"}, 400, "never other files"),
+    ({**THESIS, "model": "../../models/data/x.toml"}, 400, "never other files"),
     ({**THESIS, "plot": "/tmp/flexlink-pwned.png"}, 400, "server files"),
     ({**THESIS, "csv": "/tmp/flexlink-pwned.csv"}, 400, "server files"),
     ({"model": "lumped", "kind": "design", "design": "/etc/passwd"}, 400, "reads a file"),
@@ -248,7 +248,7 @@ def test_older_request_of_a_page_is_superseded(client):
 
 
 def test_automatic_design_in_a_worker_equals_cli_and_reports_progress(client):
-    ref = cli_json("step", "lumped", "--auto", "--json")
+    ref = cli_json("step", "lumped", "--auto", "--t-end", "2", "--json")
     seen = []
 
     def poll():
@@ -264,7 +264,7 @@ def test_automatic_design_in_a_worker_equals_cli_and_reports_progress(client):
     t.start()
     r = client.post(
         "/api/step",
-        json={"model": "lumped", "kind": "auto"},
+        json={"model": "lumped", "kind": "auto", "t_end": 2},
         headers={"X-Flexlink-Job": "auto-test"},
     )
     t.join()
@@ -322,13 +322,17 @@ def test_page_is_self_contained(client):
 
 def test_cli_app_warns_off_loopback(capsys, monkeypatch):
     import flexlink.app as app_mod
+    from flexlink.cli.app import BLAS_ENV
 
     calls = []
     monkeypatch.setattr("uvicorn.run", lambda *a, **k: calls.append(k))
+    for var in BLAS_ENV:
+        monkeypatch.delenv(var, raising=False)
     assert main(["app", "--host", "0.0.0.0", "--port", "8051"]) == 0
     err = capsys.readouterr().err
     assert "warning" in err and "0.0.0.0" in err
     assert calls[0]["host"] == "0.0.0.0" and calls[0]["port"] == 8051
+    assert all(os.environ[v] == "1" for v in BLAS_ENV)  # one BLAS thread per computation
     assert main(["app"]) == 0
     assert "warning" not in capsys.readouterr().err
     assert calls[1]["host"] == "127.0.0.1" and calls[1]["port"] == 8050

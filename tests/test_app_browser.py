@@ -191,13 +191,22 @@ def test_upload_a_bundled_log_and_see_the_comparison(page):
 
 
 def test_every_bundled_model_renders(page):
-    for name in [o["name"] for o in cli_json("models", "--json")["models"]]:
+    models = cli_json("models", "--json")["models"]
+    names = [m["name"] for m in models if m.get("source", "bundled") == "bundled"]
+    for name in names[1:] + names[:1]:  # the page starts on the first (lumped)
         n = renders(page)
         page.select_option("[name=model]", name)
         wait_render(page, n)
         assert page.locator("[data-metric=settling_time]").count() == 1, name
         assert not page.is_visible("#error"), page.inner_text("#error")
-    page.select_option("[name=model]", "lumped")
+    files = [m["name"] for m in models if m.get("source") == "example-file"]
+    if files:  # a model file without a hub angle: a clear message, not a hang
+        page.select_option("[name=model]", files[0])
+        page.wait_for_selector("#error:not([hidden])")
+        assert "hub_angle" in page.inner_text("#error")
+        n = renders(page)
+        page.select_option("[name=model]", "lumped")
+        wait_render(page, n)
 
 
 def test_page_stays_responsive_during_an_automatic_design(page):

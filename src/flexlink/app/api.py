@@ -213,14 +213,36 @@ def namespace(command: str, body: Mapping[str, Any]) -> argparse.Namespace:
     return args
 
 
-def _check_model_name(model: Any) -> None:
-    from ..models.registry import BUNDLED, _available
+def _model_names() -> dict[str, str | None]:
+    """Models the app serves by name: the registry's, then the bundled example files."""
+    from ..models.filemodel import bundled_files
+    from ..models.registry import _available
 
-    if not isinstance(model, str) or model not in _available():
+    out: dict[str, str | None] = {name: None for name in _available()}
+    for name, path in bundled_files().items():
+        out.setdefault(name, path)
+    return out
+
+
+def _check_model_name(model: Any) -> None:
+    names = _model_names()
+    if not isinstance(model, str) or model not in names:
         raise RequestError(
-            f"unknown model {model!r}: the app serves the bundled models "
-            f"({', '.join(m for m in BUNDLED if m in _available())}), never files"
+            f"unknown model {model!r}: the app serves the bundled models and example files "
+            f"({', '.join(names)}) by name, never other files"
         )
+
+
+def _spec(model: str) -> Any:
+    """The :class:`ModelSpec` (typed parameters) of a model the app serves."""
+    path = _model_names()[model]
+    if path is None:
+        from ..models.registry import get_spec
+
+        return get_spec(model)
+    from ..models.filemodel import file_spec
+
+    return file_spec(path)
 
 
 def design_kinds(command: str = "step") -> dict[str, Any]:
@@ -288,9 +310,7 @@ def models_json() -> dict[str, Any]:
 
 
 def _check_size(model: str, overrides: Mapping[str, str]) -> None:
-    from ..models.registry import get_spec
-
-    spec = get_spec(model)
+    spec = _spec(model)
     lim = int(LIMITS["max_integer_parameter"])
     for par in spec.parameters:
         if par.kind != "integer" or par.name not in overrides:
@@ -486,10 +506,9 @@ def _round(x: Any) -> list[float]:
 
 def _link_length(args: argparse.Namespace) -> float:
     from ..bondgraph.params import parse_assignments
-    from ..models.registry import get_spec
 
     over = parse_assignments(getattr(args, "set", []))
-    spec = get_spec(args.model)
+    spec = _spec(args.model)
     for par in spec.parameters:
         if par.name == "L":
             try:

@@ -61,6 +61,13 @@ def _error(status: int, message: str) -> JSONResponse:
     return JSONResponse({"error": message}, status_code=status)
 
 
+def _timed(fn: Callable[[Any], Any], body: Any) -> tuple[Any, float]:
+    """``fn(body)`` and the CPU time of this thread it took."""
+    c0 = time.thread_time()
+    out = fn(body)
+    return out, time.thread_time() - c0
+
+
 def _static_dir() -> str:
     return str(resources.files("flexlink.app") / "static")
 
@@ -150,6 +157,7 @@ def create_app() -> FastAPI:
         request: Request, fn: Callable[[Any], Any], *, limit: float, worker: str | None = None
     ) -> Response:
         t0 = time.perf_counter()
+        cpu = None
         try:
             body = await read_json(request, limit)
             ch = channel(request)
@@ -164,7 +172,9 @@ def create_app() -> FastAPI:
                     if superseded(ch):
                         return _error(409, "superseded by a newer request")
                     with anyio.fail_after(api.LIMITS["request_seconds"]):
-                        result = await anyio.to_thread.run_sync(fn, body, abandon_on_cancel=True)
+                        result, cpu = await anyio.to_thread.run_sync(
+                            _timed, fn, body, abandon_on_cancel=True
+                        )
         except api.RequestError as exc:
             return _error(exc.status, str(exc))
         except FlexlinkError as exc:
@@ -177,6 +187,8 @@ def create_app() -> FastAPI:
             return PlainTextResponse(result, media_type="text/csv")
         resp = JSONResponse(result)
         resp.headers["X-Flexlink-Compute-Ms"] = f"{1e3 * (time.perf_counter() - t0):.2f}"
+        if cpu is not None:
+            resp.headers["X-Flexlink-Cpu-Ms"] = f"{1e3 * cpu:.2f}"
         return resp
 
     def endpoint_command(endpoint: str) -> str:

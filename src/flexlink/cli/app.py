@@ -31,7 +31,16 @@ class AppOptionError(FlexlinkError, ValueError):
     """A bad ``flexlink app`` option."""
 
 
+#: one BLAS thread per computation: the app's matrices are small (multi-threaded BLAS made
+#: a lumped step 3x slower on a 2-core machine) and requests run side by side
+BLAS_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 def run(args: argparse.Namespace) -> int:
+    import os
+
+    for var in BLAS_ENV:  # before numpy is loaded; a value the user set is kept
+        os.environ.setdefault(var, "1")
     if not 0 < args.port < 65536:
         raise AppOptionError(f"--port must be in 1..65535, got {args.port}")
     try:

@@ -598,7 +598,16 @@ async function init() {
     S.models = models.models; S.kinds = kinds; S.specDefaults = kinds.spec_defaults;
   } catch (e) { showError("cannot reach the flexlink server: " + e.message); return; }
   const ms = $("#model");
-  for (const m of S.models) { const o = document.createElement("option"); o.value = o.textContent = m.name; ms.appendChild(o); }
+  const groups = {};
+  for (const m of S.models) {
+    const src = m.source || "bundled";
+    if (!groups[src]) {
+      groups[src] = document.createElement("optgroup");
+      groups[src].label = src === "bundled" ? "flexible-link models" : "example model files";
+      ms.appendChild(groups[src]);
+    }
+    const o = document.createElement("option"); o.value = o.textContent = m.name; groups[src].appendChild(o);
+  }
   const ks = $("#kind");
   for (const k of S.kinds.kinds) { const o = document.createElement("option"); o.value = o.textContent = k.kind; ks.appendChild(o); }
   ms.value = "lumped"; ks.value = "lqr";
