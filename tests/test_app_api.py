@@ -114,19 +114,16 @@ def test_exported_design_is_what_run_experiment_reads(client, tmp_path):
 
 
 def test_compare_and_identify_an_uploaded_log_equal_cli(client):
-    log = os.path.join(DATA, "voltage_step")
-    ref = cli_json("compare", log, "lumped", "--json")
-    r = client.post(
-        "/api/compare",
-        json={"model": "lumped", "log": upload("log.parquet", "voltage_step", meta=True)},
-    )
-    assert r.status_code == 200, r.text
-    got = r.json()["compare"]
-    assert got["log"] == "log.parquet"  # the uploaded file's name, not a server path
-    assert {k: v for k, v in got.items() if k != "log"} == {
-        k: v for k, v in ref.items() if k != "log"
-    }
-    assert len(r.json()["traces"]["t"]) > 100
+    for run, target in [("voltage_step", 30.0), ("voltage_pulse", 10.0)]:
+        opts, argv = {"target": target}, ["--target", repr(target)]
+        ref = cli_json("compare", os.path.join(DATA, run), "lumped", *argv, "--json")
+        body = {"model": "lumped", "log": upload("log.parquet", run, meta=True), **opts}
+        r = client.post("/api/compare", json=body)
+        assert r.status_code == 200, r.text
+        got = r.json()["compare"]
+        assert got["log"] == "log.parquet"  # the uploaded file's name, not a server path
+        assert _drop_paths(got) == _drop_paths(ref)
+        assert len(r.json()["traces"]["t"]) > 100
     ref_id = cli_json("identify", os.path.join(DATA, "free_vibration"), "--json")
     r = client.post(
         "/api/identify", json={"log": upload("fv.parquet", "free_vibration", meta=True)}
@@ -208,9 +205,11 @@ def test_upload_file_names_are_names_not_paths(client, name):
 
 
 def test_broken_uploads_refused_with_the_importers_message(client):
-    bad = {"name": "log.csv", "data": base64.b64encode(b"t,theta\n0,1\n").decode()}
+    bad = {"name": "mine.csv", "data": base64.b64encode(b"t,theta\n0,1\n0.001,2\n").decode()}
     r = client.post("/api/compare", json={"model": "lumped", "log": bad})
-    assert r.status_code == 422 and "missing column 'alpha'" in r.json()["error"]
+    assert r.status_code == 422 and "alpha" in r.json()["error"], r.text
+    assert r.json()["error"].startswith("mine.csv")  # named as uploaded, not a server path
+    assert "/dev/shm" not in r.json()["error"] and "flexlink-upload" not in r.json()["error"]
     r = client.post(
         "/api/compare", json={"model": "lumped", "log": {"name": "a.csv", "data": "@@"}}
     )

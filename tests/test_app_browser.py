@@ -177,17 +177,31 @@ def test_export_design_json_reads_back_in_the_cli(page, tmp_path):
 
 def test_upload_a_bundled_log_and_see_the_comparison(page):
     page.select_option("[name=model]", "lumped")
+    run = os.path.join(DATA, "lqr")
+    page.set_input_files(
+        "#log-file", [os.path.join(run, "log.parquet"), os.path.join(run, "meta.json")]
+    )
+    page.select_option("#replay", "log")  # closed loop through the log's own controller
+    page.click("#do-compare")
+    page.wait_for_selector("[data-fit=theta_nrmse_pct]", timeout=30000)
+    ref = cli_json("compare", run, "lumped", "--closed-loop", "--json")
+    shown = float(page.get_attribute("[data-fit=theta_nrmse_pct]", "data-value"))
+    assert shown == ref["fit"]["theta_nrmse_pct"]
+    assert page.locator("#plot-log-theta path").count() == 2
+    assert "closed-loop" in page.inner_text("#log-title")
+    page.screenshot(path="/tmp/flexlink-app-compare.png", full_page=True)
+    # an open-loop log without a reference column needs the step's target
     run = os.path.join(DATA, "voltage_step")
     page.set_input_files(
         "#log-file", [os.path.join(run, "log.parquet"), os.path.join(run, "meta.json")]
     )
+    page.select_option("#replay", "open")
+    page.fill("#log-target", "30")
     page.click("#do-compare")
-    page.wait_for_selector("[data-fit=theta_nrmse_pct]", timeout=30000)
-    ref = cli_json("compare", run, "lumped", "--json")
-    shown = float(page.get_attribute("[data-fit=theta_nrmse_pct]", "data-value"))
-    assert shown == ref["fit"]["theta_nrmse_pct"]
-    assert page.locator("#plot-log-theta path").count() == 2
-    page.screenshot(path="/tmp/flexlink-app-compare.png", full_page=True)
+    page.wait_for_function("document.querySelector('#log-title').textContent.includes('open-loop')")
+    ref = cli_json("compare", run, "lumped", "--target", "30", "--json")
+    shown = float(page.get_attribute("[data-fit=alpha_nrmse_pct]", "data-value"))
+    assert shown == ref["fit"]["alpha_nrmse_pct"]
 
 
 def test_every_bundled_model_renders(page):

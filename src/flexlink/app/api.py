@@ -74,7 +74,7 @@ _KIND_OPTIONS = {
     "lqr": ("Q", "R", "integral", "q_integral"),
     "auto": ("seed", "margin", "integral"),
 }
-_ALLOWED_LOG_EXT = (".parquet", ".pq", ".csv", ".mat")
+_ALLOWED_LOG_EXT = (".parquet", ".pq", ".csv", ".txt", ".dat", ".tsv", ".mat")
 
 
 class RequestError(FlexlinkError, ValueError):
@@ -606,6 +606,15 @@ def _with_log(body: Mapping[str, Any], command: str, fn: Any) -> dict[str, Any]:
     if not isinstance(body, Mapping):
         raise RequestError("the request body must be a JSON object of options")
     ext, raw, meta = _decode_upload(body.get("log"))
+    prof = body.get("profile")
+    if prof is not None:
+        from ..rig.profile import bundled_profiles
+
+        if prof not in bundled_profiles():
+            raise RequestError(
+                f"profile {prof!r}: the app takes the bundled import profiles "
+                f"({', '.join(bundled_profiles())}) by name, never files"
+            )
     shm = "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
     d = tempfile.mkdtemp(prefix="flexlink-upload-", dir=shm)
     try:
@@ -618,15 +627,26 @@ def _with_log(body: Mapping[str, Any], command: str, fn: Any) -> dict[str, Any]:
         rest = {k: v for k, v in body.items() if k != "log"}
         args = _sub_parser(command).parse_args([path, *argv_for(command, rest)])
         name = str(body["log"]["name"])
-        out = fn(args)
+        try:
+            out = fn(args)
+        except RequestError as exc:
+            raise type(exc)(_rename(str(exc), path, name)) from exc
+        except FlexlinkError as exc:  # the importer names the file: the uploaded name
+            raise UploadError(_rename(str(exc), path, name)) from exc
         return _plain(_rename(out, path, name))
     finally:
         shutil.rmtree(d, ignore_errors=True)
 
 
+class UploadError(RequestError):
+    """An uploaded log the CLI's import refuses (HTTP 422, the importer's message)."""
+
+    status = 422
+
+
 def _rename(obj: Any, path: str, name: str) -> Any:
     if isinstance(obj, str):
-        return obj.replace(path, name)
+        return obj.replace(path, name).replace(os.path.dirname(path), "(upload)")
     if isinstance(obj, dict):
         return {k: _rename(v, path, name) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
@@ -635,60 +655,62 @@ def _rename(obj: Any, path: str, name: str) -> Any:
 
 
 def compare_json(body: Mapping[str, Any], *, traces: bool = True) -> dict[str, Any]:
-    """What ``flexlink compare LOG MODEL --json`` prints, plus the traces to draw."""
+    """``{"compare": <what flexlink compare LOG MODEL --json prints>, "traces": {...}}``."""
 
     def run(args: argparse.Namespace) -> dict[str, Any]:
         import numpy as np
 
-        from ..cli._control_args import controller_from_args
-        from ..cli.identify import log_from_args
-        from ..control.controller import controller_from_dict
-        from ..rig.compare import compare_log
+        from ..cli.compare import compare_result
 
-        log = log_from_args(args)
-        lin = linear_of(args)
-        c = controller_from_args(args, lin)
-        if c is None and args.closed_loop:
-            d = (log.meta or {}).get("controller")
-            if not d:
-                raise RequestError("the log's meta.json records no controller; give a kind")
-            c = controller_from_dict(d, lin)
-        r = compare_log(log, lin, controller=c)
+        r, log = compare_result(args, linear_of(args))
         pub = {k: v for k, v in r.items() if not k.startswith("_")}
-        if traces:
-            t = np.asarray(r["_t"])
-            stride = max(1, int(math.ceil(len(t) / 2000)))
-            sim = r["_sim"]
-            vexp = log.voltage if log.voltage is not None else np.zeros_like(t)
-            pub = {
-                "compare": pub,
-                "traces": {
-                    "t": _round(t[::stride]),
-                    "experiment": {
-                        "theta_deg": _round(np.rad2deg(log.theta)[::stride]),
-                        "alpha_deg": _round(np.rad2deg(log.alpha)[::stride]),
-                        "V": _round(np.asarray(vexp)[::stride]),
-                    },
-                    "model": {
-                        "theta_deg": _round(np.rad2deg(sim["theta"])[::stride]),
-                        "alpha_deg": _round(np.rad2deg(sim["alpha"])[::stride]),
-                        "V": _round(np.asarray(sim["V"])[::stride]),
-                    },
+        if not traces:
+            return pub
+        t = np.asarray(r["_t"])
+        stride = max(1, int(math.ceil(len(t) / 2000)))
+        sim = r["_sim"]
+
+        def col(name: str) -> Any:
+            v = log.columns.get(name)
+            return np.zeros_like(t) if v is None else np.asarray(v)
+
+        u = "current" if r.get("input_kind") == "current" else "applied_voltage"
+        return {
+            "compare": pub,
+            "traces": {
+                "t": _round(t[::stride]),
+                "experiment": {
+                    "theta_deg": _round(np.rad2deg(col("theta"))[::stride]),
+                    "alpha_deg": _round(np.rad2deg(col("alpha"))[::stride]),
+                    "V": _round(col(u)[::stride]),
                 },
-            }
-        return pub
+                "model": {
+                    "theta_deg": _round(np.rad2deg(sim["theta"])[::stride]),
+                    "alpha_deg": _round(np.rad2deg(sim["alpha"])[::stride]),
+                    "V": _round(np.asarray(sim["V"])[::stride]),
+                },
+            },
+        }
 
     return _with_log(body, "compare", run)
 
 
 def identify_json(body: Mapping[str, Any]) -> dict[str, Any]:
-    """What ``flexlink identify LOG --json`` prints."""
+    """What ``flexlink identify LOG --json`` prints (422 "not identifiable: ..." if not)."""
 
     def run(args: argparse.Namespace) -> dict[str, Any]:
-        from ..cli.identify import log_from_args
-        from ..rig.identify import identify_log
+        from ..cli.identify import identify_result
+        from ..rig.identify import NotIdentifiable
 
-        log = log_from_args(args)
-        return identify_log(log, kind=args.kind, J_s=args.Js, m=args.mass, L=args.length)
+        try:
+            return identify_result(args)[0]
+        except NotIdentifiable as exc:
+            raise NotIdentifiableRequest(f"not identifiable: {exc.reason}") from exc
 
     return _with_log(body, "identify", run)
+
+
+class NotIdentifiableRequest(RequestError):
+    """The log does not identify what was asked (the CLI's exit 3; HTTP 422)."""
+
+    status = 422

@@ -4,12 +4,13 @@ per step side by side, NRMSE fit per output."""
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from ._common import add_set_arg, print_json
 from ._control_args import add_controller_args
 from .identify import add_log_args, log_from_args
 
-__all__ = ["register", "run"]
+__all__ = ["register", "run", "compare_result"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -67,19 +68,22 @@ def _u_max(args: argparse.Namespace, kind: str, log) -> float | None:  # noqa: A
     return None
 
 
-def run(args: argparse.Namespace) -> int:
+def compare_result(args: argparse.Namespace, lin: Any = None) -> tuple[dict, Any]:
+    """``compare``'s result (``--json`` prints its keys without ``_``) and the log.
+
+    ``lin`` (the dense linear model of ``args``) may be given to skip loading the model.
+    """
     import math
 
     from ..control.controller import controller_from_dict
-    from ..errors import DataError, DesignError
-    from ..rig.compare import compare_log, log_input_kind, plot_compare
+    from ..errors import DesignError
+    from ..rig.compare import compare_log, log_input_kind
     from ._common import load_from_args
     from ._control_args import controller_from_args
 
-    if args.plot and args.plot.rsplit(".", 1)[-1].lower() not in ("png", "pdf", "svg"):
-        raise DataError(f"--plot {args.plot}: choose a .png, .pdf or .svg file")
     log = log_from_args(args)
-    lin = load_from_args(args).linearize().dense()
+    if lin is None:
+        lin = load_from_args(args).linearize().dense()
     c = controller_from_args(args, lin)
     if c is None and args.closed_loop:
         d = (log.meta or {}).get("controller")
@@ -91,6 +95,16 @@ def run(args: argparse.Namespace) -> int:
     r = compare_log(log, lin, controller=c,
                     target=None if args.target is None else math.radians(args.target),
                     input_kind=kind, u_max=_u_max(args, kind, log))  # fmt: skip
+    return r, log
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..errors import DataError
+    from ..rig.compare import plot_compare
+
+    if args.plot and args.plot.rsplit(".", 1)[-1].lower() not in ("png", "pdf", "svg"):
+        raise DataError(f"--plot {args.plot}: choose a .png, .pdf or .svg file")
+    r, log = compare_result(args)
     if args.plot:
         plot_compare(r, log, args.plot)
     pub = {k: v for k, v in r.items() if not k.startswith("_")}

@@ -10,7 +10,7 @@ import argparse
 
 from ._common import print_json
 
-__all__ = ["register", "run", "add_log_args", "log_from_args"]
+__all__ = ["register", "run", "add_log_args", "log_from_args", "identify_result"]
 
 
 def add_log_args(p: argparse.ArgumentParser, *, several: bool = True) -> None:
@@ -108,29 +108,34 @@ def _frequency_response(args: argparse.Namespace) -> dict:
     return r
 
 
+def identify_result(args: argparse.Namespace) -> tuple[dict, str]:
+    """The object ``identify --json`` prints, and the log's name (NotIdentifiable if not)."""
+    from ..rig.identify import identify_log
+
+    if args.kind == "frequency-response":
+        return _frequency_response(args), args.log[0]
+    model = None
+    if args.model:
+        from ._common import load_from_args
+
+        model = load_from_args(args)
+    log = log_from_args(args)
+    hold = {} if args.hold_ratio is None else {"hold_ratio": args.hold_ratio}
+    if args.min_r2 is not None:
+        hold["min_r2"] = args.min_r2
+    r = identify_log(log, kind=args.kind, J_s=args.Js, m=args.mass, L=args.length,
+                     link=args.link, t_start=args.t_start, t_end=args.t_end,
+                     model=model, **hold)  # fmt: skip
+    return r, log.source
+
+
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from ..rig.identify import NotIdentifiable, identify_log
+    from ..rig.identify import NotIdentifiable
 
     try:
-        if args.kind == "frequency-response":
-            r = _frequency_response(args)
-            src = args.log[0]
-        else:
-            model = None
-            if args.model:
-                from ._common import load_from_args
-
-                model = load_from_args(args)
-            log = log_from_args(args)
-            src = log.source
-            hold = {} if args.hold_ratio is None else {"hold_ratio": args.hold_ratio}
-            if args.min_r2 is not None:
-                hold["min_r2"] = args.min_r2
-            r = identify_log(log, kind=args.kind, J_s=args.Js, m=args.mass, L=args.length,
-                             link=args.link, t_start=args.t_start, t_end=args.t_end,
-                             model=model, **hold)  # fmt: skip
+        r, src = identify_result(args)
     except NotIdentifiable as exc:
         print(f"not identifiable: {exc.reason}", file=sys.stderr)
         return 3

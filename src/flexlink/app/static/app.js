@@ -548,12 +548,13 @@ async function logRequest(which) {
       const cur = S.lastBody || body();
       b = { log, model: cur.model };
       if (cur.set) b.set = cur.set;
-      if ($("#closed-loop").checked) {
-        if (cur.kind && cur.kind !== "auto") {
-          b.kind = cur.kind;
-          for (const k of ["Q", "R", "place", "integral", "q_integral", "feedforward", "shaping"]) if (k in cur) b[k] = cur[k];
-        } else b.closed_loop = true;
+      const replay = $("#replay").value;
+      if (replay === "log") b.closed_loop = true;
+      if (replay === "form") {
+        b.kind = cur.kind;
+        for (const k of ["Q", "R", "place", "integral", "q_integral", "feedforward", "shaping", "seed", "margin"]) if (k in cur) b[k] = cur[k];
       }
+      if ($("#log-target").value !== "") b.target = +$("#log-target").value;
     } else b = { log };
     const { data } = await api(`/api/${which}`, b);
     showLog(which, logf.name, data);
@@ -615,8 +616,8 @@ async function init() {
   ms.addEventListener("change", () => { selectModel(ms.value); changed(); });
   ks.addEventListener("change", () => { renderKind(); changed(); });
   $("#form").addEventListener("submit", (e) => e.preventDefault());
-  $("#form").addEventListener("input", (e) => { if (!e.target.dataset.slider && !e.target.dataset.q && !e.target.dataset.rslider && e.target.type !== "file") changed(); });
-  $("#form").addEventListener("change", (e) => { if (e.target.tagName === "SELECT" && e.target.id !== "model" && e.target.id !== "kind") changed(); });
+  $("#form").addEventListener("input", (e) => { if (!e.target.dataset.slider && !e.target.dataset.q && !e.target.dataset.rslider && e.target.type !== "file" && !e.target.closest("#log-box")) changed(); });
+  $("#form").addEventListener("change", (e) => { if (e.target.tagName === "SELECT" && e.target.id !== "model" && e.target.id !== "kind" && !e.target.closest("#log-box")) changed(); });
   $("#reset-params").onclick = () => { renderParams(); changed(); };
   $("#pin").onclick = pin; $("#unpin").onclick = unpin;
   $("#export-design").onclick = exportDesign; $("#export-csv").onclick = exportCsv;
