@@ -303,7 +303,7 @@ def test_kinds_come_from_the_step_parser(client):
     k = client.get("/api/kinds").json()
     assert [x["kind"] for x in k["kinds"]][:3] == ["lqr", "place", "auto"]
     names = {o["name"]: o for o in k["options"]}
-    assert names["Q"]["kind"] == "lqr" and names["seed"]["kind"] == "auto"
+    assert "lqr" in names["Q"]["kinds"] and "auto" in names["seed"]["kinds"]
     assert "design" not in [x["kind"] for x in k["kinds"]]  # it reads a server file
     assert k["spec_defaults"]["settling_time"] == 1.0  # Table 5.1
 
@@ -337,3 +337,24 @@ def test_cli_app_warns_off_loopback(capsys, monkeypatch):
     assert calls[1]["host"] == "127.0.0.1" and calls[1]["port"] == 8050
     assert app_mod.is_loopback("::1")
     assert main(["app", "--port", "70000"]) == 2
+
+
+def _untimed(d: dict) -> dict:
+    """Without the controller's measured computing time (differs run to run)."""
+    return {k: v for k, v in d.items() if k != "time_per_sample_s"}
+
+
+def test_sampled_controller_kinds_equal_cli(client):
+    kinds = [k["kind"] for k in client.get("/api/kinds").json()["kinds"]]
+    if "pid" not in kinds:
+        pytest.skip("this CLI has no --pid")
+    body = {"model": "lumped", "kind": "pid", "kp": 20, "kd": 1.5}
+    ref = _untimed(cli_json("step", "lumped", "--pid", "--kp", "20", "--kd", "1.5", "--json"))
+    assert _untimed(client.post("/api/step", json=body).json()) == ref
+    run = client.post("/api/run", json=body).json()
+    assert _untimed(run["step"]) == ref and len(run["curves"]["t"]) > 100
+    # a worker kind (sliding mode) gives the CLI's answer too
+    ref = _untimed(cli_json("step", "lumped", "--smc", "--json"))
+    r = client.post("/api/step", json={"model": "lumped", "kind": "smc"})
+    assert r.status_code == 200, r.text
+    assert _untimed(r.json()) == ref

@@ -54,6 +54,8 @@ __all__ = [
     "cache_info",
     "model_key",
     "MODELS",
+    "needs_worker",
+    "WORKER_KINDS",
 ]
 
 #: per-request limits (documented in docs/app.md)
@@ -69,11 +71,32 @@ LIMITS: dict[str, float] = {
 
 #: options that name files on the server: refused
 _FILE_OPTIONS = frozenset({"plot", "csv", "design", "calibration", "log", "out"})
-#: design kinds whose options are known to belong to them
+#: design kinds whose options are known to belong to them (others: by name or help text)
 _KIND_OPTIONS = {
-    "lqr": ("Q", "R", "integral", "q_integral"),
-    "auto": ("seed", "margin", "integral"),
+    "lqr": ("Q", "R", "q_integral"),
+    "auto": ("seed", "margin"),
+    "pid": ("kp", "kd", "ki", "k_alpha", "pid_form", "derivative_filter_hz"),
+    "mpc": ("horizon", "alpha_max_deg", "soft_penalty"),
+    "smc": ("boundary_layer_deg", "smc_eta"),
 }
+#: words of an option's help text that name the kind it belongs to
+_KIND_WORDS = {"pid": ("PID",), "mpc": ("MPC",), "hinf": ("H-inf",), "h2": ("H2",),
+               "smc": ("sliding mode",)}  # fmt: skip
+#: options shared by several kinds
+_SHARED = {"Q": ("lqr", "mpc", "smc"), "R": ("lqr", "mpc"), "seed": ("auto", "pid"),
+           "margin": ("auto", "pid"), "rate_hz": ("pid", "mpc", "hinf", "h2", "smc"),
+           "auto": ("pid",), "pid_form": ("pid",)}  # fmt: skip
+#: kinds computed in a worker process (seconds, not milliseconds; progress, cancel, limit)
+WORKER_KINDS = frozenset({"auto", "mpc", "hinf", "h2", "smc"})
+
+
+def needs_worker(body: Any) -> bool:
+    """Whether a request runs in a worker process (a search or a slow design)."""
+    if not isinstance(body, Mapping):
+        return False
+    return body.get("kind") in WORKER_KINDS or body.get("auto") is True
+
+
 _ALLOWED_LOG_EXT = (".parquet", ".pq", ".csv", ".txt", ".dat", ".tsv", ".mat")
 
 
@@ -138,9 +161,22 @@ def _text(name: str, value: Any) -> str:
     raise RequestError(f"option {name!r}: expected a number or text, got {type(value).__name__}")
 
 
+def _advanced_kinds() -> tuple[str, ...]:
+    """Kinds of the sampled controllers (``--pid``, ``--mpc``, ...) the CLI has, if any."""
+    try:
+        from ..cli._advanced_args import KINDS
+    except ImportError:  # pragma: no cover - an older CLI without them
+        return ()
+    return tuple(KINDS)
+
+
 def _controller_group(p: argparse.ArgumentParser) -> list[argparse.Action]:
+    """The design kinds: the exclusive controller options, then the sampled controllers."""
     mx = [g for g in p._mutually_exclusive_groups if any(a.dest == "lqr" for a in g._group_actions)]
-    return list(mx[0]._group_actions) if mx else []
+    out = list(mx[0]._group_actions) if mx else []
+    extra = _advanced_kinds()
+    out += [a for a in p._actions if a.dest in extra and a.option_strings and a not in out]
+    return out
 
 
 def argv_for(command: str, body: Mapping[str, Any]) -> list[str]:
@@ -246,7 +282,12 @@ def _spec(model: str) -> Any:
 
 
 def design_kinds(command: str = "step") -> dict[str, Any]:
-    """The design kinds and controller options ``flexlink COMMAND`` accepts, for the form."""
+    """The design kinds and controller options ``flexlink COMMAND`` accepts, for the form.
+
+    Each option carries ``kinds``, the design kinds it belongs to (empty: any kind).
+    """
+    from ..control.specs import Specs
+
     p = _sub_parser(command)
     kinds = _controller_group(p)
     group = next(
@@ -255,17 +296,30 @@ def design_kinds(command: str = "step") -> dict[str, Any]:
     opts = [a for a in (group._group_actions if group else []) if a not in kinds]
     kind_names = [a.dest for a in kinds if a.dest not in _FILE_OPTIONS]
 
-    def owner(a: argparse.Action) -> str | None:
-        for k, names in _KIND_OPTIONS.items():
-            if a.dest in names and a.dest not in ("integral",):
-                return k
+    def owners(a: argparse.Action) -> list[str]:
+        if a.dest in _SHARED:
+            return [k for k in _SHARED[a.dest] if k in kind_names]
+        out = [k for k, names in _KIND_OPTIONS.items() if a.dest in names and k in kind_names]
         for k in kind_names:
-            if a.dest.startswith(k + "_") or re.search(rf"--{re.escape(k)}\b", a.help or ""):
-                return k
-        return None
+            words = _KIND_WORDS.get(k, ())
+            if (
+                a.dest.startswith(k + "_")
+                or re.search(rf"--{re.escape(k)}\b", a.help or "")
+                or any(w in (a.help or "") for w in words)
+            ) and k not in out:
+                out.append(k)
+        return out
 
-    from ..control.specs import Specs
-
+    options = [_describe(a) for a in opts if a.dest not in _FILE_OPTIONS]
+    by_name = {a.dest: a for a in opts}
+    auto = next((a for a in kinds if a.dest == "auto"), None)
+    if auto is not None and "pid" in kind_names:  # --pid --auto tunes the PID
+        by_name["auto"] = auto
+        options.append(_describe(auto) | {"help": "tune the PID against the specs"})
+    for o in options:
+        ks = owners(by_name[o["name"]])
+        o["kinds"] = ks
+        o["kind"] = ks[0] if len(ks) == 1 else None
     return {
         "spec_defaults": Specs().to_dict(),
         "kinds": [
@@ -273,7 +327,7 @@ def design_kinds(command: str = "step") -> dict[str, Any]:
             for a in kinds
             if a.dest in kind_names
         ],
-        "options": [_describe(a) | {"kind": owner(a)} for a in opts if a.dest not in _FILE_OPTIONS],
+        "options": options,
     }
 
 
@@ -489,12 +543,13 @@ def step_run(body: Mapping[str, Any], *, curves: bool = True) -> dict[str, Any]:
         "L": _link_length(args),
     }
     if c is not None:
+        payload["controller_kind"] = getattr(c, "kind", None)
+    if c is not None and hasattr(c, "closed_loop_eigenvalues"):
         # the page shows poles and modes; the full design (design --json: PBH margins,
         # controller structure) is /api/design, asked for when exported
         ev = c.closed_loop_eigenvalues(lin)
         payload["closed_loop_poles"] = [[float(e.real), float(e.imag)] for e in ev]
         payload["closed_loop_modes"] = mode_list(ev)
-        payload["controller_kind"] = c.kind
     return payload
 
 

@@ -13,7 +13,7 @@ Routes (documented in docs/app.md)::
 Cancellation: a request may carry ``X-Flexlink-Client`` (an id per page) and
 ``X-Flexlink-Seq`` (increasing); a newer request on the same route supersedes an older
 one, which is answered ``409`` without computing (or, for a worker, killed). Automatic
-designs (``kind: "auto"``) run in a worker process (``python -m flexlink.app._worker``)
+designs and slow kinds (``api.WORKER_KINDS``: auto, mpc, hinf, h2, smc; ``--pid --auto``) run in a worker process (``python -m flexlink.app._worker``)
 with a time limit, progress under ``X-Flexlink-Job`` and cancellation by
 ``POST /api/cancel/{job}``, by a newer request or by the client going away.
 """
@@ -163,7 +163,7 @@ def create_app() -> FastAPI:
             ch = channel(request)
             if superseded(ch):
                 return _error(409, "superseded by a newer request")
-            if worker and isinstance(body, dict) and body.get("kind") == "auto":
+            if worker and api.needs_worker(body):
                 result = await run_worker(request, worker, body, ch)
                 if isinstance(result, Response):
                     return result

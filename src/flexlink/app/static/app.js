@@ -137,7 +137,7 @@ function renderKind() {
     box.appendChild(o);
   }
   for (const o of S.kinds.options) {
-    if (o.kind !== kind) continue;
+    if (!(o.kinds || []).includes(kind)) continue;
     const w = optionInput(o);
     if (o.name === "Q" || o.name === "R") {
       const t = THESIS[S.model.name];
@@ -204,7 +204,7 @@ function syncQSliders() {
 function renderCommon() {
   const box = $("#common-options"); box.innerHTML = "";
   for (const o of S.kinds.options) {
-    if (o.kind || o.name === "spec" || o.name === "map_gains") continue;
+    if ((o.kinds && o.kinds.length) || o.name === "spec" || o.name === "map_gains") continue;
     box.appendChild(optionInput(o));
   }
 }
@@ -249,12 +249,14 @@ function body() {
 }
 
 // ------------------------------------------------------------------ computing
+// kinds the server computes in a worker process (seconds): progress and cancel shown
+const SLOW_KINDS = ["auto", "mpc", "hinf", "h2", "smc"];
+function slowKind(b) { return SLOW_KINDS.includes(b.kind) || b.auto === true; }
 let debounceTimer = null;
 function changed() {
   S.stats.lastInputAt = performance.now();
   clearTimeout(debounceTimer);
-  const auto = $("#kind").value === "auto";
-  debounceTimer = setTimeout(compute, auto ? 400 : 30);
+  debounceTimer = setTimeout(compute, slowKind(body()) ? 400 : 30);
 }
 
 async function compute() {
@@ -263,11 +265,11 @@ async function compute() {
   if (S.job) { fetch(`/api/cancel/${S.job}`, { method: "POST" }).catch(() => {}); }
   const ctrl = new AbortController(); S.ctrl = ctrl;
   const seq = ++S.seq;
-  const isAuto = b.kind === "auto";
+  const isAuto = slowKind(b);
   const job = isAuto ? `${CLIENT}-${seq}` : null;
   S.job = job;
   const t0 = performance.now();
-  status(isAuto ? "automatic design…" : "computing…", true);
+  status(isAuto ? `${b.kind} design…` : "computing…", true);
   if (isAuto) startProgress(job, ctrl);
   try {
     const { data, computeMs } = await api("/api/run", b, { seq, signal: ctrl.signal, job });
@@ -301,7 +303,7 @@ function startProgress(job, ctrl) {
   }, 250);
   $("#cancel").onclick = () => {
     fetch(`/api/cancel/${job}`, { method: "POST" }).catch(() => {});
-    ctrl.abort(); stopProgress(); status("automatic design cancelled");
+    ctrl.abort(); stopProgress(); status("design cancelled");
   };
 }
 function stopProgress() { clearInterval(progressTimer); $("#progress-box").hidden = true; }
