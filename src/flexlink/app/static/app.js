@@ -385,11 +385,18 @@ function renderSpecTable() {
   sum.className = s.specs.passed ? "pass" : "fail";
   sum.dataset.passed = String(s.specs.passed);
   const mt = $("#metric-table tbody"); mt.innerHTML = "";
+  const row = (k, v, metric) => {
+    const tr = document.createElement("tr");
+    const attr = metric ? ` data-metric="${k}" data-value="${v}"` : "";
+    tr.innerHTML = `<td>${k}</td><td${attr}>${fmt(v)}</td>`;
+    mt.appendChild(tr);
+  };
   for (const [k, v] of Object.entries(s)) {
     if (k in s.specs.table || ["specs", "K", "states", "flags"].includes(k)) continue;
-    const tr = document.createElement("tr");
-    tr.innerHTML = `<td>${k}</td><td data-metric="${k}" data-value="${v}">${fmt(v)}</td>`;
-    mt.appendChild(tr);
+    if (v !== null && typeof v === "object" && !Array.isArray(v)) {
+      // a controller's own report (e.g. the PID's gains): one row per scalar entry
+      for (const [k2, v2] of Object.entries(v)) if (v2 === null || typeof v2 !== "object") row(`${k}.${k2}`, v2, false);
+    } else if (!Array.isArray(v)) row(k, v, true);
   }
   if (s.flags && s.flags.length) {
     const tr = document.createElement("tr");
