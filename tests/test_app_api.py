@@ -249,14 +249,16 @@ def test_older_request_of_a_page_is_superseded(client):
 def test_automatic_design_in_a_worker_equals_cli_and_reports_progress(client):
     ref = cli_json("step", "lumped", "--auto", "--t-end", "2", "--json")
     seen = []
+    finished = threading.Event()
 
     def poll():
-        for _ in range(600):
+        while True:  # until the design's answer has arrived, then once more
+            last = finished.is_set()
             r = client.get("/api/progress/auto-test")
             if r.status_code == 200:
                 seen.append(r.json()["progress"])
-                if r.json()["state"] == "done":
-                    return
+            if last:
+                return
             time.sleep(0.05)
 
     t = threading.Thread(target=poll)
@@ -266,6 +268,7 @@ def test_automatic_design_in_a_worker_equals_cli_and_reports_progress(client):
         json={"model": "lumped", "kind": "auto", "t_end": 2},
         headers={"X-Flexlink-Job": "auto-test"},
     )
+    finished.set()
     t.join()
     assert r.status_code == 200, r.text
     assert r.json() == ref
