@@ -11,6 +11,7 @@ import contextlib
 import io
 import json
 import os
+import tempfile
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -204,7 +205,10 @@ def test_upload_file_names_are_names_not_paths(client, name):
     assert "log.name" in r.json()["error"]
 
 
-def test_broken_uploads_refused_with_the_importers_message(client):
+def test_broken_uploads_refused_with_the_importers_message(client, monkeypatch):
+    made = []  # the server runs in this process: record the upload directories it makes
+    real = tempfile.mkdtemp
+    monkeypatch.setattr(tempfile, "mkdtemp", lambda *a, **k: made.append(real(*a, **k)) or made[-1])
     bad = {"name": "mine.csv", "data": base64.b64encode(b"t,theta\n0,1\n0.001,2\n").decode()}
     r = client.post("/api/compare", json={"model": "lumped", "log": bad})
     assert r.status_code == 422 and "alpha" in r.json()["error"], r.text
@@ -215,9 +219,7 @@ def test_broken_uploads_refused_with_the_importers_message(client):
     )
     assert r.status_code == 400 and "base64" in r.json()["error"]
     # nothing left behind in the in-memory upload area
-    shm = "/dev/shm" if os.path.isdir("/dev/shm") else None
-    if shm:
-        assert not [f for f in os.listdir(shm) if f.startswith("flexlink-upload-")]
+    assert made and not [d for d in made if os.path.exists(d)]
 
 
 def test_twenty_concurrent_requests_served(client, url):

@@ -99,11 +99,11 @@ def compare_result(args: argparse.Namespace, lin: Any = None) -> tuple[dict, Any
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..errors import DataError
     from ..rig.compare import plot_compare
+    from ._common import PLOT_FORMATS, check_output_path
 
-    if args.plot and args.plot.rsplit(".", 1)[-1].lower() not in ("png", "pdf", "svg"):
-        raise DataError(f"--plot {args.plot}: choose a .png, .pdf or .svg file")
+    if args.plot:
+        check_output_path(args.plot, "--plot", formats=PLOT_FORMATS)
     r, log = compare_result(args)
     if args.plot:
         plot_compare(r, log, args.plot)
