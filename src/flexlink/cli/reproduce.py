@@ -28,7 +28,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+#: BLAS thread counts used by ``reproduce`` unless the environment sets them: the study's
+#: matrices are small (at most 42 states), and threaded BLAS spends more CPU handing
+#: work between threads than it saves (measured: 12.1-13.1 s of CPU for the whole study
+#: with the default threads, 6.5 s with one; results.json identical)
+BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
 def run(args: argparse.Namespace) -> int:
+    import os
+
+    if "numpy" not in sys.modules:  # only effective before numpy loads its BLAS
+        for k, v in BLAS_THREADS.items():
+            os.environ.setdefault(k, v)
     from ..study import StudyConfig, reproduce
     from ..study.output import check_out_dir
 
