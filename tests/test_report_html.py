@@ -165,7 +165,7 @@ def test_tables_read_as_text(run):
     assert len(cfg) == 1 and {r[0] for r in cfg[0]["rows"][1:]} >= {"t_end", "seed"}
     assert "<b>B</b>" in page  # matrix B beside A and C
     rob = [tb for tb in tables if tb["rows"] and tb["rows"][0][-1] == "Table 5.1"]
-    assert len(rob) == 2 and all(r[-1] in ("pass", "FAIL", "–") for tb in rob
+    assert len(rob) == 3 and all(r[-1] in ("pass", "FAIL", "–") for tb in rob
                                  for r in tb["rows"][1:])  # fmt: skip
 
 
@@ -215,6 +215,19 @@ def test_figure_styles(run):
     # the thesis's values and Table 5.1's limits are drawn
     kinds = {m.kind for p in figs["fig5_14"].panels for m in p.marks}
     assert {"thesis", "limit"} <= kinds
+
+
+def test_png_on_request_has_the_figure_width(run):
+    """``--png``: matplotlib PNG at the width every figure has in the page."""
+    import struct
+
+    from flexlink.study.figures import WIDTH_PX, render_png
+
+    _, study, _, _ = run
+    png = render_png(study.figures[0])
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    width, height = struct.unpack(">II", png[16:24])
+    assert width == WIDTH_PX and height > 200
 
 
 # ----------------------------------------------------------------------------------

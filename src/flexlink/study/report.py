@@ -468,11 +468,12 @@ def render_html(study: Any, svgs: dict[str, str], findings: list[str]) -> str:
             f"gain margin {_fmt(c['margins']['gain_margin'])}, phase margin "
             f"{_fmt(c['margins']['phase_margin_deg'])}°.</p>" + _spec_html(c["specs"])
         )
-    items = [(st[k]["description"], st[k]["metrics"]) for k in
-             ("lumped_lqr", "lumped_lqr_zv", "lumped_auto", "lumped_lqg", "rig_auto",
-              "rig_lqg", "rig_rayleigh_lqr", "rig_lqr") if k in st]  # fmt: skip
+    from .run import BEYOND_LOOPS
+
+    loops = [k for k in BEYOND_LOOPS if k in st]
     a("<h3>Input shaping, LQG with the rig's two sensors, the emulated rig</h3>")
-    a(_metrics_table(items))
+    a(_metrics_table([(st[k]["description"], st[k]["metrics"]) for k in loops],
+                     passed=[st[k].get("table_5_1_passed") for k in loops]))  # fmt: skip
     a(fig("fig_auto"))
     a("<h3>Robustness (auto design on lumped, no re-design)</h3>")
     for key, lab in (("stiffness", "link stiffness K_s ±30 %"), ("payload", "tip payload")):

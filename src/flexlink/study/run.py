@@ -844,6 +844,11 @@ def _rig_closed(
                   "n_clamped": int(rr.n_clamped)}, description)  # fmt: skip
 
 
+#: the closed loops compared in the "beyond" section's table (study ids)
+BEYOND_LOOPS = ("lumped_lqr", "lumped_lqr_zv", "lumped_auto", "lumped_lqg", "rig_auto", "rig_lqg",
+                "rig_rayleigh_lqr", "rig_lqr")  # fmt: skip
+
+
 def auto_design_lumped(lum: Any, cfg: StudyConfig) -> Any:
     """The study's automatic design: exactly ``flexlink design lumped --auto`` (the same
     defaults and seed 0) unless ``cfg.auto_budget`` sets a smaller search (tests)."""
@@ -939,6 +944,11 @@ def sec_beyond(s: Study, designs: Designs) -> None:
         )
         b["rayleigh_gains_on_rig"] = {"K_rig": Km.tolist(), "metrics":
                                       s.results["studies"]["rig_rayleigh_lqr"]["metrics"]}  # fmt: skip
+    # Table 5.1 verdict of every closed loop compared in this section
+    for sid in BEYOND_LOOPS:
+        entry = s.results["studies"].get(sid)
+        if entry is not None:
+            entry["table_5_1_passed"] = bool(_spec_table(entry["metrics"])["passed"])
     s.figure("fig_auto", prose.caption("fig_auto"),
              _theta_alpha_panels(s, [("lumped_lqr", "lumped: thesis LQR", "lumped", 0),
                                      ("lumped_lqr_zv", "lumped: thesis LQR + ZV shaper",
