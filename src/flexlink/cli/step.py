@@ -8,11 +8,12 @@ steady-state error is still measured against ``--target-deg``).
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from ._common import add_model_arg, add_set_arg, atomic_write, load_from_args, print_json
 from ._control_args import add_controller_args
 
-__all__ = ["register", "run"]
+__all__ = ["register", "run", "step_result"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -40,7 +41,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
+def step_result(args: argparse.Namespace, lin: Any = None) -> tuple:
+    """The object ``step --json`` prints, with the simulation behind it.
+
+    Returns ``(out, res, lin, target, controller)``; ``lin`` (the dense linear model of
+    ``args``) may be given to skip loading the model (``flexlink app`` caches it).
+    """
     import numpy as np
 
     from ..control.simulate import metrics_of, step_response
@@ -53,7 +59,8 @@ def run(args: argparse.Namespace) -> int:
     )
 
     specs = specs_from_args(args)
-    lin = load_from_args(args).linearize().dense()
+    if lin is None:
+        lin = load_from_args(args).linearize().dense()
     target = float(np.deg2rad(args.target_deg))
     if args.target_deg == 0 or not np.isfinite(target):
         raise DesignError("--target-deg must be finite and non-zero")
@@ -63,7 +70,14 @@ def run(args: argparse.Namespace) -> int:
                 "--voltage is the open-loop step; do not combine it with a controller"
             )
         c = controller_from_args(args, lin)
-        res, m = step_response(lin, c, options_from_args(args))
+        if _is_sampled(c):  # PID, MPC, H-inf, SMC: run sample by sample at their rate
+            from ..control._sampled import step_of
+
+            if args.sample_rate is not None:
+                raise DesignError(f"--{c.kind} runs at --rate-hz; do not give --sample-rate")
+            res, m = step_of(lin, c, options_from_args(args))
+        else:
+            res, m = step_response(lin, c, options_from_args(args))
     elif args.voltage is not None:
         from ..sim.linear import simulate
         from ..sim.signals import Step
@@ -86,9 +100,20 @@ def run(args: argparse.Namespace) -> int:
     md = m.to_dict()
     out = {k: md[k] for k in md}
     out["specs"] = specs.check(md).to_dict()
-    if c is not None:
+    if c is not None and _is_sampled(c):
+        out.update(_sampled_fields(c, res))
+    elif c is not None:
         out["K"] = c.K.tolist()
         out["states"] = list(c.states)
+    return out, res, lin, target, c
+
+
+def run(args: argparse.Namespace) -> int:
+    from ._control_args import specs_from_args
+
+    out, res, lin, target, _ = step_result(args)
+    md = {k: v for k, v in out.items() if k not in ("specs", "K", "states")}
+    specs = specs_from_args(args)
     if args.csv:
         res.to_csv(args.csv)
     if args.plot:
@@ -100,6 +125,28 @@ def run(args: argparse.Namespace) -> int:
             print(f"{k:<24} {v}")
         print(specs.check(md).to_text())
     return 0
+
+
+def _is_sampled(c) -> bool:
+    from ._advanced_args import is_sampled
+
+    return is_sampled(c)
+
+
+def _sampled_fields(c, res) -> dict:
+    """Extra ``step --json`` keys of a sampled controller (kind, timing, clamping)."""
+    d: dict = {"kind": c.kind, "controller": c.to_dict()}
+    d["time_per_sample_s"] = res.meta["time_per_sample_s"]
+    d["clamped_samples"] = int(res.meta["clamped_samples"])
+    if c.kind == "mpc":
+        d["solve_time_s"] = c.solve_time_stats()
+        d["softened_samples"] = int(c.softened_samples)
+        d["fallback_samples"] = int(c.fallback_samples)
+        d["K"] = c.K.tolist()  # the unconstrained MPC is this (discrete) LQR
+        d["states"] = list(c.inputs)
+    elif c.kind == "pid":
+        d["pid"] = c.gains()
+    return d
 
 
 def _plot(res, lin, path: str, target: float) -> None:
