@@ -31,7 +31,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 #: BLAS thread counts used by ``reproduce`` unless the environment sets them: the study's
 #: matrices are small (at most 42 states), and threaded BLAS spends more CPU handing
 #: work between threads than it saves (measured: 12.1-13.1 s of CPU for the whole study
-#: with the default threads, 6.5 s with one; results.json identical)
+#: with the default threads, 6.6-6.8 s with one; results.json identical)
 BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
