@@ -54,6 +54,8 @@ __all__ = [
     "cache_info",
     "model_key",
     "MODELS",
+    "needs_worker",
+    "WORKER_KINDS",
 ]
 
 #: per-request limits (documented in docs/app.md)
@@ -69,12 +71,33 @@ LIMITS: dict[str, float] = {
 
 #: options that name files on the server: refused
 _FILE_OPTIONS = frozenset({"plot", "csv", "design", "calibration", "log", "out"})
-#: design kinds whose options are known to belong to them
+#: design kinds whose options are known to belong to them (others: by name or help text)
 _KIND_OPTIONS = {
-    "lqr": ("Q", "R", "integral", "q_integral"),
-    "auto": ("seed", "margin", "integral"),
+    "lqr": ("Q", "R", "q_integral"),
+    "auto": ("seed", "margin"),
+    "pid": ("kp", "kd", "ki", "k_alpha", "pid_form", "derivative_filter_hz"),
+    "mpc": ("horizon", "alpha_max_deg", "soft_penalty"),
+    "smc": ("boundary_layer_deg", "smc_eta"),
 }
-_ALLOWED_LOG_EXT = (".parquet", ".pq", ".csv", ".mat")
+#: words of an option's help text that name the kind it belongs to
+_KIND_WORDS = {"pid": ("PID",), "mpc": ("MPC",), "hinf": ("H-inf",), "h2": ("H2",),
+               "smc": ("sliding mode",)}  # fmt: skip
+#: options shared by several kinds
+_SHARED = {"Q": ("lqr", "mpc", "smc"), "R": ("lqr", "mpc"), "seed": ("auto", "pid"),
+           "margin": ("auto", "pid"), "rate_hz": ("pid", "mpc", "hinf", "h2", "smc"),
+           "auto": ("pid",), "pid_form": ("pid",)}  # fmt: skip
+#: kinds computed in a worker process (seconds, not milliseconds; progress, cancel, limit)
+WORKER_KINDS = frozenset({"auto", "mpc", "hinf", "h2", "smc"})
+
+
+def needs_worker(body: Any) -> bool:
+    """Whether a request runs in a worker process (a search or a slow design)."""
+    if not isinstance(body, Mapping):
+        return False
+    return body.get("kind") in WORKER_KINDS or body.get("auto") is True
+
+
+_ALLOWED_LOG_EXT = (".parquet", ".pq", ".csv", ".txt", ".dat", ".tsv", ".mat")
 
 
 class RequestError(FlexlinkError, ValueError):
@@ -138,9 +161,22 @@ def _text(name: str, value: Any) -> str:
     raise RequestError(f"option {name!r}: expected a number or text, got {type(value).__name__}")
 
 
+def _advanced_kinds() -> tuple[str, ...]:
+    """Kinds of the sampled controllers (``--pid``, ``--mpc``, ...) the CLI has, if any."""
+    try:
+        from ..cli._advanced_args import KINDS
+    except ImportError:  # pragma: no cover - an older CLI without them
+        return ()
+    return tuple(KINDS)
+
+
 def _controller_group(p: argparse.ArgumentParser) -> list[argparse.Action]:
+    """The design kinds: the exclusive controller options, then the sampled controllers."""
     mx = [g for g in p._mutually_exclusive_groups if any(a.dest == "lqr" for a in g._group_actions)]
-    return list(mx[0]._group_actions) if mx else []
+    out = list(mx[0]._group_actions) if mx else []
+    extra = _advanced_kinds()
+    out += [a for a in p._actions if a.dest in extra and a.option_strings and a not in out]
+    return out
 
 
 def argv_for(command: str, body: Mapping[str, Any]) -> list[str]:
@@ -213,18 +249,45 @@ def namespace(command: str, body: Mapping[str, Any]) -> argparse.Namespace:
     return args
 
 
-def _check_model_name(model: Any) -> None:
-    from ..models.registry import BUNDLED, _available
+def _model_names() -> dict[str, str | None]:
+    """Models the app serves by name: the registry's, then the bundled example files."""
+    from ..models.filemodel import bundled_files
+    from ..models.registry import _available
 
-    if not isinstance(model, str) or model not in _available():
+    out: dict[str, str | None] = {name: None for name in _available()}
+    for name, path in bundled_files().items():
+        out.setdefault(name, path)
+    return out
+
+
+def _check_model_name(model: Any) -> None:
+    names = _model_names()
+    if not isinstance(model, str) or model not in names:
         raise RequestError(
-            f"unknown model {model!r}: the app serves the bundled models "
-            f"({', '.join(m for m in BUNDLED if m in _available())}), never files"
+            f"unknown model {model!r}: the app serves the bundled models and example files "
+            f"({', '.join(names)}) by name, never other files"
         )
 
 
+def _spec(model: str) -> Any:
+    """The :class:`ModelSpec` (typed parameters) of a model the app serves."""
+    path = _model_names()[model]
+    if path is None:
+        from ..models.registry import get_spec
+
+        return get_spec(model)
+    from ..models.filemodel import file_spec
+
+    return file_spec(path)
+
+
 def design_kinds(command: str = "step") -> dict[str, Any]:
-    """The design kinds and controller options ``flexlink COMMAND`` accepts, for the form."""
+    """The design kinds and controller options ``flexlink COMMAND`` accepts, for the form.
+
+    Each option carries ``kinds``, the design kinds it belongs to (empty: any kind).
+    """
+    from ..control.specs import Specs
+
     p = _sub_parser(command)
     kinds = _controller_group(p)
     group = next(
@@ -233,17 +296,30 @@ def design_kinds(command: str = "step") -> dict[str, Any]:
     opts = [a for a in (group._group_actions if group else []) if a not in kinds]
     kind_names = [a.dest for a in kinds if a.dest not in _FILE_OPTIONS]
 
-    def owner(a: argparse.Action) -> str | None:
-        for k, names in _KIND_OPTIONS.items():
-            if a.dest in names and a.dest not in ("integral",):
-                return k
+    def owners(a: argparse.Action) -> list[str]:
+        if a.dest in _SHARED:
+            return [k for k in _SHARED[a.dest] if k in kind_names]
+        out = [k for k, names in _KIND_OPTIONS.items() if a.dest in names and k in kind_names]
         for k in kind_names:
-            if a.dest.startswith(k + "_") or re.search(rf"--{re.escape(k)}\b", a.help or ""):
-                return k
-        return None
+            words = _KIND_WORDS.get(k, ())
+            if (
+                a.dest.startswith(k + "_")
+                or re.search(rf"--{re.escape(k)}\b", a.help or "")
+                or any(w in (a.help or "") for w in words)
+            ) and k not in out:
+                out.append(k)
+        return out
 
-    from ..control.specs import Specs
-
+    options = [_describe(a) for a in opts if a.dest not in _FILE_OPTIONS]
+    by_name = {a.dest: a for a in opts}
+    auto = next((a for a in kinds if a.dest == "auto"), None)
+    if auto is not None and "pid" in kind_names:  # --pid --auto tunes the PID
+        by_name["auto"] = auto
+        options.append(_describe(auto) | {"help": "tune the PID against the specs"})
+    for o in options:
+        ks = owners(by_name[o["name"]])
+        o["kinds"] = ks
+        o["kind"] = ks[0] if len(ks) == 1 else None
     return {
         "spec_defaults": Specs().to_dict(),
         "kinds": [
@@ -251,7 +327,7 @@ def design_kinds(command: str = "step") -> dict[str, Any]:
             for a in kinds
             if a.dest in kind_names
         ],
-        "options": [_describe(a) | {"kind": owner(a)} for a in opts if a.dest not in _FILE_OPTIONS],
+        "options": options,
     }
 
 
@@ -288,9 +364,7 @@ def models_json() -> dict[str, Any]:
 
 
 def _check_size(model: str, overrides: Mapping[str, str]) -> None:
-    from ..models.registry import get_spec
-
-    spec = get_spec(model)
+    spec = _spec(model)
     lim = int(LIMITS["max_integer_parameter"])
     for par in spec.parameters:
         if par.kind != "integer" or par.name not in overrides:
@@ -469,12 +543,13 @@ def step_run(body: Mapping[str, Any], *, curves: bool = True) -> dict[str, Any]:
         "L": _link_length(args),
     }
     if c is not None:
+        payload["controller_kind"] = getattr(c, "kind", None)
+    if c is not None and hasattr(c, "closed_loop_eigenvalues"):
         # the page shows poles and modes; the full design (design --json: PBH margins,
         # controller structure) is /api/design, asked for when exported
         ev = c.closed_loop_eigenvalues(lin)
         payload["closed_loop_poles"] = [[float(e.real), float(e.imag)] for e in ev]
         payload["closed_loop_modes"] = mode_list(ev)
-        payload["controller_kind"] = c.kind
     return payload
 
 
@@ -486,10 +561,9 @@ def _round(x: Any) -> list[float]:
 
 def _link_length(args: argparse.Namespace) -> float:
     from ..bondgraph.params import parse_assignments
-    from ..models.registry import get_spec
 
     over = parse_assignments(getattr(args, "set", []))
-    spec = get_spec(args.model)
+    spec = _spec(args.model)
     for par in spec.parameters:
         if par.name == "L":
             try:
@@ -587,6 +661,15 @@ def _with_log(body: Mapping[str, Any], command: str, fn: Any) -> dict[str, Any]:
     if not isinstance(body, Mapping):
         raise RequestError("the request body must be a JSON object of options")
     ext, raw, meta = _decode_upload(body.get("log"))
+    prof = body.get("profile")
+    if prof is not None:
+        from ..rig.profile import bundled_profiles
+
+        if prof not in bundled_profiles():
+            raise RequestError(
+                f"profile {prof!r}: the app takes the bundled import profiles "
+                f"({', '.join(bundled_profiles())}) by name, never files"
+            )
     shm = "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
     d = tempfile.mkdtemp(prefix="flexlink-upload-", dir=shm)
     try:
@@ -599,15 +682,26 @@ def _with_log(body: Mapping[str, Any], command: str, fn: Any) -> dict[str, Any]:
         rest = {k: v for k, v in body.items() if k != "log"}
         args = _sub_parser(command).parse_args([path, *argv_for(command, rest)])
         name = str(body["log"]["name"])
-        out = fn(args)
+        try:
+            out = fn(args)
+        except RequestError as exc:
+            raise type(exc)(_rename(str(exc), path, name)) from exc
+        except FlexlinkError as exc:  # the importer names the file: the uploaded name
+            raise UploadError(_rename(str(exc), path, name)) from exc
         return _plain(_rename(out, path, name))
     finally:
         shutil.rmtree(d, ignore_errors=True)
 
 
+class UploadError(RequestError):
+    """An uploaded log the CLI's import refuses (HTTP 422, the importer's message)."""
+
+    status = 422
+
+
 def _rename(obj: Any, path: str, name: str) -> Any:
     if isinstance(obj, str):
-        return obj.replace(path, name)
+        return obj.replace(path, name).replace(os.path.dirname(path), "(upload)")
     if isinstance(obj, dict):
         return {k: _rename(v, path, name) for k, v in obj.items()}
     if isinstance(obj, list | tuple):
@@ -616,65 +710,62 @@ def _rename(obj: Any, path: str, name: str) -> Any:
 
 
 def compare_json(body: Mapping[str, Any], *, traces: bool = True) -> dict[str, Any]:
-    """What ``flexlink compare LOG MODEL --json`` prints, plus the traces to draw."""
+    """``{"compare": <what flexlink compare LOG MODEL --json prints>, "traces": {...}}``."""
 
     def run(args: argparse.Namespace) -> dict[str, Any]:
         import numpy as np
 
-        from ..cli._control_args import controller_from_args
-        from ..cli.identify import log_from_args
-        from ..control.controller import controller_from_dict
-        from ..rig.compare import compare_log
+        from ..cli.compare import compare_result
 
-        log = log_from_args(args)
-        lin = linear_of(args)
-        c = controller_from_args(args, lin)
-        if c is None and args.closed_loop:
-            d = (log.meta or {}).get("controller")
-            if not d:
-                raise RequestError("the log's meta.json records no controller; give a kind")
-            c = d if isinstance(d, dict) and "stages" in d else controller_from_dict(d, lin)
-        target = getattr(args, "target", None)
-        u_max = getattr(args, "vmax", None)
-        u_max = getattr(args, "imax", None) if u_max is None else u_max
-        r = compare_log(log, lin, controller=c,
-                        target=None if target is None else math.radians(target),
-                        input_kind=getattr(args, "input_kind", None), u_max=u_max)  # fmt: skip
+        r, log = compare_result(args, linear_of(args))
         pub = {k: v for k, v in r.items() if not k.startswith("_")}
-        if traces:
-            t = np.asarray(r["_t"])
-            stride = max(1, int(math.ceil(len(t) / 2000)))
-            sim = r["_sim"]
-            vexp = log.voltage if log.voltage is not None else np.zeros_like(t)
-            pub = {
-                "compare": pub,
-                "traces": {
-                    "t": _round(t[::stride]),
-                    "experiment": {
-                        "theta_deg": _round(np.rad2deg(log.theta)[::stride]),
-                        "alpha_deg": _round(np.rad2deg(log.alpha)[::stride]),
-                        "V": _round(np.asarray(vexp)[::stride]),
-                    },
-                    "model": {
-                        "theta_deg": _round(np.rad2deg(sim["theta"])[::stride]),
-                        "alpha_deg": _round(np.rad2deg(sim["alpha"])[::stride]),
-                        "V": _round(np.asarray(sim["V"])[::stride]),
-                    },
+        if not traces:
+            return pub
+        t = np.asarray(r["_t"])
+        stride = max(1, int(math.ceil(len(t) / 2000)))
+        sim = r["_sim"]
+
+        def col(name: str) -> Any:
+            v = log.columns.get(name)
+            return np.zeros_like(t) if v is None else np.asarray(v)
+
+        u = "current" if r.get("input_kind") == "current" else "applied_voltage"
+        return {
+            "compare": pub,
+            "traces": {
+                "t": _round(t[::stride]),
+                "experiment": {
+                    "theta_deg": _round(np.rad2deg(col("theta"))[::stride]),
+                    "alpha_deg": _round(np.rad2deg(col("alpha"))[::stride]),
+                    "V": _round(col(u)[::stride]),
                 },
-            }
-        return pub
+                "model": {
+                    "theta_deg": _round(np.rad2deg(sim["theta"])[::stride]),
+                    "alpha_deg": _round(np.rad2deg(sim["alpha"])[::stride]),
+                    "V": _round(np.asarray(sim["V"])[::stride]),
+                },
+            },
+        }
 
     return _with_log(body, "compare", run)
 
 
 def identify_json(body: Mapping[str, Any]) -> dict[str, Any]:
-    """What ``flexlink identify LOG --json`` prints."""
+    """What ``flexlink identify LOG --json`` prints (422 "not identifiable: ..." if not)."""
 
     def run(args: argparse.Namespace) -> dict[str, Any]:
-        from ..cli.identify import log_from_args
-        from ..rig.identify import identify_log
+        from ..cli.identify import identify_result
+        from ..rig.identify import NotIdentifiable
 
-        log = log_from_args(args)
-        return identify_log(log, kind=args.kind, J_s=args.Js, m=args.mass, L=args.length)
+        try:
+            return identify_result(args)[0]
+        except NotIdentifiable as exc:
+            raise NotIdentifiableRequest(f"not identifiable: {exc.reason}") from exc
 
     return _with_log(body, "identify", run)
+
+
+class NotIdentifiableRequest(RequestError):
+    """The log does not identify what was asked (the CLI's exit 3; HTTP 422)."""
+
+    status = 422
