@@ -287,11 +287,12 @@ def _truncated_group(
     amp = np.full(n, float(o.target))
     tb = step_tail_bounds(Phi, Gam, Cs, Ds, amp, T, block=_BLOCK)
     bound, y_inf, starts = tb["bound"], tb["y_inf"], tb["starts"]
-    ops = (tb["P"], tb["S"])
+    ops = (tb["P"], tb["S"], tb["states"])
     y0 = Ds[:, 0, 0] * amp
     # first guess: the first block start after which every sample is inside the band
     step_lo = np.abs(y_inf[:, 0] - y0) - bound[:, -1, 0]
-    need = _horizon(2 * bound[:, :, 0] < _THR * step_lo[:, None] * (1 - 1e-9), starts, T)
+    settle = bound[:, :, 0] + bound[:, -1:, 0] < _THR * step_lo[:, None] * (1 - 1e-9)
+    need = _horizon(settle, starts, T)
     done: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []
     todo = np.arange(n)
     # loops whose only open question is a peak after the window (a response that
@@ -308,12 +309,11 @@ def _truncated_group(
             if sub.size == 0:
                 continue
             order = sub[np.argsort(need[sub], kind="stable")]
-            per = max(1, int(_WINDOW_VALUES // (3 * max(1, int(np.median(need[order]))))))
-            for i in range(0, order.size, per):
-                sel = order[i : i + per]
+            for sel in _similar_windows(order, need[order]):
                 ok, m = _window(Phi[sel], Gam[sel], Cs[sel], Ds[sel], amp[sel], t,
                                 int(need[sel].max()), bound[sel], y_inf[sel], starts,
-                                scan, ops[0][sel], ops[1][sel], need, peak_tail, sel)  # fmt: skip
+                                scan, ops[0][sel], ops[1][sel], ops[2][sel], need, peak_tail,
+                                sel)  # fmt: skip
                 done.append((sel[ok] + offset, {k: v[ok] for k, v in m.items()}))
                 redo.append(sel[~ok])
         todo = np.concatenate(redo) if redo else np.zeros(0, int)
@@ -323,8 +323,8 @@ def _truncated_group(
 def _window(
     Phi: np.ndarray, Gam: np.ndarray, Cs: np.ndarray, Ds: np.ndarray, amp: np.ndarray,
     t: np.ndarray, To: int, bound: np.ndarray, y_inf: np.ndarray, starts: np.ndarray,
-    scan: bool, P: np.ndarray, S: np.ndarray, need: np.ndarray, peak_tail: np.ndarray,
-    sel: np.ndarray,
+    scan: bool, P: np.ndarray, S: np.ndarray, xs: np.ndarray, need: np.ndarray,
+    peak_tail: np.ndarray, sel: np.ndarray,
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:  # fmt: skip
     """Simulate and measure the first ``To`` samples of some loops; which are proved
     (``need`` and ``peak_tail`` are updated for the others)."""
@@ -332,7 +332,7 @@ def _window(
 
     T = t.size
     res = _run_chunk(Phi, Gam, Cs, Ds, amp, None, T, _BLOCK, T_out=To, ops=(P, S),
-                     tail_extremes=scan and To < T)  # fmt: skip
+                     tail_extremes=scan and To < T, states=xs)  # fmt: skip
     Y, y_last = res[0], res[1]
     m = step_metrics_batch(
         t[:To], Y[:, :, 0], target=float(amp[0]), alpha=Y[:, :, 1], u=Y[:, :, 2],
@@ -364,6 +364,22 @@ def _window(
 _WINDOW_KEYS = (*SUMMARY_KEYS, "peak_value")
 #: windows tried per loop (each as long as the last one's bound asks), the last one whole
 _ATTEMPTS = 5
+
+
+def _similar_windows(order: np.ndarray, need: np.ndarray) -> list[np.ndarray]:
+    """Cut loops sorted by window length into chunks of similar length (within 25 %)
+    and of about :data:`_WINDOW_VALUES` output values each."""
+    out = []
+    i = 0
+    while i < order.size:
+        j = int(np.searchsorted(need, need[i] * 1.25, side="right"))
+        per = max(1, int(_WINDOW_VALUES // (3 * max(1, int(need[i])))))
+        j = max(i + 1, min(j, i + per))
+        out.append(order[i:j])
+        i = j
+    return out
+
+
 #: samples per block of the propagation (and of the tail bounds)
 _BLOCK = 64
 #: the settling band of step_response's metrics (step_metrics_batch's default)

@@ -181,6 +181,7 @@ def _run_chunk(
     T_out: int | None = None,
     ops: tuple[np.ndarray, np.ndarray] | None = None,
     tail_extremes: bool = False,
+    states: np.ndarray | None = None,
 ) -> Any:
     """Advance a chunk under a constant input; return Y of shape (Nc, T, p).
 
@@ -193,7 +194,9 @@ def _run_chunk(
     runs to the end) and ``(Y, y_last)`` is returned, ``y_last`` the output at ``T - 1``.
     ``ops`` are the block operators ``(P, S)`` if already formed (:func:`step_tail_bounds`).
     ``tail_extremes`` adds ``(max, min)`` of the first output over samples ``T_out..T-1``
-    (only that output is formed there): ``(Y, y_last, (max, min))``.
+    (only that output is formed there): ``(Y, y_last, (max, min))``. ``states`` are the
+    states at every block start if already known (``(Nc, n_blocks, n)``, from
+    :func:`step_tail_bounds`): the recursion is then not run again.
     """
     Nc, n, _ = Phi.shape
     p = C.shape[1]
@@ -213,8 +216,12 @@ def _run_chunk(
         CS0 = CS[:, :, 0]
         hi = np.full(Nc, -np.inf)
         lo = np.full(Nc, np.inf)
-    for k0 in range(0, T, b):
+    for ib, k0 in enumerate(range(0, T, b)):
         m = min(b, T - k0)
+        if states is not None:
+            x = states[:, ib]
+            if k0 >= To and k0 + m < T and not tail_extremes:
+                continue
         if tail_extremes and k0 + m > To:
             j0 = max(0, To - k0)
             y0 = (CP0[:, j0:m] @ x[:, :, None])[:, :, 0] + CS0[:, j0:m]
@@ -227,7 +234,8 @@ def _run_chunk(
                 Y[:, k0 : k0 + mo] = blk[:, :mo] + CS[:, :mo]
             if k0 + m >= T:
                 y_last = blk[:, m - 1] + CS[:, m - 1]
-        x = np.einsum("cij,cj->ci", Pb, x) + Sb
+        if states is None:
+            x = np.einsum("cij,cj->ci", Pb, x) + Sb
     if T_out is None:
         return Y
     return (Y, y_last, (hi, lo)) if tail_extremes else (Y, y_last)
@@ -242,7 +250,10 @@ def step_tail_bounds(
     With ``P`` solving the discrete Lyapunov equation ``P - Phi^T P Phi = I``, the
     norm ``|z|_P = sqrt(z^T P z)`` of the state's distance ``z_k = x_k - x_inf`` to its
     final value never grows, so for every ``j >= k``
-    ``|y_{p,j} - y_inf,p| <= w_p |z_k|_P`` with ``w_p = sqrt(c_p^T P^-1 c_p)``.
+    ``|y_{p,j} - y_inf,p| <= w_p |z_k|_P`` with ``w_p = sqrt(c_p^T P^-1 c_p)``. Where
+    ``Phi = V diag(mu) V^-1`` with a well-conditioned ``V`` (cond < 1e8), the modal bound
+    ``sum_i |c_p^T v_i| |(V^-1 z_k)_i|`` (each mode's magnitude only decays) is used
+    when smaller.
 
     Returns
     -------
@@ -251,7 +262,8 @@ def step_tail_bounds(
         ``|y_j - y_inf|`` for all ``j >= starts[i]``), ``y_inf`` ``(N, p)``;
         ``bound`` is ``inf`` where ``P`` could not be formed (an unstable or
         ill-conditioned system); ``P``, ``S`` the block operators of the propagation
-        (``Phi^j`` and the accumulated input for ``j = 0..block``).
+        (``Phi^j`` and the accumulated input for ``j = 0..block``); ``states`` the
+        states at the block starts ``(N, n_blocks, n)``.
     """
     N, n, _ = Phi.shape
     b = int(max(1, min(block, T)))
@@ -273,18 +285,37 @@ def step_tail_bounds(
     ok &= np.all(np.linalg.eigvalsh(Pm) > 0, axis=1)
     P1, S1 = _block_operators(Phi, g, b)
     Pb, Sb = P1[:, b], S1[:, b]
+    # the modal bound: with Phi = V diag(mu) V^-1 (|mu| < 1),
+    # |c^T Phi^j z| <= sum_i |c^T v_i| |(V^-1 z)_i| for every j >= 0 (tighter when V is
+    # well conditioned; both bounds hold, the smaller is used)
+    mu, V = np.linalg.eig(Phi)
+    with np.errstate(all="ignore"):
+        condV = np.linalg.cond(V)
+    modal = np.isfinite(condV) & (condV < 1e8) & np.all(np.abs(mu) < 1, axis=1)
+    Vm = np.where(modal[:, None, None], V, np.eye(n))
+    Winv = np.linalg.inv(Vm)
+    acv = np.abs(C @ Vm)  # (N, p, n)
+    cnorm = np.linalg.norm(C, axis=2)  # (N, p)
     starts = np.arange(0, T, b)
     x = np.zeros((N, n))
     nz = np.empty((N, starts.size))
+    mb = np.empty((N, starts.size, C.shape[1]))
+    xs = np.empty((N, starts.size, n))
     for i in range(starts.size):
+        xs[:, i] = x
         z = x - x_inf
         Pz = (Pm @ z[:, :, None])[:, :, 0]
         nz[:, i] = np.sqrt(np.maximum((Pz * z).sum(axis=1), 0.0))
+        awz = np.abs((Winv @ z[:, :, None].astype(complex))[:, :, 0])
+        mb[:, i] = (acv @ awz[:, :, None])[:, :, 0]
+        mb[:, i] += 1e-10 * cnorm * np.linalg.norm(z, axis=1)[:, None]  # eigen-solver error
         x = (Pb @ x[:, :, None])[:, :, 0] + Sb
     # a margin for rounding in P and in the recursion
     bound = (nz[:, :, None] * w[:, None, :]) * (1 + 1e-6) + 1e-12 * np.abs(y_inf)[:, None, :]
     bound[~ok] = np.inf
-    return {"starts": starts, "bound": bound, "y_inf": y_inf, "P": P1, "S": S1}
+    mb = mb * (1 + 1e-6) + 1e-12 * np.abs(y_inf)[:, None, :]
+    bound = np.where(modal[:, None, None], np.minimum(bound, mb), bound)
+    return {"starts": starts, "bound": bound, "y_inf": y_inf, "P": P1, "S": S1, "states": xs}
 
 
 def batch_step(
