@@ -1,6 +1,6 @@
 """Benchmark of flexlink.sim / flexlink.metrics (issue 4, Performance).
 
-Run:  .venv/bin/python benchmarks/bench_sim.py [--n 10000] [--pc-sample 40]
+Run:  .venv/bin/python benchmarks/bench_sim.py [--n 10000] [--pc-sample 40] [--big-only]
 
 1. Monte Carlo: N closed-loop steps of `lumped` (thesis LQR, Q = diag(150,1,1,3), R = 1;
    the nine Table 3.1 parameters drawn uniformly within +-30 %), 5 s on the 1 ms grid,
@@ -14,6 +14,7 @@ Run:  .venv/bin/python benchmarks/bench_sim.py [--n 10000] [--pc-sample 40]
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import control
@@ -138,25 +139,45 @@ def bench_big() -> None:
     x_ref = np.zeros(n)
     x_ref[hub] = np.deg2rad(80)
     simulate_closed_loop(lin, K, x_ref=x_ref, options=StepOptions(t_end=0.01))  # warm-up
-    times = []
-    for _ in range(5):
-        from flexlink.sim import clear_cache
+    from flexlink.sim import clear_cache
 
-        clear_cache()
-        t0 = time.perf_counter()
-        r = simulate_closed_loop(lin, K, x_ref=x_ref, options=StepOptions(t_end=5.0))
-        times.append(time.perf_counter() - t0)
+    rows = {}
+    for cached in (False, True):
+        times, cpus = [], []
+        for _ in range(5):
+            if not cached:
+                clear_cache()
+            c0, t0 = time.process_time(), time.perf_counter()
+            r = simulate_closed_loop(lin, K, x_ref=x_ref, options=StepOptions(t_end=5.0))
+            times.append(time.perf_counter() - t0)
+            cpus.append(time.process_time() - c0)
+        rows[cached] = (min(times), np.median(times), min(cpus))
     metrics_from_result(r, target=np.deg2rad(80))
+    # the floor of any propagation that returns every state on the grid: one
+    # (T x n) @ (n x n) product (what a modal path pays to return to physical states)
+    Z = np.random.default_rng(0).standard_normal((5001, n))
+    M = np.random.default_rng(1).standard_normal((n, n))
+    c0 = time.process_time()
+    for _ in range(3):
+        Z @ M
+    floor = (time.process_time() - c0) / 3
     print(f"One closed-loop step, {label} ({n} states), 5 s at 1 ms, exact ZOH:")
-    print(f"  best {min(times) * 1e3:.1f} ms, median {np.median(times) * 1e3:.1f} ms (incl. expm)")
+    for cached, (best, med, cpu) in rows.items():
+        what = "discretisation cached" if cached else "incl. expm"
+        print(f"  {what}: best {best * 1e3:.1f} ms, median {med * 1e3:.1f} ms, "
+              f"best CPU {cpu * 1e3:.1f} ms")  # fmt: skip
+    print(f"  floor: one {5001}x{n} @ {n}x{n} product, CPU {floor * 1e3:.1f} ms")
+    print(f"  load average {os.getloadavg()[0]:.1f}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=10000)
     ap.add_argument("--pc-sample", type=int, default=40)
+    ap.add_argument("--big-only", action="store_true", help="only the beam N=50 step")
     a = ap.parse_args()
-    bench_montecarlo(a.n, a.pc_sample)
+    if not a.big_only:
+        bench_montecarlo(a.n, a.pc_sample)
     bench_big()
 
 

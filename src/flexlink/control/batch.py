@@ -411,17 +411,18 @@ def _tail_horizon(
     b0, b1, b2 = bound[:, :, 0], bound[:, :, 1], bound[:, :, 2]
     # settled: |y_j - yf| <= |y_j - y_inf| + |yf - y_inf| stays inside the band
     cond = (b0 + b0[:, -1:]) < _THR * np.abs(step)[:, None] * (1 - 1e-9)
-    # the peak in the step direction (overshoot) is in the window
-    smax = ((y - y0[:, None]) * sgn[:, None]).max(axis=1)
+    # the peak in the step direction (overshoot) is in the window (the peak value is
+    # where (y - y0) sgn is largest)
+    smax = (m["peak_value"] - y0) * sgn
     peak = ((y_inf[:, 0] - y0) * sgn)[:, None] + b0 < (smax * (1 - 1e-12))[:, None]
     # the deflection's signed extremum cannot change (metrics.signed_extremum's tie rule)
-    al = Y[:, :, 1]
-    big = np.maximum(np.maximum(al.max(axis=1), 0.0), np.maximum(-al.min(axis=1), 0.0))
+    # (|max_deflection| <= the largest swing either way: a safe stand-in for it)
+    big = np.deg2rad(np.abs(m["max_deflection_deg"]))
     ta = np.abs(y_inf[:, 1])[:, None] + b1
     cond &= (ta == 0) | (ta < (big * (1 - 2e-3))[:, None])
     # the voltage peak
     tu = np.abs(y_inf[:, 2])[:, None] + b2
-    cond &= (tu == 0) | (tu < (np.abs(Y[:, :, 2]).max(axis=1) * (1 - 1e-12))[:, None])
+    cond &= (tu == 0) | (tu < (m["peak_voltage"] * (1 - 1e-12))[:, None])
     bad = ~np.isfinite(m["rise_time"]) | ~np.isfinite(m["settling_time"])
     bad |= m["flag_zero_step"] | m["flag_nonfinite"] | m["flag_not_settled"]
     req_all = np.where(bad, T, _horizon(cond & peak, starts, T))

@@ -298,18 +298,15 @@ def step_tail_bounds(
     cnorm = np.linalg.norm(C, axis=2)  # (N, p)
     starts = np.arange(0, T, b)
     x = np.zeros((N, n))
-    nz = np.empty((N, starts.size))
-    mb = np.empty((N, starts.size, C.shape[1]))
     xs = np.empty((N, starts.size, n))
     for i in range(starts.size):
         xs[:, i] = x
-        z = x - x_inf
-        Pz = (Pm @ z[:, :, None])[:, :, 0]
-        nz[:, i] = np.sqrt(np.maximum((Pz * z).sum(axis=1), 0.0))
-        awz = np.abs((Winv @ z[:, :, None].astype(complex))[:, :, 0])
-        mb[:, i] = (acv @ awz[:, :, None])[:, :, 0]
-        mb[:, i] += 1e-10 * cnorm * np.linalg.norm(z, axis=1)[:, None]  # eigen-solver error
         x = (Pb @ x[:, :, None])[:, :, 0] + Sb
+    Z = xs - x_inf[:, None, :]  # (N, n_blocks, n)
+    nz = np.sqrt(np.maximum(((Z @ Pm) * Z).sum(axis=2), 0.0))
+    awz = np.abs(Z @ Winv.transpose(0, 2, 1))  # |V^-1 z| at every block start
+    mb = awz @ acv.transpose(0, 2, 1)  # (N, n_blocks, p)
+    mb += 1e-10 * cnorm[:, None, :] * np.linalg.norm(Z, axis=2)[:, :, None]  # eigen-solver error
     # a margin for rounding in P and in the recursion
     bound = (nz[:, :, None] * w[:, None, :]) * (1 + 1e-6) + 1e-12 * np.abs(y_inf)[:, None, :]
     bound[~ok] = np.inf
