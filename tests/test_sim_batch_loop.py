@@ -124,3 +124,19 @@ def test_monte_carlo_summary_equals_one_at_a_time(design, lumped_ref):
         d = m.to_dict()
         for k in SUMMARY_KEYS:
             assert np.isclose(res.metrics[k][i], d[k], rtol=1e-9, atol=1e-9), (k, i)
+
+
+def test_monte_carlo_stepped_summary_equals_one_at_a_time(lumped_ref):
+    # delay and saturation: the Monte Carlo's stepped batch path (summary keys only)
+    from flexlink.control.montecarlo import monte_carlo
+
+    lin = lumped_ref.dense()
+    c = StateFeedback(lqr(lin, Q="diag(10,1,1,1)", R=10.0).K, lin.states, "theta")
+    opts = StepOptions.from_deg(80.0, t_end=2.0, delay=0.002, vmax=8.0)
+    res = monte_carlo("lumped", c, n=8, perturb=0.3, seed=6, options=opts)
+    _, plants = _plants(lumped_ref, 8, seed=6)
+    for i, p in enumerate(plants):
+        _, m = step_response(p, c, opts)
+        d = m.to_dict()
+        for k in SUMMARY_KEYS:
+            assert np.isclose(res.metrics[k][i], d[k], rtol=1e-9, atol=1e-9), (k, i)

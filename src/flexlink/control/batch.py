@@ -176,7 +176,7 @@ def stack_metrics(
     A, B, C, D = (np.asarray(M, dtype=float) for M in (A, B, C, D))
     if o.delay or o.vmax is not None or o.sample_rate is not None:
         if design.shaper is None:
-            return _select(_stepped_batch(template, (A, B, C, D), design, o, n_jobs), keys)
+            return _select(_stepped_batch(template, (A, B, C, D), design, o, n_jobs, keys), keys)
         plants = [template.replace(A=A[i], B=B[i], C=C[i], D=D[i]) for i in range(A.shape[0])]
         return _select(_one_at_a_time(plants, [design] * len(plants), o), keys)
     from ..sim.closed_loop import closed_loop_arrays
@@ -430,7 +430,12 @@ def _tail_horizon(
 
 
 def _stepped_batch(
-    p0: LinearModel, stack: tuple[np.ndarray, ...], design: Any, o: StepOptions, n_jobs: int = 1
+    p0: LinearModel,
+    stack: tuple[np.ndarray, ...],
+    design: Any,
+    o: StepOptions,
+    n_jobs: int = 1,
+    keys: Sequence[str] | None = None,
 ) -> dict[str, np.ndarray]:
     """Delay, saturation or sampling: the stepped loop vectorised over the plants
     (``stack`` = the plants' ``(A, B, C, D)`` stacked; ``p0`` names their signals)."""
@@ -453,7 +458,9 @@ def _stepped_batch(
 
     def reduce(t: np.ndarray, Y: np.ndarray, sl: slice) -> dict[str, np.ndarray]:
         alpha = Y[:, :, ia] if ia is not None else np.zeros_like(Y[:, :, ih])
-        return step_metrics_batch(t, Y[:, :, ih], target=o.target, alpha=alpha, u=Y[:, :, pn:])
+        return step_metrics_batch(
+            t, Y[:, :, ih], target=o.target, alpha=alpha, u=Y[:, :, pn:], keys=keys
+        )
 
     res = batch_loop(A[idx], B[idx], C[idx], D[idx], ctrl, o, reduce=reduce, n_jobs=n_jobs)
     _scatter(out, res, idx)
