@@ -30,10 +30,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dt", type=float, default=1e-3, help="grid (s)")
     p.add_argument(
         "--backend",
-        choices=("auto", "vectorized", "joblib"),
+        choices=("auto", "vectorized", "joblib", "dask"),
         default="auto",
-        help="auto (default) = vectorized: in-process, --jobs threads; joblib: --jobs processes",
+        help="auto (default) = vectorized: in-process, --jobs threads; joblib: --jobs processes; "
+        "dask: chunks streamed over a dask.distributed cluster (--scheduler, else a local "
+        "cluster of --jobs workers)",
     )
+    p.add_argument("--chunk-size", type=int, default=1000,
+                   help="samples per chunk (task), default 1000; the numbers do not depend on it")  # fmt: skip
     p.add_argument("--jobs", type=int, default=2,
                    help="threads (vectorized) or processes (joblib), default 2")  # fmt: skip
     p.add_argument("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler address")
@@ -73,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
         backend=args.backend,
         n_jobs=args.jobs,
         scheduler=args.scheduler,
+        chunk_size=args.chunk_size,
     )
     d = res.to_dict()
     if args.json:

@@ -171,6 +171,70 @@ def _run_chunk(
     return M, sp.passed_many({k: d[k] for k in SUMMARY_KEYS})
 
 
+def _run_dask(
+    scheduler: str | None,
+    n_jobs: int,
+    chunks: list[np.ndarray],
+    head: tuple[Any, ...],
+    tail: tuple[Any, ...],
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The chunks on a ``dask.distributed`` cluster (a local one without ``scheduler``),
+    streamed: at most a few chunks per worker in flight, only their metrics come back,
+    placed by chunk index (the numbers do not depend on the order of completion, the
+    number of workers or a worker lost and its chunks recomputed)."""
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError as exc:
+        raise DesignError(
+            "the dask backend needs dask.distributed, which is not installed; "
+            "install the extra: pip install 'flexlink[distributed]'"
+        ) from exc
+    cluster = None
+    try:
+        if scheduler:
+            client = Client(scheduler, timeout="10s")
+        else:
+            cluster = LocalCluster(
+                n_workers=max(1, n_jobs), threads_per_worker=1, dashboard_address=None
+            )
+            client = Client(cluster)
+    except OSError as exc:
+        raise DesignError(f"cannot reach dask scheduler {scheduler!r}: {exc}") from exc
+    parts: list[Any] = [None] * len(chunks)
+    try:
+        workers = max(1, len(client.scheduler_info().get("workers", {})))
+        window = 4 * workers
+        futs: dict[Any, int] = {}
+        pending = iter(enumerate(chunks))
+
+        def submit(i: int, c: np.ndarray) -> Any:
+            f = client.submit(_run_chunk, *head, c, *tail, pure=False)
+            futs[f] = i
+            return f
+
+        ac = as_completed([submit(i, c) for i, c in _take(pending, window)])
+        for f in ac:
+            parts[futs.pop(f)] = f.result()
+            f.release()
+            for i, c in _take(pending, 1):
+                ac.add(submit(i, c))
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return parts
+
+
+def _take(it: Any, k: int) -> list[Any]:
+    out = []
+    for _ in range(k):
+        try:
+            out.append(next(it))
+        except StopIteration:
+            break
+    return out
+
+
 def monte_carlo(
     model: str,
     controller: Any,
@@ -202,16 +266,21 @@ def monte_carlo(
     backend : {"auto", "vectorized", "joblib", "dask"}
         ``"vectorized"``: one process, batches of closed loops stepped together in
         ``n_jobs`` threads. ``"joblib"``: the same chunks over ``n_jobs`` local processes
-        (each pays the start-up: slower on two cores). ``"auto"`` (default): vectorized.
-        ``"dask"`` is selected when ``scheduler`` is given. The numbers are identical.
+        (each pays the start-up: slower on two cores). ``"dask"``: the chunks streamed
+        over a ``dask.distributed`` cluster (``scheduler``, else a local cluster of
+        ``n_jobs`` worker processes), only their metrics kept. ``"auto"`` (default):
+        vectorized, or dask when ``scheduler`` is given. The numbers are identical
+        whatever the backend, the number of workers or ``chunk_size``.
     n_jobs : int
-        Threads for ``vectorized``, processes for ``joblib``.
+        Threads for ``vectorized``, processes for ``joblib`` and a local dask cluster.
     scheduler : str, optional
         Address of a ``dask.distributed`` scheduler (needs the ``distributed`` extra).
     chunk_size : int
         Samples per task.
     """
     specs = specs or Specs()
+    if not (isinstance(chunk_size, int) and chunk_size >= 1):
+        raise DesignError(f"--chunk-size must be a positive integer, got {chunk_size!r}")
     if scheduler:
         backend = "dask"
     if backend == "auto":
@@ -235,27 +304,7 @@ def monte_carlo(
             delayed(_run_chunk)(model, base, cdict, names, c, sim, sdict) for c in chunks
         )
     else:
-        try:
-            from dask.distributed import Client
-        except ImportError as exc:
-            raise DesignError(
-                "--scheduler needs dask.distributed, which is not installed; "
-                "install the extra: pip install 'flexlink[distributed]'"
-            ) from exc
-        if not scheduler:
-            raise DesignError("backend 'dask' needs a scheduler address")
-        try:
-            client = Client(scheduler, timeout="10s")
-        except OSError as exc:
-            raise DesignError(f"cannot reach dask scheduler {scheduler!r}: {exc}") from exc
-        try:
-            futs = [
-                client.submit(_run_chunk, model, base, cdict, names, c, sim, sdict, pure=False)
-                for c in chunks
-            ]
-            parts = client.gather(futs)
-        finally:
-            client.close()
+        parts = _run_dask(scheduler, n_jobs, chunks, (model, base, cdict, names), (sim, sdict))
     M = np.vstack([p[0] for p in parts])
     passed = np.concatenate([p[1] for p in parts])
     metrics = {k: M[:, j] for j, k in enumerate(SUMMARY_KEYS)}
