@@ -67,7 +67,9 @@ def test_nonlinear_lossless_model_conserves_energy():
     assert np.max(np.abs(H - H[0])) / H[0] < 1e-6
 
 
-def test_derivative_causality_is_refused_by_name():
+def test_derivative_causality_is_eliminated():
+    # two masses rigidly joined (b in derivative causality) pushed by F = 1:
+    # acceleration F / (m_a + m_b); the state is a's own momentum, p_a' = m_a F / (m_a + m_b)
     g = BondGraph("two")
     g.add("Se", "F", effort=1.0)
     g.add("1", "v")
@@ -75,8 +77,22 @@ def test_derivative_causality_is_refused_by_name():
     g.add("I", "b", I=2.0)
     for x, y in [("F", "v"), ("v", "a"), ("v", "b")]:
         g.bond(x, y)
-    with pytest.raises(CausalityError, match="b"):
-        NonlinearSystem(g)
+    g.output("Fb", "b", "e")
+    nl = NonlinearSystem(g)
+    assert nl.states == ["a.p"]
+    assert np.allclose(nl.rhs(0.0, [0.7]), [1.0 / 3.0], rtol=1e-12)
+    assert np.allclose(nl.output(0.0, [0.7]), [2.0 / 3.0], rtol=1e-12)  # m_b a
+
+
+def test_derivative_storage_coupled_to_a_source_is_refused_by_name():
+    g = BondGraph("driven")
+    g.add("Sf", "v0", flow=Input("v"))
+    g.add("1", "j")
+    g.add("I", "m", I=1.0)
+    for x, y in [("v0", "j"), ("j", "m")]:
+        g.bond(x, y)
+    with pytest.raises(CausalityError, match="m"):
+        NonlinearSystem(g).rhs(0.0, [], [1.0])
 
 
 def test_linear_simulation_uses_constant_and_time_sources():

@@ -209,10 +209,10 @@ def assign_causality(g: FlatGraph) -> Causality:
                 assign(b1, elem, p1, s2 if same else not s2)
             elif s1 is not None and s2 is not None and ((s1 == s2) != same):
                 raise _Conflict(f"{k} {elem!r}: causality of its two ports is inconsistent")
-        elif k == "Se":
+        elif k in ("Se", "MSe"):
             p = el.ports[0]
             assign(el.bonds[p], elem, p, True)
-        elif k == "Sf":
+        elif k in ("Sf", "MSf"):
             p = el.ports[0]
             assign(el.bonds[p], elem, p, False)
 
@@ -236,7 +236,7 @@ def assign_causality(g: FlatGraph) -> Causality:
     names = sorted(els, key=natural_key)
     # 1. sources
     for name in names:
-        if els[name].kind in ("Se", "Sf"):
+        if els[name].kind in ("Se", "Sf", "MSe", "MSf"):
             queue.append(name)
             try:
                 run()

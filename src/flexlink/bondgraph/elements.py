@@ -16,7 +16,9 @@ C         ``e = q / C = K q``, ``dq/dt = f``
 I         ``f = p / I``, ``dp/dt = e``
 TF        ``e1 = n e2``, ``f2 = n f1``
 GY        ``e1 = r f2``, ``e2 = r f1``
-MTF/MGY   as TF/GY with a modulus that is a function of time ``n(t)``
+MTF/MGY   as TF/GY with a modulus that is a function of time ``n(t)`` or an
+          expression of states, inputs and ``t`` (``"-L*sin(q1)"``)
+MSe, MSf  controlled sources: an expression of states, inputs and ``t``
 0, 1      junctions of any degree (common effort / common flow)
 CF        multiport C-field: ``e = K q`` (``K`` symmetric) or ``q = C e``
 IF        multiport I-field: ``p = M f`` (``M`` symmetric positive definite)
@@ -51,6 +53,8 @@ class ElementSpec:
 KINDS: dict[str, ElementSpec] = {
     "Se": ElementSpec("Se", "effort source", ("",), ("effort",), (("effort",),)),
     "Sf": ElementSpec("Sf", "flow source", ("",), ("flow",), (("flow",),)),
+    "MSe": ElementSpec("MSe", "controlled effort source", ("",), ("effort",), (("effort",),)),
+    "MSf": ElementSpec("MSf", "controlled flow source", ("",), ("flow",), (("flow",),)),
     "R": ElementSpec("R", "resistor", ("",), ("R", "law"), (("R", "law"),)),
     "C": ElementSpec("C", "capacitor / spring", ("",), ("C", "K", "law"), (("C", "K", "law"),)),
     "I": ElementSpec("I", "inertia / inductor", ("",), ("I", "law"), (("I", "law"),)),

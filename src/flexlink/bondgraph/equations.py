@@ -34,7 +34,7 @@ from .causality import Causality, assign_causality
 from .diagnostics import Diagnostic
 from .elements import Input
 from .flat import FlatGraph, merge_groups, natural_key
-from .laws import LAWS, STORAGE, field_matrix, is_zero_source, source_value, state_name
+from .laws import LAWS, SOURCES, STORAGE, field_matrix, is_zero_source, source_value, state_name
 from .linear import LinearModel
 
 __all__ = [
@@ -127,7 +127,7 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
     pidx = {p: i for i, p in enumerate(ports)}
     s = len(ports)
     # a source of constant value 0 is a constraint (a clamp, a free end), not an input
-    input_sources = [n for n in names if els[n].kind in ("Se", "Sf") and not is_zero_source(els[n])]
+    input_sources = [n for n in names if els[n].kind in SOURCES and not is_zero_source(els[n])]
     inputs = []
     for n in input_sources:
         v = els[n].params.get("effort", els[n].params.get("flow"))
@@ -289,6 +289,12 @@ def linearize_flat(
     derivative causality, the merging of ports that integrate the same variable,
     the state matrices, the outputs, and the dropping of constant states.
     """
+    if flat.state_dependent:  # moduli or sources of states/inputs: about the operating point
+        from .nonlinear import NonlinearSystem
+
+        if outputs:
+            raise ModelError("extra outputs of a state-dependent graph: declare them on the graph")
+        return NonlinearSystem(flat).linearize()
     asm = assemble(flat, caus)
     red = _Reduction.of(asm)
     P = _integral_rates(asm, red)
@@ -582,6 +588,9 @@ def _outputs(
                 Drow = Drow + SZ @ B
             rows_C.append(sp.csr_matrix(Crow))
             rows_D.append(sp.csr_matrix(Drow))
+        if oname in flat.gains:
+            rows_C[-1] = rows_C[-1] * flat.gains[oname]
+            rows_D[-1] = rows_D[-1] * flat.gains[oname]
         names.append(oname)
     C = sp.vstack(rows_C, format="csr") if rows_C else sp.csr_matrix((0, nw))
     D = sp.vstack(rows_D, format="csr") if rows_D else sp.csr_matrix((0, m))
@@ -684,6 +693,8 @@ def element_diagnostics(flat: FlatGraph) -> list[Diagnostic]:
             if callable(v):
                 continue
             v = float(v)
+            if k == "C" and key == "K" and v == 0.0:
+                continue  # no stiffness: a displacement or angle state (BondGraph.angle)
             if v <= 0.0:
                 level = "warning" if (k == "R" and v == 0.0) else "flag"
                 out.append(

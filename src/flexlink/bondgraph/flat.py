@@ -76,6 +76,22 @@ class FlatGraph:
     detectors: dict[str, str]  # detector name -> junction name
     outputs: dict[str, tuple[str, str]]
     symbolic: bool = False
+    state_symbols: dict[str, tuple[str, str]] = field(default_factory=dict)
+    declared_inputs: list[str] = field(default_factory=list)
+    initial: dict[str, float] = field(default_factory=dict)  # state symbol or name -> value
+    gains: dict[str, float] = field(default_factory=dict)  # output -> gain
+    output_exprs: dict[str, Any] = field(default_factory=dict)  # output -> StateFunction
+
+    @property
+    def state_dependent(self) -> bool:
+        """Whether an element or an output is an expression of states or inputs (nonlinear)."""
+        if self.output_exprs or self.declared_inputs:
+            return True
+        return any(
+            getattr(v, "state_dependent", False)
+            for el in self.elements.values()
+            for v in el.params.values()
+        )
 
     def other_end(self, bond: Bond, element: str) -> tuple[str, str]:
         return bond.head if bond.tail[0] == element else bond.tail

@@ -42,6 +42,7 @@ from .causality import Causality, assign_causality
 from .elements import FIELDS, KINDS, Input
 from .equations import element_diagnostics, linearize
 from .flat import FlatElement, FlatGraph, connect, is_number, resolve_value
+from .signals import StateFunction
 from .symbolic import symbolic_equations
 
 __all__ = ["BondGraph", "Capsule", "Input"]
@@ -88,6 +89,8 @@ class _Container:
         self._bonds: list[tuple[str, str]] = []
         self._outputs: dict[str, tuple[str, str]] = {}
         self._version = 0  # bumped by every change (the flattening cache's key)
+        self._gains: dict[str, float] = {}
+        self._output_exprs: dict[str, str] = {}
 
     # -- elements ------------------------------------------------------------
     def add(self, kind: str, name: str, **params: Any) -> str:
@@ -216,14 +219,35 @@ class _Container:
             self.bond(f"{names[k]}:{link[0]}", f"{names[k + 1]}:{link[1]}")
         return names
 
-    def output(self, name: str, element: str, variable: str) -> None:
-        """Declare an output ``name`` = ``variable`` of ``element``.
+    def output(
+        self,
+        name: str,
+        element: str | None = None,
+        variable: str = "state",
+        *,
+        gain: float = 1.0,
+        expr: str | None = None,
+    ) -> None:
+        """Declare an output ``name`` = ``gain`` x ``variable`` of ``element``, or an expression.
 
         ``variable`` is ``"e"`` or ``"f"`` (effort or flow at a one-port, or
         ``"e:port"``/``"f:port"``), ``"state"`` (the element's energy variable) or
-        ``"q"``/``"p"`` (``"q[port]"`` for a field).
+        ``"q"``/``"p"`` (``"q[port]"`` for a field). ``expr`` (a bond graph's top
+        level only, instead of ``element``) is an expression of parameters, state
+        symbols (:meth:`BondGraph.state`), inputs, ``t`` and the other declared
+        outputs, e.g. ``"L1*cos(q1) + L2*cos(q1 + q2)"``; it is linearised about the
+        operating point on the linear path.
         """
-        self._outputs[name] = (element, variable)
+        if (element is None) == (expr is None):
+            raise ModelError(f"output {name!r}: give an element or an expression (expr), not both")
+        if expr is not None:
+            if not isinstance(self, BondGraph):
+                raise ModelError(f"output {name!r}: expressions are for a bond graph's top level")
+            self._output_exprs[name] = expr
+        else:
+            self._outputs[name] = (element, variable)
+        if gain != 1.0:
+            self._gains[name] = float(gain)
         self._version += 1
 
     # -- helpers ---------------------------------------------------------------
@@ -235,6 +259,26 @@ class _Container:
             raise ModelError(f"invalid element name {name!r} (no '.' or ':' allowed)")
         if name in self._elements or name in self._instances:
             raise ModelError(f"duplicate element name {self._qual(name)!r} in {self.name!r}")
+
+
+_SIGNAL_PARAMS = {("MTF", "n"), ("MGY", "r"), ("MSe", "effort"), ("MSf", "flow")}
+
+
+def _numbers(scope: Mapping[str, Any]) -> dict[str, float]:
+    return {k: float(v) for k, v in scope.items() if is_number(v)}
+
+
+def _operating_point(
+    fn: StateFunction, states: Mapping[str, tuple[str, str]], initial: Mapping[str, float], flat
+) -> dict[str, float]:
+    """Initial values of the symbols ``fn`` uses (state symbol or state name; default 0)."""
+    out = {}
+    for sym, (el, port) in states.items():
+        fe = flat.elements[el]
+        letter = "q" if fe.kind in ("C", "CF") else "p"
+        name = f"{el}.{letter}" if len(fe.ports) == 1 else f"{el}.{letter}[{port}]"
+        out[sym] = initial.get(sym, initial.get(name, 0.0))
+    return out
 
 
 def _matrix_rows(mat: Any, where: str, key: str) -> list[list[Any]]:
@@ -299,6 +343,9 @@ class BondGraph(_Container):
     def __init__(self, name: str = "model"):
         super().__init__(name)
         self._params: dict[str, Any] = {}
+        self._states: dict[str, tuple[str, str | None]] = {}
+        self._inputs: list[str] = []
+        self._initial: dict[str, float] = {}
         self.source_file: str | None = None
 
     def param(self, name: str, value: Any) -> None:
@@ -311,6 +358,62 @@ class BondGraph(_Container):
     @property
     def params(self) -> dict[str, Any]:
         return dict(self._params)
+
+    # -- states, inputs and initial conditions ----------------------------------
+    def state(self, symbol: str, element: str, port: str | None = None) -> None:
+        """Name the energy variable of storage ``element`` ``symbol`` for expressions.
+
+        ``symbol`` (an identifier) then stands for the displacement ``q`` of a C
+        element or the momentum ``p`` of an I element in the expressions of MTF/MGY
+        moduli, MSe/MSf sources and outputs (``n = "-L1*sin(q1)"``).
+        """
+        if not isinstance(symbol, str) or not symbol.isidentifier() or symbol == "t":
+            raise ParameterError(f"invalid state symbol {symbol!r}")
+        if symbol in self._params or symbol in self._inputs:
+            raise ParameterError(f"state symbol {symbol!r} is already a parameter or an input")
+        self._states[symbol] = (element, port)
+        self._version += 1
+
+    def angle(self, symbol: str, junction: str, *, initial: float = 0.0) -> str:
+        """Add an angle (displacement) state ``symbol`` integrating ``junction``'s flow.
+
+        A C element with ``K = 0`` (no stiffness) named ``symbol`` bonded to the
+        1-junction ``junction``; its displacement is the state symbol ``symbol``.
+        Returns the element's name.
+        """
+        self.add("C", symbol, K=0.0)
+        self.bond(junction, symbol)
+        self.state(symbol, symbol)
+        if initial:
+            self.initial(symbol, initial)
+        return symbol
+
+    def input(self, name: str) -> None:
+        """Declare an external input ``name`` usable in MSe/MSf and MTF/MGY expressions."""
+        if not isinstance(name, str) or not name.isidentifier() or name == "t":
+            raise ParameterError(f"invalid input name {name!r}")
+        if name in self._params or name in self._states:
+            raise ParameterError(f"input {name!r} is already a parameter or a state symbol")
+        if name not in self._inputs:
+            self._inputs.append(name)
+        self._version += 1
+
+    def initial(self, state: str, value: float) -> None:
+        """Initial value of a state (a state symbol, or a state name such as ``"m.p"``).
+
+        The nonlinear path starts there; the linear path of a graph with
+        state-dependent elements linearises about it.
+        """
+        v = float(value)
+        if not np.isfinite(v):
+            raise ParameterError(f"initial value of {state!r} is not finite")
+        self._initial[state] = v
+        self._version += 1
+
+    @property
+    def inputs(self) -> list[str]:
+        """The declared inputs (:meth:`input`)."""
+        return list(self._inputs)
 
     # -- flattening -----------------------------------------------------------
     def flatten(self, *, symbolic: bool = False) -> FlatGraph:
@@ -357,8 +460,49 @@ class BondGraph(_Container):
         elements: dict[str, FlatElement] = {}
         bonds_raw: list[tuple[tuple[str, str | None], tuple[str, str | None], str]] = []
         outputs: dict[str, tuple[str, str]] = {}
+        self._signal_scope = None if symbolic else scope
         self._flatten_into(self, "", scope, elements, bonds_raw, outputs, symbolic, depth=0)
-        return connect(self.name, elements, bonds_raw, outputs, symbolic)
+        flat = connect(self.name, elements, bonds_raw, outputs, symbolic)
+        self._flatten_signals(flat, scope, symbolic)
+        return flat
+
+    def _flatten_signals(self, flat: FlatGraph, scope: dict[str, Any], symbolic: bool) -> None:
+        """State symbols, inputs, initial values, gains and output expressions of ``flat``."""
+        states: dict[str, tuple[str, str]] = {}
+        for sym, (el, port) in self._states.items():
+            if el not in flat.elements or flat.elements[el].kind not in ("C", "I", "CF", "IF"):
+                raise ModelError(f"state symbol {sym!r}: {el!r} is not a storage element")
+            fe = flat.elements[el]
+            if port is None:
+                if len(fe.ports) != 1:
+                    raise ModelError(f"state symbol {sym!r}: name a port of field {el!r}")
+                port = fe.ports[0]
+            states[sym] = (el, port)
+        flat.state_symbols = states
+        flat.declared_inputs = list(self._inputs)
+        flat.initial = dict(self._initial)
+        flat.gains = dict(self._gains)
+        exprs = {}
+        if self._output_exprs and not symbolic:
+            signals = list(flat.outputs) + sorted(flat.detectors)
+            for name, text in self._output_exprs.items():
+                exprs[name] = StateFunction(
+                    text,
+                    _numbers(scope),
+                    states=states,
+                    inputs=self._inputs,
+                    signals=signals,
+                    where=f"output {name!r}",
+                )
+        flat.output_exprs = exprs
+        for el in flat.elements.values():
+            for v in el.params.values():
+                if isinstance(v, StateFunction):
+                    unknown = [n for n in v.states if n not in states]
+                    if unknown:  # pragma: no cover - checked when the function is made
+                        raise ModelError(f"{v.where}: unknown state symbol(s) {unknown}")
+                    v.states = {n: states[n] for n in v.states}
+                    v.operating_point = _operating_point(v, states, self._initial, flat)
 
     def _flatten_into(
         self,
@@ -378,7 +522,7 @@ class BondGraph(_Container):
         for name, ed in cont._elements.items():
             full = prefix + name
             params = {
-                k: resolve_value(v, scope, f"element {full!r} parameter {k!r}", symbolic)
+                k: self._element_value(ed.kind, k, v, scope, full, symbolic)
                 for k, v in ed.params.items()
             }
             ports = list(ed.port_names)
@@ -403,6 +547,28 @@ class BondGraph(_Container):
             )
         for oname, (el, var) in cont._outputs.items():
             outputs[prefix + oname] = (prefix + el, var)
+
+    def _element_value(
+        self, kind: str, key: str, v: Any, scope: dict[str, Any], full: str, symbolic: bool
+    ) -> Any:
+        """A parameter value; an expression of states, inputs or ``t`` in a modulus or a
+        controlled source becomes a :class:`~flexlink.bondgraph.signals.StateFunction`."""
+        where = f"element {full!r} parameter {key!r}"
+        if (
+            isinstance(v, str)
+            and not symbolic
+            and (kind, key) in _SIGNAL_PARAMS
+            and (self._states or self._inputs or "t" in v)
+        ):
+            from .expr import parse_expression
+
+            e = parse_expression(v)
+            dynamic = set(self._states) | set(self._inputs) | {"t"}
+            if e.names & dynamic:
+                return StateFunction(
+                    e, _numbers(scope), states=self._states, inputs=self._inputs, where=where
+                )
+        return resolve_value(v, scope, where, symbolic)
 
     def _resolve_end(self, cont: _Container, prefix: str, ref: str) -> tuple[str, str | None]:
         name, port = _split_ref(ref)

@@ -46,10 +46,13 @@ __all__ = [
     "state_name",
     "source_value",
     "modulus_value",
+    "apply_law",
     "STORAGE",
+    "SOURCES",
 ]
 
 STORAGE = ("C", "I", "CF", "IF")
+SOURCES = ("Se", "Sf", "MSe", "MSf")
 
 
 def E(b: int) -> int:  # noqa: N802 - the effort variable of bond b
@@ -160,6 +163,23 @@ def sym_matrix(el: Any) -> Any:
 Op = Callable[..., float]
 
 
+def apply_law(law: Callable[[Any], Any], x: Any) -> Any:
+    """A nonlinear law applied to a value or an array of values.
+
+    Laws written with NumPy take arrays; one written with :mod:`math` is applied
+    entry by entry.
+    """
+    if np.ndim(x) == 0:
+        return law(x)
+    try:
+        out = np.asarray(law(x))
+        if out.shape == np.shape(x):
+            return out
+    except TypeError:
+        pass
+    return np.array([law(v if np.iscomplexobj(x) else float(v)) for v in x])
+
+
 class Law:
     """The constitutive description of one element kind (see the module docstring)."""
 
@@ -204,11 +224,11 @@ class Source(Law):
         var = self._var(el)
         if isinstance(v, Input):
             ui = ctx.inputs.index(v.name)
-            ctx.define(var, [], lambda env, t, z, u, ui=ui: float(u[ui]))
+            ctx.define(var, [], lambda env, t, z, u, ui=ui: u[ui])
         elif getattr(v, "state_dependent", False):
             ctx.define(var, [], lambda env, t, z, u, fn=v: fn.value(t, z, u))
         elif callable(v):
-            ctx.define(var, [], lambda env, t, z, u, fn=v: float(fn(t)))
+            ctx.define(var, [], lambda env, t, z, u, fn=v: fn(t))
         else:
             ctx.define(var, [], lambda env, t, z, u, c=float(v): c)
 
@@ -259,6 +279,20 @@ class Storage(Law):
 
     def causal(self, el: Any, ctx: Any) -> None:
         n = el.name
+        for p in el.ports:  # derivative causality: the port sets d = dz/dt (solved for)
+            if (n, p) not in ctx.integral:
+                b, k = el.bonds[p], ctx.d_slot(n, p)
+                if self.capacitive:  # phi = d, f = s phi
+                    ctx.define(F(b), [], lambda env, t, z, u, k=k, sg=el.signs[p]: sg * env[k])
+                else:  # e = d
+                    ctx.define(E(b), [], lambda env, t, z, u, k=k: env[k])
+        if not all((n, p) in ctx.integral for p in el.ports):
+            if any((n, p) in ctx.integral for p in el.ports):
+                raise CausalityError(
+                    f"field {n!r} in mixed integral and derivative causality is not supported "
+                    "on the nonlinear path"
+                )
+            return
         if el.kind in ("C", "I"):
             p = el.ports[0]
             b = el.bonds[p]
@@ -266,29 +300,25 @@ class Storage(Law):
             sg = el.signs[p]
             law = el.params.get("law")
             if law is None:
-                coef = float(field_matrix(el)[0, 0])
-                law = lambda x, c=coef: c * x  # noqa: E731
-            if self.capacitive:
-                ctx.define(E(b), [], lambda env, t, z, u, j=j, law=law: float(law(z[j])))
+                c = float(field_matrix(el)[0, 0])
+                if self.capacitive:
+                    ctx.define(E(b), [], lambda env, t, z, u, j=j, c=c: c * z[j])
+                else:
+                    ctx.define(F(b), [], lambda env, t, z, u, j=j, c=sg * c: c * z[j])
+            elif self.capacitive:
+                ctx.define(E(b), [], lambda env, t, z, u, j=j, law=law: apply_law(law, z[j]))
             else:
                 ctx.define(
-                    F(b), [], lambda env, t, z, u, j=j, law=law, sg=sg: sg * float(law(z[j]))
+                    F(b), [], lambda env, t, z, u, j=j, law=law, sg=sg: sg * apply_law(law, z[j])
                 )
             return
         Km = field_matrix(el)
         cols = [ctx.pidx[(n, p)] for p in el.ports]
         for i, p in enumerate(el.ports):
             b = el.bonds[p]
-            row = Km[i].copy()
-            if self.capacitive:
-                ctx.define(E(b), [], lambda env, t, z, u, row=row, cols=cols: float(row @ z[cols]))
-            else:
-                sg = el.signs[p]
-                ctx.define(
-                    F(b),
-                    [],
-                    lambda env, t, z, u, row=row, cols=cols, sg=sg: sg * float(row @ z[cols]),
-                )
+            row = Km[i].copy() * (1.0 if self.capacitive else el.signs[p])
+            var = E(b) if self.capacitive else F(b)
+            ctx.define(var, [], lambda env, t, z, u, row=row, cols=cols: row @ z[cols])
 
 
 class Resistor(Law):
@@ -362,11 +392,14 @@ class Resistor(Law):
             if ctx.sets(n, p):
                 if law is None:
                     r = float(el.params["R"])
-                    law = lambda x, r=r: r * x  # noqa: E731
+                    ctx.define(
+                        E(b), [F(b)], lambda env, t, z, u, fb=2 * b + 1, c=sg * r: c * env[fb]
+                    )
+                    return
                 ctx.define(
                     E(b),
                     [F(b)],
-                    lambda env, t, z, u, fb=2 * b + 1, sg=sg, law=law: float(law(sg * env[fb])),
+                    lambda env, t, z, u, fb=2 * b + 1, sg=sg, law=law: apply_law(law, sg * env[fb]),
                 )
             else:
                 if law is not None:
@@ -392,7 +425,7 @@ class Resistor(Law):
             ctx.define(
                 E(el.bonds[p]),
                 fvars,
-                lambda env, t, z, u, row=row, fv=fvars: float(row @ env[fv]),
+                lambda env, t, z, u, row=row, fv=fvars: row @ env[fv],
             )
 
 
@@ -515,6 +548,8 @@ class Junction(Law):
 LAWS: dict[str, Law] = {
     "Se": Source(effort=True),
     "Sf": Source(effort=False),
+    "MSe": Source(effort=True),
+    "MSf": Source(effort=False),
     "C": Storage(True, "capacitor / spring: e = q / C = K q, dq/dt = f"),
     "I": Storage(False, "inertia / inductor: f = p / I, dp/dt = e"),
     "CF": Storage(True, "C-field: e = K q"),

@@ -38,7 +38,7 @@ from ..errors import CausalityError, ModelError
 from .causality import assign_causality
 from .elements import Input
 from .flat import merge_groups, natural_key
-from .laws import LAWS, is_zero_source, state_name, sym_matrix
+from .laws import LAWS, SOURCES, is_zero_source, state_name, sym_matrix
 from .linear import LinearModel
 
 __all__ = ["SymbolicModel", "symbolic_equations"]
@@ -222,7 +222,7 @@ def symbolic_equations(graph: Any) -> SymbolicModel:
     pidx = {p: i for i, p in enumerate(ports)}
     zsym = [sympy.Symbol(f"z_{i}") for i in range(len(ports))]
     dsym = [sympy.Symbol(f"d_{i}") for i in range(len(ports))]
-    sources = [n for n in names if els[n].kind in ("Se", "Sf") and not is_zero_source(els[n])]
+    sources = [n for n in names if els[n].kind in SOURCES and not is_zero_source(els[n])]
     inputs = []
     for n in sources:
         v = els[n].params.get("effort", els[n].params.get("flow"))

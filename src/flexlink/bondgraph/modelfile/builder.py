@@ -62,6 +62,7 @@ class ModelFile:
         capsules: dict[str, _ContainerSpec],
         capsule_order: list[str],
         roles: dict[str, tuple[str, int | None]],
+        signals: tuple[list[str], list[Any], dict[str, tuple[Any, int | None]]],
         lines: LineIndex,
         max_elements: int,
     ):
@@ -74,6 +75,7 @@ class ModelFile:
         self._capsules = capsules
         self._capsule_order = capsule_order
         self._roles = roles
+        self._inputs, self._states, self._initial = signals
         self._lines = lines
         self._max_elements = max_elements
         self.values: dict[str, Any] = parameters.defaults()
@@ -206,7 +208,26 @@ class ModelFile:
                 target = self._resolve_ref(cs, cs.expose[port], counts, vals, None)
                 cap.expose(port, target)
             caps[cname] = cap
-        self._fill(g, self._top, env, vals, caps, counts)
+        for name in self._inputs:
+            g.input(name)
+        self._fill(g, self._top, env, vals, caps, counts, outputs=False)
+        for st in self._states:
+            try:
+                if st.angle is not None:
+                    g.angle(
+                        st.symbol, self._resolve_path(self._top, st.angle, counts, vals, st.line)
+                    )
+                else:
+                    el = self._resolve_path(self._top, st.element, counts, vals, st.line)
+                    g.state(st.symbol, el, st.port)
+            except ModelError as exc:
+                raise self.error(exc, st.line) from exc
+        for key, (val, line) in self._initial.items():
+            try:
+                g.initial(key, _num(val, env))
+            except ModelError as exc:
+                raise self.error(exc, line) from exc
+        self._fill_outputs(g, self._top, env, vals, counts)
         g.flatten()  # connection checks: dangling ports, doubly bonded ports, ...
         return g
 
@@ -218,6 +239,8 @@ class ModelFile:
         vals: dict[str, Any],
         caps: dict[str, Any],
         counts: _RepeatCounter,
+        *,
+        outputs: bool = True,
     ) -> None:
         for es in cs.elements:
             if not es.when.holds(vals):
@@ -248,12 +271,27 @@ class ModelFile:
                 cont.bond(a, b)
             except ModelError as exc:
                 raise self.error(exc, bs.line) from None
+        if outputs:
+            self._fill_outputs(cont, cs, env, vals, counts)
+
+    def _fill_outputs(
+        self,
+        cont: Any,
+        cs: _ContainerSpec,
+        env: dict[str, float],
+        vals: dict[str, Any],
+        counts: _RepeatCounter,
+    ) -> None:
         for os_ in cs.outputs:
             if not os_.when.holds(vals):
                 continue
-            el = self._resolve_path(cs, os_.element, counts, vals, os_.line)
+            gain = 1.0 if os_.gain is None else _num(os_.gain, env)
             try:
-                cont.output(os_.name, el, os_.variable)
+                if os_.expr is not None:
+                    cont.output(os_.name, expr=os_.expr, gain=gain)
+                    continue
+                el = self._resolve_path(cs, os_.element, counts, vals, os_.line)
+                cont.output(os_.name, el, os_.variable, gain=gain)
             except ModelError as exc:
                 raise self.error(exc, os_.line) from None
 

@@ -28,8 +28,11 @@ from .schema import (
     INSTANCE_KEYS,
     MATRIX_PARAMS,
     NAME_RE,
+    OUTPUT_KEYS,
     OUTPUT_VARIABLES,
     PARAM_KEYS,
+    SIGNAL_PARAMS,
+    STATE_KEYS,
     TIME_PARAMS,
     TOP_KEYS,
     _attach,
@@ -41,6 +44,7 @@ from .schema import (
     _misplaced_hint,
     _OutputSpec,
     _r,
+    _StateSpec,
     _toml_type,
     _Value,
     _When,
@@ -69,6 +73,8 @@ class Loader:
         self.choices: dict[str, tuple[str, ...]] = {}
         self.capsule_specs: dict[str, _ContainerSpec] = {}
         self.capsule_raw: dict[str, dict[str, Any]] = {}
+        self.inputs: list[str] = []
+        self.states: dict[str, _StateSpec] = {}
 
     def fail(self, message: str, line: int | None = None, cls: type = ModelFileError) -> ModelError:
         return cls(message, file=self.path, line=line)
@@ -103,6 +109,8 @@ class Loader:
         desc = self._string(doc.get("description", ""), "description", None)
         self.params = self._parameters(doc.get("parameters", {}))
         derived = self._derived(doc.get("derived", {}))
+        self.inputs = self._inputs(doc.get("inputs", []))
+        self.states = self._states(doc.get("states", {}))
         # capsules: first collect names and ports (instances may refer to later capsules)
         caps = doc.get("capsules", {})
         if not isinstance(caps, dict):
@@ -120,6 +128,8 @@ class Loader:
         if not top.elements and not top.instances:
             raise self.fail("the model has no elements (add [[elements]] or [[instances]])")
         roles = self._roles(doc.get("roles", {}))
+        initial = self._initial(doc.get("initial", {}))
+        self._check_states(top)
         meta = doc.get("meta", {})
         if not isinstance(meta, dict):
             raise self.fail("meta must be a table", self.lines.find(r"^\s*meta\s*="))
@@ -133,6 +143,7 @@ class Loader:
             capsules=self.capsule_specs,
             capsule_order=order,
             roles=roles,
+            signals=(self.inputs, list(self.states.values()), initial),
             lines=self.lines,
             max_elements=self.max_elements,
         )
@@ -492,6 +503,7 @@ class Loader:
             cs.bonds.append(self._bond(cs, br, i, bonds_line, where))
         outputs = self._table(raw.get("outputs", {}), f"{where}outputs", start)
         out_line = self.lines.header("outputs") if is_top else self.lines.key("outputs", start)
+        self._output_names = set(outputs) if is_top else set()
         for oname, orow in outputs.items():
             cs.outputs.append(self._output(cs, oname, orow, out_line, where))
 
@@ -601,6 +613,9 @@ class Loader:
                         f'{pw}: a table value must be {{ input = "NAME" }}, not {_r(v)}', kl
                     )
                 params[key] = _Value("input", self._ident(v["input"], f"{pw} input", kl))
+            elif (kind, key) in SIGNAL_PARAMS and isinstance(v, str) and self._is_signal(v):
+                dyn = set(self.states) | set(self.inputs) | {"t"}
+                params[key] = _Value("expr", self._expr(v, scope | dyn, pw, kl, allow_t=True))
             else:
                 allow_t = (kind, key) in TIME_PARAMS
                 if allow_t and not is_top and isinstance(v, str):
@@ -783,15 +798,32 @@ class Loader:
         what = f"{where}output {oname!r}"
         if not isinstance(orow, dict):
             raise self.fail(
-                f'{what} must be {{ element = "NAME", variable = "e|f|state|q|p" }}', line
+                f'{what} must be {{ element = "NAME", variable = "e|f|state|q|p" }} '
+                '(or { expr = "..." })',
+                line,
             )
         for k in orow:
-            if k not in ("element", "variable", "when"):
-                raise self.fail(f"{what}: unknown key {k!r} (element, variable, when)", line)
+            if k not in OUTPUT_KEYS:
+                raise self.fail(f"{what}: unknown key {k!r} ({', '.join(OUTPUT_KEYS)})", line)
+        gain = None
+        if "gain" in orow:
+            gain = self._value(orow["gain"], set(self.numeric), f"{what} gain", line)
+        when = self._when(orow.get("when"), what, line)
+        if "expr" in orow:
+            if where or "element" in orow:
+                raise self.fail(
+                    f"{what}: an expression output (expr) is for the file's top level, "
+                    "instead of element/variable",
+                    line,
+                )
+            text = self._string(orow["expr"], f"{what} expr", line)
+            dyn = set(self.states) | set(self.inputs) | {"t"}
+            self._expr(text, self.numeric | dyn | self._output_names, what, line, allow_t=True)
+            return _OutputSpec(oname, None, "", when, line, gain, text)
         el = orow.get("element")
         var = orow.get("variable", "state")
         if not isinstance(el, str) or not el:
-            raise self.fail(f'{what} needs element = "NAME"', line)
+            raise self.fail(f'{what} needs element = "NAME" (or expr = "...")', line)
         if not isinstance(var, str) or var.split(":")[0].split("[")[0] not in OUTPUT_VARIABLES:
             raise self.fail(
                 f"{what}: variable must be one of {', '.join(OUTPUT_VARIABLES)} "
@@ -799,9 +831,89 @@ class Loader:
                 line,
             )
         first = el.split(".")[0]
-        if not cs.has_element(first) and cs.instance(first) is None:
+        angle = not where and first in self.states and self.states[first].angle is not None
+        if not cs.has_element(first) and cs.instance(first) is None and not angle:
             raise self.fail(f"{what}: unknown element {el!r}", line, _conn_error())
-        return _OutputSpec(oname, el, var, self._when(orow.get("when"), what, line), line)
+        return _OutputSpec(oname, el, var, when, line, gain)
+
+    # -- states, inputs, initial values ----------------------------------------------
+    def _is_signal(self, text: str) -> bool:
+        """Whether an expression names a state symbol or a declared input."""
+        try:
+            names = parse_expression(text).names
+        except ExpressionError:
+            return False
+        return bool(names & (set(self.states) | set(self.inputs)))
+
+    def _inputs(self, raw: Any) -> list[str]:
+        line = self.lines.first_key("inputs")
+        raw = self._array(raw, "inputs", line)
+        out = []
+        for n in raw:
+            self._ident(n, "an input name", line)
+            if n in self.numeric or n in self.choices or n in RESERVED_NAMES or n == "t":
+                raise self.fail(f"input {n!r} is already a parameter or reserved", line)
+            if n in out:
+                raise self.fail(f"input {n!r} is declared twice", line)
+            out.append(n)
+        return out
+
+    def _states(self, raw: Any) -> dict[str, _StateSpec]:
+        sec = self.lines.header("states")
+        raw = self._table(raw, "[states]", sec)
+        out: dict[str, _StateSpec] = {}
+        for sym, spec in raw.items():
+            line = self.lines.key(sym, sec) if sec else self.lines.first_key(sym)
+            self._ident(sym, "a state symbol", line)
+            if sym in self.numeric or sym in self.choices or sym in self.inputs:
+                raise self.fail(f"state symbol {sym!r} is already a parameter or an input", line)
+            if sym in RESERVED_NAMES or sym == "t":
+                raise self.fail(f"state symbol {sym!r} is reserved", line)
+            if isinstance(spec, str):
+                spec = {"element": spec}
+            spec = self._table(spec, f"state {sym!r}", line)
+            for k in spec:
+                if k not in STATE_KEYS:
+                    raise self.fail(
+                        f"state {sym!r}: unknown key {k!r} ({', '.join(STATE_KEYS)})", line
+                    )
+            if ("element" in spec) == ("angle" in spec):
+                raise self.fail(
+                    f'state {sym!r}: give element = "STORAGE" or angle = "JUNCTION"', line
+                )
+            el = spec.get("element")
+            ang = spec.get("angle")
+            port = spec.get("port")
+            for v, what in ((el, "element"), (ang, "angle"), (port, "port")):
+                if v is not None:
+                    self._string(v, f"state {sym!r} {what}", line)
+            out[sym] = _StateSpec(sym, el, port, ang, line)
+        return out
+
+    def _check_states(self, top: _ContainerSpec) -> None:
+        for st in self.states.values():
+            ref = st.element or st.angle
+            first = ref.split(".")[0]
+            if st.angle is not None and top.has_element(st.symbol):
+                raise self.fail(
+                    f"angle state {st.symbol!r} would add an element of that name, "
+                    "which the model already has",
+                    st.line,
+                )
+            if not top.has_element(first) and top.instance(first) is None:
+                raise self.fail(
+                    f"state {st.symbol!r}: unknown element {ref!r}", st.line, _conn_error()
+                )
+
+    def _initial(self, raw: Any) -> dict[str, tuple[float, int | None]]:
+        sec = self.lines.header("initial")
+        raw = self._table(raw, "[initial]", sec)
+        out = {}
+        for key, v in raw.items():
+            line = self.lines.key(key, sec) if sec else self.lines.first_key(key)
+            val = self._value(v, set(self.numeric), f"initial value of {key!r}", line)
+            out[key] = (val, line)
+        return out
 
     def _roles(self, raw: Any) -> dict[str, tuple[str, int | None]]:
         sec = self.lines.header("roles")

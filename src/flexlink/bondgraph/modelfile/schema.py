@@ -40,6 +40,9 @@ TOP_KEYS = (
     "outputs",
     "roles",
     "meta",
+    "inputs",
+    "states",
+    "initial",
 )
 PARAM_KEYS = ("value", "unit", "description", "type", "min", "max", "gt", "lt", "choices")
 CAPSULE_KEYS = (
@@ -56,8 +59,19 @@ ELEMENT_BASE_KEYS = ("name", "kind", "description", "when")
 INSTANCE_KEYS = ("capsule", "name", "repeat", "link", "params", "when", "description")
 OUTPUT_VARIABLES = ("e", "f", "state", "q", "p")
 #: source and modulus parameters may depend on time ``t``
-TIME_PARAMS = {("Se", "effort"), ("Sf", "flow"), ("MTF", "n"), ("MGY", "r")}
-INPUT_PARAMS = {("Se", "effort"), ("Sf", "flow")}
+TIME_PARAMS = {
+    ("Se", "effort"),
+    ("Sf", "flow"),
+    ("MTF", "n"),
+    ("MGY", "r"),
+    ("MSe", "effort"),
+    ("MSf", "flow"),
+}
+INPUT_PARAMS = {("Se", "effort"), ("Sf", "flow"), ("MSe", "effort"), ("MSf", "flow")}
+#: parameters that may be expressions of state symbols and declared inputs
+SIGNAL_PARAMS = {("MTF", "n"), ("MGY", "r"), ("MSe", "effort"), ("MSf", "flow")}
+STATE_KEYS = ("element", "port", "angle")
+OUTPUT_KEYS = ("element", "variable", "gain", "expr", "when")
 MATRIX_PARAMS = {("CF", "K"), ("CF", "C"), ("IF", "M"), ("RF", "R")}
 
 
@@ -144,9 +158,22 @@ class _BondSpec:
 @dataclass
 class _OutputSpec:
     name: str
-    element: str
+    element: str | None
     variable: str
     when: _When
+    line: int | None
+    gain: _Value | None = None
+    expr: str | None = None
+
+
+@dataclass
+class _StateSpec:
+    """A state symbol: the energy variable of ``element`` (``port``), or a new angle state."""
+
+    symbol: str
+    element: str | None
+    port: str | None
+    angle: str | None  # the 1-junction whose flow an angle state integrates
     line: int | None
 
 
