@@ -439,7 +439,7 @@ def _eliminate_dependent(asm: Assembly, red: _Reduction) -> None:
         # only the columns of Phi_i that are not empty (the independent inertias,
         # not the C ports) need a solve
         used = np.nonzero(np.diff(Phi_i.indptr))[0]
-        S_used = -lu.solve(Phi_i[:, used].toarray()) if len(used) else np.zeros((nd, 0))
+        S_used = -_lu_solve(lu, Phi_i[:, used].toarray()) if len(used) else np.zeros((nd, 0))
     except RuntimeError as exc:
         who = sorted({p[0] for p in dep})
         raise CausalityError(
@@ -447,6 +447,33 @@ def _eliminate_dependent(asm: Assembly, red: _Reduction) -> None:
             f"(singular constraint): {', '.join(who)}"
         ) from exc
     red.used, red.S_used = used, np.ascontiguousarray(S_used)
+
+
+def _lu_solve(lu: Any, B: np.ndarray) -> np.ndarray:
+    """``A^-1 B`` from SuperLU's sparse factors ``Pr A Pc = L U``, for many columns.
+
+    SuperLU's own ``solve`` takes seconds for a few thousand right-hand sides (the
+    merged inertias of a fine FE beam); substituting row by row through the sparse
+    triangular factors, each row one vectorised operation over all columns, costs
+    ``nnz(L + U)`` times the number of columns.
+    """
+    n = B.shape[0]
+    Y = np.empty((n, B.shape[1]))
+    Y[lu.perm_r] = B  # Pr B
+    for T, rows in ((sp.csr_matrix(lu.L), range(n)), (sp.csr_matrix(lu.U), range(n - 1, -1, -1))):
+        indptr, indices, data = T.indptr, T.indices, T.data
+        for i in rows:
+            a, b = indptr[i], indptr[i + 1]
+            cols, vals = indices[a:b], data[a:b]
+            diag = vals[cols == i]
+            off = cols != i
+            if off.any():
+                Y[i] -= vals[off] @ Y[cols[off]]
+            if diag.size and diag[0] != 1.0:
+                Y[i] /= diag[0]
+    X = np.empty_like(Y)
+    X[np.argsort(lu.perm_c)] = Y  # Pc Y: X[i] = Y[perm_c^-1 ... ] (see the test)
+    return X
 
 
 def _check_eliminable(Phi: sp.csc_matrix, dep: list[tuple[str, str]], s: int, m: int) -> None:
