@@ -4,6 +4,11 @@ Run: ``.venv/bin/python benchmarks/bench_engine.py`` (or ``make bench``).
 Reports, for a chain of N (I, C, R) stages and for N thesis Rayleigh capsules in
 series, the wall time of each phase and the peak traced memory, for
 N = 10, 100, 1000, 5000; and the symbolic path for a chain of N = 20 stages.
+
+``--scaling 1000,10000,100000`` times the (I, C, R) chain alone (build, causality,
+equations) and fits the exponent ``p`` of ``time ~ N^p``; ``--loader 1000,2000,4000``
+writes model files of N written-out (1-junction, I, R) stages and times loading and
+linearising them (``ModelFile`` + ``linearize``), with the fitted exponent.
 """
 
 from __future__ import annotations
@@ -71,11 +76,88 @@ def measure(make, n: int) -> dict:
     }
 
 
+def fitted_exponent(ns: list[int], ts: list[float]) -> float:
+    """Least-squares slope of log t against log N."""
+    import numpy as np
+
+    return float(np.polyfit(np.log(ns), np.log(ts), 1)[0])
+
+
+def scaling(sizes: list[int]) -> dict:
+    rows = []
+    for n in sizes:
+        t0 = time.perf_counter()
+        flat = icr_chain(n).flatten()
+        lin = linearize_flat(flat, assign_causality(flat))
+        rows.append({"N": n, "states": lin.n_states, "total_s": round(time.perf_counter() - t0, 3)})
+    return {
+        "rows": rows,
+        "exponent": round(fitted_exponent(sizes, [r["total_s"] for r in rows]), 3),
+    }
+
+
+def written_out(n: int) -> str:
+    """A model file of n written-out (1-junction, I, R) stages, one table per element."""
+    out = [
+        'format_version = 1\nname = "w"\n[[elements]]\nname = "u"\nkind = "Se"\n'
+        'effort = { input = "u" }\n'
+    ]
+    for k in range(n):
+        out.append(f'[[elements]]\nname = "j{k}"\nkind = "1"\n')
+        out.append(f'[[elements]]\nname = "m{k}"\nkind = "I"\nI = 1.0\n')
+        out.append(f'[[elements]]\nname = "r{k}"\nkind = "R"\nR = 0.5\n')
+    out.append('[[bonds]]\nfrom = "u"\nto = "j0"\n')
+    for k in range(n):
+        out.append(
+            f'[[bonds]]\nfrom = "j{k}"\nto = "m{k}"\n[[bonds]]\nfrom = "j{k}"\nto = "r{k}"\n'
+        )
+    return "".join(out)
+
+
+def loader(sizes: list[int]) -> dict:
+    import os
+    import tempfile
+
+    from flexlink.models.filemodel import load_file_model
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in sizes:
+            path = os.path.join(tmp, f"w{n}.toml")
+            with open(path, "w") as fh:
+                fh.write(written_out(n))
+            t0 = time.perf_counter()
+            m = load_file_model(path)
+            t1 = time.perf_counter()
+            m.linearize()
+            t2 = time.perf_counter()
+            rows.append(
+                {
+                    "stages": n,
+                    "bytes": os.path.getsize(path),
+                    "load_s": round(t1 - t0, 3),
+                    "linearize_s": round(t2 - t1, 3),
+                }
+            )
+    ts = [r["load_s"] + r["linearize_s"] for r in rows]
+    return {"rows": rows, "exponent": round(fitted_exponent(sizes, ts), 3)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--sizes", default="10,100,1000,5000")
+    ap.add_argument("--scaling", help="comma-separated N: the (I, C, R) chain alone, with exponent")
+    ap.add_argument("--loader", help="comma-separated N: written-out model files, with exponent")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
+    if args.scaling or args.loader:
+        out = {}
+        if args.scaling:
+            out["icr_scaling"] = scaling([int(x) for x in args.scaling.split(",")])
+        if args.loader:
+            out["loader"] = loader([int(x) for x in args.loader.split(",")])
+        print(json.dumps(out, indent=2))
+        return
     sizes = [int(x) for x in args.sizes.split(",")]
     out = {"icr_chain": [], "rayleigh_chain": []}
     for n in sizes:

@@ -118,7 +118,7 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
     bonds = flat.bonds
     nb = len(bonds)
     nv = 2 * nb
-    names = sorted(els, key=natural_key)
+    names = flat.names
     ports: list[tuple[str, str]] = []
     for n in names:
         el = els[n]
@@ -163,11 +163,11 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
         Msys = (sp.identity(nv, format="csc") - Gm.tocsc()).tocsc()
         try:
             lu = spla.splu(Msys)
-        except RuntimeError:
+        except RuntimeError as exc:
             names_ = "; ".join(", ".join(lp) for lp in loops)
             raise CausalityError(
                 f"algebraic loop cannot be solved (singular): elements {names_}"
-            ) from None
+            ) from exc
         Zd = lu.solve(Hm.toarray()) if ncol else np.zeros((nv, 0))
         if not np.all(np.isfinite(Zd)):
             names_ = "; ".join(", ".join(lp) for lp in loops)
@@ -709,7 +709,7 @@ def negative_elements(flat: FlatGraph) -> list[Diagnostic]:
 def element_diagnostics(flat: FlatGraph) -> list[Diagnostic]:
     """Flag zero or negative R, C, I and non-symmetric or indefinite field matrices."""
     out: list[Diagnostic] = []
-    for n in sorted(flat.elements, key=natural_key):
+    for n in flat.names:
         el = flat.elements[n]
         k = el.kind
         if k in ("R", "C", "I"):

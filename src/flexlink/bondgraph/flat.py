@@ -83,6 +83,15 @@ class FlatGraph:
     output_exprs: dict[str, Any] = field(default_factory=dict)  # output -> StateFunction
 
     @property
+    def names(self) -> list[str]:
+        """Element names in natural order (``beam.9`` before ``beam.10``), computed once."""
+        cached = self.__dict__.get("_names")
+        if cached is None or len(cached) != len(self.elements):
+            cached = sorted(self.elements, key=natural_key)
+            self.__dict__["_names"] = cached
+        return list(cached)
+
+    @property
     def state_dependent(self) -> bool:
         """Whether an element or an output is an expression of states or inputs (nonlinear)."""
         if self.output_exprs or self.declared_inputs:

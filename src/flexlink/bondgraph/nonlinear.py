@@ -103,7 +103,7 @@ class NonlinearSystem:
         caus = assign_causality(flat)
         self.flat = flat
         els = flat.elements
-        names = sorted(els, key=natural_key)
+        names = flat.names
         ports = [(n, p) for n in names if els[n].kind in STORAGE for p in els[n].ports]
         integral = set(caus.integral)
         integ = [p for p in ports if p in integral]

@@ -214,7 +214,7 @@ def symbolic_equations(graph: Any) -> SymbolicModel:
     flat = graph.flatten(symbolic=True)
     caus = assign_causality(flat)
     els = flat.elements
-    names = sorted(els, key=natural_key)
+    names = flat.names
     nb = len(flat.bonds)
     e = sympy.symbols(f"e0:{nb}") if nb else ()
     f = sympy.symbols(f"f0:{nb}") if nb else ()
