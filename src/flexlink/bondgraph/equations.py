@@ -532,7 +532,8 @@ def _state_matrices(red: _Reduction, P: sp.csc_matrix, s: int, m: int) -> tuple[
     Uu_pc = Uu[:, pc]
     # R (P_d S) U and R (P_zd S) U: the sparse factors first, then one dense product
     # each with S (the corrections live in the columns `used`)
-    X = _times_selection((Rsel @ P_dd).tocsr() @ red.S_used, Uu_pc)  # nw x npc
+    S_pc = _times_selection(red.S_used, Uu_pc)  # S U restricted to the columns pc
+    X = np.asarray((Rsel @ P_dd).tocsr() @ S_pc)  # nw x npc
     W = -X
     W[pc, np.arange(len(pc))] += 1.0
     try:
@@ -540,7 +541,7 @@ def _state_matrices(red: _Reduction, P: sp.csc_matrix, s: int, m: int) -> tuple[
     except np.linalg.LinAlgError as exc:
         raise CausalityError("merged storage has a singular generalised inertia") from exc
     red.winv = _BlockInverse(pc, notpc, W11inv, W[notpc], nw)
-    Y = _times_selection((Rsel @ P_zd).tocsr() @ red.S_used, Uu_pc)  # nw x npc
+    Y = np.asarray((Rsel @ P_zd).tocsr() @ S_pc)  # nw x npc
     A = base.toarray()
     A[:, pc] += Y
     red.winv.right_inplace(A)

@@ -211,6 +211,11 @@ def symbolic_equations(graph: Any) -> SymbolicModel:
     """Symbolic state equations of a :class:`~flexlink.bondgraph.graph.BondGraph`."""
     import sympy
 
+    if getattr(graph, "_states", None) or getattr(graph, "_inputs", None):
+        raise ModelError(
+            f"{graph.name!r}: the symbolic path is for linear graphs; this one has state "
+            "symbols or declared inputs (use linearize() about an operating point)"
+        )
     flat = graph.flatten(symbolic=True)
     caus = assign_causality(flat)
     els = flat.elements
