@@ -29,8 +29,12 @@ __all__ = ["simulate_graph", "is_nonlinear"]
 
 
 def is_nonlinear(graph: Any) -> bool:
-    """Whether ``graph`` needs the nonlinear path (laws, or time-varying MTF/MGY moduli)."""
-    for el in graph.flatten().elements.values():
+    """Whether ``graph`` needs the nonlinear path (laws, time-varying or state-dependent
+    moduli, controlled sources, output expressions)."""
+    flat = graph.flatten()
+    if getattr(flat, "state_dependent", False):
+        return True
+    for el in flat.elements.values():
         p = el.params
         if "law" in p:
             return True
@@ -81,7 +85,7 @@ def simulate_graph(
     from ..bondgraph.nonlinear import NonlinearSystem
 
     nl = NonlinearSystem(graph)
-    x0v = np.zeros(len(nl.states)) if x0 is None else np.asarray(x0, float)
+    x0v = nl.x0.copy() if x0 is None else np.asarray(x0, float)  # the graph's initial state
     if nl.inputs:
         rhs, out = nl.rhs, nl.output
     else:  # no external input: ignore the placeholder the simulator passes
