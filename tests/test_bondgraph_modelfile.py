@@ -492,7 +492,7 @@ to = "i1:a"
 def test_too_many_elements_refused():
     text = open(bundled_file("capsule_chain")).read()
     with pytest.raises(ModelError, match="limit"):
-        parse_model_text(text, source="x.toml", overrides={"N": 10000}, max_elements=1000)
+        parse_model_text(text, source="x.toml", overrides={"N": 4000}, max_elements=1000)
     with pytest.raises(ModelFileError, match="limit"):
         parse_model_text(text, source="x.toml", overrides={"N": 500}, max_elements=1000)
 
