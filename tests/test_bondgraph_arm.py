@@ -176,3 +176,87 @@ def test_unknown_state_symbol_named():
     g.bond("w", "m")
     with pytest.raises(ModelError, match="qq"):
         NonlinearSystem(g)
+
+
+_ROTOR = """format_version = 1
+name = "rotor"
+inputs = ["tau"]
+[parameters]
+J = { value = 0.5, gt = 0 }
+k = 3.0
+[states]
+q = { angle = "w" }
+[initial]
+q = 0.4
+[[elements]]
+name = "T"
+kind = "MSe"
+effort = "tau - k*sin(q)"
+[[elements]]
+name = "w"
+kind = "1"
+[[elements]]
+name = "J"
+kind = "I"
+I = "J"
+[[bonds]]
+from = "T"
+to = "w"
+[[bonds]]
+from = "w"
+to = "J"
+[outputs]
+angle = { element = "q", variable = "q", gain = 2 }
+height = { expr = "1 - cos(q)" }
+"""
+
+
+def test_model_file_states_inputs_and_expressions():
+    from flexlink.bondgraph.modelfile import parse_model_text
+
+    mf = parse_model_text(_ROTOR, source="rotor.toml")
+    nl = NonlinearSystem(mf.build())
+    assert nl.states == ["J.p", "q.q"] and nl.inputs == ["tau"]
+    assert np.allclose(nl.x0, [0.0, 0.4])
+    assert np.allclose(nl.rhs(0.0, [0.5, 0.4], [1.0]), [1.0 - 3.0 * np.sin(0.4), 1.0])
+    assert np.allclose(nl.output(0.0, [0.5, 0.4], [1.0]), [0.8, 1.0 - np.cos(0.4)])
+
+
+@pytest.mark.parametrize(
+    "old, new, needle, line_of",
+    [
+        (
+            'effort = "tau - k*sin(q)"',
+            'effort = "tau - k*sin(qq)"',
+            "undefined parameter 'qq'",
+            "effort =",
+        ),
+        ('q = { angle = "w" }', 'q = { angle = "nope" }', "unknown element 'nope'", "q = { angle"),
+        (
+            'q = { angle = "w" }',
+            'q = { angle = "w", spin = 1 }',
+            "unknown key 'spin'",
+            "q = { angle",
+        ),
+        ('inputs = ["tau"]', 'inputs = ["k"]', "already a parameter", None),
+        ('height = { expr = "1 - cos(q)" }', 'height = { expr = "1 - cos(z)" }', "'z'", "height ="),
+        ("q = 0.4", "J.p = 1", "", None),
+    ],
+)
+def test_model_file_signal_errors_name_the_line(old, new, needle, line_of):
+    from flexlink.bondgraph.modelfile import parse_model_text
+    from flexlink.errors import ModelFileError
+
+    text = _ROTOR.replace(old, new)
+    assert text != _ROTOR
+    if not needle:  # a state name is accepted too
+        mf = parse_model_text(text.replace("J.p = 1", '"J.p" = 1.0'), source="rotor.toml")
+        assert np.allclose(NonlinearSystem(mf.build()).x0, [1.0, 0.0])
+        return
+    with pytest.raises(ModelError, match=needle) as ei:
+        parse_model_text(text, source="rotor.toml")
+    assert ei.value.file == "rotor.toml"
+    if line_of is not None:
+        want = next(i for i, ln in enumerate(text.splitlines(), 1) if line_of in ln)
+        assert ei.value.line == want
+    assert isinstance(ei.value, ModelFileError | ModelError)
