@@ -260,3 +260,23 @@ def test_model_file_signal_errors_name_the_line(old, new, needle, line_of):
         want = next(i for i, ln in enumerate(text.splitlines(), 1) if line_of in ln)
         assert ei.value.line == want
     assert isinstance(ei.value, ModelFileError | ModelError)
+
+
+def test_output_gains_inside_capsules_on_both_paths():
+    from flexlink.bondgraph import Capsule, Input
+
+    c = Capsule("c", ports=("a",))
+    c.add("1", "j")
+    c.add("I", "m", I=2.0)
+    c.bond("j", "m")
+    c.expose("a", "j")
+    c.output("v", "j", "f", gain=10.0)  # 10 x velocity = 10 p / m
+    g = BondGraph("g")
+    g.add("Se", "F", effort=Input("F"))
+    g.add_capsule(c, "x")
+    g.bond("F", "x:a")
+    g.output("p", "x.m", "p", gain=3.0)
+    lin = g.linearize()
+    assert lin.outputs == ["x.v", "p"]
+    assert np.allclose(lin.C, [[5.0], [3.0]])
+    assert np.allclose(NonlinearSystem(g).output(0.0, [1.0], [0.0]), [5.0, 3.0])

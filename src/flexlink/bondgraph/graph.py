@@ -460,7 +460,7 @@ class BondGraph(_Container):
         elements: dict[str, FlatElement] = {}
         bonds_raw: list[tuple[tuple[str, str | None], tuple[str, str | None], str]] = []
         outputs: dict[str, tuple[str, str]] = {}
-        self._signal_scope = None if symbolic else scope
+        self._all_gains: dict[str, float] = {}  # output gains, capsule outputs prefixed
         self._flatten_into(self, "", scope, elements, bonds_raw, outputs, symbolic, depth=0)
         flat = connect(self.name, elements, bonds_raw, outputs, symbolic)
         self._flatten_signals(flat, scope, symbolic)
@@ -481,7 +481,7 @@ class BondGraph(_Container):
         flat.state_symbols = states
         flat.declared_inputs = list(self._inputs)
         flat.initial = dict(self._initial)
-        flat.gains = dict(self._gains)
+        flat.gains = dict(self._all_gains)
         exprs = {}
         if self._output_exprs and not symbolic:
             signals = list(flat.outputs) + sorted(flat.detectors)
@@ -547,6 +547,8 @@ class BondGraph(_Container):
             )
         for oname, (el, var) in cont._outputs.items():
             outputs[prefix + oname] = (prefix + el, var)
+        for oname, gain in cont._gains.items():
+            self._all_gains[prefix + oname] = gain
 
     def _element_value(
         self, kind: str, key: str, v: Any, scope: dict[str, Any], full: str, symbolic: bool
