@@ -15,9 +15,11 @@ import time
 SCRIPTS = [
     "bench_engine.py",
     "bench_models.py",
+    "bench_arm.py",
     "bench_sim.py",
     "bench_montecarlo.py",
     "bench_rig.py",
+    "bench_import.py",
     "bench_app.py",
 ]
 
