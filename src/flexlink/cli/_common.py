@@ -9,6 +9,10 @@ from typing import Any
 from .._io import atomic_write, to_jsonable
 
 __all__ = [
+    "METRIC_UNITS",
+    "fmt_number",
+    "metrics_text",
+    "spec_text",
     "PLOT_FORMATS",
     "add_quiet_arg",
     "check_output_path",
@@ -171,3 +175,106 @@ def progress(args: argparse.Namespace | None, description: str, total: float | N
             yield _Progress(p, p.add_task(description, total=total))
 
     return _cm()
+
+
+#: unit of each step metric as printed (final_value/peak_value are printed in degrees)
+METRIC_UNITS: dict[str, str] = {
+    "rise_time": "s",
+    "settling_time": "s",
+    "overshoot_pct": "%",
+    "steady_state_error_pct": "%",
+    "max_deflection_deg": "deg",
+    "peak_voltage": "V",
+    "peak_time": "s",
+    "control_energy": "V^2 s",
+    "residual_vibration_deg": "deg",
+    "undershoot_pct": "%",
+    "final_value": "deg",
+    "peak_value": "deg",
+}
+
+#: metrics held in radians (hub angle) that the text output shows in degrees
+_RAD_METRICS = ("final_value", "peak_value")
+
+
+def fmt_number(v: Any, digits: int = 4) -> str:
+    """A number for people: ``digits`` significant digits, ``inf``/``n/a`` spelled out.
+
+    Examples
+    --------
+    >>> fmt_number(4.90093020694656), fmt_number(2606.019045426029), fmt_number(None)
+    ('4.901', '2606', 'n/a')
+    >>> fmt_number(4.4925334875672175e-14), fmt_number(float("inf"))
+    ('4.493e-14', 'inf')
+    """
+    import math
+
+    if v is None:
+        return "n/a"
+    if isinstance(v, bool):
+        return str(v)
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return str(v)
+    if math.isnan(f):
+        return "n/a"
+    if math.isinf(f):
+        return "inf" if f > 0 else "-inf"
+    text = f"{f:.{digits}g}"
+    return "0" if text in ("0", "-0") else text
+
+
+def metrics_text(metrics: dict[str, Any], target_deg: float, spec_table: Any = None) -> str:
+    """The step metrics as aligned text with a unit on every number.
+
+    The hub angle's final and peak values are shown in degrees, like the target; a
+    response flagged ``not_settled`` says so instead of showing a settling time.
+    ``spec_table`` (a :class:`~flexlink.control.specs.SpecTable`) adds the Table 5.1
+    pass/fail lines.
+
+    Examples
+    --------
+    >>> m = {"settling_time": float("inf"), "final_value": 1.3963, "flags": ["not_settled"]}
+    >>> print(metrics_text(m, 80.0))
+    target                   80 deg
+    settling_time            not settled (inf)
+    final_value              80 deg
+    flags                    not_settled
+    """
+    import math
+
+    lines = [f"{'target':<24} {fmt_number(target_deg)} deg"]
+    flags = list(metrics.get("flags") or [])
+    for k, v in metrics.items():
+        if k == "flags":
+            continue
+        unit = METRIC_UNITS.get(k, "")
+        if k in _RAD_METRICS and v is not None:
+            v = math.degrees(float(v))
+        if k == "settling_time" and "not_settled" in flags:
+            lines.append(f"{k:<24} not settled (inf)")
+            continue
+        num = fmt_number(v)
+        lines.append(f"{k:<24} {num}" + (f" {unit}" if unit and num not in ("n/a",) else ""))
+    lines.append(f"{'flags':<24} {', '.join(flags) if flags else 'none'}")
+    if spec_table is not None:
+        lines.append("")
+        lines.append(spec_text(spec_table))
+    return "\n".join(lines)
+
+
+def spec_text(spec_table: Any) -> str:
+    """Table 5.1 pass/fail as text: value and limit with units, margin, PASS/FAIL."""
+    rows = spec_table.to_dict()["table"]
+    out = [f"{'spec (Table 5.1)':<24} {'value':>12} {'limit':>12} {'margin':>9}  result"]
+    for name, r in rows.items():
+        unit = METRIC_UNITS.get(name, "")
+        value = f"{fmt_number(r.get('value'))} {unit}".strip()
+        limit = f"{fmt_number(r.get('limit'))} {unit}".strip()
+        margin = r.get("margin")
+        mtext = "n/a" if margin is None else f"{100 * float(margin):.1f}%"
+        result = "pass" if r.get("passed") else "FAIL"
+        out.append(f"{name:<24} {value:>12} {limit:>12} {mtext:>9}  {result}")
+    out.append(f"{'all specs':<24} {'PASS' if spec_table.passed else 'FAIL':>12}")
+    return "\n".join(out)
