@@ -32,6 +32,7 @@ from .errors import (
     RigError,
     ShapeError,
     UnknownModelError,
+    UsageError,
 )
 
 __version__ = "0.1.0"
@@ -80,6 +81,7 @@ __all__ = [
     "DesignError",
     "DataError",
     "RigError",
+    "UsageError",
     # models
     "load_model",
     "list_models",
