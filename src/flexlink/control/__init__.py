@@ -10,7 +10,7 @@
 - :mod:`~flexlink.control.mapping`: ``map_gains``, ``thesis_mapping_spec``,
   ``map_controller`` (Sections 5.2-5.3).
 - :mod:`~flexlink.control.observers`: ``FilteredDifferentiator``, ``luenberger``,
-  ``kalman``, ``lqg_closed_loop``.
+  ``kalman``, ``discrete_kalman`` (each an ``Observer`` for ``StateFeedback.controller``).
 - :mod:`~flexlink.control.shaping`: ``zv``, ``zvd``, ``ei`` input shapers.
 - :mod:`~flexlink.control.specs`: ``Specs`` (Table 5.1) and ``SpecTable``.
 - :mod:`~flexlink.control.auto`: ``auto_design``.
@@ -43,7 +43,7 @@ _LAZY: dict[str, str] = {
     "monte_carlo": "montecarlo",
     "FilteredDifferentiator": "observers",
     "kalman": "observers",
-    "lqg_closed_loop": "observers",
+    "discrete_kalman": "observers",
     "luenberger": "observers",
     "loop_margins": "robust",
     "parameter_sweep": "robust",
@@ -63,7 +63,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from .controller import StateFeedback, controller_from_dict, lqr_integral, with_feedforward
     from .mapping import map_controller, map_gains, thesis_mapping_spec
     from .montecarlo import monte_carlo
-    from .observers import FilteredDifferentiator, kalman, lqg_closed_loop, luenberger
+    from .observers import FilteredDifferentiator, discrete_kalman, kalman, luenberger
     from .robust import loop_margins, parameter_sweep, payload_sweep, stiffness_sweep
     from .shaping import Shaper, ei, zv, zvd
     from .simulate import step_response
@@ -105,7 +105,7 @@ __all__ = [
     "FilteredDifferentiator",
     "luenberger",
     "kalman",
-    "lqg_closed_loop",
+    "discrete_kalman",
     "zv",
     "zvd",
     "ei",
