@@ -186,6 +186,9 @@ def test_step_response_accepts_a_control_statespace(lumped_ref):
         inputs=["V"],
         outputs=["theta", "alpha"],
     )
-    _, m_ref = step_response(lumped_ref, c, t_end=2.0)
-    _, m = step_response(ss, c, t_end=2.0)
+    from flexlink.sim.options import StepOptions
+
+    o = StepOptions.from_deg(80.0, t_end=2.0)
+    _, m_ref = step_response(lumped_ref, c, o)
+    _, m = step_response(ss, c, o)
     assert m.to_dict() == m_ref.to_dict()
