@@ -140,3 +140,29 @@ def test_output_paths_are_checked_before_any_work(tmp_path):
         check_output_path(str(tmp_path / "a.jpg"), "--plot", formats=PLOT_FORMATS)
     with pytest.raises(UsageError, match="does not exist"):
         check_output_path("/nonexistent/x.png", "--plot", formats=PLOT_FORMATS)
+
+
+@pytest.mark.parametrize(
+    "kind",
+    [["--lqr"], ["--place=-5,-6,-8+20j,-8-20j"], ["--auto"], ["--lqr", "--integral"]],
+    ids=["lqr", "place", "auto", "lqr-integral"],
+)
+def test_unknown_spec_names_are_refused_for_every_design_kind(capsys, kind):
+    assert main(["design", "lumped", *kind, "--spec", "foo=1", "--json"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and "'foo'" in err
+
+
+def test_lqr_without_Q_warns_beyond_four_states(capsys):
+    assert main(["design", "lumped", "--lqr", "--json"]) == 0
+    assert "warning" not in capsys.readouterr().err
+    assert main(["design", "thesis-rayleigh", "--lqr", "--json"]) == 0
+    err = capsys.readouterr().err
+    assert "warning: --lqr without --Q uses Q = I on the 5 states" in err
+
+
+def test_lqr_help_states_the_default_weights(capsys):
+    with pytest.raises(SystemExit):
+        main(["design", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "defaults Q = I, R = 1" in out and "default the identity I" in out

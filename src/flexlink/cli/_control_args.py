@@ -31,7 +31,12 @@ def add_controller_args(p: argparse.ArgumentParser, *, with_specs: bool = True) 
     """Add the controller options (one of --lqr, --place, --auto, --design)."""
     g = p.add_argument_group("controller")
     mx = g.add_mutually_exclusive_group()
-    mx.add_argument("--lqr", action="store_true", help="LQR design with --Q and --R")
+    mx.add_argument(
+        "--lqr",
+        action="store_true",
+        help="LQR design with --Q and --R (defaults Q = I, R = 1; a warning when the model "
+        "has more than the thesis's four states and no --Q is given)",
+    )
     mx.add_argument(
         "--place",
         metavar="LIST",
@@ -53,7 +58,13 @@ def add_controller_args(p: argparse.ArgumentParser, *, with_specs: bool = True) 
         help="with --design: map the file's gains onto this model's states by the thesis's "
         "rule (Sections 5.2-5.3: hub gain on the hub, element gains on every element)",
     )
-    g.add_argument("--Q", dest="Q", metavar="Q", help='state weight, e.g. "diag(150,1,1,3)"')
+    g.add_argument(
+        "--Q",
+        dest="Q",
+        metavar="Q",
+        help='state weight, e.g. "diag(150,1,1,3)", a number (times I) or a JSON matrix; '
+        "default the identity I",
+    )
     g.add_argument("--R", dest="R", metavar="R", help="input weight (default 1)")
     g.add_argument(
         "--shaping",
@@ -163,6 +174,7 @@ def controller_from_args(args: argparse.Namespace, linear_model: Any) -> Any:
     from ..errors import DesignError
 
     lin = linear_model.dense()
+    specs_from_args(args)  # unknown --spec names are refused for every design kind
     if not has_controller(args):
         for opt in ("Q", "R"):
             if getattr(args, opt, None) is not None:
@@ -224,6 +236,15 @@ def controller_from_args(args: argparse.Namespace, linear_model: Any) -> Any:
             info={"requested_poles": [[p.real, p.imag] for p in res.requested]},
         )
     else:
+        if args.Q is None and lin.n_states > 4:
+            import sys
+
+            print(
+                f"warning: --lqr without --Q uses Q = I on the {lin.n_states} states of "
+                f"{lin.name!r}, a weight chosen for nothing in particular; give --Q (e.g. "
+                f'"diag(...)" with {lin.n_states} entries)',
+                file=sys.stderr,
+            )
         Q = args.Q if args.Q is not None else 1.0
         R = args.R if args.R is not None else 1.0
         if integral:
