@@ -192,3 +192,20 @@ def test_step_response_accepts_a_control_statespace(lumped_ref):
     _, m_ref = step_response(lumped_ref, c, o)
     _, m = step_response(ss, c, o)
     assert m.to_dict() == m_ref.to_dict()
+
+
+def test_observers_and_servo_designs_take_a_control_statespace(lumped_ref):
+    from flexlink.control import kalman, lqr_integral, luenberger
+
+    A, B, C, D = lumped_ref.A, lumped_ref.B, lumped_ref.C, lumped_ref.D
+    ss = control.ss(A, B, C, D, states=lumped_ref.states, inputs=["V"], outputs=["theta", "alpha"])
+    for sys in (lumped_ref, ss):
+        kf = kalman(sys, process_noise=0.25, measurement_noise=1e-6)
+        RN = 1e-6 * np.eye(kf.C.shape[0])
+        L_ref, _, _ = control.lqe(A, B, kf.C, np.array([[0.25]]), RN)
+        np.testing.assert_allclose(kf.L, L_ref, rtol=1e-6)
+        lo = luenberger(sys, [-20, -21, -22, -23])
+        np.testing.assert_allclose(np.sort(lo.eigenvalues.real), [-23, -22, -21, -20], rtol=1e-8)
+    K1 = lqr_integral(lumped_ref, Q4, 1.0).K
+    K2 = lqr_integral(ss, Q4, 1.0).K
+    np.testing.assert_allclose(K1, K2, rtol=1e-12)

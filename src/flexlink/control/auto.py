@@ -189,6 +189,9 @@ def auto_design(
     """
     from scipy.stats import qmc
 
+    from ._system import as_linear_model
+
+    plant = as_linear_model(plant, fn="auto_design")  # also a control/scipy StateSpace
     specs = specs or Specs()
     tight = specs.tightened(margin)
     opts = options if options is not None else StepOptions()

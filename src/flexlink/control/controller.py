@@ -314,8 +314,10 @@ def lqr_integral(
     ``[K, k_z]`` computed with weight ``diag(Q, q_integral)``; the controller is then
     ``u = K(r e_θ - x) + K_i z`` with ``K_i = -k_z`` and ``ż = r - θ``.
     """
+    from ._system import as_linear_model
     from .lqr import lqr, parse_weight
 
+    plant = as_linear_model(plant, fn="lqr_integral")  # also a control/scipy StateSpace
     A = as_dense(plant.A)
     B = as_dense(plant.B)
     n, m = B.shape

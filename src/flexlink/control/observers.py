@@ -119,8 +119,10 @@ def luenberger(model: LinearModel, poles: Any, *, outputs: Any = None) -> Observ
 
     Placement on the dual system ``(Aᵀ, Cᵀ)`` with :func:`flexlink.control.place.place`.
     """
+    from ._system import as_linear_model
     from .place import place
 
+    model = as_linear_model(model, fn="luenberger")  # also a control/scipy StateSpace
     C, D, names = measurement_matrix(model, outputs)
     A = as_dense(model.A)
     P = parse_poles(poles)
@@ -138,7 +140,7 @@ def kalman(
     measurement_noise: Any = 1e-6,
     G: Any = None,
 ) -> Observer:
-    """Steady-state Kalman filter (``control.lqe``).
+    """Steady-state Kalman filter (:func:`flexlink.control.lqr.lqe`, python-control's ``lqe``).
 
     Parameters
     ----------
@@ -150,8 +152,10 @@ def kalman(
     G : array_like, optional
         Noise input matrix (n x k).
     """
-    import control
+    from ._system import as_linear_model
+    from .lqr import lqe
 
+    model = as_linear_model(model, fn="kalman")  # also a control/scipy StateSpace
     C, D, names = measurement_matrix(model, outputs)
     A = as_dense(model.A)
     Gm = as_dense(model.B) if G is None else np.asarray(G, float).reshape(A.shape[0], -1)
@@ -164,8 +168,8 @@ def kalman(
     if np.min(np.linalg.eigvalsh(RN)) <= 0:
         raise DesignError("measurement_noise must be positive definite")
     try:
-        L, P, E = control.lqe(A, Gm, C, QN, RN)
-    except Exception as exc:
+        L, P, E = lqe(A, Gm, C, QN, RN)
+    except DesignError as exc:
         raise DesignError(f"kalman: no stabilising filter Riccati solution: {exc}") from exc
     E = np.asarray(E, complex)
     return _gain_observer(

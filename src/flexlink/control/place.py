@@ -8,8 +8,10 @@ Called as python-control's :func:`control.place`: ``place(sys, poles)`` or
 
 Uses :func:`scipy.signal.place_poles` on the balanced system (a diagonal similarity
 ``D⁻¹ A D``; the thesis's Rayleigh model has entries from 1 to 1e4 and poles up to
-1.4e4) and maps the gain back, ``K = K_b D⁻¹``. The achieved poles are recomputed
-from the original ``A - B K`` so that any loss of accuracy is visible.
+1.4e4) and maps the gain back, ``K = K_b D⁻¹``; it also places on the original system
+and keeps the gain whose poles, recomputed from the original ``A - B K``, are closer to
+the requested ones (balancing can cost accuracy on multi-input problems such as an
+observer's dual). ``max_relative_error`` makes any loss of accuracy visible.
 
 Examples
 --------
@@ -26,6 +28,7 @@ array([[2., 3.]])
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -139,20 +142,34 @@ def place(*args: Any, poles: Any = None, B: Any = None, method: str = "YT") -> P
     for p in cp:
         if not np.any(np.isclose(P, np.conj(p), rtol=1e-9, atol=0)):
             raise DesignError(f"place: complex pole {p} has no conjugate partner")
+    # place on the balanced system (stiff models) and on the original one; keep the gain
+    # whose recomputed poles are closer to the requested ones
     _, (d, _perm) = sla.matrix_balance(A, permute=False, separate=True)
-    Ab = (A / d[:, None]) * d[None, :]
-    Bb = Bm / d[:, None]
-    try:
-        res = signal.place_poles(Ab, Bb, P, method=method)
-    except (ValueError, np.linalg.LinAlgError) as exc:
-        raise DesignError(f"place: cannot place poles {P.tolist()}: {exc}") from exc
-    K = np.atleast_2d(np.real(res.gain_matrix)) / d[None, :]
-    achieved = np.linalg.eigvals(A - Bm @ K)
+    best: tuple[float, np.ndarray, np.ndarray] | None = None
+    errors: list[Exception] = []
+    for scale in (d, np.ones_like(d)):
+        Ab = (A / scale[:, None]) * scale[None, :]
+        Bb = Bm / scale[:, None]
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # "convergence not reached"
+                res = signal.place_poles(Ab, Bb, P, method=method)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            errors.append(exc)
+            continue
+        K = np.atleast_2d(np.real(res.gain_matrix)) / scale[None, :]
+        got = np.linalg.eigvals(A - Bm @ K)
+        err = _match_error(P, got)
+        if best is None or err < best[0]:
+            best = (err, K, got)
+    if best is None:
+        raise DesignError(f"place: cannot place poles {P.tolist()}: {errors[0]}") from errors[0]
+    err, K, achieved = best
     achieved = achieved[np.lexsort((achieved.imag, achieved.real))]
     return PlacementResult(
         K=K,
         requested=P,
         achieved=achieved,
-        max_relative_error=_match_error(P, achieved),
+        max_relative_error=err,
         states=states,
     )
