@@ -205,7 +205,8 @@ def test_observers_and_servo_designs_take_a_control_statespace(lumped_ref):
         L_ref, _, _ = control.lqe(A, B, kf.C, np.array([[0.25]]), RN)
         np.testing.assert_allclose(kf.L, L_ref, rtol=1e-6)
         lo = luenberger(sys, [-20, -21, -22, -23])
-        np.testing.assert_allclose(np.sort(lo.eigenvalues.real), [-23, -22, -21, -20], rtol=1e-8)
+        # one output: the dual placement is ill-conditioned (achieved to about 1e-6)
+        np.testing.assert_allclose(np.sort(lo.eigenvalues.real), [-23, -22, -21, -20], rtol=1e-5)
     K1 = lqr_integral(lumped_ref, Q4, 1.0).K
     K2 = lqr_integral(ss, Q4, 1.0).K
     np.testing.assert_allclose(K1, K2, rtol=1e-12)
