@@ -166,3 +166,24 @@ def test_lqr_help_states_the_default_weights(capsys):
         main(["design", "--help"])
     out = " ".join(capsys.readouterr().out.split())
     assert "defaults Q = I, R = 1" in out and "default the identity I" in out
+
+
+def test_a_hub_that_spins_away_is_not_settled(capsys):
+    # open-loop 5 V: the hub turns at a constant rate at the end
+    assert main(["step", "lumped", "--voltage", "5", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert "not_settled" in d["flags"] and d["settling_time"] == "inf"
+
+
+def test_settled_metrics_ignore_oscillation_inside_the_band():
+    import numpy as np
+
+    from flexlink.metrics import step_metrics
+
+    t = np.linspace(0.0, 10.0, 10001)
+    ramp = step_metrics(t, t, target=10.0)
+    assert "not_settled" in ramp.flags and ramp.settling_time == np.inf
+    # settles, then oscillates with 1.5 % amplitude (inside the 2 % band) to the end
+    y = 1.0 - np.exp(-3 * t) + 0.015 * np.sin(20 * t) * (t > 2)
+    m = step_metrics(t, y, target=1.0)
+    assert "not_settled" not in m.flags and m.settling_time < 3.0

@@ -51,7 +51,8 @@ FLAGS: dict[str, str] = {
     "nonfinite": "the response contains NaN or inf; every metric is NaN",
     "zero_step": "final value equals the initial value; rise, settling, overshoot undefined (NaN)",
     "no_rise": "the response never reaches the upper rise level; rise_time = inf",
-    "not_settled": "still outside the settling band at the end; settling_time = inf",
+    "not_settled": "still outside the settling band at the end, or still moving (more than "
+    "twice the band over the last 10 % of the record); settling_time = inf",
     "zero_target": "target equals the initial value; steady_state_error_pct undefined (NaN)",
     "no_deflection": "no tip-deflection signal given; max_deflection_deg is NaN",
     "no_voltage": "no input signal given; peak_voltage and control_energy are NaN",
@@ -266,6 +267,13 @@ def _metrics_core(
     anyout = outside.any(axis=1)
     last = T - 1 - np.argmax(outside[:, ::-1], axis=1)
     not_settled = anyout & (last == T - 1) & ~zero_step & ~nonfinite
+    if final_value is None and T > 2:
+        # still moving at the end (a hub that spins away): inside the band around its own
+        # last value, but changing by more than twice the band over the last 10 % of the
+        # record, which no oscillation inside the band can do
+        k = max(1, int(round(0.1 * (T - 1))))
+        drifting = np.abs(S[:, -1] - S[:, T - 1 - k]) > 2 * thr
+        not_settled |= drifting & ~zero_step & ~nonfinite
     nxt = np.minimum(last + 1, T - 1)
     ts = tt[nxt].astype(float)
     if interpolate:

@@ -269,7 +269,7 @@ def spec_text(spec_table: Any) -> str:
     rows = spec_table.to_dict()["table"]
     out = [f"{'spec (Table 5.1)':<24} {'value':>12} {'limit':>12} {'margin':>9}  result"]
     for name, r in rows.items():
-        unit = METRIC_UNITS.get(name, "")
+        unit = r.get("unit") or METRIC_UNITS.get(name, "")
         value = f"{fmt_number(r.get('value'))} {unit}".strip()
         limit = f"{fmt_number(r.get('limit'))} {unit}".strip()
         margin = r.get("margin")
