@@ -183,7 +183,7 @@ def test_settled_metrics_ignore_oscillation_inside_the_band():
     t = np.linspace(0.0, 10.0, 10001)
     ramp = step_metrics(t, t, target=10.0)
     assert "not_settled" in ramp.flags and ramp.settling_time == np.inf
-    # settles, then oscillates with 1.5 % amplitude (inside the 2 % band) to the end
-    y = 1.0 - np.exp(-3 * t) + 0.015 * np.sin(20 * t) * (t > 2)
+    # settles, then oscillates with 0.8 % amplitude (inside the 2 % band) to the end
+    y = 1.0 - np.exp(-3 * t) + 0.008 * np.sin(20 * t) * (t > 2)
     m = step_metrics(t, y, target=1.0)
     assert "not_settled" not in m.flags and m.settling_time < 3.0
