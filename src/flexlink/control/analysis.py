@@ -217,6 +217,13 @@ def controllability(*args: Any, tol: float = 1e-9) -> RankReport:
     Returns
     -------
     RankReport
+
+    Examples
+    --------
+    >>> import control
+    >>> r = controllability(control.ss([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], [[1.0, 0.0]], 0))
+    >>> r.controllable, r.rank
+    (True, 2)
     """
     if tol <= 0:
         raise DesignError(f"tol must be positive, got {tol}")
