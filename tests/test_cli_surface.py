@@ -187,3 +187,31 @@ def test_settled_metrics_ignore_oscillation_inside_the_band():
     y = 1.0 - np.exp(-3 * t) + 0.008 * np.sin(20 * t) * (t > 2)
     m = step_metrics(t, y, target=1.0)
     assert "not_settled" not in m.flags and m.settling_time < 3.0
+
+
+def test_progress_goes_to_a_terminal_only(monkeypatch):
+    import io
+    import sys
+
+    from flexlink.cli._common import progress, show_progress
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    quiet = argparse.Namespace(quiet=True)
+    loud = argparse.Namespace(quiet=False)
+    monkeypatch.setattr(sys, "stderr", io.StringIO())
+    assert not show_progress(loud)  # stderr is not a terminal
+    monkeypatch.setattr(sys, "stderr", Tty())
+    assert show_progress(loud) and not show_progress(quiet)
+    with progress(loud, "working", total=2) as bar:
+        bar.update(done=1)
+    with progress(quiet, "working") as bar:
+        bar.update(done=1)
+
+
+def test_long_commands_have_quiet(capsys):
+    parsers = _subparsers()
+    for name in ("design", "step", "run-experiment", "montecarlo", "reproduce"):
+        assert "--quiet" in {o for a in parsers[name]._actions for o in a.option_strings}, name

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import add_model_arg, add_set_arg, print_json
+from ._common import add_model_arg, add_quiet_arg, add_set_arg, print_json, progress
 from ._control_args import add_controller_args
 
 __all__ = ["register", "run"]
@@ -37,6 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--jobs", type=int, default=2, help="processes for --backend joblib")
     p.add_argument("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler address")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_quiet_arg(p)
     p.set_defaults(func=run)
 
 
@@ -57,22 +58,24 @@ def run(args: argparse.Namespace) -> int:
     specs = specs_from_args(args)
     over = parse_assignments(args.set)
     lin = load_model(args.model, over).linearize().dense()
-    c = controller_from_args(args, lin)
+    with progress(args, "designing the controller"):
+        c = controller_from_args(args, lin)
     params = [s.strip() for s in args.params.split(",") if s.strip()] if args.params else None
-    res = monte_carlo(
-        args.model,
-        c,
-        n=args.n,
-        perturb=args.perturb,
-        seed=args.seed,
-        params=params,
-        base_overrides=over,
-        specs=specs,
-        options=options_from_args(args),
-        backend=args.backend,
-        n_jobs=args.jobs,
-        scheduler=args.scheduler,
-    )
+    with progress(args, f"Monte Carlo: {args.n} perturbed closed-loop steps"):
+        res = monte_carlo(
+            args.model,
+            c,
+            n=args.n,
+            perturb=args.perturb,
+            seed=args.seed,
+            params=params,
+            base_overrides=over,
+            specs=specs,
+            options=options_from_args(args),
+            backend=args.backend,
+            n_jobs=args.jobs,
+            scheduler=args.scheduler,
+        )
     d = res.to_dict()
     if args.json:
         print_json(d)
