@@ -294,6 +294,9 @@ def controller_from_dict(d: dict[str, Any], plant: LinearModel | None = None) ->
 
 def with_feedforward(c: StateFeedback, plant: LinearModel) -> StateFeedback:
     """A copy with ``N̄`` set so that the closed-loop DC gain ``θ/θ_ref`` is exactly 1."""
+    from ._system import as_linear_model
+
+    plant = as_linear_model(plant, fn="with_feedforward")  # also a control/scipy StateSpace
     if c.Ki is not None:
         return replace(c)  # integral action already removes the error
     base = replace(c, Nbar=1.0)
