@@ -33,6 +33,10 @@ COMMANDS: tuple[str, ...] = (
     "identify",
     "calibrate",
     "reproduce",
+    "import_",
+    "data",
+    "bench_controllers",
+    "app",
 )
 
 
