@@ -216,3 +216,53 @@ def test_long_commands_have_quiet(capsys):
     parsers = _subparsers()
     for name in ("design", "step", "run-experiment", "montecarlo", "reproduce"):
         assert "--quiet" in {o for a in parsers[name]._actions for o in a.option_strings}, name
+
+
+def test_step_text_has_units_and_degrees(capsys):
+    assert main(["step", "lumped", "--lqr", "--Q", "diag(150,1,1,3)", "--R", "1"]) == 0
+    out = capsys.readouterr().out
+    lines: dict[str, str] = {}
+    for ln in out.splitlines():
+        if ln.strip():
+            lines.setdefault(ln.split()[0], ln)  # the metrics come before the spec table
+    assert lines["target"].endswith("80 deg") and lines["final_value"].endswith("80 deg")
+    assert lines["settling_time"].endswith(" s") and lines["peak_voltage"].endswith("17.1 V")
+    assert not re.search(r"\d\.\d{6,}", out)  # no 17-digit floats
+    assert "max_deflection_deg" in out and "FAIL" in out and "all specs" in out
+    assert main(["step", "lumped", "--voltage", "5"]) == 0
+    assert "not settled" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "suffix, magic", [(".png", b"\x89PNG"), (".pdf", b"%PDF"), (".svg", b"<?xml")]
+)
+def test_step_plot_format_follows_the_suffix(tmp_path, suffix, magic):
+    path = tmp_path / f"step{suffix}"
+    assert main(["step", "lumped", "--lqr", "--t-end", "1", "--plot", str(path), "--json"]) == 0
+    assert path.read_bytes().startswith(magic)
+
+
+def test_step_refuses_bad_plot_paths_with_exit_2(capsys, tmp_path):
+    assert main(["step", "lumped", "--lqr", "--plot", "/nonexistent/x.png"]) == 2
+    assert capsys.readouterr().err.startswith("error: --plot")
+    assert main(["step", "lumped", "--lqr", "--plot", str(tmp_path / "x.jpg")]) == 2
+    assert "suffix" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+
+
+def test_design_out_is_the_file_step_and_run_experiment_read(tmp_path, capsys):
+    f = tmp_path / "d.json"
+    assert (
+        main(["design", "lumped", "--lqr", "--Q", "diag(150,1,1,3)", "--out", str(f), "--json"])
+        == 0
+    )
+    d = json.loads(capsys.readouterr().out)
+    assert json.loads(f.read_text())["K"] == d["K"]
+    assert main(["step", "lumped", "--design", str(f), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["K"] == d["K"]
+    run = tmp_path / "run"
+    argv = ["run-experiment", "--design", str(f), "--t-end", "0.5", "--out", str(run)]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "design model             lumped" in out and "gains K" in out and "theta=12.25" in out
+    assert "spec (Table 5.1)" in out and "all specs" in out

@@ -252,7 +252,7 @@ def metrics_text(metrics: dict[str, Any], target_deg: float, spec_table: Any = N
         unit = METRIC_UNITS.get(k, "")
         if k in _RAD_METRICS and v is not None:
             v = math.degrees(float(v))
-        if k == "settling_time" and "not_settled" in flags:
+        if k == "settling_time" and ("not_settled" in flags or fmt_number(v) == "inf"):
             lines.append(f"{k:<24} not settled (inf)")
             continue
         num = fmt_number(v)

@@ -3,8 +3,18 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
-from ._common import add_model_arg, add_set_arg, load_from_args, print_json
+from ._common import (
+    add_model_arg,
+    add_quiet_arg,
+    add_set_arg,
+    atomic_write,
+    check_output_path,
+    load_from_args,
+    print_json,
+    progress,
+)
 from ._control_args import add_controller_args
 
 __all__ = ["register", "run", "design_dict"]
@@ -24,6 +34,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--target-deg", type=float, default=80.0, help="step for --auto (deg)")
     p.add_argument("--t-end", type=float, default=5.0, help="horizon for --auto (s)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--out",
+        metavar="FILE.json",
+        help="also write the design (the --json object) to FILE.json, the file that "
+        "'flexlink step/run-experiment --design' read",
+    )
+    add_quiet_arg(p)
     p.set_defaults(func=run)
 
 
@@ -130,6 +147,8 @@ def run(args: argparse.Namespace) -> int:
     from ..errors import DesignError
     from ._control_args import controller_from_args, has_controller
 
+    if args.out:
+        check_output_path(args.out, "--out", formats=("json",))
     lin = load_from_args(args).linearize().dense()
     if not has_controller(args):
         if args.json:
@@ -145,18 +164,34 @@ def run(args: argparse.Namespace) -> int:
             "give a design: --lqr [--Q ... --R ...], --place=LIST, --auto, or one of --pid, "
             "--mpc, --hinf, --h2, --smc"
         )
-    c = controller_from_args(args, lin)
+    with progress(args, "searching LQR weights (--auto)") if args.auto else _nothing():
+        c = controller_from_args(args, lin)
     from ._advanced_args import is_sampled
 
     if is_sampled(c):  # PID, MPC, H-inf, SMC
         d = sampled_design_dict(lin, c, args)
     else:
         d = design_dict(lin, c)
+    if args.out:
+        import json
+
+        from ._common import to_jsonable
+
+        text = json.dumps(to_jsonable(d), indent=1, allow_nan=False) + "\n"
+        atomic_write(args.out, lambda tmp: open(tmp, "w", encoding="utf-8").write(text))
     if args.json:
         print_json(d)
     else:
         _print_text(d)
+        if args.out:
+            print(f"design written to {args.out} (read it with --design {args.out})")
     return 0 if d.get("feasible", True) else 1
+
+
+def _nothing() -> Any:
+    import contextlib
+
+    return contextlib.nullcontext()
 
 
 def _print_text(d: dict) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from ._common import add_set_arg, print_json
+from ._common import add_quiet_arg, add_set_arg, metrics_text, print_json, progress
 from ._control_args import add_controller_args
 
 __all__ = ["register", "run"]
@@ -56,6 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--omega-c", type=float, default=200.0,
                    help="corner of the filtered differentiators (rad/s, default 200)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the step metrics as JSON")
+    add_quiet_arg(p)
     p.set_defaults(func=run)
 
 
@@ -109,7 +110,9 @@ def run(args: argparse.Namespace) -> int:
         meta.update(experiment="voltage-pulse", voltage=v, pulse_duration=T)
     else:
         lin = design_model(args.model, parse_assignments(args.model_set))
-        c = controller_from_args(args, lin)
+        with progress(args, "designing the controller (--auto search)" if args.auto else
+                      "designing the controller"):  # fmt: skip
+            c = controller_from_args(args, lin)
         target = math.radians(args.target_deg)
         ctl = rig_controller(c, lin, rig.dt, estimator=args.estimator, omega_c=args.omega_c,
                              v_max=args.vmax)  # fmt: skip
@@ -117,8 +120,9 @@ def run(args: argparse.Namespace) -> int:
         meta.update(experiment="closed-loop", model=args.model, model_set=args.model_set,
                     design_model=lin.name, controller=c.to_dict(), target_deg=args.target_deg,
                     omega_c=args.omega_c, estimator=args.estimator)  # fmt: skip
-    res, metrics = run_to_dir(rig, ctl, args.t_end, args.out, meta=meta, reference=reference,
-                              target=target)  # fmt: skip
+    with progress(args, f"running {args.t_end:g} s on the {args.rig} rig"):
+        res, metrics = run_to_dir(rig, ctl, args.t_end, args.out, meta=meta,
+                                  reference=reference, target=target)  # fmt: skip
     out = dict(metrics)
     out["trip"] = None if res.trip is None else res.trip.to_dict()
     out["n_clamped"] = res.n_clamped
@@ -129,8 +133,37 @@ def run(args: argparse.Namespace) -> int:
     else:
         if res.trip is not None:
             print(f"TRIPPED: {res.trip}")
-        for k, v in metrics.items():
-            print(f"{k:24s} {v:.4g}")
+        _print_setup(args, meta)
+        if target is not None:
+            from ._control_args import specs_from_args
+
+            table = specs_from_args(args).check(metrics)
+            print(metrics_text(metrics, args.target_deg, table))
+        else:
+            print(metrics_text(metrics, 0.0).split("\n", 1)[1])  # no target: open loop
         print(f"samples {res.n_samples}, clamped {res.n_clamped}, deadline misses "
               f"{res.deadline_misses}; log in {args.out}")  # fmt: skip
     return 0
+
+
+def _print_setup(args: argparse.Namespace, meta: dict) -> None:
+    """Which rig, model, controller and gains the run used."""
+    print(f"rig                      {args.rig}")
+    print(f"experiment               {meta.get('experiment')}")
+    if meta.get("experiment") != "closed-loop":
+        return
+    c = meta["controller"]
+    model = meta.get("design_model") or args.model
+    extra = f" (--model-set {' '.join(args.model_set)})" if args.model_set else ""
+    print(f"design model             {model}{extra}")
+    print(f"controller               {c.get('kind', '?')}, estimator {meta.get('estimator')}")
+    K = c.get("K")
+    states = c.get("states") or []
+    if K is not None:
+        row = K[0] if K and isinstance(K[0], list) else K
+        gains = ", ".join(
+            f"{s}={k:.4g}" for s, k in zip(states or range(len(row)), row, strict=False)
+        )
+        print(f"gains K                  {gains}")
+    if c.get("Ki") is not None:
+        print(f"integral gain Ki         {c['Ki']}")

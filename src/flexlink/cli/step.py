@@ -10,7 +10,18 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from ._common import add_model_arg, add_set_arg, atomic_write, load_from_args, print_json
+from ._common import (
+    PLOT_FORMATS,
+    add_model_arg,
+    add_quiet_arg,
+    add_set_arg,
+    check_output_path,
+    load_from_args,
+    metrics_text,
+    print_json,
+    progress,
+    save_figure,
+)
 from ._control_args import add_controller_args
 
 __all__ = ["register", "run", "step_result"]
@@ -35,9 +46,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--delay", type=float, default=0.0, help="transport delay (s)")
     p.add_argument("--vmax", type=float, help="actuator saturation (V)")
     p.add_argument("--sample-rate", type=float, help="digital control at this rate (Hz)")
-    p.add_argument("--plot", metavar="FILE.png", help="write a plot of θ, α and V")
+    p.add_argument(
+        "--plot",
+        metavar="FILE.png",
+        help="write a plot of θ, α and V; the format follows the suffix (.png, .pdf, .svg)",
+    )
     p.add_argument("--csv", metavar="FILE", help="write the time histories as CSV")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_quiet_arg(p)
     p.set_defaults(func=run)
 
 
@@ -109,11 +125,23 @@ def step_result(args: argparse.Namespace, lin: Any = None) -> tuple:
 
 
 def run(args: argparse.Namespace) -> int:
+    import math
+
+    from ..errors import UsageError
     from ._control_args import specs_from_args
 
-    out, res, lin, target, _ = step_result(args)
-    md = {k: v for k, v in out.items() if k not in ("specs", "K", "states")}
+    # arguments first, before any model is loaded or library imported
+    if not math.isfinite(args.target_deg) or args.target_deg == 0:
+        raise UsageError("--target-deg must be finite and non-zero")
+    if args.plot:
+        check_output_path(args.plot, "--plot", formats=PLOT_FORMATS)
+    if args.csv:
+        check_output_path(args.csv, "--csv")
     specs = specs_from_args(args)
+    label = "searching LQR weights (--auto), then simulating" if args.auto else "simulating"
+    with progress(args, label) if args.auto else _nothing():
+        out, res, lin, target, _ = step_result(args)
+    md = {k: v for k, v in out.items() if k not in ("specs", "K", "states")}
     if args.csv:
         res.to_csv(args.csv)
     if args.plot:
@@ -121,10 +149,21 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(out)
     else:
-        for k, v in md.items():
-            print(f"{k:<24} {v}")
-        print(specs.check(md).to_text())
+        print(metrics_text(_metric_part(md), args.target_deg, specs.check(md)))
     return 0
+
+
+def _metric_part(md: dict) -> dict:
+    """The step metrics of ``md`` (without a sampled controller's extra keys)."""
+    from ..metrics import METRIC_KEYS
+
+    return {k: md[k] for k in (*METRIC_KEYS, "flags") if k in md}
+
+
+def _nothing() -> Any:
+    import contextlib
+
+    return contextlib.nullcontext()
 
 
 def _is_sampled(c) -> bool:
@@ -173,5 +212,5 @@ def _plot(res, lin, path: str, target: float) -> None:
     for x in ax:
         x.grid(True, lw=0.4)
     fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110), suffix=".png")
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
