@@ -16,6 +16,8 @@ What runs, one test per block (the test id names the file and the block's first 
   status. In a ``console`` block other output is compared with what the command prints
   (JSON compared as values, ``...`` matches anything).
 - Unlabelled and ``text`` blocks are synopses or sample output: not executed.
+- Commands that serve until stopped (:data:`SERVING`: ``flexlink app``) are parsed by
+  the real argument parser (options and values checked) but not started.
 
 Each file's blocks run in one temporary directory per test session that links the
 repository's top-level folders (``src``, ``docs``, ...) so that relative paths in the
@@ -41,6 +43,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 DOC_FILES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 SHELL_LANGS = {"sh", "console", "bash", "shell"}
+#: sub-commands that run a server until Ctrl-C: parsed, never started
+SERVING = {"app"}
 PY_LANGS = {"python", "py", "pycon"}
 _FENCE = re.compile(r"^(?P<indent>\s*)(?P<fence>```+|~~~+)\s*(?P<lang>[\w+-]*)")
 
@@ -253,6 +257,11 @@ def test_shell_block(block: Block, docs_dir: Path) -> None:
     from flexlink.cli import main
 
     for cmd in shell_commands(block):
+        if len(cmd.argv) > 1 and cmd.argv[1] in SERVING and "--help" not in cmd.argv:
+            from flexlink.cli import build_parser
+
+            build_parser().parse_args(cmd.argv[1:])  # exits 2 on a bad option
+            continue
         out, err = io.StringIO(), io.StringIO()
         with _cwd(docs_dir), contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
             try:

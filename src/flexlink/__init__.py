@@ -32,7 +32,6 @@ from .errors import (
     RigError,
     ShapeError,
     UnknownModelError,
-    UsageError,
 )
 
 __version__ = "0.1.0"
@@ -81,7 +80,6 @@ __all__ = [
     "DesignError",
     "DataError",
     "RigError",
-    "UsageError",
     # models
     "load_model",
     "list_models",
