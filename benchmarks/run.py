@@ -20,6 +20,7 @@ SCRIPTS = [
     "bench_rig.py",
     "bench_import.py",
     "bench_app.py",
+    "bench_cli.py",
 ]
 
 
