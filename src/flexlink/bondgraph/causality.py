@@ -241,13 +241,13 @@ def assign_causality(g: FlatGraph) -> Causality:
             try:
                 run()
             except _Conflict as exc:
-                raise CausalityError(f"causal conflict: {exc.message}") from None
+                raise CausalityError(f"causal conflict: {exc.message}") from exc
     # junction/TF/GY propagation of anything already forced
     try:
         queue.extend(n for n in names if els[n].kind in ("0", "1", "TF", "GY", "MTF", "MGY"))
         run()
     except _Conflict as exc:
-        raise CausalityError(f"causal conflict: {exc.message}") from None
+        raise CausalityError(f"causal conflict: {exc.message}") from exc
     # 2. storage, preferred integral causality
     for name in names:
         el = els[name]
@@ -294,7 +294,7 @@ def assign_causality(g: FlatGraph) -> Causality:
         for name in names:
             check(name)
     except _Conflict as exc:
-        raise CausalityError(f"causal conflict: {exc.message}") from None
+        raise CausalityError(f"causal conflict: {exc.message}") from exc
 
     result = Causality(g, cause)
     for name in names:

@@ -163,11 +163,11 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
         Msys = (sp.identity(nv, format="csc") - Gm.tocsc()).tocsc()
         try:
             lu = spla.splu(Msys)
-        except RuntimeError:
+        except RuntimeError as exc:
             names_ = "; ".join(", ".join(lp) for lp in loops)
             raise CausalityError(
                 f"algebraic loop cannot be solved (singular): elements {names_}"
-            ) from None
+            ) from exc
         Zd = lu.solve(Hm.toarray()) if ncol else np.zeros((nv, 0))
         if not np.all(np.isfinite(Zd)):
             names_ = "; ".join(", ".join(lp) for lp in loops)

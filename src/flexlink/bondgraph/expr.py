@@ -268,11 +268,11 @@ def _as_number(value: Any, name: str, text: str) -> float:
                 value = float(value)
             else:
                 raise TypeError
-        except TypeError:
+        except TypeError as exc:
             raise ExpressionError(
                 f"parameter {name!r} = {value!r} is not a number, in expression {_q(text)}",
                 expression=text,
-            ) from None
+            ) from exc
     v = float(value)
     if not math.isfinite(v):
         raise ExpressionError(
@@ -315,19 +315,19 @@ def _eval(node: tuple, env: Mapping[str, float], text: str) -> float:
             else:
                 # math.pow: real result or ValueError (Python's ** would give a complex)
                 r = math.pow(x, y)
-        except OverflowError:
-            raise _fail("overflow", seg, text) from None
-        except ValueError:
-            raise _fail("math domain error", seg, text) from None
+        except OverflowError as exc:
+            raise _fail("overflow", seg, text) from exc
+        except ValueError as exc:
+            raise _fail("math domain error", seg, text) from exc
     else:  # call
         _, fname, args, seg = node
         vals = [_eval(a, env, text) for a in args]
         try:
             r = float(_FLOAT_FUNCS[fname](*vals))
-        except OverflowError:
-            raise _fail("overflow", seg, text) from None
-        except ValueError:
-            raise _fail("math domain error", seg, text) from None
+        except OverflowError as exc:
+            raise _fail("overflow", seg, text) from exc
+        except ValueError as exc:
+            raise _fail("math domain error", seg, text) from exc
     if not math.isfinite(r):
         raise _fail(f"non-finite result {r!r}", seg, text)
     return r
@@ -399,8 +399,8 @@ class _Builder:
                 raise self.reject("constant", node)
             try:
                 f = float(v)
-            except OverflowError:
-                raise self.reject("number too large:", node) from None
+            except OverflowError as exc:
+                raise self.reject("number too large:", node) from exc
             if not math.isfinite(f):  # literals like 1e999 parse as inf
                 raise self.reject("non-finite number", node)
             return ("num", f, isinstance(v, int)), f
@@ -509,16 +509,16 @@ def _parse_cached(text: str, max_length: int, max_depth: int, max_exponent: floa
     except SyntaxError as exc:  # includes IndentationError
         raise ExpressionError(
             f"syntax error in expression {_q(src)}: {exc.msg}", expression=text
-        ) from None
-    except (ValueError, RecursionError, MemoryError):
-        raise ExpressionError(f"cannot parse expression {_q(src)}", expression=text) from None
+        ) from exc
+    except (ValueError, RecursionError, MemoryError) as exc:
+        raise ExpressionError(f"cannot parse expression {_q(src)}", expression=text) from exc
     builder = _Builder(src, max_depth, max_exponent)
     try:
         t, const = builder.build(tree.body)
-    except RecursionError:  # pragma: no cover - max_depth keeps us far below the limit
+    except RecursionError as exc:  # pragma: no cover - max_depth keeps us far below the limit
         raise ExpressionError(
             f"expression {_q(src)} is nested too deeply", expression=text
-        ) from None
+        ) from exc
     return Expression(src, frozenset(builder.names), t, const)
 
 
@@ -577,8 +577,8 @@ def evaluate(text: str | float | Expression, values: Mapping[str, float] | None 
     if isinstance(text, int | float):
         try:
             v = float(text)
-        except OverflowError:
-            raise ExpressionError(f"number {text!r} is too large") from None
+        except OverflowError as exc:
+            raise ExpressionError(f"number {text!r} is too large") from exc
         if not math.isfinite(v):
             raise ExpressionError(f"value {v!r} is not finite")
         return v

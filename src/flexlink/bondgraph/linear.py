@@ -159,29 +159,29 @@ class LinearModel:
         name = self.roles.get(name, name)
         try:
             return self.states.index(name)
-        except ValueError:
+        except ValueError as exc:
             raise ModelError(
                 f"model {self.name!r} has no state {name!r}; states are {self.states}"
-            ) from None
+            ) from exc
 
     def output_index(self, name: str) -> int:
         """Index of the output called ``name`` (or playing the role ``name``)."""
         name = self.roles.get(name, name)
         try:
             return self.outputs.index(name)
-        except ValueError:
+        except ValueError as exc:
             raise ModelError(
                 f"model {self.name!r} has no output {name!r}; outputs are {self.outputs}"
-            ) from None
+            ) from exc
 
     def input_index(self, name: str) -> int:
         """Index of the input called ``name``."""
         try:
             return self.inputs.index(name)
-        except ValueError:
+        except ValueError as exc:
             raise ModelError(
                 f"model {self.name!r} has no input {name!r}; inputs are {self.inputs}"
-            ) from None
+            ) from exc
 
     # -- views ---------------------------------------------------------------
     def dense(self) -> LinearModel:

@@ -127,7 +127,7 @@ class NonlinearSystem:
             )
             raise CausalityError(
                 f"algebraic loop on the nonlinear path (solve it by adding storage): {', '.join(who)}"
-            ) from None
+            ) from exc
         self._order = [(v, ops[v][1]) for v in order if v in ops]
         self._read = []
         for p in integ:

@@ -94,25 +94,25 @@ class Parameter:
             if self.kind == "integer":
                 try:
                     value = int(text)
-                except ValueError:
+                except ValueError as exc:
                     try:
                         f = float(text)
-                    except ValueError:
+                    except ValueError as exc:
                         raise ParameterError(
                             f"parameter {name!r} must be an integer, not {text!r}"
-                        ) from None
+                        ) from exc
                     if not math.isfinite(f) or f != int(f):
                         raise ParameterError(
                             f"parameter {name!r} must be an integer, not {text!r}"
-                        ) from None
+                        ) from exc
                     value = int(f)
             else:
                 try:
                     value = float(text)
-                except ValueError:
+                except ValueError as exc:
                     raise ParameterError(
                         f"parameter {name!r} must be a number, not {text!r}"
-                    ) from None
+                    ) from exc
         if self.kind == "integer":
             if isinstance(value, float):
                 if not math.isfinite(value) or value != int(value):
@@ -123,8 +123,8 @@ class Parameter:
             return value
         try:
             value = float(value)
-        except (TypeError, ValueError):
-            raise ParameterError(f"parameter {name!r} must be a number, not {value!r}") from None
+        except (TypeError, ValueError) as exc:
+            raise ParameterError(f"parameter {name!r} must be a number, not {value!r}") from exc
         return value
 
     def validate(self, value: Any) -> Any:
@@ -207,10 +207,10 @@ class ParameterSet:
     def __getitem__(self, name: str) -> Parameter:
         try:
             return self._params[name]
-        except KeyError:
+        except KeyError as exc:
             raise ParameterError(
                 f"unknown parameter {name!r}; known parameters: {', '.join(self._params)}"
-            ) from None
+            ) from exc
 
     def names(self) -> list[str]:
         return list(self._params)

@@ -166,8 +166,8 @@ def parse_resample(spec: str | None) -> tuple[str, float | None] | None:
         return meth, None
     try:
         v = float(dt)
-    except ValueError:
-        raise DataError(f"--resample: time step {dt!r} is not a number (s)") from None
+    except ValueError as exc:
+        raise DataError(f"--resample: time step {dt!r} is not a number (s)") from exc
     if not (v > 0 and math.isfinite(v)):
         raise DataError(f"--resample: time step must be > 0 s, got {dt}")
     return meth, v

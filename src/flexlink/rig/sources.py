@@ -453,13 +453,13 @@ def _table_to_source(df: Any, src: Source, *, first_line: int | None) -> None:
         col = df[c]
         try:
             v = col.to_numpy(dtype=float, na_value=np.nan)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError) as exc:
             num = pd.to_numeric(col, errors="coerce")
             bad = int(np.argmax(num.isna().to_numpy() & col.notna().to_numpy()))
             where = f"line {first_line + bad}" if first_line is not None else f"row {bad + 1}"
             raise DataError(
                 f"{src.path}: {where}, column {name!r}: not a number ({col.iloc[bad]!r})"
-            ) from None
+            ) from exc
         src.signals[name] = Signal(name, v, None, "column")
         src.listing.append(f"{name} {v.size}")
         if name.lower() in TIME_NAMES:

@@ -108,7 +108,7 @@ class ModelFile:
         try:
             return self.parameters.resolve(overrides)
         except ModelError as exc:
-            raise _attach(exc, self.path, exc.line) from None
+            raise _attach(exc, self.path, exc.line) from exc
 
     def numeric_values(self, values: Mapping[str, Any]) -> dict[str, float]:
         """Numeric parameters and derived quantities as floats."""
@@ -120,7 +120,7 @@ class ModelFile:
             try:
                 env[name] = _num(val, env)
             except ModelError as exc:
-                raise _attach(exc, self.path, line, f"derived quantity {_r(name)}: ") from None
+                raise _attach(exc, self.path, line, f"derived quantity {_r(name)}: ") from exc
         return env
 
     def build(self, values: Mapping[str, Any] | None = None) -> Any:
@@ -143,11 +143,11 @@ class ModelFile:
         try:
             return self._build(vals)
         except ModelError as exc:
-            raise self.error(exc) from None
+            raise self.error(exc) from exc
         except (RecursionError, MemoryError, OverflowError) as exc:
             raise ModelFileError(
                 f"model too large or too deeply nested ({type(exc).__name__})", file=self.path
-            ) from None
+            ) from exc
 
     def linearize(self, graph: BondGraph) -> LinearModel:
         """Linearise ``graph`` (built from this file), within the elimination limit.
@@ -226,7 +226,7 @@ class ModelFile:
             try:
                 cont.add(es.kind, es.name, **params)
             except ModelError as exc:
-                raise self.error(exc, es.line) from None
+                raise self.error(exc, es.line) from exc
         for ins in cs.instances:
             if not ins.when.holds(vals):
                 continue
@@ -238,7 +238,7 @@ class ModelFile:
                     n = counts.count(ins)
                     cont.chain(caps[ins.capsule], ins.name, n, link=ins.link, **params)
             except ModelError as exc:
-                raise self.error(exc, ins.line) from None
+                raise self.error(exc, ins.line) from exc
         for bs in cs.bonds:
             if not bs.when.holds(vals):
                 continue
@@ -247,7 +247,7 @@ class ModelFile:
             try:
                 cont.bond(a, b)
             except ModelError as exc:
-                raise self.error(exc, bs.line) from None
+                raise self.error(exc, bs.line) from exc
         for os_ in cs.outputs:
             if not os_.when.holds(vals):
                 continue
@@ -255,7 +255,7 @@ class ModelFile:
             try:
                 cont.output(os_.name, el, os_.variable)
             except ModelError as exc:
-                raise self.error(exc, os_.line) from None
+                raise self.error(exc, os_.line) from exc
 
     def _resolve_path(
         self,
@@ -346,7 +346,7 @@ class _RepeatCounter:
         except ModelError as exc:
             raise _attach(
                 exc, self.mf.path, ins.repeat_line, f"instance {ins.name!r} repeat: "
-            ) from None
+            ) from exc
         if v != int(v) or v < 1:
             raise ParameterError(
                 f"instance {ins.name!r}: repeat = {ins.repeat.text!r} = {v:g} must be an "

@@ -168,7 +168,7 @@ class Loader:
         try:
             e = parse_expression(text)
         except ExpressionError as exc:
-            raise _attach(exc, self.path, line, f"{what}: ") from None
+            raise _attach(exc, self.path, line, f"{what}: ") from exc
         for n in sorted(e.names):
             if n == "t" and allow_t:
                 continue
@@ -338,7 +338,7 @@ class Loader:
             try:
                 params.append(Parameter(pname, value, **kw))
             except ModelError as exc:
-                raise _attach(exc, self.path, line) from None
+                raise _attach(exc, self.path, line) from exc
             if kind == "choice":
                 self.choices[pname] = tuple(kw["choices"])
             else:
