@@ -266,3 +266,20 @@ def test_design_out_is_the_file_step_and_run_experiment_read(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "design model             lumped" in out and "gains K" in out and "theta=12.25" in out
     assert "spec (Table 5.1)" in out and "all specs" in out
+
+
+def test_no_exception_hides_its_cause():
+    # issue 9 item 7: translate a library error with `raise ... from exc`, never `from None`
+    import ast
+
+    hidden = []
+    for path in sorted((ROOT / "src" / "flexlink").rglob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if (
+                isinstance(node, ast.Raise)
+                and isinstance(node.cause, ast.Constant)
+                and node.cause.value is None
+            ):
+                hidden.append(f"{path.relative_to(ROOT)}:{node.lineno}")
+    assert not hidden, hidden
