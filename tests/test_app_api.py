@@ -11,6 +11,7 @@ import contextlib
 import io
 import json
 import os
+import tempfile
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -114,21 +115,16 @@ def test_exported_design_is_what_run_experiment_reads(client, tmp_path):
 
 
 def test_compare_and_identify_an_uploaded_log_equal_cli(client):
-    log = os.path.join(DATA, "voltage_step")
-    # a log without a reference needs a target (issue 11)
-    ref = cli_json("compare", log, "lumped", "--target", "60", "--json")
-    r = client.post(
-        "/api/compare",
-        json={"model": "lumped", "target": 60,
-              "log": upload("log.parquet", "voltage_step", meta=True)},
-    )  # fmt: skip
-    assert r.status_code == 200, r.text
-    got = r.json()["compare"]
-    assert got["log"] == "log.parquet"  # the uploaded file's name, not a server path
-    assert {k: v for k, v in got.items() if k != "log"} == {
-        k: v for k, v in ref.items() if k != "log"
-    }
-    assert len(r.json()["traces"]["t"]) > 100
+    for run, target in [("voltage_step", 30.0), ("voltage_pulse", 10.0)]:
+        opts, argv = {"target": target}, ["--target", repr(target)]
+        ref = cli_json("compare", os.path.join(DATA, run), "lumped", *argv, "--json")
+        body = {"model": "lumped", "log": upload("log.parquet", run, meta=True), **opts}
+        r = client.post("/api/compare", json=body)
+        assert r.status_code == 200, r.text
+        got = r.json()["compare"]
+        assert got["log"] == "log.parquet"  # the uploaded file's name, not a server path
+        assert _drop_paths(got) == _drop_paths(ref)
+        assert len(r.json()["traces"]["t"]) > 100
     ref_id = cli_json("identify", os.path.join(DATA, "free_vibration"), "--json")
     r = client.post(
         "/api/identify", json={"log": upload("fv.parquet", "free_vibration", meta=True)}
@@ -162,8 +158,8 @@ HOSTILE = [
     ({**THESIS, "set": {"Ks": "().__class__.__base__"}}, 422, "must be a number"),
     ({**THESIS, "model": "beam", "set": {"N": 10**9}}, 413, "limit"),
     ({**THESIS, "model": "thesis-rayleigh", "set": {"N": 100000}}, 413, "limit"),
-    ({**THESIS, "model": "/etc/passwd"}, 400, "never files"),
-    ({**THESIS, "model": "../../models/data/x.toml"}, 400, "never files"),
+    ({**THESIS, "model": "/etc/passwd"}, 400, "never other files"),
+    ({**THESIS, "model": "../../models/data/x.toml"}, 400, "never other files"),
     ({**THESIS, "plot": "/tmp/flexlink-pwned.png"}, 400, "server files"),
     ({**THESIS, "csv": "/tmp/flexlink-pwned.csv"}, 400, "server files"),
     ({"model": "lumped", "kind": "design", "design": "/etc/passwd"}, 400, "reads a file"),
@@ -209,18 +205,21 @@ def test_upload_file_names_are_names_not_paths(client, name):
     assert "log.name" in r.json()["error"]
 
 
-def test_broken_uploads_refused_with_the_importers_message(client):
-    bad = {"name": "log.csv", "data": base64.b64encode(b"t,theta\n0,1\n").decode()}
+def test_broken_uploads_refused_with_the_importers_message(client, monkeypatch):
+    made = []  # the server runs in this process: record the upload directories it makes
+    real = tempfile.mkdtemp
+    monkeypatch.setattr(tempfile, "mkdtemp", lambda *a, **k: made.append(real(*a, **k)) or made[-1])
+    bad = {"name": "mine.csv", "data": base64.b64encode(b"t,theta\n0,1\n0.001,2\n").decode()}
     r = client.post("/api/compare", json={"model": "lumped", "log": bad})
-    assert r.status_code == 422 and "missing column 'alpha'" in r.json()["error"]
+    assert r.status_code == 422 and "alpha" in r.json()["error"], r.text
+    assert r.json()["error"].startswith("mine.csv")  # named as uploaded, not a server path
+    assert "/dev/shm" not in r.json()["error"] and "flexlink-upload" not in r.json()["error"]
     r = client.post(
         "/api/compare", json={"model": "lumped", "log": {"name": "a.csv", "data": "@@"}}
     )
     assert r.status_code == 400 and "base64" in r.json()["error"]
     # nothing left behind in the in-memory upload area
-    shm = "/dev/shm" if os.path.isdir("/dev/shm") else None
-    if shm:
-        assert not [f for f in os.listdir(shm) if f.startswith("flexlink-upload-")]
+    assert made and not [d for d in made if os.path.exists(d)]
 
 
 def test_twenty_concurrent_requests_served(client, url):
@@ -250,25 +249,28 @@ def test_older_request_of_a_page_is_superseded(client):
 
 
 def test_automatic_design_in_a_worker_equals_cli_and_reports_progress(client):
-    ref = cli_json("step", "lumped", "--auto", "--json")
+    ref = cli_json("step", "lumped", "--auto", "--t-end", "2", "--json")
     seen = []
+    finished = threading.Event()
 
     def poll():
-        for _ in range(600):
+        while True:  # until the design's answer has arrived, then once more
+            last = finished.is_set()
             r = client.get("/api/progress/auto-test")
             if r.status_code == 200:
                 seen.append(r.json()["progress"])
-                if r.json()["state"] == "done":
-                    return
+            if last:
+                return
             time.sleep(0.05)
 
     t = threading.Thread(target=poll)
     t.start()
     r = client.post(
         "/api/step",
-        json={"model": "lumped", "kind": "auto"},
+        json={"model": "lumped", "kind": "auto", "t_end": 2},
         headers={"X-Flexlink-Job": "auto-test"},
     )
+    finished.set()
     t.join()
     assert r.status_code == 200, r.text
     assert r.json() == ref
@@ -306,7 +308,7 @@ def test_kinds_come_from_the_step_parser(client):
     k = client.get("/api/kinds").json()
     assert [x["kind"] for x in k["kinds"]][:3] == ["lqr", "place", "auto"]
     names = {o["name"]: o for o in k["options"]}
-    assert names["Q"]["kind"] == "lqr" and names["seed"]["kind"] == "auto"
+    assert "lqr" in names["Q"]["kinds"] and "auto" in names["seed"]["kinds"]
     assert "design" not in [x["kind"] for x in k["kinds"]]  # it reads a server file
     assert k["spec_defaults"]["settling_time"] == 1.0  # Table 5.1
 
@@ -324,15 +326,40 @@ def test_page_is_self_contained(client):
 
 def test_cli_app_warns_off_loopback(capsys, monkeypatch):
     import flexlink.app as app_mod
+    from flexlink.cli.app import BLAS_ENV
 
     calls = []
     monkeypatch.setattr("uvicorn.run", lambda *a, **k: calls.append(k))
+    for var in BLAS_ENV:
+        monkeypatch.delenv(var, raising=False)
     assert main(["app", "--host", "0.0.0.0", "--port", "8051"]) == 0
     err = capsys.readouterr().err
     assert "warning" in err and "0.0.0.0" in err
     assert calls[0]["host"] == "0.0.0.0" and calls[0]["port"] == 8051
+    assert all(os.environ[v] == "1" for v in BLAS_ENV)  # one BLAS thread per computation
     assert main(["app"]) == 0
     assert "warning" not in capsys.readouterr().err
     assert calls[1]["host"] == "127.0.0.1" and calls[1]["port"] == 8050
     assert app_mod.is_loopback("::1")
     assert main(["app", "--port", "70000"]) == 2
+
+
+def _untimed(d: dict) -> dict:
+    """Without the controller's measured computing time (differs run to run)."""
+    return {k: v for k, v in d.items() if k != "time_per_sample_s"}
+
+
+def test_sampled_controller_kinds_equal_cli(client):
+    kinds = [k["kind"] for k in client.get("/api/kinds").json()["kinds"]]
+    if "pid" not in kinds:
+        pytest.skip("this CLI has no --pid")
+    body = {"model": "lumped", "kind": "pid", "kp": 20, "kd": 1.5}
+    ref = _untimed(cli_json("step", "lumped", "--pid", "--kp", "20", "--kd", "1.5", "--json"))
+    assert _untimed(client.post("/api/step", json=body).json()) == ref
+    run = client.post("/api/run", json=body).json()
+    assert _untimed(run["step"]) == ref and len(run["curves"]["t"]) > 100
+    # a worker kind (sliding mode) gives the CLI's answer too
+    ref = _untimed(cli_json("step", "lumped", "--smc", "--json"))
+    r = client.post("/api/step", json={"model": "lumped", "kind": "smc"})
+    assert r.status_code == 200, r.text
+    assert _untimed(r.json()) == ref

@@ -137,7 +137,7 @@ function renderKind() {
     box.appendChild(o);
   }
   for (const o of S.kinds.options) {
-    if (o.kind !== kind) continue;
+    if (!(o.kinds || []).includes(kind)) continue;
     const w = optionInput(o);
     if (o.name === "Q" || o.name === "R") {
       const t = THESIS[S.model.name];
@@ -204,7 +204,7 @@ function syncQSliders() {
 function renderCommon() {
   const box = $("#common-options"); box.innerHTML = "";
   for (const o of S.kinds.options) {
-    if (o.kind || o.name === "spec" || o.name === "map_gains") continue;
+    if ((o.kinds && o.kinds.length) || o.name === "spec" || o.name === "map_gains") continue;
     box.appendChild(optionInput(o));
   }
 }
@@ -249,12 +249,14 @@ function body() {
 }
 
 // ------------------------------------------------------------------ computing
+// kinds the server computes in a worker process (seconds): progress and cancel shown
+const SLOW_KINDS = ["auto", "mpc", "hinf", "h2", "smc"];
+function slowKind(b) { return SLOW_KINDS.includes(b.kind) || b.auto === true; }
 let debounceTimer = null;
 function changed() {
   S.stats.lastInputAt = performance.now();
   clearTimeout(debounceTimer);
-  const auto = $("#kind").value === "auto";
-  debounceTimer = setTimeout(compute, auto ? 400 : 30);
+  debounceTimer = setTimeout(compute, slowKind(body()) ? 400 : 30);
 }
 
 async function compute() {
@@ -263,11 +265,11 @@ async function compute() {
   if (S.job) { fetch(`/api/cancel/${S.job}`, { method: "POST" }).catch(() => {}); }
   const ctrl = new AbortController(); S.ctrl = ctrl;
   const seq = ++S.seq;
-  const isAuto = b.kind === "auto";
+  const isAuto = slowKind(b);
   const job = isAuto ? `${CLIENT}-${seq}` : null;
   S.job = job;
   const t0 = performance.now();
-  status(isAuto ? "automatic design…" : "computing…", true);
+  status(isAuto ? `${b.kind} design…` : "computing…", true);
   if (isAuto) startProgress(job, ctrl);
   try {
     const { data, computeMs } = await api("/api/run", b, { seq, signal: ctrl.signal, job });
@@ -301,7 +303,7 @@ function startProgress(job, ctrl) {
   }, 250);
   $("#cancel").onclick = () => {
     fetch(`/api/cancel/${job}`, { method: "POST" }).catch(() => {});
-    ctrl.abort(); stopProgress(); status("automatic design cancelled");
+    ctrl.abort(); stopProgress(); status("design cancelled");
   };
 }
 function stopProgress() { clearInterval(progressTimer); $("#progress-box").hidden = true; }
@@ -383,11 +385,18 @@ function renderSpecTable() {
   sum.className = s.specs.passed ? "pass" : "fail";
   sum.dataset.passed = String(s.specs.passed);
   const mt = $("#metric-table tbody"); mt.innerHTML = "";
+  const row = (k, v, metric) => {
+    const tr = document.createElement("tr");
+    const attr = metric ? ` data-metric="${k}" data-value="${v}"` : "";
+    tr.innerHTML = `<td>${k}</td><td${attr}>${fmt(v)}</td>`;
+    mt.appendChild(tr);
+  };
   for (const [k, v] of Object.entries(s)) {
     if (k in s.specs.table || ["specs", "K", "states", "flags"].includes(k)) continue;
-    const tr = document.createElement("tr");
-    tr.innerHTML = `<td>${k}</td><td data-metric="${k}" data-value="${v}">${fmt(v)}</td>`;
-    mt.appendChild(tr);
+    if (v !== null && typeof v === "object" && !Array.isArray(v)) {
+      // a controller's own report (e.g. the PID's gains): one row per scalar entry
+      for (const [k2, v2] of Object.entries(v)) if (v2 === null || typeof v2 !== "object") row(`${k}.${k2}`, v2, false);
+    } else if (!Array.isArray(v)) row(k, v, true);
   }
   if (s.flags && s.flags.length) {
     const tr = document.createElement("tr");
@@ -548,12 +557,13 @@ async function logRequest(which) {
       const cur = S.lastBody || body();
       b = { log, model: cur.model };
       if (cur.set) b.set = cur.set;
-      if ($("#closed-loop").checked) {
-        if (cur.kind && cur.kind !== "auto") {
-          b.kind = cur.kind;
-          for (const k of ["Q", "R", "place", "integral", "q_integral", "feedforward", "shaping"]) if (k in cur) b[k] = cur[k];
-        } else b.closed_loop = true;
+      const replay = $("#replay").value;
+      if (replay === "log") b.closed_loop = true;
+      if (replay === "form") {
+        b.kind = cur.kind;
+        for (const k of ["Q", "R", "place", "integral", "q_integral", "feedforward", "shaping", "seed", "margin"]) if (k in cur) b[k] = cur[k];
       }
+      if ($("#log-target").value !== "") b.target = +$("#log-target").value;
     } else b = { log };
     const { data } = await api(`/api/${which}`, b);
     showLog(which, logf.name, data);
@@ -598,7 +608,16 @@ async function init() {
     S.models = models.models; S.kinds = kinds; S.specDefaults = kinds.spec_defaults;
   } catch (e) { showError("cannot reach the flexlink server: " + e.message); return; }
   const ms = $("#model");
-  for (const m of S.models) { const o = document.createElement("option"); o.value = o.textContent = m.name; ms.appendChild(o); }
+  const groups = {};
+  for (const m of S.models) {
+    const src = m.source || "bundled";
+    if (!groups[src]) {
+      groups[src] = document.createElement("optgroup");
+      groups[src].label = src === "bundled" ? "flexible-link models" : "example model files";
+      ms.appendChild(groups[src]);
+    }
+    const o = document.createElement("option"); o.value = o.textContent = m.name; groups[src].appendChild(o);
+  }
   const ks = $("#kind");
   for (const k of S.kinds.kinds) { const o = document.createElement("option"); o.value = o.textContent = k.kind; ks.appendChild(o); }
   ms.value = "lumped"; ks.value = "lqr";
@@ -606,8 +625,8 @@ async function init() {
   ms.addEventListener("change", () => { selectModel(ms.value); changed(); });
   ks.addEventListener("change", () => { renderKind(); changed(); });
   $("#form").addEventListener("submit", (e) => e.preventDefault());
-  $("#form").addEventListener("input", (e) => { if (!e.target.dataset.slider && !e.target.dataset.q && !e.target.dataset.rslider && e.target.type !== "file") changed(); });
-  $("#form").addEventListener("change", (e) => { if (e.target.tagName === "SELECT" && e.target.id !== "model" && e.target.id !== "kind") changed(); });
+  $("#form").addEventListener("input", (e) => { if (!e.target.dataset.slider && !e.target.dataset.q && !e.target.dataset.rslider && e.target.type !== "file" && !e.target.closest("#log-box")) changed(); });
+  $("#form").addEventListener("change", (e) => { if (e.target.tagName === "SELECT" && e.target.id !== "model" && e.target.id !== "kind" && !e.target.closest("#log-box")) changed(); });
   $("#reset-params").onclick = () => { renderParams(); changed(); };
   $("#pin").onclick = pin; $("#unpin").onclick = unpin;
   $("#export-design").onclick = exportDesign; $("#export-csv").onclick = exportCsv;
