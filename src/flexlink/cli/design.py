@@ -23,6 +23,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_controller_args(p)
     p.add_argument("--target-deg", type=float, default=80.0, help="step for --auto (deg)")
     p.add_argument("--t-end", type=float, default=5.0, help="horizon for --auto (s)")
+    from .step import add_joint_target_arg
+
+    add_joint_target_arg(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -130,6 +133,8 @@ def run(args: argparse.Namespace) -> int:
     from ..errors import DesignError
     from ._control_args import controller_from_args, has_controller
 
+    if args.model == "arm" and (has_controller(args) or args.target):
+        return _run_arm(args)
     lin = load_from_args(args).linearize().dense()
     if not has_controller(args):
         if args.json:
@@ -157,6 +162,29 @@ def run(args: argparse.Namespace) -> int:
     else:
         _print_text(d)
     return 0 if d.get("feasible", True) else 1
+
+
+def _run_arm(args: argparse.Namespace) -> int:
+    from ..control.arm import arm_design
+    from ..errors import DesignError
+    from .step import arm_args
+
+    sets, targets, kind, opts = arm_args(args)
+    if not kind:
+        raise DesignError("give a controller for the arm: --lqr or --pid (joint PD)")
+    d = arm_design(sets, targets, kind, **opts)
+    if args.json:
+        print_json(d)
+        return 0
+    print(f"{d['kind']} for the arm, targets {d['targets_deg']} deg, inputs {d['inputs']}")
+    if "K" in d:
+        print(f"K: {len(d['K'])} x {len(d['K'][0])} on {len(d['states'])} states; "
+              f"discrete closed loop {'stable' if d['stable'] else 'UNSTABLE'}")  # fmt: skip
+        ev = d["closed_loop_eigenvalues"][:6]
+        print("slowest closed-loop poles: " + ", ".join(f"{a:.4g}{b:+.4g}j" for a, b in ev))
+    else:
+        print(f"Kp {d['Kp']}, Kd {d['Kd']} (omega_c {d['omega_c']:.4g} rad/s)")
+    return 0
 
 
 def _print_text(d: dict) -> None:

@@ -13,7 +13,71 @@ from typing import Any
 from ._common import add_model_arg, add_set_arg, atomic_write, load_from_args, print_json
 from ._control_args import add_controller_args
 
-__all__ = ["register", "run", "step_result"]
+__all__ = ["register", "run", "step_result", "add_joint_target_arg", "arm_args"]
+
+
+def add_joint_target_arg(p: argparse.ArgumentParser) -> None:
+    """``--target theta_k=ANGLE`` (repeatable): joint targets of the ``arm`` model."""
+    p.add_argument(
+        "--target",
+        action="append",
+        default=[],
+        metavar="theta_k=ANGLE",
+        help="arm: target of joint k with its unit, e.g. theta_1=30deg (repeatable; a bare "
+        "number is --target-deg)",
+    )
+
+
+def _split_targets(args: argparse.Namespace) -> list[str]:
+    """Joint targets (``NAME=VALUE``); a bare number is the ``--target-deg`` it used to
+    abbreviate."""
+    from ..errors import DesignError
+
+    joint = []
+    for item in getattr(args, "target", []) or []:
+        if "=" in item:
+            joint.append(item)
+            continue
+        try:
+            args.target_deg = float(item)
+        except ValueError as exc:
+            raise DesignError(f"--target {item!r}: expected theta_k=ANGLE or degrees") from exc
+    return joint
+
+
+_ARM_UNSUPPORTED = ("place", "auto", "design", "mpc", "hinf", "h2", "smc", "shaping",
+                    "integral", "feedforward", "map_gains", "Q", "ki", "k_alpha")  # fmt: skip
+
+
+def arm_args(args: argparse.Namespace) -> tuple[dict, dict, str, dict]:
+    """``(sets, targets, kind, options)`` of an ``arm`` design or step from the CLI options.
+
+    ``--lqr`` is the MIMO LQR, ``--pid`` the decentralised joint PD (``--kp``/``--kd`` in
+    N m/rad and N m s/rad on every joint); other controller options are refused by name.
+    """
+    from ..bondgraph.params import parse_assignments
+    from ..control.arm import parse_joint_targets
+    from ..errors import DesignError
+
+    targets = parse_joint_targets(_split_targets(args))
+    for opt in _ARM_UNSUPPORTED:
+        v = getattr(args, opt, None)
+        if v not in (None, False, "", []):
+            flag = opt.replace("_", "-") if opt != "Q" else "Q"
+            raise DesignError(f"--{flag} is not available for the arm: use --lqr or --pid")
+    if getattr(args, "lqr", False) and getattr(args, "pid", False):
+        raise DesignError("choose one of --lqr and --pid")
+    kind = "pd" if getattr(args, "pid", False) else "lqr" if getattr(args, "lqr", False) else ""
+    opts: dict = {}
+    if getattr(args, "R", None) is not None:
+        try:
+            opts["R"] = float(args.R)
+        except ValueError as exc:
+            raise DesignError(f"--R {args.R!r}: the arm takes one number (R = r I)") from exc
+    for k in ("kp", "kd"):
+        if getattr(args, k, None) is not None:
+            opts[k.capitalize()] = float(getattr(args, k))
+    return parse_assignments(getattr(args, "set", [])), targets, kind, opts
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -30,6 +94,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_controller_args(p)
     p.add_argument("--voltage", type=float, help="open-loop voltage step (V) instead of a loop")
     p.add_argument("--target-deg", type=float, default=80.0, help="step target (deg), default 80")
+    add_joint_target_arg(p)
     p.add_argument("--t-end", type=float, default=5.0, help="simulated time (s), default 5")
     p.add_argument("--dt", type=float, default=1e-3, help="report grid (s), default 1e-3")
     p.add_argument("--delay", type=float, default=0.0, help="transport delay (s)")
@@ -108,9 +173,48 @@ def step_result(args: argparse.Namespace, lin: Any = None) -> tuple:
     return out, res, lin, target, c
 
 
+def _run_arm(args: argparse.Namespace) -> int:
+    from ..control.arm import arm_step
+    from ..errors import DesignError
+    from ._control_args import specs_from_args
+
+    for opt in ("voltage", "vmax", "sample_rate", "plot", "csv"):
+        if getattr(args, opt, None) is not None:
+            raise DesignError(f"--{opt.replace('_', '-')} is not available for the arm yet")
+    if args.delay:
+        raise DesignError("--delay is not available for the arm yet")
+    sets, targets, kind, opts = arm_args(args)
+    if not kind:
+        raise DesignError("give a controller for the arm: --lqr or --pid (joint PD)")
+    out, _ = arm_step(sets, targets, kind, t_end=float(args.t_end), dt=float(args.dt),
+                      specs=specs_from_args(args), **opts)  # fmt: skip
+    rc = 1 if out["message"] else 0  # the loop blew up: what was computed is printed
+    if args.json:
+        print_json(out)
+        return rc
+    print(f"{out['kind']} on the nonlinear arm, {out['t_end']:g} s")
+    for name, m in out["outputs"].items():
+        print(f"{name} -> {m['target_deg']:g} deg: settling {m['settling_time']:.3f} s, "
+              f"overshoot {m['overshoot_pct']:.1f} %, error {m['steady_state_error_pct']:.2f} %  "
+              f"specs {'met' if m['specs']['passed'] else 'NOT met'}")  # fmt: skip
+    for name, a in out["links"].items():
+        print(f"{name}: max {a['max_deflection_deg']:+.2f} deg (limit {a['limit_deg']})")
+    for name, u in out["inputs"].items():
+        print(f"{name}: peak {u['peak']:.4g} {u['unit']} (limit {u['limit']})")
+    if out["message"]:
+        print(out["message"])
+    return rc
+
+
 def run(args: argparse.Namespace) -> int:
     from ._control_args import specs_from_args
 
+    if args.model == "arm":
+        return _run_arm(args)
+    if _split_targets(args):
+        from ..errors import DesignError
+
+        raise DesignError("--target theta_k=ANGLE is for the arm model; use --target-deg")
     out, res, lin, target, _ = step_result(args)
     md = {k: v for k, v in out.items() if k not in ("specs", "K", "states")}
     specs = specs_from_args(args)

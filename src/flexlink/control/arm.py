@@ -33,7 +33,15 @@ from ..errors import DesignError
 from ..metrics import StepMetrics, step_metrics
 from ..sim.controller import Controller
 
-__all__ = ["ArmLQR", "ArmJointPD", "ArmClosedLoop", "arm_closed_loop"]
+__all__ = [
+    "ArmLQR",
+    "ArmJointPD",
+    "ArmClosedLoop",
+    "arm_closed_loop",
+    "parse_joint_targets",
+    "arm_step",
+    "arm_design",
+]
 
 
 def _target_model(sets: Mapping[str, Any], targets: Mapping[str, float]):
@@ -245,3 +253,185 @@ def arm_closed_loop(controller: ArmLQR | ArmJointPD, *, t_end: float, dt: float)
             res.t, outs[name], target=float(target), alpha=outs[f"alpha_{k}"], u=res.u[:, j]
         )
     return ArmClosedLoop(res.t, outs, res.u, metrics, res.message)
+
+
+_UNITS = {"torque": "N m", "current": "A", "voltage": "V"}
+
+
+def parse_joint_targets(items: Any) -> dict[str, float]:
+    """``["theta_1=30deg", "theta_2=-0.35rad"]`` -> ``{"theta_1": 0.5236, ...}`` (rad).
+
+    The unit is required (``deg`` or ``rad``): the CLI's joint targets are not guessed.
+
+    Examples
+    --------
+    >>> {k: round(v, 6) for k, v in parse_joint_targets(["theta_1=30deg", "theta_2=-0.1rad"]).items()}
+    {'theta_1': 0.523599, 'theta_2': -0.1}
+    """
+    out: dict[str, float] = {}
+    for item in items or []:
+        name, eq, val = str(item).partition("=")
+        name, val = name.strip(), val.strip().lower()
+        if not eq or not name:
+            raise DesignError(f"--target {item!r}: expected NAME=VALUE, e.g. theta_1=30deg")
+        for unit, scale in (("deg", np.pi / 180.0), ("rad", 1.0)):
+            if val.endswith(unit):
+                try:
+                    v = float(val[: -len(unit)]) * scale
+                except ValueError as exc:
+                    raise DesignError(f"--target {item!r}: {val!r} is not an angle") from exc
+                break
+        else:
+            raise DesignError(
+                f"--target {item!r}: give the unit, e.g. {name}=30deg or {name}=0.52rad"
+            )
+        if not np.isfinite(v):
+            raise DesignError(f"--target {item!r}: not finite")
+        if name in out:
+            raise DesignError(f"--target {name} given twice")
+        out[name] = v
+    return out
+
+
+def _controller(
+    sets: Mapping[str, Any],
+    targets: Mapping[str, float],
+    kind: str,
+    *,
+    dt: float,
+    R: float | None = None,  # noqa: N803
+    Kp: float | None = None,  # noqa: N803
+    Kd: float | None = None,  # noqa: N803
+) -> ArmLQR | ArmJointPD:
+    if kind == "lqr":
+        if Kp is not None or Kd is not None:
+            raise DesignError("--kp/--kd go with --pid (the joint PD), not --lqr")
+        n_in = len(_target_model(sets, targets)[0].system.inputs)
+        Rm = None if R is None else float(R) * np.eye(n_in)
+        return ArmLQR(sets, targets, R=Rm, dt=dt)
+    if kind == "pd":
+        if R is not None:
+            raise DesignError("--R goes with --lqr")
+        return ArmJointPD(sets, targets, Kp=Kp, Kd=Kd, dt=dt)
+    raise DesignError(f"arm: controller {kind!r} is not available (use --lqr or --pid)")
+
+
+def arm_design(
+    sets: Mapping[str, Any],
+    targets: Mapping[str, float],
+    kind: str = "lqr",
+    *,
+    dt: float = 1e-3,
+    R: float | None = None,  # noqa: N803
+    Kp: float | None = None,  # noqa: N803
+    Kd: float | None = None,  # noqa: N803
+) -> dict[str, Any]:
+    """The ``flexlink design arm --json`` object: gains, states, closed-loop poles.
+
+    For the LQR: the discrete closed-loop poles of the arm linearised at the target
+    pose (``closed_loop_poles_z``) and their continuous equivalents ``log(z)/dt``
+    (``closed_loop_eigenvalues``, ``[re, im]`` pairs); ``stable`` is ``max |z| < 1``.
+    """
+    c = _controller(sets, targets, kind, dt=dt, R=R, Kp=Kp, Kd=Kd)
+    d: dict[str, Any] = {
+        "kind": c.kind,
+        "model": "arm",
+        "targets_deg": {k: float(np.rad2deg(v)) for k, v in sorted(targets.items())},
+        "inputs": list(c.outputs),
+        "dt": dt,
+        "controller": c.to_dict(),
+    }
+    if isinstance(c, ArmLQR):
+        z = np.asarray(c.closed_loop_poles, complex)
+        s = np.log(z) / dt
+        order = np.argsort(np.abs(s))
+        d["K"] = c.K.tolist()
+        d["states"] = list(c.inputs)
+        d["closed_loop_poles_z"] = [[float(p.real), float(p.imag)] for p in z[order]]
+        d["closed_loop_eigenvalues"] = [[float(p.real), float(p.imag)] for p in s[order]]
+        d["stable"] = bool(np.max(np.abs(z)) < 1.0)
+    else:
+        d["Kp"] = c.Kp.tolist()
+        d["Kd"] = c.Kd.tolist()
+        d["omega_c"] = float(c.omega_c)
+        d["joints"] = [f"theta_{int(nm.rpartition('_')[2])}" for nm in c.outputs]
+    return d
+
+
+def arm_step(
+    sets: Mapping[str, Any],
+    targets: Mapping[str, float],
+    kind: str = "lqr",
+    *,
+    t_end: float = 5.0,
+    dt: float = 1e-3,
+    specs: Any = None,
+    R: float | None = None,  # noqa: N803
+    Kp: float | None = None,  # noqa: N803
+    Kd: float | None = None,  # noqa: N803
+) -> tuple[dict[str, Any], ArmClosedLoop]:
+    """The ``flexlink step arm --json`` object and the run behind it.
+
+    The closed loop runs on the nonlinear arm (:func:`arm_closed_loop`). Table 5.1
+    (``specs``, :class:`flexlink.control.specs.Specs`) is applied per joint and per link:
+    ``outputs[theta_k]`` holds joint k's step metrics (``max_deflection_deg`` of link k's
+    ``alpha_k``, ``peak_voltage`` the peak of joint k's input in its unit) and their spec
+    table (``peak_voltage`` checked only for a voltage drive: Table 5.1's limit is in V);
+    ``links[alpha_k]`` the largest ``|alpha_k|`` of every link against
+    ``max_deflection_deg``; ``inputs[u_k]`` the peak ``|u_k|`` with its unit and limit
+    (``null`` when the set gives none).
+    """
+    from .specs import Specs
+
+    if not targets:
+        raise DesignError("give the joint targets: --target theta_1=30deg [--target theta_2=...]")
+    specs = specs if specs is not None else Specs()
+    c = _controller(sets, targets, kind, dt=dt, R=R, Kp=Kp, Kd=Kd)
+    run = arm_closed_loop(c, t_end=t_end, dt=dt)
+    s = c.model.system
+    outputs: dict[str, Any] = {}
+    passed = run.message is None
+    for name in sorted(run.metrics):
+        k = int(name.rpartition("_")[2])
+        jk = s.cfg.joints[k - 1]
+        md = run.metrics[name].to_dict()
+        sp = specs if jk.drive == "voltage" else specs.with_overrides(peak_voltage=None)
+        table = sp.check(md).to_dict()
+        passed = passed and table["passed"]
+        unit = _UNITS[jk.drive]
+        outputs[name] = {**md, "input_unit": unit, "target_deg": float(np.rad2deg(targets[name])),
+                         "specs": table}  # fmt: skip
+    links: dict[str, Any] = {}
+    lim_a = specs.max_deflection_deg
+    for k in range(1, s.n + 1):
+        a = run.outputs[f"alpha_{k}"]
+        peak = float(np.rad2deg(a[np.argmax(np.abs(a))])) if a.size else float("nan")
+        ok = None if lim_a is None else bool(abs(peak) <= lim_a)
+        passed = passed and ok is not False
+        links[f"alpha_{k}"] = {"max_deflection_deg": peak, "limit_deg": lim_a, "passed": ok}
+    inputs: dict[str, Any] = {}
+    for j, (nm, k) in enumerate(zip(s.inputs, s.input_joint, strict=True)):
+        drive = s.cfg.joints[k].drive
+        lim = specs.peak_voltage if drive == "voltage" else None
+        peak = float(np.max(np.abs(run.u[:, j]))) if run.u.size else float("nan")
+        ok = None if lim is None else bool(peak <= lim)
+        passed = passed and ok is not False
+        inputs[nm] = {"peak": peak, "unit": _UNITS[drive], "limit": lim, "passed": ok}
+    out: dict[str, Any] = {
+        "kind": c.kind,
+        "model": "arm",
+        "simulation": "nonlinear",
+        "t_end": float(run.t[-1]) if run.t.size else 0.0,
+        "dt": dt,
+        "targets_deg": {k: float(np.rad2deg(v)) for k, v in sorted(targets.items())},
+        "outputs": outputs,
+        "links": links,
+        "inputs": inputs,
+        "passed": bool(passed),
+        "message": run.message,
+        "controller": c.to_dict(),
+    }
+    if isinstance(c, ArmLQR):
+        out["K"] = c.K.tolist()
+        out["states"] = list(c.inputs)
+    return out, run
