@@ -72,6 +72,7 @@ __all__ = [
     "LinkBody",
     "link_body",
     "ArmSpec",
+    "pose_map",
 ]
 
 _JH = np.array([[0.0, -1.0], [1.0, 0.0]])
@@ -717,3 +718,64 @@ SPEC = ArmSpec(
     parameters=arm_parameters(),
     build=_build,
 )
+
+
+def pose_map(
+    sets: Mapping[str, Any] | None = None,
+    *,
+    joint: int = 2,
+    angles: Any = None,
+    n: int = 2,
+) -> dict[str, Any]:
+    """The first ``n`` natural frequencies of the arm linearised at each angle of ``joint``.
+
+    The pose map of issue 10 (first two frequencies against the elbow angle 0 ... 180 deg)
+    as data. Rigid-body modes (driven or free joints without feedback, ``omega_n = 0``)
+    are left out: ``omega_k`` are the flexible modes, lowest first, from the eigenvalues
+    of the linearisation (``|lambda|``, the undamped frequency when ``zeta = 0``).
+
+    Parameters
+    ----------
+    sets : mapping, optional
+        The arm's parameters (``--set`` values); default De Luca's arm.
+    joint : int, default 2
+        The joint (1-based) whose pose ``q_joint`` is swept.
+    angles : array_like, optional
+        Angles (rad); default 0 ... 180 deg in 5 deg steps.
+    n : int, default 2
+
+    Returns
+    -------
+    dict
+        ``{"joint": k, "angle_deg": [...], "omega": [[omega_1, ..., omega_n], ...]}``
+        (rad/s, one row per angle) and ``"sets"``.
+
+    Examples
+    --------
+    >>> m = pose_map({"N": 2}, angles=[0.0, np.pi / 2])
+    >>> m["angle_deg"], len(m["omega"][0])
+    ([0.0, 90.0], 2)
+    """
+    base = dict(sets or {})
+    cfg = resolve_arm(base)
+    if not 1 <= int(joint) <= cfg.n_links:
+        raise ParameterError(f"pose_map: joint {joint} does not exist (n_links = {cfg.n_links})")
+    if n < 1:
+        raise ParameterError(f"pose_map: n must be at least 1, got {n}")
+    qs = np.deg2rad(np.arange(0.0, 180.0 + 1e-9, 5.0)) if angles is None else angles
+    qs = np.asarray(qs, float).reshape(-1)
+    rows = []
+    for q in qs:
+        A = ArmSystem(resolve_arm({**base, f"q_{int(joint)}": float(q)})).linearize()[0]
+        ev = np.linalg.eigvals(A)
+        scale = float(np.max(np.abs(ev))) if ev.size else 1.0
+        osc = np.sort(np.abs(ev[ev.imag > 1e-7 * scale]))
+        if osc.size < n:
+            raise ParameterError(f"pose_map: the arm has {osc.size} flexible modes, asked for {n}")
+        rows.append([float(w) for w in osc[:n]])
+    return {
+        "joint": int(joint),
+        "angle_deg": [float(np.rad2deg(q)) for q in qs],
+        "omega": rows,
+        "sets": base,
+    }
