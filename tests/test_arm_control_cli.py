@@ -106,3 +106,15 @@ def test_parse_joint_targets():
     assert parse_joint_targets(["theta_1=90deg"])["theta_1"] == pytest.approx(np.pi / 2)
     with pytest.raises(DesignError, match="twice"):
         parse_joint_targets(["theta_1=1deg", "theta_1=2deg"])
+
+
+def test_without_joint_targets_step_arm_keeps_its_single_loop_shape(capsys):
+    # the existing contract: step arm --lqr (no --target theta_k=...) is the generic
+    # single-loop step on the linearisation, with the single-link JSON keys
+    out = _json(capsys, ["step", "arm", "--lqr", *SETS, "--t-end", "1", "--json"])
+    assert "settling_time" in out and "outputs" not in out
+
+
+def test_design_joint_targets_are_for_the_arm(capsys):
+    assert main(["design", "lumped", "--lqr", "--target", "theta_1=1deg"]) == 2
+    assert "for the arm model" in capsys.readouterr().err

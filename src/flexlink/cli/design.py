@@ -132,8 +132,11 @@ def run(args: argparse.Namespace) -> int:
     from ..control.analysis import controllability, observability
     from ..errors import DesignError
     from ._control_args import controller_from_args, has_controller
+    from .step import _split_targets
 
-    if args.model == "arm" and (has_controller(args) or args.target):
+    if _split_targets(args):  # joint targets: the arm's MIMO design at the target pose
+        if args.model != "arm":
+            raise DesignError("--target theta_k=ANGLE is for the arm model")
         return _run_arm(args)
     lin = load_from_args(args).linearize().dense()
     if not has_controller(args):

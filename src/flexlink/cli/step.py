@@ -209,9 +209,9 @@ def _run_arm(args: argparse.Namespace) -> int:
 def run(args: argparse.Namespace) -> int:
     from ._control_args import specs_from_args
 
-    if args.model == "arm":
-        return _run_arm(args)
-    if _split_targets(args):
+    if _split_targets(args):  # joint targets: the arm's MIMO loop on the nonlinear arm
+        if args.model == "arm":
+            return _run_arm(args)
         from ..errors import DesignError
 
         raise DesignError("--target theta_k=ANGLE is for the arm model; use --target-deg")
