@@ -34,7 +34,7 @@ from .causality import Causality, assign_causality
 from .diagnostics import Diagnostic
 from .elements import Input
 from .flat import FlatGraph, merge_groups, natural_key
-from .laws import LAWS, STORAGE, field_matrix, is_zero_source, source_value, state_name
+from .laws import LAWS, SOURCES, STORAGE, field_matrix, is_zero_source, source_value, state_name
 from .linear import LinearModel
 
 __all__ = [
@@ -118,7 +118,7 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
     bonds = flat.bonds
     nb = len(bonds)
     nv = 2 * nb
-    names = sorted(els, key=natural_key)
+    names = flat.names
     ports: list[tuple[str, str]] = []
     for n in names:
         el = els[n]
@@ -127,7 +127,7 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
     pidx = {p: i for i, p in enumerate(ports)}
     s = len(ports)
     # a source of constant value 0 is a constraint (a clamp, a free end), not an input
-    input_sources = [n for n in names if els[n].kind in ("Se", "Sf") and not is_zero_source(els[n])]
+    input_sources = [n for n in names if els[n].kind in SOURCES and not is_zero_source(els[n])]
     inputs = []
     for n in input_sources:
         v = els[n].params.get("effort", els[n].params.get("flow"))
@@ -163,11 +163,11 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
         Msys = (sp.identity(nv, format="csc") - Gm.tocsc()).tocsc()
         try:
             lu = spla.splu(Msys)
-        except RuntimeError:
+        except RuntimeError as exc:
             names_ = "; ".join(", ".join(lp) for lp in loops)
             raise CausalityError(
                 f"algebraic loop cannot be solved (singular): elements {names_}"
-            ) from None
+            ) from exc
         Zd = lu.solve(Hm.toarray()) if ncol else np.zeros((nv, 0))
         if not np.all(np.isfinite(Zd)):
             names_ = "; ".join(", ".join(lp) for lp in loops)
@@ -289,6 +289,12 @@ def linearize_flat(
     derivative causality, the merging of ports that integrate the same variable,
     the state matrices, the outputs, and the dropping of constant states.
     """
+    if flat.state_dependent:  # moduli or sources of states/inputs: about the operating point
+        from .nonlinear import NonlinearSystem
+
+        if outputs:
+            raise ModelError("extra outputs of a state-dependent graph: declare them on the graph")
+        return NonlinearSystem(flat).linearize()
     asm = assemble(flat, caus)
     red = _Reduction.of(asm)
     P = _integral_rates(asm, red)
@@ -433,7 +439,7 @@ def _eliminate_dependent(asm: Assembly, red: _Reduction) -> None:
         # only the columns of Phi_i that are not empty (the independent inertias,
         # not the C ports) need a solve
         used = np.nonzero(np.diff(Phi_i.indptr))[0]
-        S_used = -lu.solve(Phi_i[:, used].toarray()) if len(used) else np.zeros((nd, 0))
+        S_used = -_lu_solve(lu, Phi_i[:, used].toarray()) if len(used) else np.zeros((nd, 0))
     except RuntimeError as exc:
         who = sorted({p[0] for p in dep})
         raise CausalityError(
@@ -441,6 +447,33 @@ def _eliminate_dependent(asm: Assembly, red: _Reduction) -> None:
             f"(singular constraint): {', '.join(who)}"
         ) from exc
     red.used, red.S_used = used, np.ascontiguousarray(S_used)
+
+
+def _lu_solve(lu: Any, B: np.ndarray) -> np.ndarray:
+    """``A^-1 B`` from SuperLU's sparse factors ``Pr A Pc = L U``, for many columns.
+
+    SuperLU's own ``solve`` takes seconds for a few thousand right-hand sides (the
+    merged inertias of a fine FE beam); substituting row by row through the sparse
+    triangular factors, each row one vectorised operation over all columns, costs
+    ``nnz(L + U)`` times the number of columns.
+    """
+    n = B.shape[0]
+    Y = np.empty((n, B.shape[1]))
+    Y[lu.perm_r] = B  # Pr B
+    for T, rows in ((sp.csr_matrix(lu.L), range(n)), (sp.csr_matrix(lu.U), range(n - 1, -1, -1))):
+        indptr, indices, data = T.indptr, T.indices, T.data
+        for i in rows:
+            a, b = indptr[i], indptr[i + 1]
+            cols, vals = indices[a:b], data[a:b]
+            diag = vals[cols == i]
+            off = cols != i
+            if off.any():
+                Y[i] -= vals[off] @ Y[cols[off]]
+            if diag.size and diag[0] != 1.0:
+                Y[i] /= diag[0]
+    X = np.empty_like(Y)
+    X[np.argsort(lu.perm_c)] = Y  # Pc Y: X[i] = Y[perm_c^-1 ... ] (see the test)
+    return X
 
 
 def _check_eliminable(Phi: sp.csc_matrix, dep: list[tuple[str, str]], s: int, m: int) -> None:
@@ -499,7 +532,8 @@ def _state_matrices(red: _Reduction, P: sp.csc_matrix, s: int, m: int) -> tuple[
     Uu_pc = Uu[:, pc]
     # R (P_d S) U and R (P_zd S) U: the sparse factors first, then one dense product
     # each with S (the corrections live in the columns `used`)
-    X = _times_selection((Rsel @ P_dd).tocsr() @ red.S_used, Uu_pc)  # nw x npc
+    S_pc = _times_selection(red.S_used, Uu_pc)  # S U restricted to the columns pc
+    X = np.asarray((Rsel @ P_dd).tocsr() @ S_pc)  # nw x npc
     W = -X
     W[pc, np.arange(len(pc))] += 1.0
     try:
@@ -507,7 +541,7 @@ def _state_matrices(red: _Reduction, P: sp.csc_matrix, s: int, m: int) -> tuple[
     except np.linalg.LinAlgError as exc:
         raise CausalityError("merged storage has a singular generalised inertia") from exc
     red.winv = _BlockInverse(pc, notpc, W11inv, W[notpc], nw)
-    Y = _times_selection((Rsel @ P_zd).tocsr() @ red.S_used, Uu_pc)  # nw x npc
+    Y = np.asarray((Rsel @ P_zd).tocsr() @ S_pc)  # nw x npc
     A = base.toarray()
     A[:, pc] += Y
     red.winv.right_inplace(A)
@@ -582,6 +616,9 @@ def _outputs(
                 Drow = Drow + SZ @ B
             rows_C.append(sp.csr_matrix(Crow))
             rows_D.append(sp.csr_matrix(Drow))
+        if oname in flat.gains:
+            rows_C[-1] = rows_C[-1] * flat.gains[oname]
+            rows_D[-1] = rows_D[-1] * flat.gains[oname]
         names.append(oname)
     C = sp.vstack(rows_C, format="csr") if rows_C else sp.csr_matrix((0, nw))
     D = sp.vstack(rows_D, format="csr") if rows_D else sp.csr_matrix((0, m))
@@ -673,7 +710,7 @@ def negative_elements(flat: FlatGraph) -> list[Diagnostic]:
 def element_diagnostics(flat: FlatGraph) -> list[Diagnostic]:
     """Flag zero or negative R, C, I and non-symmetric or indefinite field matrices."""
     out: list[Diagnostic] = []
-    for n in sorted(flat.elements, key=natural_key):
+    for n in flat.names:
         el = flat.elements[n]
         k = el.kind
         if k in ("R", "C", "I"):
@@ -684,6 +721,8 @@ def element_diagnostics(flat: FlatGraph) -> list[Diagnostic]:
             if callable(v):
                 continue
             v = float(v)
+            if k == "C" and key == "K" and v == 0.0:
+                continue  # no stiffness: a displacement or angle state (BondGraph.angle)
             if v <= 0.0:
                 level = "warning" if (k == "R" and v == 0.0) else "flag"
                 out.append(

@@ -38,7 +38,7 @@ from ..errors import CausalityError, ModelError
 from .causality import assign_causality
 from .elements import Input
 from .flat import merge_groups, natural_key
-from .laws import LAWS, is_zero_source, state_name, sym_matrix
+from .laws import LAWS, SOURCES, is_zero_source, state_name, sym_matrix
 from .linear import LinearModel
 
 __all__ = ["SymbolicModel", "symbolic_equations"]
@@ -211,10 +211,15 @@ def symbolic_equations(graph: Any) -> SymbolicModel:
     """Symbolic state equations of a :class:`~flexlink.bondgraph.graph.BondGraph`."""
     import sympy
 
+    if getattr(graph, "_states", None) or getattr(graph, "_inputs", None):
+        raise ModelError(
+            f"{graph.name!r}: the symbolic path is for linear graphs; this one has state "
+            "symbols or declared inputs (use linearize() about an operating point)"
+        )
     flat = graph.flatten(symbolic=True)
     caus = assign_causality(flat)
     els = flat.elements
-    names = sorted(els, key=natural_key)
+    names = flat.names
     nb = len(flat.bonds)
     e = sympy.symbols(f"e0:{nb}") if nb else ()
     f = sympy.symbols(f"f0:{nb}") if nb else ()
@@ -222,7 +227,7 @@ def symbolic_equations(graph: Any) -> SymbolicModel:
     pidx = {p: i for i, p in enumerate(ports)}
     zsym = [sympy.Symbol(f"z_{i}") for i in range(len(ports))]
     dsym = [sympy.Symbol(f"d_{i}") for i in range(len(ports))]
-    sources = [n for n in names if els[n].kind in ("Se", "Sf") and not is_zero_source(els[n])]
+    sources = [n for n in names if els[n].kind in SOURCES and not is_zero_source(els[n])]
     inputs = []
     for n in sources:
         v = els[n].params.get("effort", els[n].params.get("flow"))

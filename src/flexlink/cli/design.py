@@ -3,8 +3,18 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
-from ._common import add_model_arg, add_set_arg, load_from_args, print_json
+from ._common import (
+    add_model_arg,
+    add_quiet_arg,
+    add_set_arg,
+    atomic_write,
+    check_output_path,
+    load_from_args,
+    print_json,
+    progress,
+)
 from ._control_args import add_controller_args
 
 __all__ = ["register", "run", "design_dict"]
@@ -23,7 +33,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_controller_args(p)
     p.add_argument("--target-deg", type=float, default=80.0, help="step for --auto (deg)")
     p.add_argument("--t-end", type=float, default=5.0, help="horizon for --auto (s)")
+    from .step import add_joint_target_arg
+
+    add_joint_target_arg(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--out",
+        metavar="FILE.json",
+        help="also write the design (the --json object) to FILE.json, the file that "
+        "'flexlink step/run-experiment --design' read",
+    )
+    add_quiet_arg(p)
     p.set_defaults(func=run)
 
 
@@ -129,7 +149,14 @@ def run(args: argparse.Namespace) -> int:
     from ..control.analysis import controllability, observability
     from ..errors import DesignError
     from ._control_args import controller_from_args, has_controller
+    from .step import _split_targets
 
+    if args.out:
+        check_output_path(args.out, "--out", formats=("json",))
+    if _split_targets(args):  # joint targets: the arm's MIMO design at the target pose
+        if args.model != "arm":
+            raise DesignError("--target theta_k=ANGLE is for the arm model")
+        return _run_arm(args)
     lin = load_from_args(args).linearize().dense()
     if not has_controller(args):
         if args.json:
@@ -145,18 +172,57 @@ def run(args: argparse.Namespace) -> int:
             "give a design: --lqr [--Q ... --R ...], --place=LIST, --auto, or one of --pid, "
             "--mpc, --hinf, --h2, --smc"
         )
-    c = controller_from_args(args, lin)
+    with progress(args, "searching LQR weights (--auto)") if args.auto else _nothing():
+        c = controller_from_args(args, lin)
     from ._advanced_args import is_sampled
 
     if is_sampled(c):  # PID, MPC, H-inf, SMC
         d = sampled_design_dict(lin, c, args)
     else:
         d = design_dict(lin, c)
+    if args.out:
+        import json
+
+        from ._common import to_jsonable
+
+        text = json.dumps(to_jsonable(d), indent=1, allow_nan=False) + "\n"
+        atomic_write(args.out, lambda tmp: open(tmp, "w", encoding="utf-8").write(text))
     if args.json:
         print_json(d)
     else:
         _print_text(d)
+        if args.out:
+            print(f"design written to {args.out} (read it with --design {args.out})")
     return 0 if d.get("feasible", True) else 1
+
+
+def _nothing() -> Any:
+    import contextlib
+
+    return contextlib.nullcontext()
+
+
+def _run_arm(args: argparse.Namespace) -> int:
+    from ..control.arm import arm_design
+    from ..errors import DesignError
+    from .step import arm_args
+
+    sets, targets, kind, opts = arm_args(args)
+    if not kind:
+        raise DesignError("give a controller for the arm: --lqr or --pid (joint PD)")
+    d = arm_design(sets, targets, kind, **opts)
+    if args.json:
+        print_json(d)
+        return 0
+    print(f"{d['kind']} for the arm, targets {d['targets_deg']} deg, inputs {d['inputs']}")
+    if "K" in d:
+        print(f"K: {len(d['K'])} x {len(d['K'][0])} on {len(d['states'])} states; "
+              f"discrete closed loop {'stable' if d['stable'] else 'UNSTABLE'}")  # fmt: skip
+        ev = d["closed_loop_eigenvalues"][:6]
+        print("slowest closed-loop poles: " + ", ".join(f"{a:.4g}{b:+.4g}j" for a, b in ev))
+    else:
+        print(f"Kp {d['Kp']}, Kd {d['Kd']} (omega_c {d['omega_c']:.4g} rad/s)")
+    return 0
 
 
 def _print_text(d: dict) -> None:

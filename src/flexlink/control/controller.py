@@ -294,6 +294,9 @@ def controller_from_dict(d: dict[str, Any], plant: LinearModel | None = None) ->
 
 def with_feedforward(c: StateFeedback, plant: LinearModel) -> StateFeedback:
     """A copy with ``N̄`` set so that the closed-loop DC gain ``θ/θ_ref`` is exactly 1."""
+    from ._system import as_linear_model
+
+    plant = as_linear_model(plant, fn="with_feedforward")  # also a control/scipy StateSpace
     if c.Ki is not None:
         return replace(c)  # integral action already removes the error
     base = replace(c, Nbar=1.0)
@@ -314,8 +317,10 @@ def lqr_integral(
     ``[K, k_z]`` computed with weight ``diag(Q, q_integral)``; the controller is then
     ``u = K(r e_θ - x) + K_i z`` with ``K_i = -k_z`` and ``ż = r - θ``.
     """
+    from ._system import as_linear_model
     from .lqr import lqr, parse_weight
 
+    plant = as_linear_model(plant, fn="lqr_integral")  # also a control/scipy StateSpace
     A = as_dense(plant.A)
     B = as_dense(plant.B)
     n, m = B.shape

@@ -62,6 +62,7 @@ class ModelFile:
         capsules: dict[str, _ContainerSpec],
         capsule_order: list[str],
         roles: dict[str, tuple[str, int | None]],
+        signals: tuple[list[str], list[Any], dict[str, tuple[Any, int | None]]],
         lines: LineIndex,
         max_elements: int,
     ):
@@ -74,6 +75,7 @@ class ModelFile:
         self._capsules = capsules
         self._capsule_order = capsule_order
         self._roles = roles
+        self._inputs, self._states, self._initial = signals
         self._lines = lines
         self._max_elements = max_elements
         self.values: dict[str, Any] = parameters.defaults()
@@ -108,7 +110,7 @@ class ModelFile:
         try:
             return self.parameters.resolve(overrides)
         except ModelError as exc:
-            raise _attach(exc, self.path, exc.line) from None
+            raise _attach(exc, self.path, exc.line) from exc
 
     def numeric_values(self, values: Mapping[str, Any]) -> dict[str, float]:
         """Numeric parameters and derived quantities as floats."""
@@ -120,7 +122,7 @@ class ModelFile:
             try:
                 env[name] = _num(val, env)
             except ModelError as exc:
-                raise _attach(exc, self.path, line, f"derived quantity {_r(name)}: ") from None
+                raise _attach(exc, self.path, line, f"derived quantity {_r(name)}: ") from exc
         return env
 
     def build(self, values: Mapping[str, Any] | None = None) -> Any:
@@ -143,11 +145,11 @@ class ModelFile:
         try:
             return self._build(vals)
         except ModelError as exc:
-            raise self.error(exc) from None
+            raise self.error(exc) from exc
         except (RecursionError, MemoryError, OverflowError) as exc:
             raise ModelFileError(
                 f"model too large or too deeply nested ({type(exc).__name__})", file=self.path
-            ) from None
+            ) from exc
 
     def linearize(self, graph: BondGraph) -> LinearModel:
         """Linearise ``graph`` (built from this file), within the elimination limit.
@@ -206,7 +208,26 @@ class ModelFile:
                 target = self._resolve_ref(cs, cs.expose[port], counts, vals, None)
                 cap.expose(port, target)
             caps[cname] = cap
-        self._fill(g, self._top, env, vals, caps, counts)
+        for name in self._inputs:
+            g.input(name)
+        self._fill(g, self._top, env, vals, caps, counts, outputs=False)
+        for st in self._states:
+            try:
+                if st.angle is not None:
+                    g.angle(
+                        st.symbol, self._resolve_path(self._top, st.angle, counts, vals, st.line)
+                    )
+                else:
+                    el = self._resolve_path(self._top, st.element, counts, vals, st.line)
+                    g.state(st.symbol, el, st.port)
+            except ModelError as exc:
+                raise self.error(exc, st.line) from exc
+        for key, (val, line) in self._initial.items():
+            try:
+                g.initial(key, _num(val, env))
+            except ModelError as exc:
+                raise self.error(exc, line) from exc
+        self._fill_outputs(g, self._top, env, vals, counts)
         g.flatten()  # connection checks: dangling ports, doubly bonded ports, ...
         return g
 
@@ -218,6 +239,8 @@ class ModelFile:
         vals: dict[str, Any],
         caps: dict[str, Any],
         counts: _RepeatCounter,
+        *,
+        outputs: bool = True,
     ) -> None:
         for es in cs.elements:
             if not es.when.holds(vals):
@@ -226,7 +249,7 @@ class ModelFile:
             try:
                 cont.add(es.kind, es.name, **params)
             except ModelError as exc:
-                raise self.error(exc, es.line) from None
+                raise self.error(exc, es.line) from exc
         for ins in cs.instances:
             if not ins.when.holds(vals):
                 continue
@@ -238,7 +261,7 @@ class ModelFile:
                     n = counts.count(ins)
                     cont.chain(caps[ins.capsule], ins.name, n, link=ins.link, **params)
             except ModelError as exc:
-                raise self.error(exc, ins.line) from None
+                raise self.error(exc, ins.line) from exc
         for bs in cs.bonds:
             if not bs.when.holds(vals):
                 continue
@@ -247,15 +270,30 @@ class ModelFile:
             try:
                 cont.bond(a, b)
             except ModelError as exc:
-                raise self.error(exc, bs.line) from None
+                raise self.error(exc, bs.line) from exc
+        if outputs:
+            self._fill_outputs(cont, cs, env, vals, counts)
+
+    def _fill_outputs(
+        self,
+        cont: Any,
+        cs: _ContainerSpec,
+        env: dict[str, float],
+        vals: dict[str, Any],
+        counts: _RepeatCounter,
+    ) -> None:
         for os_ in cs.outputs:
             if not os_.when.holds(vals):
                 continue
-            el = self._resolve_path(cs, os_.element, counts, vals, os_.line)
+            gain = 1.0 if os_.gain is None else _num(os_.gain, env)
             try:
-                cont.output(os_.name, el, os_.variable)
+                if os_.expr is not None:
+                    cont.output(os_.name, expr=os_.expr, gain=gain)
+                    continue
+                el = self._resolve_path(cs, os_.element, counts, vals, os_.line)
+                cont.output(os_.name, el, os_.variable, gain=gain)
             except ModelError as exc:
-                raise self.error(exc, os_.line) from None
+                raise self.error(exc, os_.line) from exc
 
     def _resolve_path(
         self,
@@ -346,7 +384,7 @@ class _RepeatCounter:
         except ModelError as exc:
             raise _attach(
                 exc, self.mf.path, ins.repeat_line, f"instance {ins.name!r} repeat: "
-            ) from None
+            ) from exc
         if v != int(v) or v < 1:
             raise ParameterError(
                 f"instance {ins.name!r}: repeat = {ins.repeat.text!r} = {v:g} must be an "
