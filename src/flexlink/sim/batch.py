@@ -558,9 +558,16 @@ def _loop_chunk(
         xn = _matvec(PhiT, x, tx)
         xn += _matvec(GamT, u, tg)
         x, tx = xn, x
-    Y = np.empty((Nc, T, p + m))
-    Y[:, :, :p] = np.einsum("pic,tic->ctp", CT, X, optimize=True)
-    if hasD:
-        Y[:, :, :p] += np.einsum("pjc,tjc->ctp", DT, U, optimize=True)
-    Y[:, :, p:] = U.transpose(2, 0, 1)
-    return Y
+    # y = C x + D u, one output row at a time on the (T, Nc) planes; coefficients that
+    # are zero for every plant (C selecting states) are skipped
+    Yt = np.zeros((p + m, T, Nc))
+    for q in range(p):
+        for i in range(n):
+            if np.any(CT[q, i]):
+                Yt[q] += X[:, i, :] * CT[q, i]
+        if hasD:
+            for j in range(m):
+                if np.any(DT[q, j]):
+                    Yt[q] += U[:, j, :] * DT[q, j]
+    Yt[p:] = U.transpose(1, 0, 2)
+    return Yt.transpose(2, 1, 0)  # (Nc, T, p + m), a view
