@@ -15,7 +15,7 @@ import pytest
 
 from flexlink.cli import main
 from flexlink.models.registry import load_model
-from flexlink.rig.compare import compare_log, nrmse_fit
+from flexlink.rig.compare import ReplayDiverged, compare_log, nrmse_fit
 from flexlink.rig.io import load_log
 
 
@@ -78,6 +78,6 @@ def test_alpha_has_the_arms_sign_convention(lab, lin, replayed):
     flipped = copy.deepcopy(lab.meta["controller"])
     for s in flipped["stages"]:
         s["K"] = [s["K"][0], -s["K"][1], s["K"][2], -s["K"][3]]
-    with pytest.warns(RuntimeWarning):
-        bad = compare_log(lab, lin, controller=flipped)["fit"]
-    assert not all(math.isfinite(v) and v > 0 for v in bad.values())
+    # the flipped loop runs away: refused with a named reason, never scored
+    with pytest.warns(RuntimeWarning), pytest.raises(ReplayDiverged, match="diverged"):
+        compare_log(lab, lin, controller=flipped)

@@ -160,3 +160,26 @@ def test_multi_joint_replay_with_the_gains_found_in_the_file(tmp_path):
     plot_compare(r, log, str(tmp_path / "lab.png"))
     assert (tmp_path / "lab.png").stat().st_size > 10_000
     json.dumps({k: v for k, v in r.items() if not k.startswith("_")}, default=float)
+
+
+def test_a_diverging_replay_is_refused_not_scored(tmp_path, lumped, capsys):
+    # positive feedback through the hub angle: the replayed loop is unstable, so a fit of
+    # the log by it would be a number that describes nothing (exit 3, a named reason)
+    import dataclasses
+
+    from flexlink.cli import main
+    from flexlink.rig.compare import ReplayDiverged
+
+    lin, c = lumped
+    p = _square_log(tmp_path, lin, c)
+    bad = dataclasses.replace(c, K=-np.abs(np.atleast_2d(c.K)) * 5.0)
+    ev = np.linalg.eigvals(np.asarray(lin.A) - np.asarray(lin.B) @ np.atleast_2d(bad.K))
+    assert ev.real.max() > 0  # independent check that this loop is unstable
+    with pytest.raises(ReplayDiverged, match="diverged"):
+        compare_log(load_log(str(p)), lin, controller=bad)
+    design = tmp_path / "bad.json"
+    design.write_text(json.dumps(bad.to_dict()))
+    rc = main(["compare", str(p), "lumped", "--design", str(design), "--json"])
+    err = capsys.readouterr()
+    assert rc == 3 and "not comparable: " in err.err and "diverged" in err.err
+    assert err.out == ""

@@ -99,12 +99,18 @@ def compare_result(args: argparse.Namespace, lin: Any = None) -> tuple[dict, Any
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..rig.compare import plot_compare
+    from ..rig.compare import ReplayDiverged, plot_compare
     from ._common import PLOT_FORMATS, check_output_path
 
     if args.plot:
         check_output_path(args.plot, "--plot", formats=PLOT_FORMATS)
-    r, log = compare_result(args)
+    try:
+        r, log = compare_result(args)
+    except ReplayDiverged as exc:
+        import sys
+
+        print(f"not comparable: {exc.reason}", file=sys.stderr)
+        return 3
     if args.plot:
         plot_compare(r, log, args.plot)
     pub = {k: v for k, v in r.items() if not k.startswith("_")}

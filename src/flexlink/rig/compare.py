@@ -49,7 +49,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from ..bondgraph.linear import LinearModel, as_dense
-from ..errors import DataError, DesignError
+from ..errors import DataError, DesignError, FlexlinkError
 from .experiment import step_metrics_of
 
 __all__ = [
@@ -62,11 +62,55 @@ __all__ = [
     "model_input_kind",
     "log_input_kind",
     "INPUT_KINDS",
+    "ReplayDiverged",
 ]
 
 INPUT_KINDS = ("voltage", "current", "torque")
 _INPUT_COLUMN = {"voltage": "applied_voltage", "current": "current", "torque": "torque"}
 _UNIT = {"voltage": "V", "current": "A", "torque": "N m"}
+
+
+class ReplayDiverged(FlexlinkError, ValueError):
+    """The model's replay of a log left the finite numbers: nothing to compare (CLI exit 3).
+
+    ``reason`` says when and how; no fit is reported for such a replay.
+    """
+
+    def __init__(self, reason: str):
+        self.reason = reason
+        super().__init__(reason)
+
+
+def _check_finite(sim: dict[str, np.ndarray], t: np.ndarray) -> None:
+    """Refuse a replay whose outputs are not finite (an unstable model-controller pair)."""
+    for name, y in sim.items():
+        y = np.asarray(y)
+        if y.dtype.kind != "f" or y.shape[:1] != t.shape[:1]:
+            continue
+        bad = ~np.isfinite(y.reshape(len(t), -1)).all(axis=1)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise ReplayDiverged(
+                f"the model's replay diverged at t = {float(t[k]):.4g} s ({name} not finite): "
+                "the model under this controller is unstable, so no fit describes the log"
+            )
+
+
+#: a replay whose hub angle grows beyond this many times the log's largest |θ| has diverged
+DIVERGED_RATIO = 1e3
+
+
+def _check_bounded(name: str, y: np.ndarray, yhat: np.ndarray, t: np.ndarray) -> None:
+    """Refuse a replay that ran away from the log (grew ``DIVERGED_RATIO`` times past it)."""
+    scale = DIVERGED_RATIO * max(float(np.nanmax(np.abs(y))), math.radians(1.0))
+    over = np.abs(np.asarray(yhat, float)) > scale
+    if over.any():
+        k = int(np.argmax(over))
+        raise ReplayDiverged(
+            f"the model's replay diverged: {name} passes {scale:.3g} rad "
+            f"({DIVERGED_RATIO:g} times the log's largest value) at t = {float(t[k]):.4g} s; "
+            "the model under this controller is unstable, so no fit describes the log"
+        )
 
 
 def nrmse_fit(y: np.ndarray, yhat: np.ndarray) -> float:
@@ -396,6 +440,7 @@ def compare_log(
             )
         sim = replay(lin, t, u_log, controller=controller if closed else None,
                      reference=log.columns.get("reference"), x0=x0, u_max=u_max)  # fmt: skip
+    _check_finite(sim, t)
     out: dict[str, Any] = {"log": log.source, "model": lin.name,
                            "mode": "closed-loop" if closed else "open-loop"}  # fmt: skip
     fit: dict[str, float] = {}
@@ -406,6 +451,7 @@ def compare_log(
         th, al = log.col("theta", k), log.col("alpha", k)
         sth, sal = sim[f"theta{sfx}"], sim[f"alpha{sfx}"]
         su = sim[f"u{sfx}"] if multi else sim["V"]
+        _check_bounded(f"theta{sfx}", th, sth, t)
         fit[f"theta{sfx}"] = nrmse_fit(th, sth)
         fit[f"alpha{sfx}"] = nrmse_fit(al, sal)
         ulog = log.col("current" if kind == "current" else "applied_voltage", k)
