@@ -69,3 +69,17 @@ def test_plot_returns_figure(bench, tmp_path):
     import matplotlib.pyplot as plt
 
     plt.close(fig)
+
+
+def test_sampled_controllers_in_montecarlo_and_run_experiment(tmp_path, capsys):
+    from flexlink.cli import main
+
+    pid = ["--pid", "--kp", "4", "--kd", "0.1", "--k-alpha", "-8"]
+    assert main(["montecarlo", "lumped", *pid, "--n", "4", "--t-end", "2", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["n"] == 4 and d["backend"] == "sampled" and 0 <= d["fraction_meeting_specs"] <= 1
+    out = tmp_path / "run"
+    assert main(["run-experiment", *pid, "--t-end", "1", "--out", str(out), "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["trip"] is None and abs(r["peak_voltage"]) <= 10.0
+    assert (out / "log.csv").exists()

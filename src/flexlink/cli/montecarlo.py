@@ -59,7 +59,18 @@ def run(args: argparse.Namespace) -> int:
     lin = load_model(args.model, over).linearize().dense()
     c = controller_from_args(args, lin)
     params = [s.strip() for s in args.params.split(",") if s.strip()] if args.params else None
-    res = monte_carlo(
+    from ._advanced_args import is_sampled
+
+    mc = monte_carlo
+    if is_sampled(c):  # PID, MPC, H-inf, SMC: each sample run sample by sample
+        from ..control.bench import monte_carlo_sampled
+
+        def mc(model, c, **kw):  # noqa: ANN001 - same call as monte_carlo
+            for k in ("backend", "n_jobs", "scheduler"):
+                kw.pop(k, None)
+            return monte_carlo_sampled(model, c, **kw)
+
+    res = mc(
         args.model,
         c,
         n=args.n,

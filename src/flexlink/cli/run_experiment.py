@@ -111,9 +111,17 @@ def run(args: argparse.Namespace) -> int:
         lin = design_model(args.model, parse_assignments(args.model_set))
         c = controller_from_args(args, lin)
         target = math.radians(args.target_deg)
-        ctl = rig_controller(c, lin, rig.dt, estimator=args.estimator, omega_c=args.omega_c,
-                             v_max=args.vmax)  # fmt: skip
-        reference = reference_of(c, target)
+        from ._advanced_args import is_sampled
+
+        if is_sampled(c):  # PID, MPC, H-inf, SMC (full-state ones get a Kalman filter)
+            from ..control.bench import rig_ready
+
+            ctl = rig_ready(c, lin, v_max=args.vmax)
+            reference = lambda t: target  # noqa: E731
+        else:
+            ctl = rig_controller(c, lin, rig.dt, estimator=args.estimator,
+                                 omega_c=args.omega_c, v_max=args.vmax)  # fmt: skip
+            reference = reference_of(c, target)
         meta.update(experiment="closed-loop", model=args.model, model_set=args.model_set,
                     design_model=lin.name, controller=c.to_dict(), target_deg=args.target_deg,
                     omega_c=args.omega_c, estimator=args.estimator)  # fmt: skip

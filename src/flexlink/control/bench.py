@@ -48,6 +48,8 @@ __all__ = [
     "state_feedback_controller",
     "KalmanWrapped",
     "PERTURBATIONS",
+    "rig_ready",
+    "monte_carlo_sampled",
 ]
 
 #: controller keys in bench order -> display name
@@ -604,3 +606,76 @@ def plot_bench(bench: BenchResult, path: str | None = None, *, fig: Any = None) 
 def _role_output(res: Any, role: str, default: str) -> str | None:
     name = (res.roles or {}).get(role, default)
     return name if name in res.outputs else None
+
+
+# -- the sampled controllers elsewhere: the rig, Monte Carlo ---------------------------------
+def rig_ready(c: Controller, plant: LinearModel, *, v_max: float = 10.0) -> Controller:
+    """``c`` as the rig runs it: reading the rig's ``theta`` and ``alpha`` only.
+
+    Output-feedback controllers (PID family, H∞/H2) already do; full-state ones (MPC,
+    sliding mode, LQR) get a steady-state Kalman filter on the design model
+    (:class:`KalmanWrapped`, which knows the clamp ``±v_max``).
+    """
+    from .simulate import deflection_output, hub_output
+
+    if c.assumptions().get("feedback") == "full state":
+        return KalmanWrapped(
+            c, plant, measured=(hub_output(plant), deflection_output(plant)), vmax=v_max
+        )
+    return c
+
+
+def monte_carlo_sampled(
+    model: str,
+    controller: Controller,
+    *,
+    n: int = 100,
+    perturb: float = 0.3,
+    seed: int = 0,
+    params: Sequence[str] | None = None,
+    base_overrides: Mapping[str, Any] | None = None,
+    specs: Specs | None = None,
+    options: Any = None,
+) -> Any:
+    """Monte Carlo of a sampled controller (PID, MPC, H∞, SMC): the parameter draws of
+    :func:`flexlink.control.montecarlo.sample_parameters`, each sample's step run by
+    :func:`flexlink.sim.closed_loop.simulate_loop` one after the other (``backend
+    "sampled"``; no batching: the controllers are not linear maps)."""
+    from ..metrics import SUMMARY_KEYS
+    from ..models.registry import load_model
+    from ..sim.options import StepOptions
+    from .montecarlo import MonteCarloResult, sample_parameters, summarize
+    from .simulate import metrics_of
+
+    specs = specs or Specs()
+    o = options if options is not None else StepOptions()
+    names, values = sample_parameters(
+        model, n, perturb=perturb, seed=seed, params=params, base_overrides=base_overrides
+    )
+    rows, passed = [], []
+    for row in values:
+        over = {**dict(base_overrides or {}), **dict(zip(names, map(float, row), strict=True))}
+        plin = load_model(model, over).linearize().dense()
+        try:
+            res = run_sampled(plin, controller, o.target, t_end=o.t_end, dt=o.dt, vmax=o.vmax,
+                              delay=o.delay)  # fmt: skip
+            md = metrics_of(res, plin, o.target).to_dict()
+        except (DesignError, ValueError):  # a diverging sample: every metric NaN
+            md = {k: math.nan for k in SUMMARY_KEYS}
+        rows.append([float(md[k]) for k in SUMMARY_KEYS])
+        passed.append(specs.check({k: md[k] for k in SUMMARY_KEYS}).passed)
+    M = np.asarray(rows)
+    metrics = {k: M[:, j] for j, k in enumerate(SUMMARY_KEYS)}
+    ok = np.asarray(passed, bool)
+    return MonteCarloResult(
+        n=n,
+        distribution={k: summarize(v) for k, v in metrics.items()},
+        fraction_meeting_specs=float(ok.mean()),
+        parameters=names,
+        perturb=perturb,
+        seed=seed,
+        samples=values,
+        metrics=metrics,
+        passed=ok,
+        backend="sampled",
+    )
