@@ -36,6 +36,7 @@ COMMANDS: tuple[str, ...] = (
     "import_",
     "data",
     "bench_controllers",
+    "app",
 )
 
 
