@@ -6,7 +6,8 @@ polish) is recorded. Shown side by side: the same run with warm start off (OSQP 
 from zero each sample) and the per-sample cost of the unconstrained equivalent (the
 discrete LQR gain, one matrix-vector product), i.e. what the constraints cost.
 
-Run: ``PYTHONPATH=src .venv/bin/python benchmarks/bench_mpc.py [--t-end 2] [--horizon 50]``
+Run: ``PYTHONPATH=src .venv/bin/python benchmarks/bench_mpc.py [--t-end 2] [--horizon 50]
+[--plants lumped,beam] [--no-cold]``
 """
 
 from __future__ import annotations
@@ -58,12 +59,17 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--t-end", type=float, default=2.0)
     ap.add_argument("--horizon", type=int, default=50)
+    ap.add_argument("--plants", default="lumped,beam", help="comma list: lumped, beam")
+    ap.add_argument("--no-cold", action="store_true", help="skip the cold-start comparison")
     a = ap.parse_args()
+    want = {p.strip() for p in a.plants.split(",")}
     print(
         f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}"
     )
     for name, ov in (("lumped", {}), ("beam", {"N": 10})):
-        for warm in (True, False):
+        if name not in want:
+            continue
+        for warm in (True,) if a.no_cold else (True, False):
             r = one(name, ov, a.horizon, a.t_end, warm)
             print(
                 f"{r['plant']:<16} n={r['states']:<3} QP vars {r['qp_variables']:<5} "

@@ -19,6 +19,7 @@ SCRIPTS = [
     "bench_montecarlo.py",
     "bench_rig.py",
     "bench_app.py",
+    "bench_mpc.py",
 ]
 
 
