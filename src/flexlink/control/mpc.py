@@ -13,9 +13,10 @@ the equilibrium that holds the hub at the reference,
 
 with ``P`` the solution of the discrete algebraic Riccati equation for ``(Φ, Γ, Q, R)``,
 so that without active constraints the first move is exactly the discrete LQR's
-``u = u_s − K x̃``. The sparse QP (states and inputs as variables) is set up once in
-OSQP; each sample only updates the bounds (``x̃_0`` and the reference) and warm-starts
-from the previous solution shifted by one sample.
+``u = u_s − K x̃``. The QP is set up once in OSQP — condensed by default (the inputs and
+slacks are the variables; the prediction is eliminated), or sparse (states as variables
+too) — and each sample only updates the linear cost and the bounds (``x̃_0`` and the
+reference) and warm-starts from the previous solution shifted by one sample.
 
 Infeasibility: the voltage box is always feasible, and the deflection limit is
 softened with an exact L1 penalty ``ρ₁`` (default 1e4 per rad and sample) plus a small
@@ -113,6 +114,7 @@ class MPC(Controller):
         soft_l2: float = SOFT_L2,
         eps: float = 1e-5,
         max_iter: int = 20000,
+        formulation: str = "condensed",
     ) -> None:
         import osqp
 
@@ -165,32 +167,16 @@ class MPC(Controller):
         self.inputs = tuple(plant.states)
         self.references = ("theta",)
         self.outputs = tuple(plant.inputs)
-        # -- the sparse QP: z = [x_1..x_N, u_0..u_{N-1}, s_1..s_N] -------------------
         ns = N if self.alpha_max is not None else 0
-        nx, nu = n * N, N
-        self._nx, self._nu, self._ns = nx, nu, ns
-        Pq = sp.block_diag(
-            [sp.kron(sp.eye(N - 1), self.Q), self.P, sp.kron(sp.eye(N), self.R)]
-            + ([self.soft_l2 * sp.eye(ns)] if ns else []),
-            format="csc",
-        )
-        Pq = 2.0 * Pq
-        q = np.r_[np.zeros(nx + nu), self.soft_l1 * np.ones(ns)]
-        # dynamics: x_{k+1} - Phi x_k - G u_k = 0 (x_0 known: -x_1 + G u_0 = -Phi x0)
-        Ax = sp.kron(sp.eye(N), -sp.eye(n)) + sp.kron(sp.eye(N, k=-1), sp.csc_matrix(Phi))
-        Bu = sp.kron(sp.eye(N), sp.csc_matrix(G))
-        Aeq = sp.hstack([Ax, Bu] + ([sp.csc_matrix((nx, ns))] if ns else []))
-        rows = [Aeq]
-        rows.append(
-            sp.hstack(
-                [sp.csc_matrix((nu, nx)), sp.eye(nu)] + ([sp.csc_matrix((nu, ns))] if ns else [])
+        if formulation not in ("condensed", "sparse"):
+            raise DesignError(
+                f"MPC formulation must be 'condensed' or 'sparse', got {formulation!r}"
             )
-        )
-        if ns:
-            Ca = sp.kron(sp.eye(N), sp.csc_matrix(self.c_alpha.reshape(1, -1)))
-            rows.append(sp.hstack([Ca, sp.csc_matrix((N, nu)), -sp.eye(ns)]))  # α - s ≤ amax
-            rows.append(sp.hstack([Ca, sp.csc_matrix((N, nu)), sp.eye(ns)]))  # α + s ≥ -amax
-            rows.append(sp.hstack([sp.csc_matrix((ns, nx + nu)), sp.eye(ns)]))  # s ≥ 0
+        self.formulation = formulation
+        if formulation == "sparse":
+            Pq, q, rows = self._sparse_qp(N, n, ns)
+        else:
+            Pq, q, rows = self._condensed_qp(N, n, ns)
         self._Acon = sp.vstack(rows, format="csc")
         self._solver = osqp.OSQP()
         l, u = self._bounds(np.zeros(n), np.zeros(n), np.zeros(1))
@@ -219,19 +205,86 @@ class MPC(Controller):
         self._softening = False
 
     # -- QP pieces ----------------------------------------------------------------------
+    def _sparse_qp(self, N: int, n: int, ns: int) -> tuple[Any, np.ndarray, list[Any]]:
+        """States and inputs as variables: ``z = [x_1..x_N, u_0..u_{N-1}, s_1..s_N]``."""
+        Phi, G = self.Phi, self.G
+        nx, nu = n * N, N
+        self._nx, self._nu, self._ns = nx, nu, ns
+        Pq = sp.block_diag(
+            [sp.kron(sp.eye(N - 1), self.Q), self.P, sp.kron(sp.eye(N), self.R)]
+            + ([self.soft_l2 * sp.eye(ns)] if ns else []),
+            format="csc",
+        )
+        q = np.r_[np.zeros(nx + nu), self.soft_l1 * np.ones(ns)]
+        # dynamics: x_{k+1} - Phi x_k - G u_k = 0 (x_0 known: -x_1 + G u_0 = -Phi x0)
+        Ax = sp.kron(sp.eye(N), -sp.eye(n)) + sp.kron(sp.eye(N, k=-1), sp.csc_matrix(Phi))
+        Bu = sp.kron(sp.eye(N), sp.csc_matrix(G))
+        zs = [sp.csc_matrix((nx, ns))] if ns else []
+        rows = [sp.hstack([Ax, Bu] + zs)]
+        rows.append(
+            sp.hstack(
+                [sp.csc_matrix((nu, nx)), sp.eye(nu)] + ([sp.csc_matrix((nu, ns))] if ns else [])
+            )
+        )
+        if ns:
+            Ca = sp.kron(sp.eye(N), sp.csc_matrix(self.c_alpha.reshape(1, -1)))
+            rows.append(sp.hstack([Ca, sp.csc_matrix((N, nu)), -sp.eye(ns)]))  # α - s ≤ amax
+            rows.append(sp.hstack([Ca, sp.csc_matrix((N, nu)), sp.eye(ns)]))  # α + s ≥ -amax
+            rows.append(sp.hstack([sp.csc_matrix((ns, nx + nu)), sp.eye(ns)]))  # s ≥ 0
+        return 2.0 * Pq, q, rows
+
+    def _condensed_qp(self, N: int, n: int, ns: int) -> tuple[Any, np.ndarray, list[Any]]:
+        """Inputs (and slacks) only: ``X = S_x x̃_0 + S_u U``, ``z = [u_0..u_{N-1}, s_1..s_N]``."""
+        Phi, G = self.Phi, self.G
+        Sx = np.zeros((N * n, n))
+        Su = np.zeros((N * n, N))
+        Pk = np.eye(n)
+        for k in range(N):  # x_{k+1} = Phi^(k+1) x_0 + sum_j Phi^(k-j) G u_j
+            Pk = Phi @ Pk
+            Sx[k * n : (k + 1) * n] = Pk
+        powG = [G[:, 0]]
+        for _ in range(N - 1):
+            powG.append(Phi @ powG[-1])
+        for k in range(N):
+            for j in range(k + 1):
+                Su[k * n : (k + 1) * n, j] = powG[k - j]
+        Qbar = scipy.linalg.block_diag(*([self.Q] * (N - 1) + [self.P]))
+        self._Sx, self._Su = Sx, Su
+        self._F = 2.0 * Su.T @ Qbar @ Sx  # q_U = F x̃_0
+        H = Su.T @ Qbar @ Su + np.kron(np.eye(N), self.R)
+        H = 0.5 * (H + H.T)
+        self._nx, self._nu, self._ns = 0, N, ns
+        Pq = sp.block_diag(
+            [sp.csc_matrix(H)] + ([self.soft_l2 * sp.eye(ns)] if ns else []), format="csc"
+        )
+        q = np.r_[np.zeros(N), self.soft_l1 * np.ones(ns)]
+        rows = [sp.hstack([sp.eye(N)] + ([sp.csc_matrix((N, ns))] if ns else []))]
+        if ns:
+            self._CaSx = np.kron(np.eye(N), self.c_alpha.reshape(1, -1)) @ Sx
+            CaSu = sp.csc_matrix(np.kron(np.eye(N), self.c_alpha.reshape(1, -1)) @ Su)
+            rows.append(sp.hstack([CaSu, -sp.eye(ns)]))
+            rows.append(sp.hstack([CaSu, sp.eye(ns)]))
+            rows.append(sp.hstack([sp.csc_matrix((ns, N)), sp.eye(ns)]))
+        return 2.0 * Pq, q, rows
+
     def _bounds(self, x0t: np.ndarray, xs: np.ndarray, us: np.ndarray) -> tuple[np.ndarray, ...]:
         N, n = self.horizon, self.plant.n_states
-        beq = np.zeros(N * n)
-        beq[:n] = -self.Phi @ x0t
         vb = self.vmax - self._backoff_u
         lu = np.full(N, -vb - us[0])
         uu = np.full(N, vb - us[0])
-        parts_l, parts_u = [beq, lu], [beq, uu]
+        if self.formulation == "sparse":
+            beq = np.zeros(N * n)
+            beq[:n] = -self.Phi @ x0t
+            parts_l, parts_u = [beq, lu], [beq, uu]
+            free = np.zeros(N)
+        else:
+            parts_l, parts_u = [lu], [uu]
+            free = self._CaSx @ x0t if self._ns else np.zeros(N)
         if self._ns:
             a_s = float(self.c_alpha @ xs)
             am = self.alpha_max - self._backoff_a
-            parts_l += [np.full(N, -np.inf), np.full(N, -am - a_s), np.zeros(N)]
-            parts_u += [np.full(N, am - a_s), np.full(N, np.inf), np.full(N, np.inf)]
+            parts_l += [np.full(N, -np.inf), -am - a_s - free, np.zeros(N)]
+            parts_u += [am - a_s - free, np.full(N, np.inf), np.full(N, np.inf)]
         return np.concatenate(parts_l), np.concatenate(parts_u)
 
     def _set_reference(self, r: float) -> None:
@@ -249,7 +302,11 @@ class MPC(Controller):
         self._set_reference(float(r))
         x0t = np.asarray(x, float) - self._xs
         l, u = self._bounds(x0t, self._xs, self._us)
-        self._solver.update(l=l, u=u)
+        if self.formulation == "condensed":
+            q = np.r_[self._F @ x0t, self.soft_l1 * np.ones(self._ns)]
+            self._solver.update(q=q, l=l, u=u)
+        else:
+            self._solver.update(l=l, u=u)
         if self._plan is not None:
             self._solver.warm_start(x=self._plan)
         res = self._solver.solve(raise_error=False)
@@ -275,12 +332,14 @@ class MPC(Controller):
         """The plan shifted by one sample (warm start), the last step repeated."""
         n, N = self.plant.n_states, self.horizon
         nx, nu = self._nx, self._nu
-        X = z[:nx].reshape(N, n)
         U = z[nx : nx + nu]
         S = z[nx + nu :]
-        Xs = np.vstack([X[1:], X[-1:]])
         Us = np.r_[U[1:], U[-1:]]
         Ss = np.r_[S[1:], S[-1:]] if S.size else S
+        if not nx:
+            return np.r_[Us, Ss]
+        X = z[:nx].reshape(N, n)
+        Xs = np.vstack([X[1:], X[-1:]])
         return np.r_[Xs.ravel(), Us, Ss]
 
     # -- the Controller contract --------------------------------------------------------
@@ -362,6 +421,7 @@ def mpc(
     soft_l1: float = SOFT_L1,
     soft_l2: float = SOFT_L2,
     eps: float = 1e-5,
+    formulation: str = "condensed",
 ) -> MPC:
     """Build an :class:`MPC` on ``plant``.
 
@@ -382,6 +442,10 @@ def mpc(
         Only used to normalise the default weights.
     soft_l1, soft_l2 : float
         Slack penalties of the softened deflection limit.
+    formulation : {"condensed", "sparse"}, default "condensed"
+        ``"condensed"``: the inputs (and slacks) are the only variables, the prediction
+        ``X = S_x x̃_0 + S_u U`` eliminated (N + N variables; fast on large models);
+        ``"sparse"``: the states are variables too, tied by the dynamics as equalities.
     eps : float, default 1e-5
         OSQP's absolute and relative tolerance (the solution is then polished); the
         deflection limit is tightened by ``10 eps`` rad so that it holds at every sample
@@ -407,4 +471,5 @@ def mpc(
         soft_l1=soft_l1,
         soft_l2=soft_l2,
         eps=eps,
+        formulation=formulation,
     )
