@@ -26,9 +26,11 @@ def lin():
 THESIS_Q = np.diag([150.0, 1.0, 1.0, 3.0])  # Appendix VI weights; LQR asks for ~17 V
 
 
-def test_unconstrained_mpc_equals_dlqr(lin):
+@pytest.mark.parametrize("formulation", ["condensed", "sparse"])
+def test_unconstrained_mpc_equals_dlqr(lin, formulation):
     T = 1e-3
-    c = mpc(lin, horizon=30, vmax=1e6, alpha_max_deg=None, Q=THESIS_Q, R=1.0, eps=1e-9)
+    c = mpc(lin, horizon=30, vmax=1e6, alpha_max_deg=None, Q=THESIS_Q, R=1.0, eps=1e-9,
+            formulation=formulation)  # fmt: skip
     Phi, G = discretize(lin.A.toarray() if hasattr(lin.A, "toarray") else lin.A, lin.B, T)
     K, _, _ = control.dlqr(np.asarray(Phi), np.asarray(G), THESIS_Q, np.eye(1))
     rng = np.random.default_rng(1)
@@ -46,10 +48,12 @@ def _cost(res, Q, R, r):
     return float(np.einsum("ki,ij,kj->", xt, Q, xt) + np.sum(res.u[:, 0] ** 2) * R)
 
 
-def test_limits_hold_and_cost_no_worse_than_clamped_lqr(lin):
+@pytest.mark.parametrize("formulation", ["condensed", "sparse"])
+def test_limits_hold_and_cost_no_worse_than_clamped_lqr(lin, formulation):
     r = math.radians(80.0)
     # the deflection limit is active during the swing (it also keeps V below 10 V here)
-    c = mpc(lin, horizon=50, vmax=10.0, alpha_max_deg=10.0, Q=THESIS_Q, R=1.0)
+    c = mpc(lin, horizon=50, vmax=10.0, alpha_max_deg=10.0, Q=THESIS_Q, R=1.0,
+            formulation=formulation)  # fmt: skip
     res = run_sampled(lin, c, r, t_end=2.0, vmax=10.0)
     tol_u, tol_a = 1e-6, math.radians(1e-4)
     assert np.max(np.abs(res.extra["u_cmd"])) <= 10.0 + tol_u
@@ -59,7 +63,8 @@ def test_limits_hold_and_cost_no_worse_than_clamped_lqr(lin):
     # cost: voltage limit only, MPC vs the dlqr gain clipped at 10 V (a heavier hub weight:
     # at 1 kHz the discrete LQR of the thesis's weights asks for only 8.2 V)
     Qh = np.diag([600.0, 1.0, 1.0, 3.0])
-    c2 = mpc(lin, horizon=50, vmax=10.0, alpha_max_deg=None, Q=Qh, R=1.0)
+    c2 = mpc(lin, horizon=50, vmax=10.0, alpha_max_deg=None, Q=Qh, R=1.0,
+             formulation=formulation)  # fmt: skip
     res_mpc = run_sampled(lin, c2, r, t_end=2.0, vmax=10.0)
     assert np.max(np.abs(res_mpc.extra["u_cmd"])) > 9.99  # the voltage limit is active
     assert np.max(np.abs(res_mpc.extra["u_cmd"])) <= 10.0 + tol_u
