@@ -22,6 +22,7 @@ SCRIPTS = [
     "bench_import.py",
     "bench_app.py",
     "bench_cli.py",
+    "bench_mpc.py",
 ]
 
 
