@@ -19,7 +19,7 @@ import time
 import control
 import numpy as np
 
-from flexlink.bondgraph.linear import LinearModel
+from flexlink.core.linear import LinearModel
 from flexlink.metrics import metrics_from_result, step_metrics_batch
 from flexlink.sim import StepOptions, batch_step, closed_loop_arrays, simulate_closed_loop
 from flexlink.sim.closed_loop import state_feedback

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexlink.bondgraph.linear import as_dense
+from flexlink.core.linear import as_dense
 from flexlink.models.registry import load_model
 
 NS = [1, 2, 3, 5, 7, 10, 20, 50, 100]

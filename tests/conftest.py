@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from flexlink.bondgraph.linear import LinearModel
+from flexlink.core.linear import LinearModel
 
 TABLE31 = dict(
     Ks=1.3,

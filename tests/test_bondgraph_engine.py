@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flexlink.bondgraph import BondGraph, Capsule, Input
-from flexlink.bondgraph.linear import as_dense
+from flexlink.core.linear import as_dense
 from flexlink.errors import CausalityError, ConnectionError_, ModelError, ParameterError
 
 

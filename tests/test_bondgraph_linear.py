@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from flexlink.bondgraph.linear import LinearModel, check_shapes
+from flexlink.core.linear import LinearModel, check_shapes
 from flexlink.errors import ShapeError
 from flexlink.models.registry import load_model
 

@@ -7,8 +7,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from flexlink.bondgraph import BondGraph, Input
-from flexlink.bondgraph.linear import as_dense
 from flexlink.bondgraph.nonlinear import NonlinearSystem
+from flexlink.core.linear import as_dense
 from flexlink.errors import CausalityError
 from flexlink.models.thesis_rayleigh import PARAMETERS, build_graph
 

@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from flexlink.bondgraph.linear import LinearModel
 from flexlink.control._sampled import step_of
 from flexlink.control.pid import PID, tune_pid
+from flexlink.core.linear import LinearModel
 from flexlink.errors import DesignError
 from flexlink.sim.closed_loop import closed_loop_matrices
 from flexlink.sim.options import StepOptions

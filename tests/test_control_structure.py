@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from flexlink.bondgraph.linear import LinearModel
 from flexlink.control.controller import (
     StateFeedback,
     controller_from_dict,
@@ -17,6 +16,7 @@ from flexlink.control.lqr import lqr
 from flexlink.control.mapping import map_controller, map_gains, thesis_mapping_spec
 from flexlink.control.observers import FilteredDifferentiator, kalman, luenberger
 from flexlink.control.shaping import ei, residual_vibration, zv, zvd
+from flexlink.core.linear import LinearModel
 from flexlink.errors import DesignError
 
 QV = "diag(1,1,1,2.5,0.001)"  # Appendix V

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flexlink.bondgraph.linear import as_dense
+from flexlink.core.linear import as_dense
 from flexlink.models.registry import load_model
 
 CASES = [

@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from flexlink.bondgraph.linear import as_dense
 from flexlink.cli import main
+from flexlink.core.linear import as_dense
 from flexlink.models.registry import load_model
 
 # Appendix III (and A.II.II), as printed

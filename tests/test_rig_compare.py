@@ -17,8 +17,8 @@ import scipy.io
 import scipy.linalg as sla
 from scipy.integrate import solve_ivp
 
-from flexlink.bondgraph.linear import LinearModel
 from flexlink.cli import main
+from flexlink.core.linear import LinearModel
 from flexlink.errors import DataError
 from flexlink.models.registry import load_model
 from flexlink.rig.compare import compare_log, plot_compare, split_steps

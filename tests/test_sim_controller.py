@@ -13,7 +13,7 @@ import control
 import numpy as np
 import pytest
 
-from flexlink.bondgraph.linear import LinearModel
+from flexlink.core.linear import LinearModel
 from flexlink.errors import FlexlinkError
 from flexlink.rig import VirtualRig
 from flexlink.sim import Controller, Step, StepOptions, simulate_loop, state_feedback

@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from flexlink.bondgraph.linear import LinearModel
+from flexlink.core.linear import LinearModel
 from flexlink.errors import FlexlinkError, ShapeError
 from flexlink.sim import (
     IntegralAction,

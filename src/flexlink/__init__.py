@@ -42,7 +42,7 @@ _LAZY: dict[str, tuple[str, str]] = {
     "load_model": ("flexlink.models.registry", "load_model"),
     "list_models": ("flexlink.models.registry", "list_models"),
     "get_spec": ("flexlink.models.registry", "get_spec"),
-    "LinearModel": ("flexlink.bondgraph.linear", "LinearModel"),
+    "LinearModel": ("flexlink.core.linear", "LinearModel"),
     # design and analysis (python-control's call forms)
     "lqr": ("flexlink.control.lqr", "lqr"),
     "dlqr": ("flexlink.control.lqr", "dlqr"),
@@ -110,7 +110,6 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
-    from .bondgraph.linear import LinearModel
     from .control.analysis import controllability, ctrb, observability, obsv
     from .control.auto import auto_design
     from .control.controller import StateFeedback
@@ -119,6 +118,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from .control.robust import loop_margins
     from .control.simulate import step_response
     from .control.specs import Specs
+    from .core.linear import LinearModel
     from .metrics import StepMetrics, step_metrics
     from .models.registry import get_spec, list_models, load_model
     from .sim import simulate, simulate_closed_loop

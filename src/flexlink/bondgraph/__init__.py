@@ -1,9 +1,12 @@
-"""The bond-graph engine: elements, bonds, capsules, causality and equations."""
+"""The bond-graph engine: elements, bonds, capsules, causality and equations.
+
+Its linear result is a :class:`flexlink.core.linear.LinearModel` (the core module every
+layer shares, bond graph or not).
+"""
 
 from .diagnostics import Diagnostic, linear_diagnostics
 from .elements import Input
 from .graph import BondGraph, Capsule
-from .linear import LinearModel, check_shapes
 from .params import Parameter, ParameterSet, parse_assignments
 
 __all__ = [
@@ -12,8 +15,6 @@ __all__ = [
     "Input",
     "Diagnostic",
     "linear_diagnostics",
-    "LinearModel",
-    "check_shapes",
     "Parameter",
     "ParameterSet",
     "parse_assignments",

@@ -3,7 +3,7 @@
 Examples
 --------
 >>> import numpy as np
->>> from flexlink.bondgraph.linear import LinearModel
+>>> from flexlink.core.linear import LinearModel
 >>> m = LinearModel(np.array([[0.0, 1.0], [0.0, -1.0]]), np.array([[0.0], [1.0]]),
 ...                 np.array([[1.0, 0.0]]), np.zeros((1, 1)), outputs=["theta"])
 >>> [d.code for d in linear_diagnostics(m)]
@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .linear import LinearModel, as_dense
+from ..core.linear import LinearModel, as_dense
 
 __all__ = ["Diagnostic", "linear_diagnostics"]
 

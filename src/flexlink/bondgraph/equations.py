@@ -29,13 +29,13 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from ..core.linear import LinearModel
 from ..errors import CausalityError, ModelError
 from .causality import Causality, assign_causality
 from .diagnostics import Diagnostic
 from .elements import Input
 from .flat import FlatGraph, merge_groups, natural_key
 from .laws import LAWS, SOURCES, STORAGE, field_matrix, is_zero_source, source_value, state_name
-from .linear import LinearModel
 
 __all__ = [
     "linearize",

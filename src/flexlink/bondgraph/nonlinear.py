@@ -33,12 +33,12 @@ from typing import Any
 
 import numpy as np
 
+from ..core.linear import LinearModel
 from ..errors import CausalityError, ModelError
 from .causality import assign_causality
 from .elements import Input
 from .flat import merge_groups, natural_key
 from .laws import LAWS, SOURCES, STORAGE, field_matrix, is_zero_source, source_value, state_name
-from .linear import LinearModel
 
 __all__ = ["NonlinearSystem"]
 

@@ -34,12 +34,12 @@ from typing import Any
 
 import numpy as np
 
+from ..core.linear import LinearModel
 from ..errors import CausalityError, ModelError
 from .causality import assign_causality
 from .elements import Input
 from .flat import merge_groups, natural_key
 from .laws import LAWS, SOURCES, is_zero_source, state_name, sym_matrix
-from .linear import LinearModel
 
 __all__ = ["SymbolicModel", "symbolic_equations"]
 

@@ -83,7 +83,7 @@ def write_linear(lin, path: str) -> None:
     import numpy as np
     import scipy.sparse as sp
 
-    from ..bondgraph.linear import as_dense
+    from ..core.linear import as_dense
 
     ext = os.path.splitext(path)[1].lower()
     names = {

@@ -73,7 +73,7 @@ def mode_list(eigenvalues: Any, *, zero_tol: float = 1e-7) -> list[dict[str, Any
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from ..bondgraph.linear import as_dense
+    from ..core.linear import as_dense
     from ..errors import ParameterError
     from ._common import load_from_args, print_json
 

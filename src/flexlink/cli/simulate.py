@@ -155,7 +155,7 @@ def open_loop(model: Any, t: Any, U: Any, x0: Mapping[str, float] | None = None)
         E = np.array([s.energy(x) for x in traj.x])
         names = s.output_names()
         return OpenLoopResult(traj.t, {nm: Y[:, i] for i, nm in enumerate(names)}, E, traj.message)
-    from ..bondgraph.linear import as_dense
+    from ..core.linear import as_dense
     from ..sim.linear import discretize
 
     lin = model.linearize()

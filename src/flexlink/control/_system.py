@@ -1,7 +1,7 @@
 """One place that turns a "system" argument into validated state-space matrices.
 
 Every design and analysis function accepts python-control's call forms: a system
-(:class:`~flexlink.bondgraph.linear.LinearModel`, ``control.StateSpace`` or
+(:class:`~flexlink.core.linear.LinearModel`, ``control.StateSpace`` or
 ``scipy.signal.StateSpace``, or anything with ``A, B, C, D`` attributes) or the
 explicit matrices (``lqr(A, B, Q, R)``, ``obsv(A, C)``, ``lqe(A, G, C, QN, RN)``).
 :func:`split_system` separates the two forms and validates the shapes with
@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from ..bondgraph.linear import LinearModel, as_dense, check_shapes
+from ..core.linear import LinearModel, as_dense, check_shapes
 from ..errors import DesignError, ShapeError
 
 __all__ = ["StateSpaceData", "is_system", "as_state_space", "split_system", "as_linear_model"]

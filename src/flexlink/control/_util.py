@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from ..bondgraph.linear import LinearModel
+from ..core.linear import LinearModel
 from ..errors import DesignError, ShapeError
 
 __all__ = ["system_matrices", "as_gain", "parse_poles", "hub_index", "fmt_complex"]

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from ..bondgraph.linear import LinearModel, as_dense
+from ..core.linear import LinearModel, as_dense
 from ..errors import DesignError
 from ..metrics import SUMMARY_KEYS
 from ..sim.options import StepOptions

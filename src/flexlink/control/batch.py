@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ..bondgraph.linear import LinearModel, as_dense
+from ..core.linear import LinearModel, as_dense
 from ..metrics import METRIC_KEYS, step_metrics_batch
 from ..sim.options import StepOptions
 from .simulate import deflection_output, hub_output

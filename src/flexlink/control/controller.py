@@ -19,7 +19,7 @@ does not integrate (the thesis's Rayleigh model, Table 5.2's 0.23 %).
 Examples
 --------
 >>> import numpy as np
->>> from flexlink.bondgraph.linear import LinearModel
+>>> from flexlink.core.linear import LinearModel
 >>> A = np.array([[0.0, 1.0], [-1.0, -1.0]]); B = np.array([[0.0], [1.0]])
 >>> plant = LinearModel(A, B, np.eye(2), np.zeros((2, 1)), states=["th", "w"],
 ...                     outputs=["theta", "w"], roles={"hub_angle": "th"})
@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from ..bondgraph.linear import LinearModel, as_dense
+from ..core.linear import LinearModel, as_dense
 from ..errors import DesignError
 from ..sim.closed_loop import LinearController
 from ._util import as_gain, hub_index

@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 
-from ..bondgraph.linear import LinearModel, as_dense
+from ..core.linear import LinearModel, as_dense
 from ..errors import DesignError
 from ._sampled import DiscreteLTI
 

@@ -4,7 +4,7 @@
 ``lqe(A, G, C, QN, RN)`` take the arguments python-control takes and return results
 that unpack like python-control's (``K, S, E = lqr(...)``, ``L, P, E = lqe(...)``)
 while keeping their attributes (``res.K``, ``res.Q``, ``res.to_dict()``). ``sys`` is a
-:class:`~flexlink.bondgraph.linear.LinearModel`, a ``control.StateSpace`` or a
+:class:`~flexlink.core.linear.LinearModel`, a ``control.StateSpace`` or a
 ``scipy.signal.StateSpace``. The Riccati equations are solved by scipy
 (``solve_continuous_are``/``solve_discrete_are``); python-control is not imported.
 A weight may be a matrix, a vector of diagonal entries, a scalar (times the
@@ -21,7 +21,7 @@ Examples
 >>> K, S, E = lqr(A, B, "diag(1,1)", 1)
 >>> np.round(K, 4)
 array([[1.    , 1.7321]])
->>> from flexlink.bondgraph.linear import LinearModel
+>>> from flexlink.core.linear import LinearModel
 >>> sys = LinearModel(A, B, np.eye(2), np.zeros((2, 1)), states=["x", "v"])
 >>> res = lqr(sys, np.diag([1.0, 1.0]), 1)
 >>> np.allclose(res.K, K), res.states

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from ..bondgraph.linear import LinearModel
+from ..core.linear import LinearModel
 from ..errors import DesignError
 
 __all__ = ["GainMapping", "map_gains", "thesis_mapping_spec", "map_controller"]

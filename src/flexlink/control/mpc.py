@@ -53,7 +53,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
-from ..bondgraph.linear import LinearModel, as_dense
+from ..core.linear import LinearModel, as_dense
 from ..errors import DesignError
 from ..sim.controller import Controller
 from ._sampled import steady_target

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from ..bondgraph.linear import LinearModel, as_dense
+from ..core.linear import LinearModel, as_dense
 from ..errors import DesignError
 from ..sim.closed_loop import Observer
 from ._util import parse_poles

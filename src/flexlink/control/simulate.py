@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..bondgraph.linear import LinearModel
+from ..core.linear import LinearModel
 from ..errors import DesignError
 from ..sim.options import StepOptions
 

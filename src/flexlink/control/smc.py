@@ -47,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from ..bondgraph.linear import LinearModel, as_dense
+from ..core.linear import LinearModel, as_dense
 from ..errors import DesignError
 from ..sim.controller import Controller
 from ._sampled import steady_target

@@ -58,7 +58,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
-from ..bondgraph.linear import LinearModel
+from ..core.linear import LinearModel
 from ..errors import ParameterError
 from . import fe
 from .arm_params import ArmConfig, arm_parameters, resolve_arm

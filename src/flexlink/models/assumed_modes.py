@@ -29,8 +29,8 @@ from typing import Any
 import numpy as np
 
 from ..bondgraph.diagnostics import Diagnostic
-from ..bondgraph.linear import LinearModel
 from ..bondgraph.params import Parameter, ParameterSet
+from ..core.linear import LinearModel
 from .base import Model
 from .beam import (
     LinkSpec,

@@ -8,8 +8,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..bondgraph.diagnostics import Diagnostic, linear_diagnostics
-from ..bondgraph.linear import LinearModel
 from ..bondgraph.params import ParameterSet
+from ..core.linear import LinearModel
 
 __all__ = ["Model", "ModelSpec"]
 

@@ -44,8 +44,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..bondgraph.diagnostics import Diagnostic
-from ..bondgraph.linear import LinearModel
 from ..bondgraph.params import Parameter, ParameterSet
+from ..core.linear import LinearModel
 from ..errors import ParameterError
 from . import fe
 from .base import Model, ModelSpec

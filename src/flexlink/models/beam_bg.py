@@ -38,7 +38,7 @@ import scipy.sparse as sp
 
 from ..bondgraph.elements import Input
 from ..bondgraph.graph import BondGraph, Capsule
-from ..bondgraph.linear import LinearModel, as_dense
+from ..core.linear import LinearModel, as_dense
 from . import fe
 
 __all__ = ["element_capsule", "beam_graph", "beam_linear_from_graph"]

@@ -21,8 +21,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from ..bondgraph.linear import LinearModel
 from ..bondgraph.modelfile import ModelFile, load_model_file
+from ..core.linear import LinearModel
 from ..errors import ModelFileError, UnknownModelError
 from .base import Model, ModelSpec
 

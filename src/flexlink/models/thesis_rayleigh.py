@@ -53,8 +53,8 @@ import scipy.sparse as sp
 from ..bondgraph.diagnostics import Diagnostic
 from ..bondgraph.elements import Input
 from ..bondgraph.graph import BondGraph, Capsule
-from ..bondgraph.linear import LinearModel, as_dense
 from ..bondgraph.params import Parameter, ParameterSet
+from ..core.linear import LinearModel, as_dense
 from .base import Model, ModelSpec
 
 __all__ = ["SPEC", "rayleigh_capsule", "build_graph", "ThesisRayleigh"]

@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
-from ..bondgraph.linear import LinearModel, as_dense
+from ..core.linear import LinearModel, as_dense
 from ..errors import DataError, DesignError, FlexlinkError
 from .experiment import step_metrics_of
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from ..bondgraph.linear import LinearModel
+from ..core.linear import LinearModel
 from ..errors import DesignError
 
 __all__ = ["design_model", "thesis_lqr", "THESIS_Q"]

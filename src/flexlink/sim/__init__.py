@@ -1,6 +1,6 @@
 """Time simulation of flexlink models (open and closed loop, single and batched).
 
-API summary (all on :class:`flexlink.bondgraph.linear.LinearModel`, any state order;
+API summary (all on :class:`flexlink.core.linear.LinearModel`, any state order;
 SI units; default grid ``0, 1 ms, ..., t_end`` including ``t = 0``)
 
 Signals (:mod:`flexlink.sim.signals`, callables vectorised over time)
@@ -51,7 +51,7 @@ Errors are :class:`SimulationError` (a ``ValueError``) or ``ShapeError``.
 Examples
 --------
 >>> import numpy as np
->>> from flexlink.bondgraph.linear import LinearModel
+>>> from flexlink.core.linear import LinearModel
 >>> m = LinearModel(np.array([[0.0, 1.0], [0.0, -2.0]]), np.array([[0.0], [2.0]]),
 ...                 np.eye(2), np.zeros((2, 1)), states=["theta", "w"],
 ...                 outputs=["theta", "w"], roles={"hub_angle": "theta"})

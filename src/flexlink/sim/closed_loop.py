@@ -31,7 +31,7 @@ held), the command clipped to ``±vmax``, then delayed by a whole number of step
 Examples
 --------
 >>> import numpy as np
->>> from flexlink.bondgraph.linear import LinearModel
+>>> from flexlink.core.linear import LinearModel
 >>> plant = LinearModel(np.array([[0.0, 1.0], [0.0, -1.0]]), np.array([[0.0], [1.0]]),
 ...                     np.eye(2), np.zeros((2, 1)), states=["theta", "omega"],
 ...                     outputs=["theta", "omega"], roles={"hub_angle": "theta"})
@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 
-from ..bondgraph.linear import LinearModel, as_dense
+from ..core.linear import LinearModel, as_dense
 from ..errors import ShapeError
 from .controller import Controller
 from .linear import (

@@ -9,7 +9,7 @@ lies on the grid the ZOH result is exact.
 Examples
 --------
 >>> import numpy as np
->>> from flexlink.bondgraph.linear import LinearModel
+>>> from flexlink.core.linear import LinearModel
 >>> m = LinearModel(np.array([[-1.0]]), np.array([[1.0]]), np.eye(1), np.zeros((1, 1)))
 >>> r = simulate(m, Step(1.0), t_end=1.0, dt=0.5)
 >>> np.allclose(r.y[:, 0], 1.0 - np.exp(-r.t))
@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
-from ..bondgraph.linear import LinearModel, as_dense
+from ..core.linear import LinearModel, as_dense
 from ..errors import FlexlinkError, ShapeError
 from .results import SimResult
 from .signals import Signal, Step, as_signal

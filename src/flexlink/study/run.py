@@ -160,7 +160,7 @@ def regulated(lin: Any, K: np.ndarray, signal: Any, t_end: float) -> dict[str, A
     The regulator is the one controller object (``state_feedback`` with the open-loop
     input as a feed-forward reference and no state reference).
     """
-    from ..bondgraph.linear import as_dense
+    from ..core.linear import as_dense
     from ..sim.closed_loop import simulate_loop, state_feedback
     from ..sim.options import StepOptions
 
@@ -253,7 +253,7 @@ class Study:
                                      "n_states": lin.n_states, "states": list(lin.states),
                                      "eigenvalues": _eig_list(ev), "flags": flags}  # fmt: skip
             if np.min(np.abs(ev)) > 1e-9:
-                from ..bondgraph.linear import as_dense
+                from ..core.linear import as_dense
 
                 G = -as_dense(lin.C) @ np.linalg.solve(as_dense(lin.A), as_dense(lin.B))
                 entry["dc_gain_theta_rad_per_V"] = float(G[lin.output_index("theta"), 0])
@@ -654,7 +654,7 @@ def sec_ch4(s: Study) -> None:
 
 
 def _controller_entry(lin: Any, K: np.ndarray, **extra: Any) -> dict[str, Any]:
-    from ..bondgraph.linear import as_dense
+    from ..core.linear import as_dense
 
     A, B = as_dense(lin.A), as_dense(lin.B)
     return {"model": lin.name, "states": list(lin.states), "K": np.asarray(K).tolist(),

@@ -12,13 +12,13 @@ import re
 from collections.abc import Mapping
 from typing import Any
 
+from ...core.linear import LinearModel
 from ...errors import ModelError, ModelFileError, ParameterError
 from ..causality import assign_causality
 from ..elements import Input
 from ..equations import linearize_flat
 from ..expr import Expression
 from ..graph import BondGraph, Capsule
-from ..linear import LinearModel
 from ..params import ParameterSet
 from .schema import (
     MAX_ELIMINATION,
