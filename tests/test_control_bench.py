@@ -7,7 +7,7 @@ import os
 
 import pytest
 
-from flexlink.control.bench import bench_controllers, plot_bench
+from flexlink.rig.bench import bench_controllers, plot_bench
 
 METRIC_KEYS_STEP = {"rise_time", "settling_time", "overshoot_pct", "steady_state_error_pct",
                     "max_deflection_deg", "peak_voltage", "flags"}  # fmt: skip

@@ -49,8 +49,8 @@ def run(args: argparse.Namespace) -> int:
     import math
 
     from ..bondgraph.params import parse_assignments
-    from ..control.bench import BENCH_KINDS, bench_controllers
     from ..errors import DesignError
+    from ..rig.bench import BENCH_KINDS, bench_controllers
     from ._control_args import specs_from_args
 
     if not (math.isfinite(args.target_deg) and args.target_deg != 0):
@@ -91,7 +91,7 @@ def _write_out(b, out: str) -> None:
     import pandas as pd
 
     from .._io import atomic_write, to_jsonable
-    from ..control.bench import plot_bench
+    from ..rig.bench import plot_bench
 
     if os.path.exists(out) and not os.path.isdir(out):
         from ..errors import FlexlinkError

@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
 
     mc = monte_carlo
     if is_sampled(c):  # PID, MPC, H-inf, SMC: each sample run sample by sample
-        from ..control.bench import monte_carlo_sampled
+        from ..rig.bench import monte_carlo_sampled
 
         def mc(model, c, **kw):  # noqa: ANN001 - same call as monte_carlo
             for k in ("backend", "n_jobs", "scheduler"):

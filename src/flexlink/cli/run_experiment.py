@@ -117,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
         from ._advanced_args import is_sampled
 
         if is_sampled(c):  # PID, MPC, H-inf, SMC (full-state ones get a Kalman filter)
-            from ..control.bench import rig_ready
+            from ..rig.bench import rig_ready
 
             ctl = rig_ready(c, lin, v_max=args.vmax)
             reference = lambda t: target  # noqa: E731

@@ -33,11 +33,11 @@ from typing import Any
 
 import numpy as np
 
+from ..control._sampled import run_sampled
+from ..control.specs import Specs, SpecTable
 from ..core.linear import LinearModel, as_dense
 from ..errors import DesignError
 from ..sim.controller import Controller
-from ._sampled import run_sampled
-from .specs import Specs, SpecTable
 
 __all__ = [
     "BenchRow",
@@ -101,8 +101,8 @@ class KalmanWrapped(Controller):
     ) -> None:
         import scipy.linalg
 
+        from ..control._sampled import measurement_selector
         from ..sim.linear import discretize
-        from ._sampled import measurement_selector
 
         self.inner = inner
         self.dt = inner.dt
@@ -280,8 +280,8 @@ def _design(
     vmax = specs.peak_voltage or 10.0
     amax = specs.max_deflection_deg or 10.0
     if key in ("lqr", "place"):
+        from ..control.auto import auto_design, dominant_mode
         from ..sim.options import StepOptions
-        from .auto import auto_design, dominant_mode
 
         res = auto_design(lin, specs, options=StepOptions.from_deg(target_deg), seed=seed)
         if key == "lqr":
@@ -289,8 +289,8 @@ def _design(
                 "feasible": res.feasible,
                 "Q_diag": np.diag(res.Q).tolist(),
             }
-        from .controller import StateFeedback
-        from .place import place
+        from ..control.controller import StateFeedback
+        from ..control.place import place
 
         ev = np.array(res.poles, complex)
         mode = dominant_mode(ev)
@@ -307,17 +307,17 @@ def _design(
             "poles": [[float(e.real), float(e.imag)] for e in ev]
         }
     if key in ("pd", "pd-alpha", "pid"):
-        from .pid import tune_pid
+        from ..control.pid import tune_pid
 
         r = tune_pid(lin, specs, form=key, target_deg=target_deg, rate_hz=rate_hz, seed=seed)
         return r.controller, {"pid": r.controller.gains(), "feasible": r.feasible}
     if key == "mpc":
-        from .mpc import mpc
+        from ..control.mpc import mpc
 
         c = mpc(lin, vmax=vmax, alpha_max_deg=amax, rate_hz=rate_hz, target_deg=target_deg)
         return c, {"horizon": c.horizon}
     if key in ("hinf", "h2"):
-        from .hinf import h2, hinf
+        from ..control.hinf import h2, hinf
 
         f = hinf if key == "hinf" else h2
         d = f(
@@ -329,7 +329,7 @@ def _design(
         )
         return d.controller, d.to_dict()
     if key == "smc":
-        from .smc import sliding_mode
+        from ..control.smc import sliding_mode
 
         c = sliding_mode(lin, rate_hz=rate_hz, target_deg=target_deg, vmax=vmax)
         return c, {"eta": c.eta, "phi": c.phi}
@@ -338,7 +338,7 @@ def _design(
 
 # -- running ------------------------------------------------------------------------------
 def _metrics(res: Any, lin: LinearModel, target: float) -> dict[str, Any]:
-    from .simulate import metrics_of
+    from ..control.simulate import metrics_of
 
     return metrics_of(res, lin, target).to_dict()
 
@@ -346,8 +346,8 @@ def _metrics(res: Any, lin: LinearModel, target: float) -> dict[str, Any]:
 def _perturbed_models(
     model: str, overrides: Mapping[str, Any]
 ) -> list[tuple[str, LinearModel | None, str | None]]:
+    from ..control.robust import STIFFNESS_PARAMETERS
     from ..models.registry import get_spec, load_model
-    from .robust import STIFFNESS_PARAMETERS
 
     spec = get_spec(model)
     vals = spec.parameters.resolve(dict(overrides))
@@ -388,9 +388,9 @@ def _worst(cases: list[dict[str, Any]], specs: Specs) -> dict[str, Any]:
 def _rig_run(
     c: Controller, lin: LinearModel, target: float, t_end: float, vmax: float, seed: int
 ) -> dict[str, Any]:
-    from ..rig.experiment import step_metrics_of
-    from ..rig.virtual import VirtualRig
-    from .simulate import deflection_output, hub_output
+    from ..control.simulate import deflection_output, hub_output
+    from .experiment import step_metrics_of
+    from .virtual import VirtualRig
 
     th, al = hub_output(lin), deflection_output(lin)
     meas = (th, al)
@@ -616,7 +616,7 @@ def rig_ready(c: Controller, plant: LinearModel, *, v_max: float = 10.0) -> Cont
     sliding mode, LQR) get a steady-state Kalman filter on the design model
     (:class:`KalmanWrapped`, which knows the clamp ``±v_max``).
     """
-    from .simulate import deflection_output, hub_output
+    from ..control.simulate import deflection_output, hub_output
 
     if c.assumptions().get("feedback") == "full state":
         return KalmanWrapped(
@@ -641,11 +641,11 @@ def monte_carlo_sampled(
     :func:`flexlink.control.montecarlo.sample_parameters`, each sample's step run by
     :func:`flexlink.sim.closed_loop.simulate_loop` one after the other (``backend
     "sampled"``; no batching: the controllers are not linear maps)."""
+    from ..control.montecarlo import MonteCarloResult, sample_parameters, summarize
+    from ..control.simulate import metrics_of
     from ..metrics import SUMMARY_KEYS
     from ..models.registry import load_model
     from ..sim.options import StepOptions
-    from .montecarlo import MonteCarloResult, sample_parameters, summarize
-    from .simulate import metrics_of
 
     specs = specs or Specs()
     o = options if options is not None else StepOptions()
