@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 
 from ..bondgraph.diagnostics import Diagnostic, linear_diagnostics
-from ..bondgraph.linear import LinearModel
 from ..bondgraph.params import ParameterSet
+from ..core.linear import LinearModel
 
 __all__ = ["Model", "ModelSpec"]
 

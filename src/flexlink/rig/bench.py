@@ -33,11 +33,11 @@ from typing import Any
 
 import numpy as np
 
-from ..bondgraph.linear import LinearModel, as_dense
+from ..control._sampled import run_sampled
+from ..control.specs import Specs, SpecTable
+from ..core.linear import LinearModel, as_dense
 from ..errors import DesignError
 from ..sim.controller import Controller
-from ._sampled import run_sampled
-from .specs import Specs, SpecTable
 
 __all__ = [
     "BenchRow",
@@ -48,6 +48,8 @@ __all__ = [
     "state_feedback_controller",
     "KalmanWrapped",
     "PERTURBATIONS",
+    "rig_ready",
+    "monte_carlo_sampled",
 ]
 
 #: controller keys in bench order -> display name
@@ -99,8 +101,8 @@ class KalmanWrapped(Controller):
     ) -> None:
         import scipy.linalg
 
+        from ..control._sampled import measurement_selector
         from ..sim.linear import discretize
-        from ._sampled import measurement_selector
 
         self.inner = inner
         self.dt = inner.dt
@@ -278,8 +280,8 @@ def _design(
     vmax = specs.peak_voltage or 10.0
     amax = specs.max_deflection_deg or 10.0
     if key in ("lqr", "place"):
+        from ..control.auto import auto_design, dominant_mode
         from ..sim.options import StepOptions
-        from .auto import auto_design, dominant_mode
 
         res = auto_design(lin, specs, options=StepOptions.from_deg(target_deg), seed=seed)
         if key == "lqr":
@@ -287,8 +289,8 @@ def _design(
                 "feasible": res.feasible,
                 "Q_diag": np.diag(res.Q).tolist(),
             }
-        from .controller import StateFeedback
-        from .place import place
+        from ..control.controller import StateFeedback
+        from ..control.place import place
 
         ev = np.array(res.poles, complex)
         mode = dominant_mode(ev)
@@ -305,17 +307,17 @@ def _design(
             "poles": [[float(e.real), float(e.imag)] for e in ev]
         }
     if key in ("pd", "pd-alpha", "pid"):
-        from .pid import tune_pid
+        from ..control.pid import tune_pid
 
         r = tune_pid(lin, specs, form=key, target_deg=target_deg, rate_hz=rate_hz, seed=seed)
         return r.controller, {"pid": r.controller.gains(), "feasible": r.feasible}
     if key == "mpc":
-        from .mpc import mpc
+        from ..control.mpc import mpc
 
         c = mpc(lin, vmax=vmax, alpha_max_deg=amax, rate_hz=rate_hz, target_deg=target_deg)
         return c, {"horizon": c.horizon}
     if key in ("hinf", "h2"):
-        from .hinf import h2, hinf
+        from ..control.hinf import h2, hinf
 
         f = hinf if key == "hinf" else h2
         d = f(
@@ -327,7 +329,7 @@ def _design(
         )
         return d.controller, d.to_dict()
     if key == "smc":
-        from .smc import sliding_mode
+        from ..control.smc import sliding_mode
 
         c = sliding_mode(lin, rate_hz=rate_hz, target_deg=target_deg, vmax=vmax)
         return c, {"eta": c.eta, "phi": c.phi}
@@ -336,7 +338,7 @@ def _design(
 
 # -- running ------------------------------------------------------------------------------
 def _metrics(res: Any, lin: LinearModel, target: float) -> dict[str, Any]:
-    from .simulate import metrics_of
+    from ..control.simulate import metrics_of
 
     return metrics_of(res, lin, target).to_dict()
 
@@ -344,8 +346,8 @@ def _metrics(res: Any, lin: LinearModel, target: float) -> dict[str, Any]:
 def _perturbed_models(
     model: str, overrides: Mapping[str, Any]
 ) -> list[tuple[str, LinearModel | None, str | None]]:
+    from ..control.robust import STIFFNESS_PARAMETERS
     from ..models.registry import get_spec, load_model
-    from .robust import STIFFNESS_PARAMETERS
 
     spec = get_spec(model)
     vals = spec.parameters.resolve(dict(overrides))
@@ -386,9 +388,9 @@ def _worst(cases: list[dict[str, Any]], specs: Specs) -> dict[str, Any]:
 def _rig_run(
     c: Controller, lin: LinearModel, target: float, t_end: float, vmax: float, seed: int
 ) -> dict[str, Any]:
-    from ..rig.experiment import step_metrics_of
-    from ..rig.virtual import VirtualRig
-    from .simulate import deflection_output, hub_output
+    from ..control.simulate import deflection_output, hub_output
+    from .experiment import step_metrics_of
+    from .virtual import VirtualRig
 
     th, al = hub_output(lin), deflection_output(lin)
     meas = (th, al)
@@ -604,3 +606,76 @@ def plot_bench(bench: BenchResult, path: str | None = None, *, fig: Any = None) 
 def _role_output(res: Any, role: str, default: str) -> str | None:
     name = (res.roles or {}).get(role, default)
     return name if name in res.outputs else None
+
+
+# -- the sampled controllers elsewhere: the rig, Monte Carlo ---------------------------------
+def rig_ready(c: Controller, plant: LinearModel, *, v_max: float = 10.0) -> Controller:
+    """``c`` as the rig runs it: reading the rig's ``theta`` and ``alpha`` only.
+
+    Output-feedback controllers (PID family, H∞/H2) already do; full-state ones (MPC,
+    sliding mode, LQR) get a steady-state Kalman filter on the design model
+    (:class:`KalmanWrapped`, which knows the clamp ``±v_max``).
+    """
+    from ..control.simulate import deflection_output, hub_output
+
+    if c.assumptions().get("feedback") == "full state":
+        return KalmanWrapped(
+            c, plant, measured=(hub_output(plant), deflection_output(plant)), vmax=v_max
+        )
+    return c
+
+
+def monte_carlo_sampled(
+    model: str,
+    controller: Controller,
+    *,
+    n: int = 100,
+    perturb: float = 0.3,
+    seed: int = 0,
+    params: Sequence[str] | None = None,
+    base_overrides: Mapping[str, Any] | None = None,
+    specs: Specs | None = None,
+    options: Any = None,
+) -> Any:
+    """Monte Carlo of a sampled controller (PID, MPC, H∞, SMC): the parameter draws of
+    :func:`flexlink.control.montecarlo.sample_parameters`, each sample's step run by
+    :func:`flexlink.sim.closed_loop.simulate_loop` one after the other (``backend
+    "sampled"``; no batching: the controllers are not linear maps)."""
+    from ..control.montecarlo import MonteCarloResult, sample_parameters, summarize
+    from ..control.simulate import metrics_of
+    from ..metrics import SUMMARY_KEYS
+    from ..models.registry import load_model
+    from ..sim.options import StepOptions
+
+    specs = specs or Specs()
+    o = options if options is not None else StepOptions()
+    names, values = sample_parameters(
+        model, n, perturb=perturb, seed=seed, params=params, base_overrides=base_overrides
+    )
+    rows, passed = [], []
+    for row in values:
+        over = {**dict(base_overrides or {}), **dict(zip(names, map(float, row), strict=True))}
+        plin = load_model(model, over).linearize().dense()
+        try:
+            res = run_sampled(plin, controller, o.target, t_end=o.t_end, dt=o.dt, vmax=o.vmax,
+                              delay=o.delay)  # fmt: skip
+            md = metrics_of(res, plin, o.target).to_dict()
+        except (DesignError, ValueError):  # a diverging sample: every metric NaN
+            md = {k: math.nan for k in SUMMARY_KEYS}
+        rows.append([float(md[k]) for k in SUMMARY_KEYS])
+        passed.append(specs.check({k: md[k] for k in SUMMARY_KEYS}).passed)
+    M = np.asarray(rows)
+    metrics = {k: M[:, j] for j, k in enumerate(SUMMARY_KEYS)}
+    ok = np.asarray(passed, bool)
+    return MonteCarloResult(
+        n=n,
+        distribution={k: summarize(v) for k, v in metrics.items()},
+        fraction_meeting_specs=float(ok.mean()),
+        parameters=names,
+        perturb=perturb,
+        seed=seed,
+        samples=values,
+        metrics=metrics,
+        passed=ok,
+        backend="sampled",
+    )
