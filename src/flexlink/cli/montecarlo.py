@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
         from ..rig.bench import monte_carlo_sampled
 
         def mc(model, c, **kw):  # noqa: ANN001 - same call as monte_carlo
-            for k in ("backend", "n_jobs", "scheduler"):
+            for k in ("backend", "n_jobs", "scheduler", "chunk_size"):
                 kw.pop(k, None)
             return monte_carlo_sampled(model, c, **kw)
 
