@@ -220,3 +220,23 @@ def test_parameter_resolution_rules():
         load_model("arm", {"n_links_2": 1})
     with pytest.raises(ParameterError, match="rhoI_1"):
         load_model("arm", {"theory": "rayleigh"})
+
+
+def test_link_inertia_by_hand_and_against_the_labs_J12():
+    from flexlink.models.registry import load_model
+
+    m = load_model("arm", {"params": "deluca"})
+    L, rhoA, Jr, mh, mp, Jp = 0.5, 0.2, 0.1, 1.0, 0.1, 5e-4
+    # link 2 about joint 2: the rod plus the payload (joint 2's rotor excluded)
+    assert m.link_inertia(2) == pytest.approx(rhoA * L**3 / 3 + mp * L**2 + Jp, rel=1e-12)
+    # link 1 about joint 1: rod 1, elbow hub and rotor at L, rod 2 by parallel axes, payload
+    rod2 = rhoA * L * ((1.5 * L) ** 2 + L**2 / 12)
+    hand = rhoA * L**3 / 3 + mh * L**2 + Jr + rod2 + mp * (2 * L) ** 2 + Jp
+    assert m.link_inertia(1) == pytest.approx(hand, rel=1e-12)
+    # the 2dsfl set's masses were derived from the lab's inertias (docs/arm.md): its J about
+    # joint 1 must give back the lab's setup variable J12 = 0.17043427 kg m^2 (the file)
+    assert load_model("arm", {"params": "2dsfl"}).link_inertia(1) == pytest.approx(
+        0.17043427, rel=1e-6
+    )
+    with pytest.raises(ValueError, match="link 3 does not exist"):
+        m.link_inertia(3)

@@ -666,6 +666,37 @@ class ArmModel(Model):
             self._system = ArmSystem(self.cfg)
         return self._system
 
+    def link_inertia(self, k: int = 1) -> float:
+        """Rigid-body inertia about joint ``k`` (1-based) of link ``k`` and all it carries,
+        at the pose ``q_k``, joint ``k``'s own rotor excluded (kg m²).
+
+        This is the ``J_s`` of ``K_s = J_s ω²`` when link ``k`` rings with its hub held:
+        the link's ``∫ rhoA x² + rhoI``, its tip mass and stator, and every outboard link,
+        hub, rotor and the payload by the parallel-axis rule (``J_j + m_j |d|² + 2 s_j d·e_j``
+        with ``d`` from joint ``k`` to link ``j``'s root and ``e_j`` its direction).
+
+        Examples
+        --------
+        >>> from flexlink.models.registry import load_model
+        >>> round(load_model("arm", {"params": "deluca"}).link_inertia(2), 6)
+        0.033833
+        """
+        cfg = self.cfg
+        if not (isinstance(k, int) and 1 <= k <= cfg.n_links):
+            raise ParameterError(f"link {k!r} does not exist: the arm has {cfg.n_links} link(s)")
+        phi = 0.0  # absolute direction of link j's root tangent, relative to link k's
+        d = np.zeros(2)
+        J = 0.0
+        for j in range(k - 1, cfg.n_links):
+            if j > k - 1:
+                phi += cfg.joints[j].q
+            body = link_body(cfg, j)
+            e = np.array([np.cos(phi), np.sin(phi)])
+            Jj = body.J - (cfg.joints[j].J_rotor if j == k - 1 else 0.0)
+            J += Jj + body.m * float(d @ d) + 2.0 * body.sx * float(d @ e)
+            d = d + body.L * e
+        return float(J)
+
     def _build_linear(self) -> LinearModel:
         sysm = self.system
         A, B, C, D, op = sysm.linearize()
