@@ -10,6 +10,7 @@ import base64
 import contextlib
 import io
 import json
+import math
 import os
 import tempfile
 import threading
@@ -71,6 +72,36 @@ def test_step_equals_cli_for_the_thesis_weights(client):
     assert run["step"] == ref
     assert set(run["curves"]) >= {"t", "theta_deg", "alpha_deg", "V"}
     assert len(run["curves"]["t"]) == len(run["curves"]["V"]) > 100
+
+
+ARM = {
+    "model": "arm", "kind": "lqr", "set": {"N": 2, "zeta": 0.02},
+    "target": ["theta_1=30deg", "theta_2=-20deg"], "t_end": 2,
+}  # fmt: skip
+
+
+def test_arm_joint_targets_step_equals_cli(client):
+    """The arm's MIMO LQR on the nonlinear arm: /api/step is `step arm --target ... --json`."""
+    r = client.post("/api/step", json=ARM)
+    assert r.status_code == 200, r.text
+    ref = cli_json(
+        "step", "arm", "--lqr", "--set", "N=2", "--set", "zeta=0.02",
+        "--target", "theta_1=30deg", "--target", "theta_2=-20deg", "--t-end", "2", "--json",
+    )  # fmt: skip
+    assert r.json() == ref
+    assert set(ref["outputs"]) == {"theta_1", "theta_2"}
+    run = client.post("/api/run", json=ARM).json()
+    assert run["step"] == ref
+    arm = run["curves"]["arm"]
+    assert arm["n"] == 2 and arm["L"] == [0.5, 0.5]
+    n = len(run["curves"]["t"])
+    for k in (1, 2):
+        for nm in (f"theta_{k}", f"alpha_{k}", f"w_tip_{k}", f"tau_{k}"):
+            assert len(arm[nm]) == n > 100, nm
+    # the curves end where the metrics say (final value of joint 1, in degrees)
+    assert arm["theta_1"][-1] == pytest.approx(
+        math.degrees(ref["outputs"]["theta_1"]["final_value"]), abs=1e-4
+    )
 
 
 def test_step_with_set_spec_and_options_equals_cli(client):

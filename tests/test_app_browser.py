@@ -211,7 +211,8 @@ def test_every_bundled_model_renders(page):
         n = renders(page)
         page.select_option("[name=model]", name)
         wait_render(page, n)
-        assert page.locator("[data-metric=settling_time]").count() == 1, name
+        per_joint = 2 if name == "arm" else 1  # the arm: one row per joint target
+        assert page.locator("[data-metric=settling_time]").count() == per_joint, name
         assert not page.is_visible("#error"), page.inner_text("#error")
     files = [m["name"] for m in models if m.get("source") == "example-file"]
     if files:  # a model file without a hub angle: a clear message, not a hang
@@ -250,3 +251,38 @@ def test_identify_an_uploaded_log(page):
     assert page.inner_text("#log-title").startswith("identify: log.parquet")
     shown = page.inner_text("[data-identify=omega_n]")
     assert abs(float(shown) - ref["omega_n"]) <= 5e-4 * abs(ref["omega_n"])  # 4 digits shown
+
+
+def test_arm_shows_joint_targets_per_joint_specs_and_the_chain(page):
+    """model = arm: one target per joint, every joint's curves and specs, two links drawn."""
+    page.errors.clear()  # what earlier tests provoked on purpose
+    n = renders(page)
+    page.select_option("[name=model]", "arm")
+    page.wait_for_function(
+        f"(+document.body.dataset.renders || 0) > {n} && "
+        "document.querySelector('#link').dataset.links === '2'",
+        timeout=60000,
+    )
+    page.wait_for_timeout(200)
+    assert page.input_value("[name=target_theta_1]") == "30"
+    assert page.input_value("[name=target_theta_2]") == "-20"
+    assert not page.is_visible("[name=target_deg]")
+    assert page.locator("[name=Q]").count() == 0  # the arm's LQR takes R only
+    assert page.locator("#plot-theta path[data-series]").count() >= 2
+    ref = cli_json(
+        "step", "arm", "--lqr", "--set", "N=2", "--set", "zeta=0.02",
+        "--target", "theta_1=30deg", "--target", "theta_2=-20deg", "--json",
+    )  # fmt: skip
+    for joint in ("theta_1", "theta_2"):
+        shown = page.get_attribute(
+            f"#spec-table [data-metric=settling_time][data-joint={joint}]", "data-value"
+        )
+        assert float(shown) == ref["outputs"][joint]["settling_time"], joint
+    assert page.get_attribute("#spec-summary", "data-passed") == str(ref["passed"]).lower()
+    page.screenshot(path=os.environ.get("FLEXLINK_APP_ARM_SCREENSHOT", "/tmp/flexlink-app-arm.png"))
+    assert not page.errors, page.errors
+    # back to the single-link page for any later test
+    n = renders(page)
+    page.select_option("[name=model]", "lumped")
+    wait_render(page, n)
+    assert page.is_visible("[name=target_deg]")

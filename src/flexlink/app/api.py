@@ -519,6 +519,8 @@ def step_run(body: Mapping[str, Any], *, curves: bool = True) -> dict[str, Any]:
 
     args = namespace("step", body)
     _check_points(args)
+    if args.model == "arm" and any("=" in str(t) for t in getattr(args, "target", []) or []):
+        return _arm_run(args, curves=curves)
     lin = linear_of(args)
     out, res, lin, target, c = step_result(args, lin)
     payload: dict[str, Any] = {"step": _plain(out)}
@@ -551,6 +553,65 @@ def step_run(body: Mapping[str, Any], *, curves: bool = True) -> dict[str, Any]:
         payload["closed_loop_poles"] = [[float(e.real), float(e.imag)] for e in ev]
         payload["closed_loop_modes"] = mode_list(ev)
     return payload
+
+
+def _arm_run(args: argparse.Namespace, *, curves: bool) -> dict[str, Any]:
+    """The arm's joint-target step (``flexlink step arm --target theta_k=...``): the MIMO
+    loop on the nonlinear arm, with every joint's and link's curves for the page."""
+    import numpy as np
+
+    from ..cli._control_args import specs_from_args
+    from ..cli.step import arm_args
+    from ..control.arm import arm_step
+
+    for opt in ("voltage", "vmax", "sample_rate", "plot", "csv"):
+        if getattr(args, opt, None) is not None:
+            raise RequestError(f"{opt} is not available for the arm yet")
+    if getattr(args, "delay", None):
+        raise RequestError("delay is not available for the arm yet")
+    sets, targets, kind, opts = arm_args(args)
+    if not kind:
+        raise RequestError("give a controller for the arm: kind lqr or pid (joint PD)")
+    out, run = arm_step(sets, targets, kind, t_end=float(args.t_end), dt=float(args.dt),
+                        specs=specs_from_args(args), **opts)  # fmt: skip
+    payload: dict[str, Any] = {"step": _plain(out)}
+    if not curves:
+        return payload
+    n = len(out["links"])
+    stride = max(1, int(math.ceil(len(run.t) / 2000)))
+    arm: dict[str, Any] = {"n": n, "L": [], "u_names": list(out["inputs"])}
+    for k in range(1, n + 1):
+        for nm in (f"theta_{k}", f"alpha_{k}", f"w_tip_{k}"):
+            if nm in run.outputs:
+                y = run.outputs[nm]
+                arm[nm] = _round((np.rad2deg(y) if nm[0] != "w" else y)[::stride])
+    for j, nm in enumerate(out["inputs"]):
+        arm[nm] = _round(run.u[::stride, j])
+    arm["L"] = _arm_lengths(sets, n)
+    payload["curves"] = {
+        "t": _round(run.t[::stride]),
+        "theta_deg": arm.get("theta_1", []),
+        "alpha_deg": arm.get("alpha_1", []),
+        "V": arm.get(next(iter(out["inputs"]), ""), []),
+        "target_deg": float(next(iter(out["targets_deg"].values()), 0.0)),
+        "targets_deg": out["targets_deg"],
+        "stride": stride,
+        "arm": arm,
+    }
+    payload["modes"] = []
+    n_states = len(out.get("states") or out["controller"].get("states") or [])
+    payload["model"] = {"name": "arm", "n_states": n_states, "L": sum(arm["L"])}
+    payload["controller_kind"] = out["kind"]
+    return payload
+
+
+def _arm_lengths(sets: Mapping[str, Any], n: int) -> list[float]:
+    from ..models.arm_params import resolve_arm
+
+    try:
+        return [float(lk.L) for lk in resolve_arm(sets).links][:n]
+    except Exception:  # noqa: BLE001 - the drawing falls back to equal links
+        return [0.42] * n
 
 
 def _round(x: Any) -> list[float]:

@@ -6,6 +6,10 @@ const CLIENT = Math.random().toString(36).slice(2) + Date.now().toString(36);
 const METRICS_SPEC = ["settling_time", "overshoot_pct", "steady_state_error_pct", "max_deflection_deg", "peak_voltage"];
 const SPEC_UNITS = { settling_time: "s", overshoot_pct: "%", steady_state_error_pct: "%", max_deflection_deg: "deg", peak_voltage: "V" };
 const THESIS = { lumped: { Q: "diag(150,1,1,3)", R: "1" } };
+// the arm (docs/arm.md): defaults of the page's joint targets and the set its LQR runs with
+const ARM_TARGETS = [30, -20, 15, -10];
+const ARM_SET = { N: 2, zeta: 0.02 };
+const JOINT_COLORS = ["#1f6feb", "#8250df", "#1a7f37", "#bf3989"];
 const COLORS = { cur: "#1f6feb", pin: "#d9480f", exp: "#1d2430", model: "#1f6feb" };
 
 const S = {
@@ -51,6 +55,25 @@ function logSlider(input, value, lo, hi) {
   if (lo !== null && lo !== undefined && lo > 0) a = Math.max(a, Math.log10(lo));
   if (hi !== null && hi !== undefined && hi > 0) b = Math.min(b, Math.log10(hi));
   input.type = "range"; input.min = a; input.max = b; input.step = (b - a) / 200; input.value = Math.log10(v);
+}
+
+// the arm: one target_theta_k input per joint (n_links of the parameter form)
+function renderJointTargets() {
+  const box = $("#joint-targets"), isArm = S.model && S.model.name === "arm";
+  box.hidden = !isArm; $("#target-deg-label").style.display = isArm ? "none" : "";
+  if (!isArm) { box.innerHTML = ""; return; }
+  const nl = document.querySelector("#params [data-param=n_links]");
+  const n = Math.max(1, Math.min(8, Math.round(+(nl ? nl.value : 2)) || 2));
+  const old = {};
+  box.querySelectorAll("input[data-joint]").forEach((e) => { old[e.name] = e.value; });
+  box.innerHTML = "";
+  for (let k = 1; k <= n; k++) {
+    const l = document.createElement("label"); l.textContent = `target_theta_${k} (deg) `;
+    const i = document.createElement("input"); i.type = "number"; i.step = "any";
+    i.name = `target_theta_${k}`; i.dataset.joint = `theta_${k}`;
+    i.value = old[i.name] !== undefined ? old[i.name] : ARM_TARGETS[(k - 1) % ARM_TARGETS.length];
+    l.appendChild(i); box.appendChild(l);
+  }
 }
 
 function renderParams() {
@@ -138,6 +161,7 @@ function renderKind() {
   }
   for (const o of S.kinds.options) {
     if (!(o.kinds || []).includes(kind)) continue;
+    if (S.model.name === "arm" && o.name === "Q") continue; // the arm's LQR: Q = I, R = r I (docs/arm.md)
     const w = optionInput(o);
     if (o.name === "Q" || o.name === "R") {
       const t = THESIS[S.model.name];
@@ -153,7 +177,7 @@ function renderKind() {
       box.appendChild(sl);
     }
   }
-  if (kind === "lqr") { const q = document.createElement("div"); q.id = "qsliders"; box.appendChild(q); }
+  if (kind === "lqr" && S.model.name !== "arm") { const q = document.createElement("div"); q.id = "qsliders"; box.appendChild(q); }
   syncQSliders();
 }
 
@@ -235,9 +259,18 @@ function body() {
     if (e.value === "") return;
     b[e.name] = e.dataset.opt === "number" || e.dataset.opt === "integer" ? +e.value : e.value;
   });
+  const isArm = b.model === "arm";
   for (const n of ["target_deg", "t_end", "vmax", "delay", "sample_rate", "dt"]) {
+    if (isArm && n === "target_deg") continue;
     const v = document.querySelector(`input[name=${n}]`).value;
     if (v !== "") b[n] = +v;
+  }
+  if (isArm) {
+    // one target per joint: the step options' repeatable `target` (theta_k=ANGLE)
+    b.target = [];
+    document.querySelectorAll("#joint-targets input[data-joint]").forEach((e) => {
+      if (e.value !== "") b.target.push(`${e.dataset.joint}=${+e.value}deg`);
+    });
   }
   const spec = {};
   document.querySelectorAll("#specs input").forEach((e) => {
@@ -327,7 +360,34 @@ function render() {
   document.body.dataset.renders = String(S.stats.renders);
 }
 
+function renderArmCurves() {
+  const d = S.last, c = d.curves, a = c.arm, p = S.pinned && S.pinned.curves && S.pinned.curves.arm ? S.pinned.curves : null;
+  const lim = specLimits(), th = [], al = [], uu = [], hl = [], leg = [];
+  const unit = (d.step.inputs[a.u_names[0]] || {}).unit || "";
+  for (let k = 1; k <= a.n; k++) {
+    const col = JOINT_COLORS[(k - 1) % JOINT_COLORS.length], lab = `joint ${k}`;
+    if (p && p.arm[`theta_${k}`]) {
+      th.push({ x: p.t, y: p.arm[`theta_${k}`], color: COLORS.pin, dash: "6 3", label: `pinned ${k}` });
+      al.push({ x: p.t, y: p.arm[`alpha_${k}`], color: COLORS.pin, dash: "6 3", label: `pinned ${k}` });
+    }
+    th.push({ x: c.t, y: a[`theta_${k}`], color: col, label: lab });
+    al.push({ x: c.t, y: a[`alpha_${k}`], color: col, label: lab });
+    const un = a.u_names[k - 1]; if (un) uu.push({ x: c.t, y: a[un], color: col, label: un });
+    const tg = c.targets_deg[`theta_${k}`];
+    if (tg !== undefined) hl.push({ y: tg, color: col, label: `θ${k} target ${fmt(tg)}°`, left: true });
+    leg.push(`<span><i style="border-color:${col}"></i>θ${k}, α${k}, ${un || "u" + k}</span>`);
+  }
+  const st = lim.settling_time;
+  flexplot.chart($("#plot-theta"), { series: th, ylabel: "θ_k (deg)", hlines: hl, vlines: st ? [{ x: st, label: `settling ≤ ${fmt(st)} s` }] : [] });
+  const md = lim.max_deflection_deg;
+  flexplot.chart($("#plot-alpha"), { series: al, ylabel: "α_k (deg)", hlines: md ? [{ y: md, label: `±${fmt(md)}°` }, { y: -md }] : [] });
+  flexplot.chart($("#plot-V"), { series: uu, ylabel: `u_k (${unit})`, xlabel: "time (s)" });
+  $("#legend").innerHTML = leg.join("") + (p ? `<span><i class="dash" style="border-color:${COLORS.pin}"></i>pinned</span>` : "") +
+    `<span><i class="dash" style="border-color:#9a6700"></i>Table 5.1 limits</span>`;
+}
+
 function renderCurves() {
+  if (S.last.curves.arm) return renderArmCurves();
   const d = S.last, c = d.curves, p = S.pinned && S.pinned.curves;
   const lim = specLimits();
   const tgt = c.target_deg, sgn = Math.sign(tgt) || 1;
@@ -365,7 +425,49 @@ function renderCurves() {
     `<span style="color:#1a7f37">▮ 2 % settling band</span>`;
 }
 
+// the arm: Table 5.1 per joint (outputs[theta_k].specs) and per link / input
+function renderArmSpecTable() {
+  const s = S.last.step, pin = S.pinned && S.pinned.step && S.pinned.step.outputs ? S.pinned.step : null;
+  const tb = $("#spec-table tbody"); tb.innerHTML = "";
+  $("#spec-table").classList.toggle("has-pin", !!pin);
+  for (const [jn, o] of Object.entries(s.outputs)) {
+    const h = document.createElement("tr");
+    h.innerHTML = `<td colspan="5"><b>${jn} → ${fmt(o.target_deg)}°</b> <small>(${o.input_unit})</small></td><td class="pinned-col"></td>`;
+    tb.appendChild(h);
+    for (const [k, row] of Object.entries(o.specs.table)) {
+      const tr = document.createElement("tr");
+      const prow = pin && pin.outputs[jn] && pin.outputs[jn].specs.table[k];
+      tr.innerHTML = `<td>${k}</td><td data-metric="${k}" data-joint="${jn}" data-value="${o[k]}">${fmt(row.value, 4)}<small> ${row.unit}</small></td>` +
+        `<td data-limit="${k}" data-joint="${jn}" data-value="${row.limit}">${fmt(row.limit)}</td>` +
+        `<td data-margin="${k}" data-joint="${jn}" data-value="${row.margin}">${fmt(100 * row.margin, 3)} %</td>` +
+        `<td class="${row.passed ? "pass" : "fail"}" data-passed="${k}" data-joint="${jn}">${row.passed ? "pass" : "FAIL"}</td>` +
+        `<td class="pinned-col">${prow ? fmt(prow.value) + (prow.passed ? " ✓" : " ✗") : ""}</td>`;
+      tb.appendChild(tr);
+    }
+  }
+  const sum = $("#spec-summary");
+  sum.textContent = (s.passed ? "all specs met" : "specs NOT met") + (s.message ? ` — ${s.message}` : "");
+  sum.className = s.passed ? "pass" : "fail";
+  sum.dataset.passed = String(s.passed);
+  const mt = $("#metric-table tbody"); mt.innerHTML = "";
+  const row = (k, html) => { const tr = document.createElement("tr"); tr.innerHTML = `<td>${k}</td><td>${html}</td>`; mt.appendChild(tr); };
+  row("simulation", `${s.simulation}, ${s.kind}, t_end ${fmt(s.t_end)} s`);
+  for (const [jn, o] of Object.entries(s.outputs)) {
+    for (const k of ["rise_time", "peak_time", "final_value", "control_energy", "residual_vibration_deg"]) {
+      if (k in o) row(`${jn}.${k}`, `<span data-metric="${k}" data-joint="${jn}" data-value="${o[k]}">${fmt(o[k])}</span>`);
+    }
+  }
+  for (const [ln, l] of Object.entries(s.links)) {
+    row(`${ln} max deflection`, `<span data-link="${ln}" data-value="${l.max_deflection_deg}">${fmt(l.max_deflection_deg)}°</span> (limit ${fmt(l.limit_deg)}) ` +
+      (l.passed === null ? "" : l.passed ? "✓" : "✗"));
+  }
+  for (const [un, u] of Object.entries(s.inputs)) {
+    row(`${un} peak`, `<span data-input="${un}" data-value="${u.peak}">${fmt(u.peak)}</span> ${u.unit}` + (u.limit === null ? "" : ` (limit ${fmt(u.limit)})`));
+  }
+}
+
 function renderSpecTable() {
+  if (S.last.step.outputs && S.last.curves && S.last.curves.arm) return renderArmSpecTable();
   const s = S.last.step, pin = S.pinned && S.pinned.step;
   const tb = $("#spec-table tbody"); tb.innerHTML = "";
   $("#spec-table").classList.toggle("has-pin", !!pin);
@@ -435,8 +537,58 @@ function modeShape(xi) {
 }
 const SHAPE = Array.from({ length: 21 }, (_, i) => modeShape(i / 20));
 
+// The arm: links in series. Link k leaves the previous link's deflected tip along its tip
+// tangent, turned by the joint angle theta_k; it bends in the cubic of a tip-loaded
+// cantilever, w(xi) = w_tip (3 xi^2 - xi^3) / 2, so its tip slope is 1.5 w_tip / L_k
+// (w_tip_k from the simulation, else L_k tan(alpha_k)).
+function drawArm(i) {
+  const d = S.last, c = d.curves, a = c.arm, cv = $("#link"), g = cv.getContext("2d");
+  const W = cv.width, H = cv.height, ex = +$("#exaggerate").value || 1;
+  const Ls = a.L.length ? a.L : Array(a.n).fill(0.42), sumL = Ls.reduce((x, y) => x + y, 0) || 1;
+  const cx = W * 0.25, cy = H * 0.55, sc = Math.min(W * 0.7, H * 0.5) / sumL;
+  g.clearRect(0, 0, W, H);
+  const chain = (arm, k0, color, width, rigidTargets) => {
+    let x = cx, y = cy, phi = 0; const pts = [];
+    for (let k = 1; k <= arm.n; k++) {
+      const L = Ls[k - 1] * sc;
+      const th = (rigidTargets ? rigidTargets[`theta_${k}`] : arm[`theta_${k}`][k0]) * Math.PI / 180;
+      let w = 0;
+      if (!rigidTargets) {
+        const wt = arm[`w_tip_${k}`];
+        w = ex * (wt ? wt[k0] * sc : L * Math.tan(arm[`alpha_${k}`][k0] * Math.PI / 180));
+      }
+      const base = phi + th;
+      g.strokeStyle = color; g.lineWidth = width; g.beginPath(); g.moveTo(x, y);
+      for (let j = 1; j <= 20; j++) {
+        const xi = j / 20, lx = L * xi, ly = w * (3 * xi * xi - xi * xi * xi) / 2;
+        g.lineTo(x + lx * Math.cos(base) - ly * Math.sin(base), y - (lx * Math.sin(base) + ly * Math.cos(base)));
+      }
+      g.stroke();
+      pts.push([x, y, base]);
+      const tx = x + L * Math.cos(base) - w * Math.sin(base), ty = y - (L * Math.sin(base) + w * Math.cos(base));
+      x = tx; y = ty; phi = base + Math.atan(1.5 * w / L);
+    }
+    return pts;
+  };
+  g.setLineDash([3, 3]); chain(a, 0, "#98a2b3", 1, c.targets_deg); g.setLineDash([]);
+  const p = S.pinned && S.pinned.curves && S.pinned.curves.arm ? S.pinned.curves : null;
+  if (p) chain(p.arm, Math.min(p.t.length - 1, nearest(p.t, c.t[i])), "rgba(217,72,15,.55)", 3);
+  const pts = chain(a, i, COLORS.cur, 4);
+  pts.forEach(([x, y, base], k) => {
+    g.fillStyle = "#12243a"; g.beginPath(); g.arc(x, y, k ? 6 : 9, 0, 2 * Math.PI); g.fill();
+    g.strokeStyle = "#fff"; g.lineWidth = 2; g.beginPath(); g.moveTo(x, y); g.lineTo(x + 6 * Math.cos(base), y - 6 * Math.sin(base)); g.stroke();
+  });
+  cv.dataset.links = String(pts.length);
+  g.fillStyle = "#1d2430"; g.font = "11px DejaVu Sans, sans-serif";
+  const txt = []; for (let k = 1; k <= a.n; k++) txt.push(`θ${k} ${fmt(a[`theta_${k}`][i], 3)}° α${k} ${fmt(a[`alpha_${k}`][i], 3)}°`);
+  txt.forEach((t, k) => g.fillText(t, 8, 14 + 13 * k));
+  $("#anim-time").textContent = `t = ${c.t[i].toFixed(3)} s`;
+}
+
 function drawLink(i) {
   const d = S.last; if (!d) return;
+  if (d.curves.arm) return drawArm(i);
+  $("#link").dataset.links = "1";
   const c = d.curves, cv = $("#link"), g = cv.getContext("2d");
   const W = cv.width, H = cv.height, cx = 40, cy = H - 30, Lpx = Math.min(W - 60, H - 50);
   const ex = +$("#exaggerate").value || 1;
@@ -600,6 +752,15 @@ function showLog(which, name, data) {
 function selectModel(name) {
   S.model = S.models.find((m) => m.name === name);
   renderParams(); renderKind();
+  if (name === "arm") {
+    // N = 2, zeta = 0.02 (docs/arm.md): the default set's discrete LQR does not solve
+    for (const [k, v] of Object.entries(ARM_SET)) {
+      const e = document.querySelector(`#params [data-param=${k}]`); if (e) e.value = v;
+    }
+    if ($("#kind").value !== "lqr" && $("#kind").value !== "pid") $("#kind").value = "lqr";
+    renderKind();
+  }
+  renderJointTargets();
 }
 
 async function init() {
@@ -628,6 +789,7 @@ async function init() {
   $("#form").addEventListener("input", (e) => { if (!e.target.dataset.slider && !e.target.dataset.q && !e.target.dataset.rslider && e.target.type !== "file" && !e.target.closest("#log-box")) changed(); });
   $("#form").addEventListener("change", (e) => { if (e.target.tagName === "SELECT" && e.target.id !== "model" && e.target.id !== "kind" && !e.target.closest("#log-box")) changed(); });
   $("#reset-params").onclick = () => { renderParams(); changed(); };
+  $("#params").addEventListener("input", (e) => { if (e.target.dataset.param === "n_links") renderJointTargets(); });
   $("#pin").onclick = pin; $("#unpin").onclick = unpin;
   $("#export-design").onclick = exportDesign; $("#export-csv").onclick = exportCsv;
   $("#export-svg").onclick = exportSvg; $("#export-png").onclick = exportPng;
