@@ -104,6 +104,22 @@ def test_arm_joint_targets_step_equals_cli(client):
     )
 
 
+def test_arm_joint_targets_design_and_csv(client):
+    """/api/design is `design arm --target ... --json`; /api/step.csv the arm's own curves."""
+    body = {k: v for k, v in ARM.items() if k != "t_end"}
+    r = client.post("/api/design", json=body)
+    assert r.status_code == 200, r.text
+    assert r.json() == cli_json(
+        "design", "arm", "--lqr", "--set", "N=2", "--set", "zeta=0.02",
+        "--target", "theta_1=30deg", "--target", "theta_2=-20deg", "--json",
+    )  # fmt: skip
+    csv = client.post("/api/step.csv", json=ARM)
+    assert csv.status_code == 200, csv.text
+    head = csv.text.splitlines()[0].split(",")
+    assert head[0] == "t" and {"theta_2", "w_tip_2", "alpha_2", "tau_2"} <= set(head)
+    assert len(csv.text.splitlines()) == 2001 + 1  # every 1 ms sample of 2 s, and the header
+
+
 def test_step_with_set_spec_and_options_equals_cli(client):
     body = {
         "model": "beam", "set": {"N": 4, "theory": "rayleigh"}, "kind": "lqr", "Q": "1",

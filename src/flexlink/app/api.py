@@ -519,7 +519,7 @@ def step_run(body: Mapping[str, Any], *, curves: bool = True) -> dict[str, Any]:
 
     args = namespace("step", body)
     _check_points(args)
-    if args.model == "arm" and any("=" in str(t) for t in getattr(args, "target", []) or []):
+    if _arm_targets(args):
         return _arm_run(args, curves=curves)
     lin = linear_of(args)
     out, res, lin, target, c = step_result(args, lin)
@@ -560,20 +560,10 @@ def _arm_run(args: argparse.Namespace, *, curves: bool) -> dict[str, Any]:
     loop on the nonlinear arm, with every joint's and link's curves for the page."""
     import numpy as np
 
-    from ..cli._control_args import specs_from_args
     from ..cli.step import arm_args
-    from ..control.arm import arm_step
 
-    for opt in ("voltage", "vmax", "sample_rate", "plot", "csv"):
-        if getattr(args, opt, None) is not None:
-            raise RequestError(f"{opt} is not available for the arm yet")
-    if getattr(args, "delay", None):
-        raise RequestError("delay is not available for the arm yet")
-    sets, targets, kind, opts = arm_args(args)
-    if not kind:
-        raise RequestError("give a controller for the arm: kind lqr or pid (joint PD)")
-    out, run = arm_step(sets, targets, kind, t_end=float(args.t_end), dt=float(args.dt),
-                        specs=specs_from_args(args), **opts)  # fmt: skip
+    out, run = _arm_step(args)
+    sets = arm_args(args)[0]
     payload: dict[str, Any] = {"step": _plain(out)}
     if not curves:
         return payload
@@ -603,6 +593,24 @@ def _arm_run(args: argparse.Namespace, *, curves: bool) -> dict[str, Any]:
     payload["model"] = {"name": "arm", "n_states": n_states, "L": sum(arm["L"])}
     payload["controller_kind"] = out["kind"]
     return payload
+
+
+def _arm_step(args: argparse.Namespace) -> tuple[dict[str, Any], Any]:
+    """``arm_step`` for the options, with the checks of ``flexlink step arm``'s ``_run_arm``."""
+    from ..cli._control_args import specs_from_args
+    from ..cli.step import arm_args
+    from ..control.arm import arm_step
+
+    for opt in ("voltage", "vmax", "sample_rate", "plot", "csv"):
+        if getattr(args, opt, None) is not None:
+            raise RequestError(f"{opt} is not available for the arm yet")
+    if getattr(args, "delay", None):
+        raise RequestError("delay is not available for the arm yet")
+    sets, targets, kind, opts = arm_args(args)
+    if not kind:
+        raise RequestError("give a controller for the arm: kind lqr or pid (joint PD)")
+    return arm_step(sets, targets, kind, t_end=float(args.t_end), dt=float(args.dt),
+                    specs=specs_from_args(args), **opts)  # fmt: skip
 
 
 def _arm_lengths(sets: Mapping[str, Any], n: int) -> list[float]:
@@ -640,8 +648,27 @@ def curves_csv(body: Mapping[str, Any]) -> str:
 
     args = namespace("step", body)
     _check_points(args)
+    if _arm_targets(args):
+        return _arm_csv(args)
     _, res, _, _, _ = step_result(args, linear_of(args))
     return res.to_dataframe().to_csv(index=False, float_format="%.17g")
+
+
+def _arm_targets(args: argparse.Namespace) -> bool:
+    """Whether the options are the arm's joint targets (``--target theta_k=ANGLE``)."""
+    return args.model == "arm" and any("=" in str(t) for t in getattr(args, "target", []) or [])
+
+
+def _arm_csv(args: argparse.Namespace) -> str:
+    """The arm's joint-target step as CSV (``step arm --target`` has no ``--csv``): ``t``,
+    every output of the nonlinear arm (SI: rad, m) and the joint inputs, every sample."""
+    import pandas as pd
+
+    out, run = _arm_step(args)
+    cols = {"t": run.t, **run.outputs}
+    for j, nm in enumerate(out["inputs"]):
+        cols[nm] = run.u[:, j]
+    return pd.DataFrame(cols).to_csv(index=False, float_format="%.17g")
 
 
 def design_json(body: Mapping[str, Any]) -> dict[str, Any]:
@@ -651,6 +678,14 @@ def design_json(body: Mapping[str, Any]) -> dict[str, Any]:
     from ..control.analysis import controllability, observability
 
     args = namespace("design", body)
+    if _arm_targets(args):  # `flexlink design arm --target theta_k=...`: the MIMO design
+        from ..cli.step import arm_args
+        from ..control.arm import arm_design
+
+        sets, targets, kind, opts = arm_args(args)
+        if not kind:
+            raise RequestError("give a controller for the arm: kind lqr or pid (joint PD)")
+        return _plain(arm_design(sets, targets, kind, **opts))
     lin = linear_of(args)
     if not has_controller(args):
         return _plain(
