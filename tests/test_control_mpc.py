@@ -109,3 +109,38 @@ def test_step_mpc_json_contract(tmp_path, capsys):
     assert {"t", "V", "u_cmd"} <= set(rows[0])
     # the applied voltage is the commanded one (no clamping was needed)
     assert max(abs(float(r["V"]) - float(r["u_cmd"])) for r in rows) == 0.0
+
+
+@pytest.fixture(scope="module")
+def beam10():
+    return load_model("beam", {"N": 10}).linearize().dense()
+
+
+def test_reduced_prediction_model_keeps_the_slow_modes_exactly(beam10):
+    # modal truncation keeps the plant's own eigenvalues below the cutoff (reference: the
+    # eigenvalues of the full A) and nothing else
+    c = mpc(beam10, horizon=10, vmax=10.0, alpha_max_deg=10.0, rate_hz=1000.0)
+    w_cut = math.pi * 1000.0
+    ev_full = np.linalg.eigvals(np.asarray(beam10.A, float))
+    slow = np.sort_complex(ev_full[np.abs(ev_full) <= w_cut])
+    ev_red = np.sort_complex(np.linalg.eigvals(c.reduction.A11))
+    assert c.n_model == slow.size < beam10.n_states
+    np.testing.assert_allclose(ev_red, slow, rtol=1e-8, atol=1e-8)
+    info = c.to_dict()["prediction_model"]
+    assert info["reduced"] and info["states"] == slow.size
+    assert info["slowest_dropped_rad_s"] > w_cut >= info["fastest_kept_rad_s"]
+    # the full-model MPC has all 42 states
+    assert mpc(beam10, horizon=10, cutoff_hz=None).n_model == beam10.n_states
+
+
+def test_reduced_mpc_limits_hold_on_the_full_beam(beam10):
+    # the limits are imposed on the reduced model; checked here on the full 42-state plant
+    r = math.radians(80.0)
+    c = mpc(beam10, horizon=50, vmax=10.0, alpha_max_deg=10.0)
+    res = run_sampled(beam10, c, r, t_end=0.6, vmax=10.0)
+    assert res.meta["clamped_samples"] == 0
+    assert np.max(np.abs(res.extra["u_cmd"])) <= 10.0 + 1e-6
+    a = np.abs(res.output("alpha"))
+    assert a.max() <= math.radians(10.0) + math.radians(1e-3)
+    assert a.max() > math.radians(9.9)  # the limit was active
+    assert c.fallback_samples == 0

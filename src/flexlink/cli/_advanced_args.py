@@ -6,6 +6,7 @@ Added to every command that takes a controller (``design``, ``step``, ...) by
     --pid [--auto | --kp KP [--kd KD] [--ki KI] [--k-alpha KA]] [--pid-form FORM]
           [--derivative-filter-hz F] [--rate-hz RATE]
     --mpc [--horizon N] [--alpha-max-deg A] [--Q ... --R ...] [--soft-penalty RHO]
+          [--mpc-cutoff-hz nyquist|none|HZ]
     --hinf | --h2 [--order K] [--hinf-M M] [--hinf-wb WB] [--hinf-wu WU] [--hinf-walpha WA]
     --smc [--boundary-layer-deg W] [--smc-eta ETA] [--Q ...]
 """
@@ -67,6 +68,12 @@ def add_advanced_args(g: argparse._ArgumentGroup) -> None:
         type=float,
         default=None,
         help="MPC L1 penalty on the softened deflection limit (per rad and sample, default 1e4)",
+    )
+    g.add_argument(
+        "--mpc-cutoff-hz",
+        default="nyquist",
+        help="MPC prediction model: the plant's modes up to this frequency (Hz; default "
+        "'nyquist', half the rate; 'none': the full model)",
     )
     g.add_argument("--order", type=int, help="H-inf/H2: reduce the controller to this order")
     g.add_argument("--hinf-M", dest="hinf_M", type=float, default=2.0, help="peak |S| (default 2)")
@@ -171,6 +178,7 @@ def advanced_controller_from_args(args: argparse.Namespace, lin: Any, specs: Any
             rate_hz=rate,
             target_deg=target,
             soft_l1=SOFT_L1 if args.soft_penalty is None else float(args.soft_penalty),
+            cutoff_hz=_cutoff(getattr(args, "mpc_cutoff_hz", "nyquist")),
         )
         c.design_info = {}
         return c
@@ -206,6 +214,21 @@ def advanced_controller_from_args(args: argparse.Namespace, lin: Any, specs: Any
         c.design_info = {"S": c.S.tolist(), "eta": c.eta, "phi": c.phi}
         return c
     raise DesignError(f"unknown controller kind {kind!r}")  # pragma: no cover
+
+
+def _cutoff(text: Any) -> Any:
+    """``--mpc-cutoff-hz``: a frequency (Hz), ``nyquist`` or ``none``."""
+    from ..errors import DesignError
+
+    t = str(text).strip().lower()
+    if t in ("nyquist", "none"):
+        return None if t == "none" else "nyquist"
+    try:
+        return float(t)
+    except ValueError as exc:
+        raise DesignError(
+            f"--mpc-cutoff-hz must be a frequency in Hz, 'nyquist' or 'none'; got {text!r}"
+        ) from exc
 
 
 def is_sampled(c: Any) -> bool:

@@ -9,7 +9,15 @@ import numpy as np
 from ..core.linear import LinearModel
 from ..errors import DesignError, ShapeError
 
-__all__ = ["system_matrices", "as_gain", "parse_poles", "hub_index", "fmt_complex"]
+__all__ = [
+    "system_matrices",
+    "as_gain",
+    "parse_poles",
+    "hub_index",
+    "fmt_complex",
+    "ModalSplit",
+    "split_modes",
+]
 
 
 def system_matrices(model: Any, B: Any = None) -> tuple[np.ndarray, np.ndarray, list[str]]:
@@ -97,3 +105,54 @@ def fmt_complex(z: complex, digits: int = 6) -> str:
     if z.imag == 0:
         return re
     return f"{re}{z.imag:+.{digits}g}j"
+
+
+class ModalSplit:
+    """``A`` block-diagonalised into its slow (``|λ| ≤ w_max``) and fast modes.
+
+    ``T, Z`` is the ordered real Schur form ``A = Z T Z'`` with the ``k`` slow modes
+    first, ``X`` solves ``T₁₁ X − X T₂₂ = T₁₂``, so that ``η₁ = W x`` with
+    ``W = Z₁' + X Z₂'`` obeys ``η̇₁ = T₁₁ η₁ + W B u`` exactly, decoupled from the fast
+    coordinates ``ξ₂ = Z₂' x`` (``ξ̇₂ = T₂₂ ξ₂ + Z₂' B u``). ``V = Z₁`` lifts back
+    (``x = V η₁`` when ``ξ₂ = 0``).
+
+    Examples
+    --------
+    >>> A = np.diag([-1.0, -100.0])
+    >>> m = split_modes(A, 10.0)
+    >>> m.k, np.round(np.abs(m.A11), 6).tolist()
+    (1, [[1.0]])
+    """
+
+    def __init__(self, T: np.ndarray, Z: np.ndarray, k: int, X: np.ndarray) -> None:
+        self.T, self.Z, self.k, self.X = T, Z, int(k), X
+        self.A11 = T[:k, :k]
+        self.A22 = T[k:, k:]
+        self.W = Z[:, :k].T + X @ Z[:, k:].T
+        self.V = Z[:, :k]
+        self.Z2 = Z[:, k:]
+
+    @property
+    def n(self) -> int:
+        """Number of states of the full system."""
+        return self.T.shape[0]
+
+
+def split_modes(A: Any, w_max: float) -> ModalSplit:
+    """Split ``A`` into its modes with ``|λ| ≤ w_max`` (rad/s) and the rest (:class:`ModalSplit`).
+
+    The ordered real Schur form keeps complex pairs together; the Sylvester equation
+    decouples the blocks (their spectra are disjoint by construction).
+    """
+    import scipy.linalg
+
+    A = np.asarray(A, float)
+    n = A.shape[0]
+    T, Z, k = scipy.linalg.schur(
+        A, output="real", sort=lambda re, im: abs(complex(re, im)) <= w_max
+    )
+    if k in (0, n):
+        X = np.zeros((k, n - k))
+    else:
+        X = scipy.linalg.solve_sylvester(T[:k, :k], -T[k:, k:], T[:k, k:])
+    return ModalSplit(T, Z, int(k), X)

@@ -273,25 +273,22 @@ def _residualize_fast(K: Any, w_max: float) -> tuple[Any, int]:
     real Schur form and a Sylvester equation, then replaced by its static gain.
     """
     import control
-    import scipy.linalg
+
+    from ._util import split_modes
 
     A = np.asarray(K.A, float)
     n = A.shape[0]
     if n == 0:
         return K, 0
-    T, Z, k = scipy.linalg.schur(
-        A, output="real", sort=lambda re, im: abs(complex(re, im)) <= w_max
-    )
+    m = split_modes(A, w_max)
+    k = m.k
     if k == n:
         return K, 0
-    B = Z.T @ np.asarray(K.B, float)
-    C = np.asarray(K.C, float) @ Z
-    A11, A12, A22 = T[:k, :k], T[:k, k:], T[k:, k:]
-    # eta1 = x1 + X x2 decouples the blocks when A11 X - X A22 = A12
-    X = scipy.linalg.solve_sylvester(A11, -A22, A12)
-    B1 = B[:k] + X @ B[k:]  # coordinates [x1 + X x2; x2]
-    C1, C2 = C[:, :k], C[:, k:] - C[:, :k] @ X
-    D = np.asarray(K.D, float) - C2 @ np.linalg.solve(A22, B[k:])
+    Bk, Ck = np.asarray(K.B, float), np.asarray(K.C, float)
+    B1, B2 = m.W @ Bk, m.Z2.T @ Bk  # coordinates [x1 + X x2; x2]
+    C1, C2 = Ck @ m.V, Ck @ m.Z2 - Ck @ m.V @ m.X
+    D = np.asarray(K.D, float) - C2 @ np.linalg.solve(m.A22, B2)
+    A11 = m.A11
     return control.ss(A11, B1, C1, D), n - k
 
 

@@ -47,6 +47,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -57,37 +58,59 @@ from ..core.linear import LinearModel, as_dense
 from ..errors import DesignError
 from ..sim.controller import Controller
 from ._sampled import steady_target
+from ._util import ModalSplit, split_modes
 
 __all__ = ["MPC", "mpc", "default_weights", "SOFT_L1", "SOFT_L2"]
 
 log = logging.getLogger("flexlink.control.mpc")
 
+#: OSQP statuses of the hard problem after which the softened one is solved: primal
+#: infeasible (3), primal infeasible inaccurate (4), maximum iterations reached (7)
+_RETRY_SOFT = (3, 4, 7)
+
 #: default exact (L1) penalty on the deflection-limit slack, per rad and sample
 SOFT_L1 = 1e4
 #: default quadratic penalty on the slack
 SOFT_L2 = 1e2
+#: OSQP tolerance of the first pass (its solution is taken only when polishing succeeds)
+EPS_LOOSE = 1e-3
 
 
 def default_weights(
     plant: LinearModel, *, target: float, vmax: float, alpha_max: float, settling_time: float = 1.0
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Bryson-normalised ``(Q, R)`` from :func:`~flexlink.control.auto.weight_roles`.
+    """Bryson-normalised ``(Q, R)`` on the hub angle, the deflection and their rates.
 
-    Hub angle normalised by the target and weighted 100, deflection by its limit, the
-    rates by target/settling time (weight 1), other states 1e-3; ``R = 1/vmax²``.
+    ``x'Q x = 100 (θ/r)² + (θ̇ T_s/r)² + (α/α_max)² + (α̇ T_s/(2π α_max))²`` with
+    ``θ = c_θ x``, ``θ̇ = c_θ A x`` (and the same for ``α``) read through the model's
+    hub-angle and tip-deflection outputs, so the weights mean the same on every model
+    whatever its states (on ``lumped``, whose states are θ, α, θ̇, α̇, this is the
+    diagonal ``diag(100/r², 1/α_max², (T_s/r)², (T_s/2πα_max)²)``); ``R = 1/vmax²``.
+    Weighting element coordinates directly (as an earlier version did through
+    :func:`~flexlink.control.auto.weight_roles`) gave ``beam`` N = 10 a 66 % overshoot
+    and an OSQP problem that hit its iteration limit.
+
+    Examples
+    --------
+    >>> from flexlink.models.registry import load_model
+    >>> lin = load_model("lumped").linearize().dense()
+    >>> Q, R = default_weights(lin, target=1.0, vmax=10.0, alpha_max=0.5)
+    >>> np.round(np.diag(Q), 6).tolist(), R.tolist()
+    ([100.0, 4.0, 1.0, 0.101321], [[0.01]])
     """
-    from .auto import weight_roles
-    from .specs import Specs
+    from .simulate import deflection_output, hub_output
 
-    roles = weight_roles(
-        plant,
-        target,
-        Specs(settling_time=settling_time, max_deflection_deg=math.degrees(alpha_max)),
-    )
-    q = np.zeros(plant.n_states)
-    for name, (idx, mag) in roles.items():
-        q[idx] = (1e-3 if name == "other" else 100.0 if name == "hub_angle" else 1.0) / mag**2
-    return np.diag(q), np.array([[1.0 / vmax**2]])
+    A, C = as_dense(plant.A), as_dense(plant.C)
+    ts = settling_time
+    rows = [(C[plant.outputs.index(hub_output(plant))], abs(target), abs(target) / ts, 100.0)]
+    a_name = deflection_output(plant)
+    if a_name is not None and a_name in plant.outputs:
+        rows.append((C[plant.outputs.index(a_name)], alpha_max, alpha_max * 2 * math.pi / ts, 1.0))
+    Q = np.zeros((plant.n_states, plant.n_states))
+    for c, mag, rate_mag, w in rows:
+        cd = c @ A
+        Q += w * np.outer(c, c) / mag**2 + np.outer(cd, cd) / rate_mag**2
+    return 0.5 * (Q + Q.T), np.array([[1.0 / vmax**2]])
 
 
 class MPC(Controller):
@@ -115,6 +138,8 @@ class MPC(Controller):
         eps: float = 1e-5,
         max_iter: int = 20000,
         formulation: str = "condensed",
+        cutoff: float | None = None,
+        osqp_settings: Mapping[str, Any] | None = None,
     ) -> None:
         import osqp
 
@@ -133,7 +158,7 @@ class MPC(Controller):
             raise DesignError(f"MPC rate must be > 0 Hz, got {rate_hz}")
         from ..sim.linear import discretize
 
-        self.plant = plant
+        self.plant = plant  # the full plant: the controller reads its state
         self.horizon = N = int(horizon)
         self.rate_hz = float(rate_hz)
         self.dt = 1.0 / self.rate_hz
@@ -145,20 +170,32 @@ class MPC(Controller):
         self.eps = float(eps)
         self._backoff_u = 0.0
         self._backoff_a = 0.0 if self.alpha_max is None else 10 * self.eps
-        n = plant.n_states
+        n_full = plant.n_states
         self.Q = np.asarray(Q, float)
         self.R = np.asarray(R, float)
-        if self.Q.shape != (n, n) or self.R.shape != (1, 1):
-            raise DesignError(f"MPC weights: Q must be {n}x{n} and R 1x1")
-        A, B = as_dense(plant.A), as_dense(plant.B)
+        if self.Q.shape != (n_full, n_full) or self.R.shape != (1, 1):
+            raise DesignError(f"MPC weights: Q must be {n_full}x{n_full} and R 1x1")
+        A, B, C = as_dense(plant.A), as_dense(plant.B), as_dense(plant.C)
+        self.cutoff = None if cutoff is None else float(cutoff)
+        self.reduction = _prediction_model(A, self.cutoff)
+        red = self.reduction
+        if red is not None:  # modal truncation: predict with the slow modes only
+            A, B, C = red.A11, red.W @ B, C @ red.V
+            Qm = red.V.T @ self.Q @ red.V
+        else:
+            Qm = self.Q
+        n = A.shape[0]
+        self.n_model = n
         Phi, G = (np.asarray(a) for a in discretize(A, B, self.dt))
         self.Phi, self.G = Phi, G
+        self.Q_model = Qm
         try:
-            self.P = scipy.linalg.solve_discrete_are(Phi, G, self.Q, self.R)
+            self.P = scipy.linalg.solve_discrete_are(Phi, G, Qm, self.R)
         except (np.linalg.LinAlgError, ValueError) as exc:
             raise DesignError(f"MPC terminal cost: no stabilising DARE solution: {exc}") from exc
-        self.K = np.linalg.solve(self.R + G.T @ self.P @ G, G.T @ self.P @ Phi)
-        C = as_dense(plant.C)
+        self._K = np.linalg.solve(self.R + G.T @ self.P @ G, G.T @ self.P @ Phi)
+        # the terminal (discrete LQR) gain on the plant's states
+        self.K = self._K if red is None else self._K @ red.W
         self.c_hub = C[plant.outputs.index(hub_output(plant))]
         a_name = deflection_output(plant)
         if self.alpha_max is not None and a_name is None:
@@ -180,21 +217,24 @@ class MPC(Controller):
         self._Acon = sp.vstack(rows, format="csc")
         self._solver = osqp.OSQP()
         l, u = self._bounds(np.zeros(n), np.zeros(n), np.zeros(1))
-        self._solver.setup(
-            Pq,
-            q,
-            self._Acon,
-            l,
-            u,
-            eps_abs=eps,
-            eps_rel=eps,
+        # two tolerances: a loose first pass whose polished solution (exact on the active
+        # set OSQP found) is taken when polishing succeeds, else a pass to ``eps``
+        self._eps_loose = max(self.eps, EPS_LOOSE)
+        settings = dict(
+            eps_abs=self._eps_loose,
+            eps_rel=self._eps_loose,
             polishing=True,
             polish_refine_iter=20,
             warm_starting=True,
             verbose=False,
             max_iter=max_iter,
         )
+        settings.update(osqp_settings or {})
+        self._two_pass = bool(settings["polishing"]) and settings["eps_abs"] > self.eps
+        self.osqp_settings = settings
+        self._solver.setup(Pq, q, self._Acon, l, u, **settings)
         self._plan: np.ndarray | None = None
+        self._dual: np.ndarray | None = None
         self._r: float | None = None
         self._xs = np.zeros(n)
         self._us = np.zeros(1)
@@ -211,11 +251,11 @@ class MPC(Controller):
         nx, nu = n * N, N
         self._nx, self._nu, self._ns = nx, nu, ns
         Pq = sp.block_diag(
-            [sp.kron(sp.eye(N - 1), self.Q), self.P, sp.kron(sp.eye(N), self.R)]
+            [sp.kron(sp.eye(N - 1), self.Q_model), self.P, sp.kron(sp.eye(N), self.R)]
             + ([self.soft_l2 * sp.eye(ns)] if ns else []),
             format="csc",
         )
-        q = np.r_[np.zeros(nx + nu), self.soft_l1 * np.ones(ns)]
+        q = np.zeros(nx + nu + ns)  # the slack's L1 cost enters only when softening
         # dynamics: x_{k+1} - Phi x_k - G u_k = 0 (x_0 known: -x_1 + G u_0 = -Phi x0)
         Ax = sp.kron(sp.eye(N), -sp.eye(n)) + sp.kron(sp.eye(N, k=-1), sp.csc_matrix(Phi))
         Bu = sp.kron(sp.eye(N), sp.csc_matrix(G))
@@ -231,6 +271,8 @@ class MPC(Controller):
             rows.append(sp.hstack([Ca, sp.csc_matrix((N, nu)), -sp.eye(ns)]))  # α - s ≤ amax
             rows.append(sp.hstack([Ca, sp.csc_matrix((N, nu)), sp.eye(ns)]))  # α + s ≥ -amax
             rows.append(sp.hstack([sp.csc_matrix((ns, nx + nu)), sp.eye(ns)]))  # s ≥ 0
+        # constraint rows per horizon step (for shifting the duals): dynamics n per step
+        self._row_blocks = [(N, n)] + [(N, 1)] * (4 if ns else 1)
         return 2.0 * Pq, q, rows
 
     def _condensed_qp(self, N: int, n: int, ns: int) -> tuple[Any, np.ndarray, list[Any]]:
@@ -248,7 +290,7 @@ class MPC(Controller):
         for k in range(N):
             for j in range(k + 1):
                 Su[k * n : (k + 1) * n, j] = powG[k - j]
-        Qbar = scipy.linalg.block_diag(*([self.Q] * (N - 1) + [self.P]))
+        Qbar = scipy.linalg.block_diag(*([self.Q_model] * (N - 1) + [self.P]))
         self._Sx, self._Su = Sx, Su
         self._F = 2.0 * Su.T @ Qbar @ Sx  # q_U = F x̃_0
         H = Su.T @ Qbar @ Su + np.kron(np.eye(N), self.R)
@@ -257,7 +299,7 @@ class MPC(Controller):
         Pq = sp.block_diag(
             [sp.csc_matrix(H)] + ([self.soft_l2 * sp.eye(ns)] if ns else []), format="csc"
         )
-        q = np.r_[np.zeros(N), self.soft_l1 * np.ones(ns)]
+        q = np.zeros(N + ns)
         rows = [sp.hstack([sp.eye(N)] + ([sp.csc_matrix((N, ns))] if ns else []))]
         if ns:
             self._CaSx = np.kron(np.eye(N), self.c_alpha.reshape(1, -1)) @ Sx
@@ -265,10 +307,13 @@ class MPC(Controller):
             rows.append(sp.hstack([CaSu, -sp.eye(ns)]))
             rows.append(sp.hstack([CaSu, sp.eye(ns)]))
             rows.append(sp.hstack([sp.csc_matrix((ns, N)), sp.eye(ns)]))
+        self._row_blocks = [(N, 1)] * (4 if ns else 1)
         return 2.0 * Pq, q, rows
 
-    def _bounds(self, x0t: np.ndarray, xs: np.ndarray, us: np.ndarray) -> tuple[np.ndarray, ...]:
-        N, n = self.horizon, self.plant.n_states
+    def _bounds(
+        self, x0t: np.ndarray, xs: np.ndarray, us: np.ndarray, soft: bool = True
+    ) -> tuple[np.ndarray, ...]:
+        N, n = self.horizon, self.n_model
         vb = self.vmax - self._backoff_u
         lu = np.full(N, -vb - us[0])
         uu = np.full(N, vb - us[0])
@@ -284,8 +329,20 @@ class MPC(Controller):
             a_s = float(self.c_alpha @ xs)
             am = self.alpha_max - self._backoff_a
             parts_l += [np.full(N, -np.inf), -am - a_s - free, np.zeros(N)]
-            parts_u += [am - a_s - free, np.full(N, np.inf), np.full(N, np.inf)]
+            s_max = np.full(N, np.inf if soft else 0.0)  # hard pass: slack fixed at 0
+            parts_u += [am - a_s - free, np.full(N, np.inf), s_max]
         return np.concatenate(parts_l), np.concatenate(parts_u)
+
+    def _update_qp(self, x0t: np.ndarray, soft: bool) -> None:
+        l, u = self._bounds(x0t, self._xs, self._us, soft=soft)
+        q_s = np.full(self._ns, self.soft_l1 if soft else 0.0)
+        if self.formulation == "condensed":
+            q = np.r_[self._F @ x0t, q_s]
+        else:
+            q = np.r_[np.zeros(self._nx + self._nu), q_s]
+        self._solver.update(q=q, l=l, u=u)
+        if self._plan is not None:  # primal and dual plan shifted by a sample
+            self._solver.warm_start(x=self._plan, y=self._dual)
 
     def _set_reference(self, r: float) -> None:
         if self._r is not None and r == self._r:
@@ -297,19 +354,24 @@ class MPC(Controller):
             )
         self._xs, self._us, self._r = xs, us, r
 
+    def model_state(self, x: Any) -> np.ndarray:
+        """The prediction model's state for the plant state ``x`` (``W x`` when reduced)."""
+        x = np.asarray(x, float)
+        return x if self.reduction is None else self.reduction.W @ x
+
     def solve(self, x: np.ndarray, r: float) -> tuple[np.ndarray, dict[str, Any]]:
-        """Solve the QP for state ``x`` and reference ``r``; return ``(u_0, info)``."""
+        """Solve the QP for plant state ``x`` and reference ``r``; return ``(u_0, info)``."""
         self._set_reference(float(r))
-        x0t = np.asarray(x, float) - self._xs
-        l, u = self._bounds(x0t, self._xs, self._us)
-        if self.formulation == "condensed":
-            q = np.r_[self._F @ x0t, self.soft_l1 * np.ones(self._ns)]
-            self._solver.update(q=q, l=l, u=u)
-        else:
-            self._solver.update(l=l, u=u)
-        if self._plan is not None:
-            self._solver.warm_start(x=self._plan)
-        res = self._solver.solve(raise_error=False)
+        x0t = self.model_state(x) - self._xs
+        # first the hard problem (slack fixed at 0: better scaled for ADMM than the exact
+        # penalty); only if it is infeasible (or does not converge) the softened one
+        self._update_qp(x0t, soft=False)
+        res = self._solve_accurate()
+        softened = False
+        if self._ns and res.info.status_val in _RETRY_SOFT:
+            self._update_qp(x0t, soft=True)
+            res = self._solve_accurate()
+            softened = True
         status = res.info.status
         ok = res.info.status_val in (1, 2)  # solved, solved inaccurate
         nx, nu = self._nx, self._nu
@@ -318,19 +380,20 @@ class MPC(Controller):
             u0 = z[nx] + self._us[0]
             slack = float(np.max(z[nx + nu :])) if self._ns else 0.0
             self._plan = self._shift(z)
+            self._dual = self._shift_dual(res.y)
         else:
             slack = 0.0
             z = self._plan
             if z is None:
-                u0 = float((self._us - self.K @ x0t)[0])
+                u0 = float((self._us - self._K @ x0t)[0])
             else:
                 u0 = z[nx] + self._us[0]
         u0 = float(np.clip(u0, -self.vmax, self.vmax))
-        return np.array([u0]), {"status": status, "ok": ok, "slack": slack}
+        return np.array([u0]), {"status": status, "ok": ok, "slack": slack, "softened": softened}
 
     def _shift(self, z: np.ndarray) -> np.ndarray:
         """The plan shifted by one sample (warm start), the last step repeated."""
-        n, N = self.plant.n_states, self.horizon
+        n, N = self.n_model, self.horizon
         nx, nu = self._nx, self._nu
         U = z[nx : nx + nu]
         S = z[nx + nu :]
@@ -341,6 +404,30 @@ class MPC(Controller):
         X = z[:nx].reshape(N, n)
         Xs = np.vstack([X[1:], X[-1:]])
         return np.r_[Xs.ravel(), Us, Ss]
+
+    def _solve_accurate(self) -> Any:
+        """OSQP at the loose tolerance; if its solution could not be polished, continue
+        (warm) to the tolerance ``eps``."""
+        res = self._solver.solve(raise_error=False)
+        if not self._two_pass or (res.info.status_val == 1 and res.info.status_polish == 1):
+            return res
+        if res.info.status_val in (3, 4):  # infeasible: nothing to refine
+            return res
+        self._solver.update_settings(eps_abs=self.eps, eps_rel=self.eps)
+        try:
+            res = self._solver.solve(raise_error=False)
+        finally:
+            self._solver.update_settings(eps_abs=self._eps_loose, eps_rel=self._eps_loose)
+        return res
+
+    def _shift_dual(self, y: np.ndarray) -> np.ndarray:
+        """The constraint multipliers shifted by one sample, block by block."""
+        out, i = [], 0
+        for steps, width in self._row_blocks:
+            b = y[i : i + steps * width].reshape(steps, width)
+            out.append(np.vstack([b[1:], b[-1:]]).ravel())
+            i += steps * width
+        return np.concatenate(out)
 
     # -- the Controller contract --------------------------------------------------------
     def reset(self, y0: np.ndarray, r0: np.ndarray) -> None:
@@ -382,12 +469,41 @@ class MPC(Controller):
         a = np.asarray(self.solve_times)
         return {"median": float(np.median(a)), "max": float(np.max(a))}
 
+    def prediction_model_info(self) -> dict[str, Any]:
+        """Order of the prediction model, the cutoff and the fastest kept/dropped modes."""
+        A = as_dense(self.plant.A)
+        ev = np.abs(np.linalg.eigvals(A))
+        if self.reduction is None:
+            return {
+                "states": self.n_model,
+                "plant_states": self.plant.n_states,
+                "reduced": False,
+                "cutoff_rad_s": self.cutoff,
+                "fastest_kept_rad_s": float(ev.max()) if ev.size else 0.0,
+                "slowest_dropped_rad_s": "not applicable: no mode dropped",
+            }
+        kept = ev[ev <= self.cutoff]
+        return {
+            "states": self.n_model,
+            "plant_states": self.plant.n_states,
+            "reduced": True,
+            "cutoff_rad_s": self.cutoff,
+            "fastest_kept_rad_s": float(kept.max()),
+            "slowest_dropped_rad_s": float(ev[ev > self.cutoff].min()),
+        }
+
     def assumptions(self) -> dict[str, Any]:
         return {
             "feedback": "full state",
             "sensors": list(self.inputs),
             "estimator": None,
-            "model": f"{self.plant.name} ZOH-discretised at {self.rate_hz:g} Hz",
+            "model": f"{self.plant.name} ZOH-discretised at {self.rate_hz:g} Hz"
+            + (
+                ""
+                if self.reduction is None
+                else f", modal truncation to {self.n_model} of {self.plant.n_states} states "
+                f"(modes up to {self.cutoff:.4g} rad/s)"
+            ),
             "constraints": {
                 "vmax": self.vmax,
                 "alpha_max_deg": None if self.alpha_max is None else math.degrees(self.alpha_max),
@@ -404,6 +520,8 @@ class MPC(Controller):
             "R": self.R.tolist(),
             "K_terminal": self.K.tolist(),
             "states": list(self.inputs),
+            "formulation": self.formulation,
+            "prediction_model": self.prediction_model_info(),
             "assumptions": self.assumptions(),
         }
 
@@ -422,6 +540,8 @@ def mpc(
     soft_l2: float = SOFT_L2,
     eps: float = 1e-5,
     formulation: str = "condensed",
+    cutoff_hz: float | str | None = "nyquist",
+    osqp_settings: Mapping[str, Any] | None = None,
 ) -> MPC:
     """Build an :class:`MPC` on ``plant``.
 
@@ -450,6 +570,18 @@ def mpc(
         OSQP's absolute and relative tolerance (the solution is then polished); the
         deflection limit is tightened by ``10 eps`` rad so that it holds at every sample
         despite the tolerance.
+    cutoff_hz : float, "nyquist" or None, default "nyquist"
+        Prediction model: the plant's modes with ``|λ| ≤ 2π cutoff_hz`` (modal
+        truncation by an ordered Schur form, :func:`~flexlink.control._util.split_modes`);
+        ``"nyquist"``: the modes below half the controller rate (faster ones cannot be
+        acted on at that rate and alias in the discretised prediction); ``None``: the
+        full model. The controller still reads the full state (projected on the kept
+        modes) and the limits are imposed on the reduced model's ``u`` and ``α``; on the
+        plant ``α`` then differs by what the dropped modes contribute (checked in the
+        tests and by ``bench-controllers``).
+    osqp_settings : mapping, optional
+        OSQP settings replacing the defaults (``eps_abs = eps_rel = eps``, polishing
+        with 20 refinement steps, warm start, ``max_iter = 20000``).
     """
     from .lqr import parse_weight
 
@@ -460,6 +592,14 @@ def mpc(
     )
     Qm = Qd if Q is None else parse_weight(Q, plant.n_states, name="Q")
     Rm = Rd if R is None else parse_weight(R, 1, name="R")
+    if cutoff_hz == "nyquist":
+        cutoff = math.pi * float(rate_hz)
+    elif cutoff_hz is None:
+        cutoff = None
+    elif isinstance(cutoff_hz, str):
+        raise DesignError(f"MPC cutoff_hz must be a number, 'nyquist' or None, got {cutoff_hz!r}")
+    else:
+        cutoff = 2 * math.pi * float(cutoff_hz)
     return MPC(
         plant,
         horizon=horizon,
@@ -472,4 +612,21 @@ def mpc(
         soft_l2=soft_l2,
         eps=eps,
         formulation=formulation,
+        cutoff=cutoff,
+        osqp_settings=osqp_settings,
     )
+
+
+def _prediction_model(A: np.ndarray, cutoff: float | None) -> ModalSplit | None:
+    """The modal split for a prediction model with the modes ``|λ| ≤ cutoff``, or ``None``
+    when no mode is faster (or no cutoff is given)."""
+    if cutoff is None:
+        return None
+    if not (math.isfinite(cutoff) and cutoff > 0):
+        raise DesignError(f"MPC model cutoff must be > 0 rad/s, got {cutoff}")
+    m = split_modes(A, cutoff)
+    if m.k == m.n:
+        return None
+    if m.k == 0:
+        raise DesignError(f"MPC model cutoff {cutoff:g} rad/s keeps no mode of the plant")
+    return m
