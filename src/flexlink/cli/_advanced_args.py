@@ -211,7 +211,13 @@ def advanced_controller_from_args(args: argparse.Namespace, lin: Any, specs: Any
             target_deg=target,
             vmax=float(vmax),
         )
-        c.design_info = {"S": c.S.tolist(), "eta": c.eta, "phi": c.phi}
+        c.design_info = {
+            "S": c.S.tolist(),
+            "eta": c.eta,
+            "phi": c.phi,
+            "q": c.q,
+            "gain_design": c.design,
+        }
         return c
     raise DesignError(f"unknown controller kind {kind!r}")  # pragma: no cover
 

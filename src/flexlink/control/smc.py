@@ -13,23 +13,40 @@ Control*, 1998, ch. 4):
 3. ``S = [M, 1] T`` scaled so that ``S B = 1``; the surface is measured as a hub-angle
    error, ``σ = S x̃ / S_θ`` (rad; ``S_θ = S x_s`` per rad of reference, so ``σ = −e``
    at rest away from the target);
-4. the law is Gao's discrete reaching law with a boundary layer (Gao, Wang & Homaifa,
-   IEEE Trans. Ind. Electron. 42(2), 1995), written on the ZOH-discretised plant
-   ``x̃⁺ = Φ x̃ + Γ ũ`` at the controller period ``T`` so that, at the samples,
-   ``σ_{k+1} = σ_k − T η sat(σ_k / φ)`` holds exactly::
+4. the law is Gao's discrete exponential reaching law with a boundary layer (Gao, Wang
+   & Homaifa, IEEE Trans. Ind. Electron. 42(2), 1995), written on the ZOH-discretised
+   plant ``x̃⁺ = Φ x̃ + Γ ũ`` at the controller period ``T`` so that, at the samples,
+   ``σ_{k+1} = σ_k − T (q σ_k + η sat(σ_k / φ))`` holds exactly on the model::
 
-       u_k = u_s + (S Γ)⁻¹ [ S x̃_k − S Φ x̃_k − S_θ T η sat(σ_k / φ) ]
+       u_k = u_s + (S Γ)⁻¹ [ S x̃_k − S Φ x̃_k − S_θ T (q σ_k + η sat(σ_k / φ)) ]
 
    (the equivalent control of the continuous design, ``−S A x̃``, is badly wrong at
    1 kHz on plants with a fast motor pole: ``lumped`` has one at −849 rad/s).
 
 The boundary layer ``|σ| ≤ φ`` replaces the switching ``sign(σ)`` by a linear law
 inside the layer, so the command is continuous (chattering bounded: inside the layer
-``σ`` decays geometrically by ``1 − T η / φ`` per sample, without switching). Outside
-the layer ``|σ|`` falls by ``T η`` per sample, so it reaches the layer after
-``t_r = (|σ(0)| − φ) / η`` (:meth:`SlidingMode.reaching_time`, rounded up to a sample).
-The layer width ``φ`` is ``boundary_layer_deg`` (a hub-angle error); the design checks
-``T η / φ < 1`` and the stability of the sliding motion at the sample rate.
+``σ`` decays geometrically by ``1 − T (q + η/φ)`` per sample, without switching).
+Outside the layer ``σ_k + η/q = (1 − qT)^k (σ_0 + η/q)`` (for ``σ > 0``), so it reaches the
+layer after ``k_r = ⌈ln((φ + η/q)/(|σ_0| + η/q)) / ln(1 − qT)⌉`` samples, and after
+``(|σ_0| − φ)/η`` when ``q = 0`` (:meth:`SlidingMode.reaching_time`).
+
+Robustness (the gain ``q``): on a perturbed plant the σ-dynamics gain the *matched*
+disturbance ``d = S (ΔA x̃ + ΔB ũ) / S_θ`` (rad/s), and with ``q = 0`` the reaching law is
+marginally stable in σ, so the stiffness 30 % low (``d`` grows with α) made the loop
+diverge. Given the uncertain plants (:func:`sliding_mode`'s ``uncertain``; by default
+the model's stiffness ×0.7 and ×1.3 and a 50 g payload when it has those parameters),
+``q`` is the largest of (a) the matched-uncertainty bound: ``q φ + η ≥ d_max`` with
+``d_max = max_p |S (A_p − A)| x_box / |S_θ|`` over the Bryson state box ``x_box = (r,
+α_max, r/T_s, 2π α_max/T_s)``, so that the disturbance at its bound cannot push σ out of
+the layer, and (b) 1.5 times the smallest ``q`` for which the loop (inside and outside
+the layer) is stable on every uncertain plant; capped at ``0.9/T`` (the cap, when it
+binds, is reported in ``design``). The layer width ``φ`` is ``boundary_layer_deg`` (a
+hub-angle error); the design checks ``T (q + η/φ) < 1`` and the stability of the sliding
+motion at the sample rate.
+
+The unmatched part of the uncertainty (the payload's change of the link inertia enters
+only the link's row) changes the sliding motion itself, which no reaching gain can
+correct: on ``lumped`` the design stays stable with 50 g but overshoots ~24 %.
 
 Examples
 --------
@@ -43,6 +60,7 @@ Examples
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -96,6 +114,7 @@ class SlidingMode(Controller):
         phi: float,
         rate_hz: float,
         boundary_layer_deg: float,
+        q: float = 0.0,
     ) -> None:
         from .simulate import hub_output
 
@@ -108,6 +127,8 @@ class SlidingMode(Controller):
         self.SA = self.S @ self.A
         self.eta = float(eta)
         self.phi = float(phi)
+        self.q = float(q)
+        self.design: dict[str, Any] = {}
         self.rate_hz = float(rate_hz)
         self.dt = 1.0 / self.rate_hz
         Phi, G = (np.asarray(a) for a in discretize(self.A, self.B, self.dt))
@@ -151,8 +172,15 @@ class SlidingMode(Controller):
         return float(self.S @ (np.asarray(x, float) - self._xs)) / self.s_theta
 
     def reaching_time(self, x0: Any, r: float) -> float:
-        """Predicted time to reach the boundary layer from ``x0``: ``(|σ₀| − φ)/η`` (≥ 0)."""
-        return max(0.0, (abs(self.surface(x0, r)) - self.phi) / self.eta)
+        """Predicted time to reach the boundary layer from ``x0`` (module docstring; ≥ 0)."""
+        s0 = abs(self.surface(x0, r))
+        if s0 <= self.phi:
+            return 0.0
+        if self.q == 0.0:
+            return (s0 - self.phi) / self.eta
+        c = self.eta / self.q
+        k = math.log((self.phi + c) / (s0 + c)) / math.log(1.0 - self.q * self.dt)
+        return math.ceil(k - 1e-9) * self.dt
 
     def reset(self, y0: np.ndarray, r0: np.ndarray) -> None:
         self.s_history = []
@@ -164,7 +192,7 @@ class SlidingMode(Controller):
         self.s_history.append(s)
         xt = x - self._xs
         sat = min(max(s / self.phi, -1.0), 1.0)
-        v = self.S_minus_SPhi @ xt - self.s_theta * self.dt * self.eta * sat
+        v = self.S_minus_SPhi @ xt - self.s_theta * self.dt * (self.eta * sat + self.q * s)
         u = self._us[0] + v / self.SG
         return np.array([float(u)])
 
@@ -174,6 +202,7 @@ class SlidingMode(Controller):
             "sensors": list(self.inputs),
             "estimator": None,
             "boundary_layer": {"phi": self.phi, "width_deg": self.boundary_layer_deg},
+            "reaching_law": "discrete exponential: s+ = s - T (q s + eta sat(s/phi))",
         }
 
     def to_dict(self) -> dict[str, Any]:
@@ -183,10 +212,16 @@ class SlidingMode(Controller):
             "S": self.S.tolist(),
             "eta": self.eta,
             "phi": self.phi,
+            "q": self.q,
+            "design": self.design,
             "boundary_layer_deg": self.boundary_layer_deg,
             "states": list(self.inputs),
             "assumptions": self.assumptions(),
         }
+
+
+#: default weight of the deflection in the sliding surface, times its Bryson weight
+ALPHA_WEIGHT = 30.0
 
 
 def sliding_mode(
@@ -198,6 +233,8 @@ def sliding_mode(
     rate_hz: float = 1000.0,
     target_deg: float = 80.0,
     vmax: float = 10.0,
+    q: float | None = None,
+    uncertain: Sequence[LinearModel] | str | None = "default",
 ) -> SlidingMode:
     """Design a :class:`SlidingMode` controller on ``plant``.
 
@@ -205,29 +242,48 @@ def sliding_mode(
     ----------
     Q : weight, optional
         Weight of the sliding surface (``"diag(...)"``, number or matrix); default the
-        Bryson weights of :func:`flexlink.control.mpc.default_weights`.
+        Bryson weights of :func:`flexlink.control.mpc.default_weights` with the
+        deflection weighted :data:`ALPHA_WEIGHT` (30) times more (with the plain Bryson
+        weights the sliding motion on ``lumped`` deflects 13°).
     eta : float, optional
-        Reaching rate of ``σ`` (rad/s). Default 3.5 times the target per second.
+        Constant reaching rate of ``σ`` (rad/s). Default 3.5 times the target per second.
     boundary_layer_deg : float, default 5
         Width ``φ`` of the boundary layer as a hub-angle error (deg).
     rate_hz : float, default 1000
         Controller rate, Hz.
     target_deg, vmax : float
-        Used for the default weights and ``eta``.
+        Used for the default weights, ``eta`` and the matched-uncertainty bound.
+    q : float, optional
+        Proportional reaching gain (rad/s); default chosen against the uncertainty
+        (module docstring). ``q = 0`` is the constant-rate law (not robust).
+    uncertain : sequence of LinearModel, "default" or None
+        The perturbed plants the gain ``q`` is chosen against; ``"default"``: the
+        model reloaded with its stiffness ×0.7 and ×1.3 and a 50 g payload (those it
+        has); ``None``: none (then ``q`` only makes the nominal loop stable).
 
+    Examples
+    --------
+    >>> from flexlink.models.registry import load_model
+    >>> c = sliding_mode(load_model("lumped").linearize().dense())
+    >>> c.design["robust_stable"], c.q > 0
+    (True, True)
     """
     from .lqr import parse_weight
     from .mpc import default_weights
+    from .simulate import deflection_output
 
     plant = plant.dense()
     if plant.n_inputs != 1:
         raise DesignError("sliding_mode supports single-input plants")
     if not (math.isfinite(boundary_layer_deg) and boundary_layer_deg > 0):
         raise DesignError(f"boundary_layer_deg must be > 0, got {boundary_layer_deg}")
+    amax = math.radians(10.0)
     if Q is None:
-        Qm, _ = default_weights(
-            plant, target=math.radians(target_deg), vmax=vmax, alpha_max=math.radians(10.0)
-        )
+        Qm, _ = default_weights(plant, target=math.radians(target_deg), vmax=vmax, alpha_max=amax)
+        a_name = deflection_output(plant)
+        if a_name is not None and a_name in plant.outputs:
+            ca = as_dense(plant.C)[plant.outputs.index(a_name)]
+            Qm = Qm + (ALPHA_WEIGHT - 1.0) * np.outer(ca, ca) / amax**2
     else:
         Qm = parse_weight(Q, plant.n_states, name="Q")
     A, B = as_dense(plant.A), as_dense(plant.B)
@@ -236,15 +292,126 @@ def sliding_mode(
     if not (math.isfinite(eta) and eta > 0):
         raise DesignError(f"eta must be > 0, got {eta}")
     phi = math.radians(boundary_layer_deg)
-    c = SlidingMode(
-        plant, S, eta=eta, phi=phi, rate_hz=rate_hz, boundary_layer_deg=boundary_layer_deg
-    )
-    if c.dt * eta / c.phi >= 1.0:
+    T = 1.0 / float(rate_hz)
+    if T * eta / phi >= 1.0:
         raise DesignError(
-            f"boundary layer too thin for {rate_hz:g} Hz: T·eta/phi = {c.dt * eta / c.phi:.3g} "
+            f"boundary layer too thin for {rate_hz:g} Hz: T·eta/phi = {T * eta / phi:.3g} "
             "must be < 1 (widen --boundary-layer or lower eta)"
         )
+    plants = _uncertain_plants(plant) if isinstance(uncertain, str) else list(uncertain or [])
+    if isinstance(uncertain, str) and uncertain != "default":
+        raise DesignError(f"uncertain must be plants, 'default' or None; got {uncertain!r}")
+
+    def make(qv: float) -> SlidingMode:
+        return SlidingMode(
+            plant,
+            S,
+            eta=eta,
+            phi=phi,
+            rate_hz=rate_hz,
+            boundary_layer_deg=boundary_layer_deg,
+            q=qv,
+        )
+
+    if q is not None:
+        if not (math.isfinite(q) and q >= 0):
+            raise DesignError(f"q must be >= 0, got {q}")
+        c = make(float(q))
+        c.design = {"q_rule": "given", "uncertain_plants": len(plants)}
+    else:
+        c = _robust_gain(make, plant, plants, T=T, eta=eta, phi=phi, vmax=vmax,
+                         target=math.radians(target_deg))  # fmt: skip
+    if T * (c.q + eta / phi) >= 1.0:
+        raise DesignError(
+            f"reaching law too fast for {rate_hz:g} Hz: T (q + eta/phi) = "
+            f"{T * (c.q + eta / phi):.3g} must be < 1"
+        )
     return c
+
+
+def _uncertain_plants(plant: LinearModel) -> list[LinearModel]:
+    """The model reloaded with stiffness ×0.7, ×1.3 and a 50 g payload (those it has)."""
+    from ..models.registry import load_model
+    from .robust import STIFFNESS_PARAMETERS
+
+    params = dict(plant.params or {})
+    out = []
+    stiff = next((p for p in STIFFNESS_PARAMETERS if isinstance(params.get(p), float)), None)
+    try:
+        for ov in ([{stiff: params[stiff] * f} for f in (0.7, 1.3)] if stiff else []) + (
+            [{"payload_mass": 0.05}] if "payload_mass" in params else []
+        ):
+            out.append(load_model(plant.name, {**_user_params(params), **ov}).linearize().dense())
+    except (KeyError, ValueError, TypeError) as exc:  # not a reloadable bundled model
+        raise DesignError(
+            f"sliding mode: cannot rebuild {plant.name!r} with perturbed parameters ({exc}); "
+            "pass uncertain=[...] or uncertain=None"
+        ) from exc
+    return out
+
+
+def _user_params(params: dict[str, Any]) -> dict[str, Any]:
+    """The scalar parameters (the ones ``--set`` gives) of a model's ``params``."""
+    return {k: v for k, v in params.items() if isinstance(v, (int, float, str, bool))}
+
+
+def _loop_radius(c: SlidingMode, zoh: Sequence[tuple[np.ndarray, np.ndarray]], qv: float) -> float:
+    """Largest |eigenvalue| of the sampled loop, inside and outside the layer, over the
+    ZOH plants ``zoh`` (pairs ``(Φ, Γ)``)."""
+    T = c.dt
+    out = 0.0
+    for gain in (qv, qv + c.eta / c.phi):
+        K = (c.S_minus_SPhi - T * gain * c.S) / c.SG
+        for Phi, G in zoh:
+            ev = np.linalg.eigvals(Phi + np.outer(G[:, 0], K))
+            out = max(out, float(np.max(np.abs(ev))))
+    return out
+
+
+def _robust_gain(make: Any, plant: LinearModel, plants: list[LinearModel], *, T: float,
+                 eta: float, phi: float, vmax: float, target: float) -> SlidingMode:  # fmt: skip
+    """Choose ``q`` (module docstring): stability on every plant, then the matched bound."""
+    from ..sim.linear import discretize
+    from ._sampled import run_sampled
+
+    q_cap = 0.9 * (1.0 / T - eta / phi)
+    c = make(0.0)
+    every = [
+        tuple(np.asarray(a) for a in discretize(as_dense(p.A), as_dense(p.B), T))
+        for p in (plant, *plants)
+    ]
+    grid = np.geomspace(1.0, q_cap, 48)
+    q_stab = next((float(g) for g in grid if _loop_radius(c, every, float(g)) < 1.0), None)
+    robust = q_stab is not None
+    q1 = q_cap if q_stab is None else min(1.5 * q_stab, q_cap)
+    # the matched disturbance over the nominal step's state envelope (with q1)
+    c1 = make(q1)
+    res = run_sampled(plant, c1, target, t_end=3.0, vmax=vmax)
+    c1._set_reference(target)
+    env = np.max(np.abs(res.x - c1._xs), axis=0)
+    u_env = float(np.max(np.abs(res.u)))
+    A, B = as_dense(plant.A), as_dense(plant.B)
+    d_max = 0.0
+    for p in plants:
+        dA, dB = as_dense(p.A) - A, as_dense(p.B) - B
+        d = (np.abs(c.S @ dA) @ env + abs(float(c.S @ dB[:, 0])) * u_env) / abs(c.s_theta)
+        d_max = max(d_max, float(d))
+    q_bound = max(0.0, (d_max - eta) / phi)
+    qv = min(max(q1, q_bound), q_cap)
+    out = make(qv)
+    rad = _loop_radius(out, every, qv)
+    out.design = {
+        "q_rule": "max(1.5 q_stable, (d_max - eta)/phi), capped at 0.9 (1/T - eta/phi)",
+        "uncertain_plants": len(plants),
+        "q_stable": q_stab,
+        "matched_bound_rad_s": d_max,
+        "q_bound": q_bound,
+        "q_cap": q_cap,
+        "capped": bool(qv >= q_cap and max(q1, q_bound) > q_cap),
+        "loop_radius": rad,
+        "robust_stable": bool(robust and rad < 1.0),
+    }
+    return out
 
 
 def _hub_direction(plant: LinearModel) -> np.ndarray:

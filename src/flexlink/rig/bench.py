@@ -332,7 +332,7 @@ def _design(
         from ..control.smc import sliding_mode
 
         c = sliding_mode(lin, rate_hz=rate_hz, target_deg=target_deg, vmax=vmax)
-        return c, {"eta": c.eta, "phi": c.phi}
+        return c, {"eta": c.eta, "phi": c.phi, "q": c.q, "gain_design": c.design}
     raise DesignError(f"unknown bench controller {key!r}; known: {list(BENCH_KINDS)}")
 
 
