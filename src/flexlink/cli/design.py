@@ -85,10 +85,15 @@ def design_dict(lin, c, *, specs=None) -> dict:
 def sampled_design_dict(lin, c, args) -> dict:
     """The ``design --json`` object of a sampled controller (PID, MPC, H-inf, SMC).
 
-    The keys of ``design --auto`` (``K``, ``Q``, ``R`` and ``log_weights`` are ``null``
-    where the controller has none) plus the kind's own: ``"pid"`` (gains, filter, rate)
-    for --pid, ``"hinf"`` (γ, weights, orders) for --hinf/--h2. ``metrics`` and ``specs``
-    are those of the sampled step (``--target-deg``, ``--t-end``) on this model.
+    The keys of ``design --auto`` plus the kind's own: ``"pid"`` (gains, filter, rate)
+    for --pid, ``"hinf"`` (γ, weights, orders) for --hinf/--h2, ``"smc"`` for --smc.
+    ``metrics`` and ``specs`` are those of the sampled step (``--target-deg``,
+    ``--t-end``) on this model. ``closed_loop_eigenvalues``/``poles``: the linear loop
+    (PID: continuous; the others: ``ln(z)/T`` of the sampled loop — MPC while no
+    constraint is active, SMC inside the boundary layer). A key that does not apply to
+    the kind (``K`` of a dynamic controller, ``Q``/``R`` of one without weights,
+    ``log_weights`` outside the LQR search) is ``null`` and named with the reason in
+    ``"not_applicable"``.
     """
     import numpy as np
 
@@ -109,8 +114,15 @@ def sampled_design_dict(lin, c, args) -> dict:
         metrics = {k: v for k, v in m.to_dict().items() if k != "flags"}
     table = specs.check(metrics)
     ev = c.closed_loop_eigenvalues(lin) if hasattr(c, "closed_loop_eigenvalues") else None
+    na = _not_applicable(c, ev)
+    if c.kind == "mpc":
+        K = c.K.tolist()
+    elif c.kind == "smc":
+        K = (-c.layer_gain()).tolist()  # u = u_s − K x̃ inside the boundary layer
+    else:
+        K = None
     d = {
-        "K": c.K.tolist() if c.kind == "mpc" else None,
+        "K": K,
         "closed_loop_eigenvalues": None
         if ev is None
         else [[float(e.real), float(e.imag)] for e in ev],
@@ -129,6 +141,7 @@ def sampled_design_dict(lin, c, args) -> dict:
         "log_weights": None,
         "controller": c.to_dict(),
         "assumptions": c.assumptions(),
+        "not_applicable": na,
     }
     if c.kind == "pid":
         d["pid"] = c.gains()
@@ -142,7 +155,30 @@ def sampled_design_dict(lin, c, args) -> dict:
         d["smc"] = info
     if not np.isfinite(d["specs"]["min_margin"]):
         d["specs"]["min_margin"] = None
+        na["specs.min_margin"] = "not finite (no spec limit applies)"
     return d
+
+
+def _not_applicable(c, ev) -> dict:
+    """``{key: why}`` for the ``design --auto`` keys that a sampled controller has not."""
+    na = {"log_weights": "only the LQR weight search (design --auto) has searched log-weights"}
+    if c.kind in ("pid", "hinf", "h2"):
+        na["K"] = (
+            "dynamic output feedback (a filter/integrator state), not a state-feedback gain"
+            if c.kind == "pid"
+            else "dynamic output feedback of order %d, not a state-feedback gain" % c.order
+        )
+    if not hasattr(c, "Q"):
+        na["Q"] = "the design has no state weight" + (
+            " (its weights are in the 'hinf' block)" if c.kind in ("hinf", "h2") else ""
+        )
+    if not hasattr(c, "R"):
+        na["R"] = "the design has no input weight" + (
+            " (its weights are in the 'hinf' block)" if c.kind in ("hinf", "h2") else ""
+        )
+    if ev is None:
+        na["closed_loop_eigenvalues"] = na["poles"] = "the controller has no linear loop"
+    return na
 
 
 def run(args: argparse.Namespace) -> int:

@@ -30,6 +30,7 @@ __all__ = [
     "DiscreteLTI",
     "step_of",
     "sample_ratio",
+    "sampled_loop_eigenvalues",
 ]
 
 
@@ -120,6 +121,48 @@ class DiscreteLTI(Controller):
         u = self.C @ self._x + self.D @ v
         self._x = self.A @ self._x + self.B @ v
         return u
+
+    def closed_loop_eigenvalues(self, plant: LinearModel) -> np.ndarray:
+        """Equivalent continuous eigenvalues ``ln(z)/T`` of the sampled loop with ``plant``."""
+        n_r = len(self.references)
+        M = measurement_selector(plant, self.inputs)
+        return sampled_loop_eigenvalues(
+            plant, self.dt, self.D[:, n_r:] @ M, Ac=self.A, Bc=self.B[:, n_r:] @ M, Cc=self.C
+        )
+
+
+def sampled_loop_eigenvalues(
+    plant: LinearModel,
+    dt: float,
+    K: np.ndarray,
+    *,
+    Ac: Any = None,
+    Bc: Any = None,
+    Cc: Any = None,
+) -> np.ndarray:
+    """Eigenvalues of the ZOH loop ``x⁺ = Φx + Γu``, ``x_c⁺ = A_c x_c + B_c x``,
+    ``u = K x + C_c x_c`` (reference zero), as equivalent continuous eigenvalues
+    ``s = ln(z)/T`` sorted by real part (``z = 0`` gives ``-inf``).
+
+    Examples
+    --------
+    >>> from flexlink.core.linear import LinearModel
+    >>> p = LinearModel([[0.0]], [[1.0]], [[1.0]], [[0.0]])
+    >>> np.round(sampled_loop_eigenvalues(p, 0.1, np.array([[-5.0]])).real, 4)   # z = 0.5
+    array([-6.9315])
+    """
+    from ..sim.linear import discretize
+
+    Phi, G = (np.asarray(a) for a in discretize(as_dense(plant.A), as_dense(plant.B), dt))
+    K = np.atleast_2d(np.asarray(K, float))
+    top = Phi + G @ K
+    if Ac is not None and np.size(Ac):
+        Ac, Bc, Cc = (np.atleast_2d(np.asarray(a, float)) for a in (Ac, Bc, Cc))
+        top = np.block([[top, G @ Cc], [Bc, Ac]])
+    z = np.linalg.eigvals(top).astype(complex)
+    with np.errstate(divide="ignore"):
+        s = np.where(np.abs(z) > 0, np.log(np.where(z == 0, 1, z)) / dt, -np.inf)
+    return s[np.lexsort((s.imag, s.real))]
 
 
 class _Timed(Controller):

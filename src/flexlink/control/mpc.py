@@ -462,6 +462,13 @@ class MPC(Controller):
             self._softening = False
         return u
 
+    def closed_loop_eigenvalues(self, plant: LinearModel) -> np.ndarray:
+        """Equivalent continuous eigenvalues ``ln(z)/T`` of the loop while no constraint is
+        active (the terminal discrete LQR ``u = u_s − K x̃``) on ``plant``."""
+        from ._sampled import sampled_loop_eigenvalues
+
+        return sampled_loop_eigenvalues(plant, self.dt, -self.K)
+
     def solve_time_stats(self) -> dict[str, float]:
         """``{"median": ..., "max": ...}`` of the per-sample solve times of the last run (s)."""
         if not self.solve_times:
@@ -496,7 +503,7 @@ class MPC(Controller):
         return {
             "feedback": "full state",
             "sensors": list(self.inputs),
-            "estimator": None,
+            "estimator": "none (the full state is read)",
             "model": f"{self.plant.name} ZOH-discretised at {self.rate_hz:g} Hz"
             + (
                 ""

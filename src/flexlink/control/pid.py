@@ -166,7 +166,9 @@ class PID(Controller):
             + ([f"{self.alpha_name} (strain gauge)"] if self.k_alpha else []),
             "estimator": f"first-order filtered derivative of the hub angle at "
             f"{self.derivative_filter_hz:g} Hz",
-            "anti_windup": "conditional integration at u_max" if self.ki else None,
+            "anti_windup": "conditional integration at u_max"
+            if self.ki
+            else "none (no integrator)",
         }
 
     def to_dict(self) -> dict[str, Any]:

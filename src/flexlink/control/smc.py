@@ -196,11 +196,25 @@ class SlidingMode(Controller):
         u = self._us[0] + v / self.SG
         return np.array([float(u)])
 
+    def layer_gain(self) -> np.ndarray:
+        """The linear law inside the boundary layer: ``u = u_s + K x̃`` (1 × n)."""
+        T = self.dt
+        return ((self.S_minus_SPhi - T * (self.q + self.eta / self.phi) * self.S) / self.SG)[
+            None, :
+        ]
+
+    def closed_loop_eigenvalues(self, plant: LinearModel) -> np.ndarray:
+        """Equivalent continuous eigenvalues ``ln(z)/T`` of the loop inside the boundary
+        layer (where the law is linear) on ``plant``."""
+        from ._sampled import sampled_loop_eigenvalues
+
+        return sampled_loop_eigenvalues(plant, self.dt, self.layer_gain())
+
     def assumptions(self) -> dict[str, Any]:
         return {
             "feedback": "full state",
             "sensors": list(self.inputs),
-            "estimator": None,
+            "estimator": "none (the full state is read)",
             "boundary_layer": {"phi": self.phi, "width_deg": self.boundary_layer_deg},
             "reaching_law": "discrete exponential: s+ = s - T (q s + eta sat(s/phi))",
         }
@@ -321,6 +335,7 @@ def sliding_mode(
     else:
         c = _robust_gain(make, plant, plants, T=T, eta=eta, phi=phi, vmax=vmax,
                          target=math.radians(target_deg))  # fmt: skip
+    c.Q = Qm  # the weight of the sliding surface
     if T * (c.q + eta / phi) >= 1.0:
         raise DesignError(
             f"reaching law too fast for {rate_hz:g} Hz: T (q + eta/phi) = "
