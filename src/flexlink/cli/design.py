@@ -166,7 +166,7 @@ def _not_applicable(c, ev) -> dict:
         na["K"] = (
             "dynamic output feedback (a filter/integrator state), not a state-feedback gain"
             if c.kind == "pid"
-            else "dynamic output feedback of order %d, not a state-feedback gain" % c.order
+            else f"dynamic output feedback of order {c.order}, not a state-feedback gain"
         )
     if not hasattr(c, "Q"):
         na["Q"] = "the design has no state weight" + (
