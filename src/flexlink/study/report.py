@@ -305,6 +305,25 @@ def _matrix_html(M: list[list[float]], T: list[list[float]]) -> str:
     return "".join(h)
 
 
+def _bench_html(bench: dict[str, Any] | None) -> str:
+    """The controllers-on-one-bench table (``results["beyond"]["bench"]``)."""
+    if not bench:
+        return ""
+    rows = bench["rows"]
+    return (
+        "<h3>Controllers on one bench (lumped)</h3><p>The same 80° step, each controller "
+        f"designed by its own method and run at 1 kHz for {bench['t_end']:g} s. Reduced "
+        f"bench: {_esc(bench['reduced'])}.</p>"
+        + _metrics_table(
+            [(r["name"] + f" ({r['kind']})", r["metrics"]) for r in rows],
+            passed=[r["passed"] for r in rows],
+        )  # fmt: skip
+        + "<p class='small'>Computation time per sample (median): "
+        + ", ".join(f"{_esc(r['name'])} {1e6 * r['time_per_sample_s']:.0f} µs" for r in rows)
+        + " (the run's machine).</p>"
+    )
+
+
 def render_html(study: Any, svgs: dict[str, str], findings: list[str]) -> str:
     """One self-contained HTML page: inline CSS, inline SVG figures and the inline
     zoom-and-hover script; no remote resources, readable with scripts off."""
@@ -492,6 +511,7 @@ def render_html(study: Any, svgs: dict[str, str], findings: list[str]) -> str:
             "transfer, because the Rayleigh model's ground stiffness does the positioning.</p>"
         )
     a(fig("fig_rayleigh_rig"))
+    a(_bench_html(b.get("bench")) + fig("fig_bench"))
     a("<h2 id='convergence'>7. Convergence in the number of elements (future work item 1)</h2>")
     conv = b.get("convergence")
     if conv:

@@ -1037,6 +1037,60 @@ def sec_convergence(s: Study) -> None:
     s.figure("fig_convergence", prose.caption("fig_convergence"), panels)
 
 
+#: the controllers of the report's (reduced) bench, its step horizon (s)
+BENCH_REPORT_KINDS: tuple[str, ...] = ("pd", "mpc", "smc")
+BENCH_REPORT_T_END = 1.2
+#: colours (report models) and variants of the bench figure's controllers
+_BENCH_STYLE = (("lumped", 0), ("beam", 1), ("assumed-modes", 2), ("thesis-rayleigh", 3),
+                ("other", 4), ("rig", 0), ("lumped", 2), ("beam", 3), ("other", 1))  # fmt: skip
+
+
+def sec_bench(s: Study) -> None:
+    """Controllers on one bench (issue 12): a reduced ``bench-controllers lumped`` — the
+    PD, MPC and sliding mode on the nominal plant, 1.2 s — for ``make reproduce``'s time
+    budget; the full bench (nine controllers, five perturbed plants, the emulated rig) is
+    ``flexlink bench-controllers lumped --rig virtual``. One figure overlays the
+    controllers' θ, α and V with the Table 5.1 limits (the edges of the allowed bands)."""
+    from ..rig.bench import bench_controllers
+
+    b = bench_controllers("lumped", include=list(BENCH_REPORT_KINDS), t_end=BENCH_REPORT_T_END,
+                          perturb=False, seed=s.config.seed)  # fmt: skip
+    rows = []
+    th_s, al_s, v_s = [], [], []
+    for i, r in enumerate(b.rows):
+        m = {k: r.metrics.get(k) for k in KEEP}
+        m["flags"] = list(r.metrics.get("flags", []))
+        rows.append({"name": r.name, "kind": r.kind, "metrics": m, "passed": r.specs.passed,
+                     "rms_voltage": r.rms_voltage,
+                     "time_per_sample_s": r.time_per_sample_s,
+                     "assumptions": r.controller.assumptions()})  # fmt: skip
+        model, var = _BENCH_STYLE[i % len(_BENCH_STYLE)]
+        res = r.result
+        th_s.append(Series(r.name, res.t, np.rad2deg(res.output("theta")), model=model,
+                           variant=var))  # fmt: skip
+        al_s.append(Series(r.name, res.t, np.rad2deg(res.output("alpha")), model=model,
+                           variant=var))  # fmt: skip
+        v_s.append(Series(r.name, res.t, res.u[:, 0], model=model, variant=var))
+    s.results["beyond"]["bench"] = {
+        "model": "lumped", "target_deg": b.target_deg, "t_end": b.t_end,
+        "reduced": "nominal plant only; PD, MPC, SMC (make reproduce's time budget); the "
+                   "full bench: flexlink bench-controllers lumped --rig virtual",
+        "rows": rows, "skipped": dict(b.skipped)}  # fmt: skip
+    lt, la = _limit_marks()
+    vmax = TABLE_5_1["peak_voltage"]
+    s.figure("fig_bench", "Controllers on one bench (lumped, 80° step, nominal plant): hub "
+             "angle, tip deflection and voltage of each controller at 1 kHz; red dashed: the "
+             "Table 5.1 limits (edges of the allowed bands: overshoot, settling time, |α|, "
+             "|V|).",
+             [Panel(th_s, "hub angle θ (deg)", title="(a) hub angle",
+                    marks=[Mark("guide", "80° target", y=TARGET_DEG), *lt]),
+              Panel(al_s, "tip deflection α (deg)", title="(b) tip deflection", marks=la),
+              Panel(v_s, "voltage V (V)", title="(c) applied voltage",
+                    marks=[Mark("limit", "Table 5.1 limit", y=vmax),
+                           Mark("limit", "Table 5.1 limit", y=-vmax)])],
+             ncols=3)  # fmt: skip
+
+
 #: the sections in run order (names shown by the progress display)
 SECTIONS: tuple[str, ...] = (
     "models and Appendix III",
@@ -1045,6 +1099,7 @@ SECTIONS: tuple[str, ...] = (
     "Chapter 5: control",
     "beyond: design, shaping, LQG, robustness",
     "beyond: convergence in N",
+    "beyond: controllers on one bench",
 )
 
 
@@ -1075,6 +1130,7 @@ def run_study(config: StudyConfig | None = None, *,
     designs = section(sec_ch5, inputs)
     section(sec_beyond, designs)
     section(sec_convergence)
+    section(sec_bench)
     if progress is not None:
         progress("done", n, n)
     return s
