@@ -13,12 +13,6 @@ from flexlink.models.arm_sim import integrate
 from flexlink.models.registry import load_model
 
 
-def _tf(lin, out: int, inp: int, s: complex) -> complex:
-    d = lin.dense() if hasattr(lin, "dense") else lin
-    A, B, C = (np.asarray(getattr(d, k)) for k in "ABC")
-    return complex(C[out] @ np.linalg.solve(s * np.eye(A.shape[0]) - A, B[:, inp]))
-
-
 def _fd_jacobian(sysm, x0, u0, h=1e-6):
     J = np.zeros((x0.size, x0.size))
     for j in range(x0.size):
@@ -29,23 +23,45 @@ def _fd_jacobian(sysm, x0, u0, h=1e-6):
     return J
 
 
+def _tf_exact(lin, outs: list[int], s: complex, dps: int = 30) -> np.ndarray:
+    """``C (sI - A)^-1 B`` of the double-precision matrices, solved in 30-digit arithmetic.
+
+    A dense double solve of ``sI - A`` loses up to ~1e-9 here (``sI - A`` has condition
+    numbers of 1e7 ... 1e18: the momentum/velocity states are scaled ~1e9 apart and the top
+    FE mode is at 3e4 rad/s), which would hide the models' own agreement (docs/arm.md).
+    """
+    import mpmath as mp
+
+    d = lin.dense() if hasattr(lin, "dense") else lin
+    A, B, C = (np.asarray(getattr(d, k)) for k in "ABC")
+    with mp.workdps(dps):
+        S = mp.eye(A.shape[0]) * mp.mpc(s) - mp.matrix(A.tolist())
+        x = mp.lu_solve(S, mp.matrix(B[:, 0].tolist()))
+        return np.array([complex(mp.fsum(C[r, k] * x[k] for k in range(A.shape[0]))) for r in outs])
+
+
 @pytest.mark.parametrize("theory", ["euler-bernoulli", "rayleigh", "timoshenko"])
 def test_one_link_arm_equals_beam(theory):
-    # beam's default: the Table 3.1 link on the SRV02 with voltage drive (La = 0)
+    # beam's default: the Table 3.1 link on the SRV02 with voltage drive (La = 0); beam is
+    # the bond-graph assembly in absolute coordinates (momenta and hub-frame-free w), arm
+    # the floating frame (relative w, velocities): different states, same physics
     arm = load_model("arm", {"params": "thesis", "N": 8, "theory": theory}).linearize()
     beam = load_model("beam", {"N": 8, "theory": theory}).linearize()
     ea = np.sort_complex(np.linalg.eigvals(np.asarray(arm.A)))
     eb = np.sort_complex(np.linalg.eigvals(np.asarray(beam.dense().A)))
-    np.testing.assert_allclose(ea, eb, rtol=1e-9, atol=1e-9 * np.max(np.abs(eb)))
+    # every natural frequency to 1e-9 relative (measured: 2.5e-11 worst); the rigid-body
+    # pole is 0 in arm and up to 7e-11 in beam (absolute)
+    big = np.abs(eb) > 1e-6
+    assert np.all(np.abs(ea[~big]) < 1e-9) and np.count_nonzero(~big) == 1
+    np.testing.assert_allclose(ea[big], eb[big], rtol=1e-9, atol=0)
     ia, ib = arm.outputs.index("theta_1"), beam.outputs.index("theta")
     ja, jb = arm.outputs.index("alpha_1"), beam.outputs.index("alpha")
-    # transfer functions through dense solves of (sI - A), whose condition number (the
-    # link's top FE mode is ~1e5 rad/s) limits them to ~1e-9: beam's own two assembly
-    # paths differ by 1e-6 here
+    # the transfer functions of the two state-space models to 1e-9 (measured: 5.7e-10
+    # worst, timoshenko at 0.3 rad/s, next to beam's slightly non-zero rigid pole)
     for w in (0.3, 3.0, 30.0, 300.0):
-        for oa, ob in ((ia, ib), (ja, jb)):
-            ga, gb = _tf(arm, oa, 0, 1j * w), _tf(beam, ob, 0, 1j * w)
-            assert abs(ga - gb) <= 5e-9 * abs(gb)
+        ga = _tf_exact(arm, [ia, ja], 1j * w)
+        gb = _tf_exact(beam, [ib, jb], 1j * w)
+        assert np.all(np.abs(ga - gb) <= 1e-9 * np.abs(gb)), (w, np.abs(ga - gb) / np.abs(gb))
 
 
 @pytest.mark.parametrize(
