@@ -328,7 +328,16 @@ class ArmSystem:
         return z, zd
 
     def _precompute(self) -> None:
-        """Constant arrays of the vectorised chain (rows per link over ``z``)."""
+        """Constant arrays of the reduced form ``M(z) = M_c + Y^T G(z) Y``.
+
+        ``Y`` (``3n x nz``, constant) stacks the rows that carry all configuration
+        dependence: the frame angles ``phi = P z``, the tip deflections ``CW z`` and the
+        first moments ``S0 z`` of every link. ``M_c`` (constant) holds the elastic blocks
+        ``Me``, the links' ``J`` and ``g`` couplings; ``G(z)`` is a small ``3n x 3n`` matrix
+        of scalar products of per-link 2-vectors (module docstring), so the mass matrix,
+        its solves (Woodbury, :mod:`flexlink.models.arm_sim`) and the forces cost
+        ``O(nz n)`` per evaluation plus one constant ``nz x nz`` product.
+        """
         n, nz = self.n, self.nz
         bodies = self.bodies
         self._S0z = np.zeros((n, nz))
@@ -352,88 +361,102 @@ class ArmSystem:
         P = self.Phi
         Mc += P.T @ (self._J[:, None] * P) + P.T @ self._Gz + self._Gz.T @ P
         self._Mconst = Mc
-        self._m2 = np.repeat(self._m, 2)
+        self._Y = np.vstack([P, self._CWz, self._S0z])
+        # [Y; Mte] z in one product: phi, cw.e, S0.e and Mte e of every link
+        self._YM = np.vstack([self._Y, self._Mtez])
+        # mu[i, j] = mass of the links beyond both i and j; T[i, k] = 1 for i < k; tiled
+        # over the (P, CW, S0) blocks of Y (the zero rows of U and V pick what applies)
+        tri = np.triu(np.ones((n, n)), 1)
+        mu = np.array([[self._m[max(i, j) + 1 :].sum() for j in range(n)] for i in range(n)])
+        self._mu3 = np.tile(mu, (3, 3))
+        self._T3 = np.tile(tri, (3, 3))
+        self._diagP = (np.arange(n), np.arange(n))
+        self._zz = np.empty((nz, 2))
+        self._consts = [
+            (float(b.L), float(b.sx), float(b.m), float(self.g) * float(b.m)) for b in bodies
+        ]
 
-    def _chain(self, z: np.ndarray, zd: np.ndarray, *, need_mass: bool = True) -> tuple:
-        """Mass matrix ``M(z)``, forces ``f(z, z')`` without inputs, the tip point and its rows.
+    def _dyn(self, z: np.ndarray, zd: np.ndarray) -> tuple:
+        """``G(z)`` of ``M = M_c + Y^T G Y``, the forces ``f(z, z')`` without inputs, and the
+        tip point ``R`` and the per-link 2-vectors ``A J ubar``, ``e_y`` of its rows.
 
-        Vectorised over the links: every per-body expression of the module docstring is
-        evaluated for all links at once and the chain's ``R_k``, ``B_R,k`` and ``gamma_k``
-        are exclusive cumulative sums of the per-link increments.
+        The per-body expressions of the module docstring for every link: the few scalars
+        per link run as plain floating-point code (numpy's per-call cost would dominate at
+        this size), the ``nz``-sized products as array operations. The chain's ``B_R,k``
+        and ``gamma_k`` are exclusive cumulative sums of per-link increments, so
+        ``B_R^T m B_R`` and ``B_R^T W`` collapse to the constant weights ``mu`` (mass
+        beyond both links) and ``T`` (link order) times scalar products of ``U`` and ``V``.
         """
         n = self.n
-        P = self.Phi
-        phi = P @ z
-        w = P @ zd
-        c = np.cos(phi)
-        s = np.sin(phi)
-        s0e = self._S0z @ z
-        s0ed = self._S0z @ zd
-        cwe = self._CWz @ z
-        cwed = self._CWz @ zd
-        Mtez = self._Mtez @ z
-        sx, L, m = self._sx, self._L, self._m
-        w2 = w * w
-        # per-link vectors (n, 2)
-        AJu = np.empty((n, 2))
-        AJu[:, 0] = -c * s0e - s * sx
-        AJu[:, 1] = -s * s0e + c * sx
-        ey = np.empty((n, 2))
-        ey[:, 0] = -s
-        ey[:, 1] = c
-        AJub = np.empty((n, 2))
-        AJub[:, 0] = -c * cwe - s * L
-        AJub[:, 1] = -s * cwe + c * L
-        Aub = np.empty((n, 2))
-        Aub[:, 0] = c * L - s * cwe
-        Aub[:, 1] = s * L + c * cwe
-        k2 = -2.0 * w * cwed
-        dgam = -w2[:, None] * Aub
-        dgam[:, 0] += k2 * c
-        dgam[:, 1] += k2 * s
-        dBR = AJub[:, :, None] * P[:, None, :] + ey[:, :, None] * self._CWz[:, None, :]
-        BRall = np.zeros((n + 1, 2, self.nz))
-        np.cumsum(dBR, axis=0, out=BRall[1:])
-        gam = np.zeros((n + 1, 2))
-        np.cumsum(dgam, axis=0, out=gam[1:])
-        Rall = np.zeros((n + 1, 2))
-        np.cumsum(Aub, axis=0, out=Rall[1:])
-        BRs = BRall[:n].reshape(2 * n, self.nz)
-        gk = gam[:n]
-        M = None
-        if need_mass:
-            Ws = (AJu[:, :, None] * P[:, None, :] + ey[:, :, None] * self._S0z[:, None, :]).reshape(
-                2 * n, self.nz
-            )
-            eMe = self._Lind @ (z * Mtez)
-            M = (
-                self._Mconst
-                + BRs.T @ (self._m2[:, None] * BRs + Ws)
-                + Ws.T @ BRs
-                + P.T @ (eMe[:, None] * P)
-            )
-        # body forces: velocity terms, chain acceleration, gravity
-        a = -w2 * sx - 2.0 * w * s0ed
-        bb = -w2 * s0e
-        rR = -m[:, None] * gk
-        rR[:, 0] -= c * a - s * bb
-        rR[:, 1] -= s * a + c * bb
-        eyg = ey[:, 0] * gk[:, 0] + ey[:, 1] * gk[:, 1]
-        rphi = -2.0 * w * (self._Lind @ (Mtez * zd)) - (AJu[:, 0] * gk[:, 0] + AJu[:, 1] * gk[:, 1])
+        zz = self._zz
+        zz[:, 0] = z
+        zz[:, 1] = zd
+        yzm = self._YM @ zz
+        Mtez = yzm[3 * n :, 0]
+        eM = (self._Lind @ (z[:, None] * yzm[3 * n :])).tolist()  # e.Mte.e, e.Mte.e'
+        y = yzm[: 3 * n].tolist()
         g = self.g
-        if g:
-            rR[:, 1] -= g * m
-            rphi -= g * (sx * c - s0e * s)
-            eyg = eyg + g * c
-        f = (
-            -self.Kz @ z
-            - self.Dz @ zd
-            + BRs.T @ rR.ravel()
-            + P.T @ rphi
-            + (self._Lind.T @ w2) * Mtez
-            - self._S0z.T @ eyg
-        )
-        return M, f, Rall[n], BRall[n]
+        cos, sin = math.cos, math.sin
+        # W rows (P, CW, S0 blocks of Y) = [U | V]: U = (A J ubar; e_y; 0), V = (A J u; 0; e_y)
+        W = [[0.0] * 4 for _ in range(3 * n)]
+        w2s = [0.0] * n
+        rR = [(0.0, 0.0)] * n
+        rphi = [0.0] * n
+        fy = [0.0] * (3 * n)
+        g0 = g1 = 0.0  # gamma_k: the chain acceleration at link k's root
+        R0 = R1 = 0.0
+        for k, (L, sx, m, gm) in enumerate(self._consts):
+            phi, w = y[k]
+            cwe, cwed = y[n + k]
+            s0e, s0ed = y[2 * n + k]
+            c, s = cos(phi), sin(phi)
+            w2 = w * w
+            w2s[k] = w2
+            Wk = W[k]
+            Wk[0], Wk[1] = -c * cwe - s * L, -s * cwe + c * L
+            Wk[2], Wk[3] = -c * s0e - s * sx, -s * s0e + c * sx
+            W[n + k][0], W[n + k][1] = -s, c
+            W[2 * n + k][2], W[2 * n + k][3] = -s, c
+            a = -w2 * sx - 2.0 * w * s0ed
+            bb = -w2 * s0e
+            rR[k] = (-m * g0 - (c * a - s * bb), -m * g1 - (s * a + c * bb) - gm)
+            rphi[k] = -2.0 * w * eM[k][1] - (Wk[2] * g0 + Wk[3] * g1)
+            eyg = -s * g0 + c * g1
+            if g:
+                rphi[k] -= g * (sx * c - s0e * s)
+                eyg += g * c
+            fy[2 * n + k] = -eyg
+            Aub0, Aub1 = c * L - s * cwe, s * L + c * cwe
+            R0 += Aub0
+            R1 += Aub1
+            k2 = -2.0 * w * cwed
+            g0 += -w2 * Aub0 + k2 * c
+            g1 += -w2 * Aub1 + k2 * s
+        # B_R^T rR: the forces of every link beyond k (a reversed running sum)
+        s0 = s1 = 0.0
+        for k in range(n - 1, -1, -1):
+            Wk = W[k]
+            fy[k] = Wk[0] * s0 + Wk[1] * s1 + rphi[k]
+            fy[n + k] = W[n + k][0] * s0 + W[n + k][1] * s1
+            s0 += rR[k][0]
+            s1 += rR[k][1]
+        Wa = np.array(W)
+        U, V = Wa[:, :2], Wa[:, 2:]
+        H = self._T3 * (U @ V.T)
+        G = self._mu3 * (U @ U.T) + H + H.T
+        G[self._diagP] += [e[0] for e in eM]
+        f = self._Y.T @ np.array(fy) + (self._Lind.T @ np.array(w2s)) * Mtez
+        f -= self.Kz @ z
+        f -= self.Dz @ zd
+        return G, f, (np.array((R0, R1)), Wa[:n, :2], Wa[n : 2 * n, :2])
+
+    def _chain(self, z: np.ndarray, zd: np.ndarray, *, need_mass: bool = True) -> tuple:
+        """Mass matrix ``M(z)``, forces ``f(z, z')`` without inputs, the tip point and its
+        rows over ``z`` (``x_tip, y_tip = R``, ``dR/dz = B_R``)."""
+        G, f, (R, AJub, ey) = self._dyn(z, zd)
+        M = self._Mconst + self._Y.T @ G @ self._Y if need_mass else None
+        BR = AJub.T @ self.Phi + ey.T @ self._CWz
+        return M, f, R, BR
 
     def _currents_torque(self, x: np.ndarray) -> np.ndarray:
         if not self.ni:

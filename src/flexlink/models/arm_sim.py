@@ -9,8 +9,12 @@ drift). Per step of length ``h`` with ``v_m = (v_0 + v_1)/2`` and ``q_m = q_0 + 
 ``M(q_m) (v_1 - v_0) = h f(q_m, v_m, u)``, ``q_1 = q_0 + h v_m``,
 
 solved for ``v_1`` by Newton iterations with the matrix ``M + h/2 D + h^2/4 K`` (the exact
-Jacobian less the small velocity and configuration terms), factored once per step; the
-iteration stops when the error estimated from the observed contraction is below ``tol``.
+Jacobian less the small velocity and configuration terms), taken at the first iterate of
+each step; the iteration stops when the error estimated from the observed contraction is
+below ``tol``. The mass matrix is never formed: ``M(q) = M_c + Y^T G(q) Y``
+(:meth:`ArmSystem._dyn`, ``G`` only ``3n x 3n``), so with ``S_0 = M_c + h/2 D + h^2/4 K``
+inverted once per step size the Newton solve is a Woodbury update,
+``S^-1 = S_0^-1 - Z (I + G Y Z)^-1 G Y S_0^-1`` with ``Z = S_0^-1 Y^T`` constant.
 Armature currents (``La > 0``) follow the same rule in closed form. Inputs are held
 constant over each output interval (zero-order hold, as for the linear models).
 
@@ -32,7 +36,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.linalg import lapack
 
 from .arm import ArmSystem
 
@@ -59,92 +62,36 @@ class ArmTrajectory:
     u: np.ndarray | None = None
 
 
-def _step(
-    s: ArmSystem, x0: np.ndarray, u: np.ndarray, h: float, tol: float, max_iter: int
-) -> np.ndarray | None:
-    nq, fr = s.nq, s.free
-    q0 = x0[:nq]
-    v0 = x0[nq : 2 * nq]
-    i0 = x0[2 * nq :]
-    Kf = s._Kf
-    Df = s._Df
-    Fu = (s.F @ u)[fr] if s.F.shape[1] else np.zeros(nq)
-    v1 = v0 + s._dv_prev if s._dv_prev is not None else v0.copy()
-    fac = None
-    prev = None
-    allfree = s._allfree
-    # closed-form midpoint update of the currents: i1 = a i0 + b (V - km Kg thetadot_m)
-    cur = s._cur
-    for _ in range(max_iter):
-        vm = 0.5 * (v0 + v1)
-        qm = q0 + 0.5 * h * vm
-        if allfree:
-            M, f, _, _ = s._chain(qm, vm)
-            Mf = M
-            fq = f + Fu
-        else:
-            z = s.z_pose.copy()
-            zd = np.zeros(s.nz)
-            z[fr] = qm
-            zd[fr] = vm
-            M, f, _, _ = s._chain(z, zd)
-            Mf = M[np.ix_(fr, fr)]
-            fq = f[fr] + Fu
-        i1 = None
-        if s.ni:
-            V = u[cur["input"]]
-            thd = vm[cur["col"]]
-            i1 = cur["a"] * i0 + cur["b"] * (V - cur["kmKg"] * thd)
-            fq = fq + (s.Fi[fr] @ (0.5 * (i0 + i1)))
-        r = Mf @ (v1 - v0) - h * fq
-        if fac is None:
-            S = Mf + 0.5 * h * Df + 0.25 * h * h * Kf
-            if s.ni:
-                # d(torque of i_m)/dv1 = G/2 * b * (-km Kg / 2)
-                S[cur["col"], cur["col"]] += h * cur["G"] * 0.25 * cur["b"] * cur["kmKg"]
-            if not np.all(np.isfinite(S)):
-                return None
-            lu, piv, info = lapack.dgetrf(S)
-            if info != 0:
-                return None
-            fac = (lu, piv)
-        dv, info = lapack.dgetrs(fac[0], fac[1], r)
-        v1 = v1 - dv
-        if not np.all(np.isfinite(v1)):
-            return None
-        # converged when the remaining error, estimated from the observed contraction
-        # rho = |dv_k| / |dv_k-1| as rho/(1 - rho) |dv_k|, is below the tolerance
-        ndv = float(np.max(np.abs(dv)))
-        err = ndv
-        if prev is not None and prev > 0:
-            rho = ndv / prev
-            err = ndv * rho / (1.0 - rho) if rho < 0.5 else ndv
-        prev = ndv
-        if err <= tol * (1.0 + np.max(np.abs(v1))):
-            vm = 0.5 * (v0 + v1)
-            out = np.empty_like(x0)
-            out[:nq] = q0 + h * vm
-            out[nq : 2 * nq] = v1
-            s._dv_prev = v1 - v0
-            if s.ni:
-                V = u[cur["input"]]
-                out[2 * nq :] = cur["a"] * i0 + cur["b"] * (V - cur["kmKg"] * vm[cur["col"]])
-            return out
-    return None
+@dataclass
+class _Stepper:
+    """What one step size ``h`` needs, computed once: the free-coordinate rows of the
+    reduced form ``M = M_c + Y^T G Y`` and the inverse of its constant part
+    ``S_0 = M_c + h/2 D + h^2/4 K`` (the Newton matrix less ``Y^T G Y``), with
+    ``Z = S_0^-1 Y^T`` and ``Y Z`` for the Woodbury solves."""
+
+    h: float
+    S0inv: np.ndarray
+    Z: np.ndarray
+    YZ: np.ndarray
+    Y: np.ndarray
+    Mc: np.ndarray
+    Fi: np.ndarray
+    cur: dict
+    allfree: bool
+    eye: np.ndarray
 
 
-def _prepare(s: ArmSystem, h: float) -> None:
+def _prepare(s: ArmSystem, h: float) -> _Stepper:
     fr = s.free
-    s._allfree = len(fr) == s.nz
-    s._dv_prev = None
-    s._Kf = s.Kz[np.ix_(fr, fr)]
-    s._Df = s.Dz[np.ix_(fr, fr)]
+    Mc = s._Mconst[np.ix_(fr, fr)]
+    S0 = Mc + 0.5 * h * s.Dz[np.ix_(fr, fr)] + 0.25 * h * h * s.Kz[np.ix_(fr, fr)]
+    cur: dict = {}
     if s.ni:
         js = [s.cfg.joints[k] for k in s.current_joint]
         La = np.array([j.La for j in js])
         Rm = np.array([j.Rm for j in js])
         den = 1.0 + 0.5 * h * Rm / La
-        s._cur = {
+        cur = {
             "input": np.array([s.input_joint.index(k) for k in s.current_joint]),
             "col": np.array([int(np.where(fr == s.i_theta[k])[0][0]) for k in s.current_joint]),
             "a": (1.0 - 0.5 * h * Rm / La) / den,
@@ -152,8 +99,87 @@ def _prepare(s: ArmSystem, h: float) -> None:
             "kmKg": np.array([j.km * j.Kg for j in js]),
             "G": np.array([j.torque_gain for j in js]),
         }
-    else:
-        s._cur = {}
+        # d(torque of the midpoint current)/dv1 = G b (-km Kg) / 4 h
+        S0[cur["col"], cur["col"]] += h * cur["G"] * 0.25 * cur["b"] * cur["kmKg"]
+    S0inv = np.linalg.inv(S0)
+    Y = np.ascontiguousarray(s._Y[:, fr])
+    Z = S0inv @ Y.T
+    eye = np.eye(Y.shape[0])
+    return _Stepper(h, S0inv, Z, Y @ Z, Y, Mc, s.Fi[fr], cur, len(fr) == s.nz, eye)
+
+
+def _step(
+    s: ArmSystem,
+    st: _Stepper,
+    x0: np.ndarray,
+    u: np.ndarray,
+    tol: float,
+    max_iter: int,
+    dv_prev: np.ndarray | None,
+) -> np.ndarray | None:
+    nq, fr, h = s.nq, s.free, st.h
+    q0 = x0[:nq]
+    v0 = x0[nq : 2 * nq]
+    i0 = x0[2 * nq :]
+    Fu = (s.F @ u)[fr] if s.F.shape[1] else 0.0
+    v1 = v0 + dv_prev if dv_prev is not None else v0.copy()
+    Ginv = None
+    prev = None
+    cur = st.cur
+    Y = st.Y
+    if not st.allfree:
+        z = s.z_pose.copy()
+        zd = np.zeros(s.nz)
+    for _ in range(max_iter):
+        vm = 0.5 * (v0 + v1)
+        qm = q0 + 0.5 * h * vm
+        if st.allfree:
+            G, f, _ = s._dyn(qm, vm)
+        else:
+            z[fr] = qm
+            zd[fr] = vm
+            G, f, _ = s._dyn(z, zd)
+            f = f[fr]
+        fq = f + Fu
+        if s.ni:
+            i1 = cur["a"] * i0 + cur["b"] * (u[cur["input"]] - cur["kmKg"] * vm[cur["col"]])
+            fq = fq + st.Fi @ (0.5 * (i0 + i1))
+        dv1 = v1 - v0
+        # residual M(q_m) (v1 - v0) - h f, with M = M_c + Y^T G Y never formed
+        r = st.Mc @ dv1 + Y.T @ (G @ (Y @ dv1)) - h * fq
+        if Ginv is None:
+            # Newton matrix S_0 + Y^T G Y at the first iterate (modified Newton), solved
+            # by Woodbury: S^-1 = S_0^-1 - Z (I + G Y Z)^-1 G Y S_0^-1
+            small = st.eye + G @ st.YZ
+            if not np.isfinite(small).all():
+                return None
+            try:
+                Ginv = np.linalg.solve(small, G)
+            except np.linalg.LinAlgError:
+                return None
+        x = st.S0inv @ r
+        dv = x - st.Z @ (Ginv @ (Y @ x))
+        v1 = v1 - dv
+        # converged when the remaining error, estimated from the observed contraction
+        # rho = |dv_k| / |dv_k-1| as rho/(1 - rho) |dv_k|, is below the tolerance
+        ndv = float(np.abs(dv).max())
+        if not math.isfinite(ndv):
+            return None
+        err = ndv
+        if prev is not None and prev > 0:
+            rho = ndv / prev
+            err = ndv * rho / (1.0 - rho) if rho < 0.5 else ndv
+        prev = ndv
+        if err <= tol * (1.0 + float(np.abs(v1).max())):
+            vm = 0.5 * (v0 + v1)
+            out = np.empty_like(x0)
+            out[:nq] = q0 + h * vm
+            out[nq : 2 * nq] = v1
+            if s.ni:
+                V = u[cur["input"]]
+                out[2 * nq :] = cur["a"] * i0 + cur["b"] * (V - cur["kmKg"] * vm[cur["col"]])
+            return out
+    return None
 
 
 def integrate(
@@ -203,31 +229,33 @@ def integrate(
     dt = float(t[1] - t[0])
     m = max(1, math.ceil(dt / h_max - 1e-9))
     h = dt / m
-    _prepare(s, h)
+    st = _prepare(s, h)
     x = np.asarray(x0, float).copy()
     r = np.zeros(0) if reference is None else np.asarray(reference, float)
     if controller is not None:
         controller.reset(x, r)
     with np.errstate(invalid="ignore", over="ignore"):  # a blow-up is reported, not warned
-        return _run(s, t, u, x, X, m, h, tol, max_iter, controller, r)
+        return _run(s, st, t, u, x, X, m, tol, max_iter, controller, r)
 
 
-def _run(s, t, u, x, X, m, h, tol, max_iter, controller, r) -> ArmTrajectory:  # noqa: ANN001
+def _run(s, st, t, u, x, X, m, tol, max_iter, controller, r) -> ArmTrajectory:  # noqa: ANN001
+    dv_prev = None
+    small_steps: dict[int, _Stepper] = {}
+    nq = s.nq
     for i in range(t.size - 1):
         if controller is not None:
             u[i] = u[i] + np.asarray(controller.step(float(t[i]), x, r), float)
         for _ in range(m):
-            nx = _step(s, x, u[i], h, tol, max_iter)
+            nx = _step(s, st, x, u[i], tol, max_iter, dv_prev)
             if nx is None:  # retry with smaller steps
                 for level in range(1, 5):
-                    hs = h / 2**level
-                    _prepare(s, hs)
+                    if level not in small_steps:
+                        small_steps[level] = _prepare(s, st.h / 2**level)
                     y = x.copy()
                     for _ in range(2**level):
-                        y = _step(s, y, u[i], hs, tol, max_iter)
+                        y = _step(s, small_steps[level], y, u[i], tol, max_iter, None)
                         if y is None:
                             break
-                    _prepare(s, h)
                     if y is not None:
                         nx = y
                         break
@@ -238,6 +266,7 @@ def _run(s, t, u, x, X, m, h, tol, max_iter, controller, r) -> ArmTrajectory:  #
                     "up to that time are kept"
                 )
                 return ArmTrajectory(t[: i + 1], X[: i + 1], msg, u[: i + 1])
+            dv_prev = nx[nq : 2 * nq] - x[nq : 2 * nq]
             x = nx
         X[i + 1] = x
     if controller is not None and t.size:
