@@ -181,11 +181,15 @@ def link_body(cfg: ArmConfig, k: int) -> LinkBody:
     M += m_tip * np.outer(cw_f, cw_f) + J_tip * np.outer(cpsi_f, cpsi_f)
     # the rotor turns with the link's root tangent: it adds to J only
     J = float(u_rot @ M @ u_rot) + cfg.joints[k].J_rotor
-    keep = slice(2, None)
+    # a rigid link keeps only its root's translation and rotation: no elastic coordinates
+    rigid = cfg.links[k].rigid
+    keep = slice(2, 2) if rigid else slice(2, None)
+    if rigid:
+        names = []
     Me = M[keep, keep]
     Ke = K[keep, keep]
     zeta = cfg.links[k].zeta
-    De = fe.modal_damping_matrix(Me, Ke, zeta, 0) if zeta > 0 else np.zeros_like(Me)
+    De = fe.modal_damping_matrix(Me, Ke, zeta, 0) if zeta > 0 and not rigid else np.zeros_like(Me)
     return LinkBody(
         L=cfg.links[k].L,
         m=float(u_tr @ Mt @ u_tr),
@@ -569,7 +573,7 @@ class ArmSystem:
         z = self.z_pose.copy()
         eall = np.concatenate(self.e_idx)
         zero = np.zeros(self.nz)
-        for _ in range(30):
+        for _ in range(30 if eall.size else 0):
             f = self._chain(z, zero, need_mass=False)[1]
             r = f[eall]
             h = 1e-7

@@ -244,6 +244,15 @@ def _link_parameters() -> list[Parameter]:
             "zeta", 0.0, "", "modal damping ratio of the link's clamped modes", low=0.0, high=1.0
         ),
         Parameter("N", 8, "", "finite elements on the link", kind="integer", low=1, high=200),
+        Parameter(
+            "rigid",
+            "false",
+            "",
+            "true: the link is rigid (no elastic coordinates; its mass, first moment and "
+            "inertia with the point masses it carries kept exactly)",
+            kind="choice",
+            choices=("false", "true"),
+        ),
         Parameter("n_modes", 4, "", "assumed modes on the link", kind="integer", low=1, high=30),
     ]
 
@@ -331,6 +340,7 @@ class LinkConfig:
     N: int
     n_modes: int
     form: str
+    rigid: bool = False
 
 
 @dataclass(frozen=True)
@@ -409,6 +419,8 @@ def _split(overrides: Mapping[str, Any]) -> tuple[dict[str, Any], dict[tuple[str
 
 def _check(name: str, base: str, value: Any) -> Any:
     par = dataclasses.replace(_PARAMS[base], name=name) if name != base else _PARAMS[base]
+    if base == "rigid" and isinstance(value, bool):  # Python callers may pass True/False
+        value = "true" if value else "false"
     return par.validate(value)
 
 
@@ -518,6 +530,7 @@ def resolve_arm(overrides: Mapping[str, Any] | None = None) -> ArmConfig:
                 N=per("N", k),
                 n_modes=per("n_modes", k),
                 form=form,
+                rigid=per("rigid", k) == "true",
             )
         )
     joints = []
