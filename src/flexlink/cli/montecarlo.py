@@ -26,6 +26,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--perturb", type=float, default=0.3, help="relative half-width (default 0.3)")
     p.add_argument("--params", help="comma-separated parameter names (default: all numeric)")
     p.add_argument("--target-deg", type=float, default=80.0, help="step target (deg)")
+    from .step import add_joint_target_arg
+
+    add_joint_target_arg(p)  # arm: --target theta_k=ANGLE
     p.add_argument("--t-end", type=float, default=5.0, help="simulated time (s)")
     p.add_argument("--dt", type=float, default=1e-3, help="grid (s)")
     p.add_argument(
@@ -58,6 +61,8 @@ def run(args: argparse.Namespace) -> int:
         specs_from_args,
     )
 
+    if args.model == "arm":
+        return _run_arm(args)
     if not has_controller(args):
         raise DesignError("give a controller: --lqr [--Q ...], --place=LIST, --auto or --design")
     specs = specs_from_args(args)
@@ -108,4 +113,50 @@ def run(args: argparse.Namespace) -> int:
                 + "".join(f"{s[q]:>10.4g}" for q in ("mean", "min", "p5", "p50", "p95", "max"))
             )
         print(f"fraction meeting specs: {res.fraction_meeting_specs:.4f}")
+    return 0
+
+
+def _run_arm(args: argparse.Namespace) -> int:
+    """The arm: every sample a nonlinear closed-loop run (control/montecarlo_arm.py)."""
+    from ..control.montecarlo_arm import arm_monte_carlo
+    from ..errors import DesignError
+    from ._control_args import specs_from_args
+    from .step import arm_args
+
+    sets, targets, kind, opts = arm_args(args)
+    if not kind:
+        raise DesignError("give a controller for the arm: --lqr or --pid (joint PD)")
+    if not targets:
+        raise DesignError("give the arm's joint targets: --target theta_1=30deg [...]")
+    if args.backend not in ("auto", "vectorized") or args.scheduler:
+        raise DesignError("--backend/--scheduler: the arm's Monte Carlo runs in-process, one "
+                          "nonlinear run per sample")  # fmt: skip
+    params = [s.strip() for s in args.params.split(",") if s.strip()] if args.params else None
+    with progress(args, f"Monte Carlo: {args.n} perturbed nonlinear arm runs"):
+        d = arm_monte_carlo(sets, targets, kind, n=args.n, perturb=args.perturb, seed=args.seed,
+                            params=params, t_end=args.t_end, dt=args.dt,
+                            specs=specs_from_args(args), **opts)  # fmt: skip
+    if args.json:
+        print_json(d)
+        return 0
+    print(f"n = {d['n']} nonlinear runs ({d['kind']}), parameters perturbed "
+          f"±{100 * d['perturb']:g} %: {', '.join(d['parameters'])}")  # fmt: skip
+    head = f"{'metric':<30}{'mean':>10}{'min':>10}{'p5':>10}{'p50':>10}{'p95':>10}{'max':>10}"
+    for name, o in d["outputs"].items():
+        print(f"{name} -> {d['targets_deg'][name]:g} deg  (meets its specs: "
+              f"{o['fraction_meeting_specs']:.3f})")  # fmt: skip
+        print(head)
+        for k in ("settling_time", "overshoot_pct", "steady_state_error_pct", "rise_time"):
+            if k in o:
+                q = o[k]
+                print(f"  {k:<28}" + "".join(f"{q[c]:>10.4g}" for c in
+                                             ("mean", "min", "p5", "p50", "p95", "max")))  # fmt: skip
+    for name, a in d["links"].items():
+        q = a["max_deflection_deg"]
+        print(f"{name}: max |deflection| p50 {q['p50']:.3g} deg, max {q['max']:.3g} deg "
+              f"(limit {a['limit_deg']}), within: {a['fraction_passed']:.3f}")  # fmt: skip
+    for name, u in d["inputs"].items():
+        print(f"{name}: peak p50 {u['peak']['p50']:.4g} {u['unit']} (limit {u['limit']})")
+    print(f"fraction meeting specs (every joint, link and input): "
+          f"{d['fraction_meeting_specs']:.4f}; blown up: {d['n_blown_up']}")  # fmt: skip
     return 0

@@ -44,6 +44,10 @@ __all__ = [
     "Rig",
     "LOG_COLUMNS",
     "VoltageProgram",
+    "JointLimits",
+    "JointReading",
+    "MultiJointRig",
+    "joint_log_columns",
 ]
 
 #: columns of every rig log, in order (SI units; flags are 0/1)
@@ -232,13 +236,18 @@ class Trip:
     sample: int
     value: float
     threshold: float
+    joint: int | None = None  #: joint or link number of a multi-joint rig's trip (1-based)
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        d = asdict(self)
+        if self.joint is None:
+            del d["joint"]
+        return d
 
     def __str__(self) -> str:
+        where = "" if self.joint is None else f" (joint/link {self.joint})"
         return (
-            f"{self.limit} trip at t={self.time:.4f} s (sample {self.sample}): "
+            f"{self.limit}{where} trip at t={self.time:.4f} s (sample {self.sample}): "
             f"value {self.value:.6g}, limit {self.threshold:.6g}"
         )
 
@@ -275,12 +284,13 @@ class CsvLogger:
     last flush (every row by default).
     """
 
-    def __init__(self, path: str, *, flush_every: int = 1):
+    def __init__(self, path: str, *, flush_every: int = 1, columns: tuple[str, ...] = LOG_COLUMNS):
         self.path = path
         self.flush_every = max(1, int(flush_every))
+        self.columns = tuple(columns)
         self._f: IO[str] | None = open(path, "w", newline="", encoding="utf-8")  # noqa: SIM115
         self._w = csv.writer(self._f)
-        self._w.writerow(LOG_COLUMNS)
+        self._w.writerow(self.columns)
         self._f.flush()
         self._n = 0
 
@@ -518,3 +528,318 @@ class Rig(ABC):
     def _store(cols: dict[str, np.ndarray], k: int, row: tuple[Any, ...]) -> None:
         for c, v in zip(LOG_COLUMNS, row, strict=True):
             cols[c][k] = np.nan if v is None else v
+
+
+# -- multi-joint rigs (the serial arm) ----------------------------------------------------
+#: per-joint columns of a multi-joint log, in order, each suffixed ``_k``
+JOINT_COLUMNS: tuple[str, ...] = (
+    "encoder_counts",
+    "sg_volts",
+    "theta",
+    "alpha",
+    "reference",
+    "command",
+    "current",
+    "clamped",
+    "trip_tip",
+    "trip_hub",
+)
+
+
+def joint_log_columns(n: int, input_name: str = "current") -> tuple[str, ...]:
+    """Columns of a multi-joint rig log: ``t``, the per-joint block for joint 1 ... n
+    (``theta_k``, ``alpha_k``, ``reference_k``, ``command_k`` (requested),
+    ``current_k`` (applied; ``input_name``: ``torque`` or ``voltage`` for those drives),
+    ...), then ``trip_watchdog``, ``trip_estop``, ``deadline_miss``.
+
+    Examples
+    --------
+    >>> joint_log_columns(2)[:5]
+    ('t', 'encoder_counts_1', 'sg_volts_1', 'theta_1', 'alpha_1')
+    """
+    per = [c if c != "current" else input_name for c in JOINT_COLUMNS]
+    cols = ["t"] + [f"{c}_{k}" for k in range(1, n + 1) for c in per]
+    return tuple(cols + ["trip_watchdog", "trip_estop", "deadline_miss"])
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """The safety limits of one joint and its link on a multi-joint rig.
+
+    Parameters
+    ----------
+    u_max : float
+        Command clamp in the joint's input unit (A for a current-commanded servo).
+    tip_trip_deg : float
+        Trip when link k's measured |tip deflection| exceeds this (degrees).
+    hub_min_deg, hub_max_deg : float
+        Trip when joint k's measured angle leaves this range (degrees).
+    """
+
+    u_max: float = 1.0
+    tip_trip_deg: float = 30.0
+    hub_min_deg: float = -180.0
+    hub_max_deg: float = 180.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class JointReading:
+    """One sample of every joint's sensors (raw units: counts, volts), joint 1 first."""
+
+    encoder_counts: tuple[int, ...]
+    sg_volts: tuple[float, ...]
+
+
+#: a multi-joint program: (t, theta, alpha, reading) -> commands (one per joint) or None
+JointProgram = Callable[[float, np.ndarray, np.ndarray, "JointReading"], "np.ndarray | None"]
+
+
+class MultiJointRig(ABC):
+    """A serial multi-joint rig (e.g. the 2-DOF serial flexible link) at a fixed rate.
+
+    The loop and its safety live here, as for :class:`Rig`, applied per joint: every
+    sample the sensors are read and calibrated (``theta_k`` from encoder k, ``alpha_k``
+    from strain gauge k), the trips checked — emergency stop, link k's tip deflection
+    beyond ``limits[k].tip_trip_deg``, joint k's angle outside its hub range, the
+    watchdog (``watchdog_samples`` samples with no command) — then every command is
+    clamped to its joint's ``u_max`` and written; on a trip every joint gets 0, the row
+    is logged and the run stops. A backend implements :meth:`open`, :meth:`close`,
+    :meth:`read`, :meth:`write` (and :meth:`wait_next_sample` when emulated).
+
+    Parameters
+    ----------
+    n_joints : int
+    rate_hz : float
+        Loop rate (the 2DSFL runs at 500 Hz).
+    limits : sequence of JointLimits
+        One per joint.
+    watchdog_samples : int
+    counts_per_rev, encoder_sign, sg_gain, sg_offset : sequence of float
+        Per-joint calibration: ``theta_k = sign_k counts_k 2 pi / counts_per_rev_k``,
+        ``alpha_k = sg_gain_k (volts_k - sg_offset_k)``.
+    input_name : str
+        What the commands are (``current``, ``torque`` or ``voltage``): the log's column.
+    """
+
+    name = "multi-joint rig"
+
+    def __init__(
+        self,
+        n_joints: int,
+        *,
+        rate_hz: float = 500.0,
+        limits: Any = None,
+        watchdog_samples: int = 5,
+        counts_per_rev: Any = None,
+        encoder_sign: Any = None,
+        sg_gain: Any = None,
+        sg_offset: Any = None,
+        input_name: str = "current",
+    ):
+        if not (rate_hz > 0 and math.isfinite(rate_hz)):
+            raise RigError(f"rate_hz must be a positive number, got {rate_hz}")
+        n = int(n_joints)
+        self.n_joints = n
+        self.rate_hz = float(rate_hz)
+        self.dt = 1.0 / self.rate_hz
+        self.limits = (
+            tuple(limits) if limits is not None else tuple(JointLimits() for _ in range(n))
+        )
+        if len(self.limits) != n:
+            raise RigError(f"limits: {len(self.limits)} given for {n} joints")
+        self.watchdog_samples = int(watchdog_samples)
+
+        def per(v: Any, default: float) -> np.ndarray:
+            a = np.full(n, default, float) if v is None else np.asarray(v, float).reshape(-1)
+            if a.size != n:
+                raise RigError(f"a per-joint calibration has {a.size} values for {n} joints")
+            return a
+
+        self.counts_per_rev = per(counts_per_rev, 4096.0)
+        self.encoder_sign = per(encoder_sign, 1.0)
+        self.sg_gain = per(sg_gain, 1.0 / 16.5)
+        self.sg_offset = per(sg_offset, 0.0)
+        self.input_name = input_name
+        self.columns = joint_log_columns(n, input_name)
+        self._estop = False
+        self._t0 = 0.0
+
+    @abstractmethod
+    def open(self) -> None:
+        """Connect (or set up the emulation); every command at 0."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Put 0 on every joint and release the hardware. Must not raise if not open."""
+
+    @abstractmethod
+    def read(self) -> JointReading:
+        """Sample every joint's sensors now."""
+
+    @abstractmethod
+    def write(self, commands: np.ndarray) -> None:
+        """Put the (already clamped) commands on the amplifiers, joint 1 first."""
+
+    @property
+    def paced(self) -> bool:
+        return True
+
+    def wait_next_sample(self, k: int) -> float:
+        """Wait until sample ``k + 1`` is due; return the lateness (s, > 0 is a miss)."""
+        deadline = self._t0 + (k + 1) * self.dt
+        late = time.perf_counter() - deadline
+        if late < 0:
+            time.sleep(max(0.0, -late - 2e-4))
+            while time.perf_counter() < deadline:
+                pass
+        return late
+
+    def emergency_stop(self) -> None:
+        """Request an emergency stop (0 on every joint at the next sample)."""
+        self._estop = True
+
+    def calibrate(self, r: JointReading) -> tuple[np.ndarray, np.ndarray]:
+        """Joint angles and tip deflections (rad) from a raw reading."""
+        theta = (
+            self.encoder_sign
+            * np.asarray(r.encoder_counts, float)
+            * (2 * math.pi / self.counts_per_rev)
+        )
+        alpha = self.sg_gain * (np.asarray(r.sg_volts, float) - self.sg_offset)
+        return theta, alpha
+
+    def metadata(self) -> dict[str, Any]:
+        """Describe the rig for meta.json."""
+        return {
+            "rig": self.name,
+            "rate_hz": self.rate_hz,
+            "n_joints": self.n_joints,
+            "input_kind": self.input_name,
+            "limits": [lim.to_dict() for lim in self.limits],
+            "watchdog_samples": self.watchdog_samples,
+            "calibration": {
+                "counts_per_rev": self.counts_per_rev.tolist(),
+                "encoder_sign": self.encoder_sign.tolist(),
+                "sg_gain": self.sg_gain.tolist(),
+                "sg_offset": self.sg_offset.tolist(),
+            },
+        }
+
+    def _check(self, t: float, k: int, theta: np.ndarray, alpha: np.ndarray, missing: int):  # noqa: ANN202
+        """The first trip of this sample (or None) and the per-joint trip flags."""
+        n = self.n_joints
+        tip = np.zeros(n, int)
+        hub = np.zeros(n, int)
+        if self._estop:
+            return Trip("estop", t, k, 1.0, 1.0), tip, hub, 0, 1
+        for j, lim in enumerate(self.limits):
+            a_lim = math.radians(lim.tip_trip_deg)
+            if abs(alpha[j]) > a_lim:
+                tip[j] = 1
+                return (Trip("tip_deflection", t, k, float(alpha[j]),
+                             math.copysign(a_lim, alpha[j]), j + 1), tip, hub, 0, 0)  # fmt: skip
+        for j, lim in enumerate(self.limits):
+            lo, hi = math.radians(lim.hub_min_deg), math.radians(lim.hub_max_deg)
+            if not lo <= theta[j] <= hi:
+                hub[j] = 1
+                return (Trip("hub_angle", t, k, float(theta[j]), hi if theta[j] > hi else lo,
+                             j + 1), tip, hub, 0, 0)  # fmt: skip
+        if missing >= self.watchdog_samples:
+            return (Trip("watchdog", t, k, float(missing), float(self.watchdog_samples)),
+                    tip, hub, 1, 0)  # fmt: skip
+        return None, tip, hub, 0, 0
+
+    def run(
+        self,
+        controller: JointProgram,
+        t_end: float,
+        *,
+        logger: CsvLogger | None = None,
+        reference: Callable[[float], np.ndarray] | None = None,
+    ) -> RunResult:
+        """Run the fixed-rate loop for ``t_end`` seconds (inclusive of t = 0); see the class.
+
+        ``controller(t, theta, alpha, reading)`` returns one command per joint (in the
+        joints' input unit) or None (no command yet: the last one is held, and the watchdog
+        counts). ``reference(t)`` gives the per-joint references logged as
+        ``reference_k`` (rad).
+        """
+        if not (t_end > 0 and math.isfinite(t_end)):
+            raise RigError(f"t_end must be a positive number of seconds, got {t_end}")
+        n = self.n_joints
+        m_rows = int(round(t_end * self.rate_hz)) + 1
+        cols = {c: np.full(m_rows, np.nan) for c in self.columns}
+        u_max = np.array([lim.u_max for lim in self.limits], float)
+        trip: Trip | None = None
+        n_clamped = misses = missing = 0
+        worst = 0.0
+        last = np.zeros(n)
+        self._estop = False
+        wall0 = time.perf_counter()
+        self.open()
+        self._t0 = time.perf_counter()
+        k = 0
+        try:
+            for k in range(m_rows):
+                t = k * self.dt
+                r = self.read()
+                theta, alpha = self.calibrate(r)
+                ref = (np.asarray(reference(t), float).reshape(n) if reference is not None
+                       else np.full(n, np.nan))  # fmt: skip
+                cmd = controller(t, theta, alpha, r)
+                if cmd is None:
+                    missing += 1
+                else:
+                    cmd = np.asarray(cmd, float).reshape(-1)
+                    if cmd.size != n:
+                        raise RigError(f"controller returned {cmd.size} commands for {n} joints")
+                    if not np.all(np.isfinite(cmd)):
+                        raise RigError(f"controller returned {cmd.tolist()} at t={t:.4f} s")
+                    missing = 0
+                    last = cmd
+                trip, tip, hub, wd, es = self._check(t, k, theta, alpha, missing)
+                want = last if trip is None else np.zeros(n)
+                applied = np.clip(want, -u_max, u_max)
+                clamped = (applied != want).astype(int)
+                n_clamped += int(clamped.any())
+                self.write(applied)
+                row: list[Any] = [t]
+                for j in range(n):
+                    row += [int(r.encoder_counts[j]), float(r.sg_volts[j]), float(theta[j]),
+                            float(alpha[j]), float(ref[j]),
+                            None if cmd is None else float(cmd[j]), float(applied[j]),
+                            int(clamped[j]), int(tip[j]), int(hub[j])]  # fmt: skip
+                row += [wd, es, 0]
+                if trip is None:
+                    late = self.wait_next_sample(k) if k < m_rows - 1 else 0.0
+                    if late > 0:
+                        misses += 1
+                        worst = max(worst, late)
+                        row[-1] = 1
+                for c, v in zip(self.columns, row, strict=True):
+                    cols[c][k] = np.nan if v is None else v
+                if logger is not None:
+                    logger.write(tuple(row))
+                if trip is not None:
+                    break
+        finally:
+            try:
+                self.write(np.zeros(n))
+            finally:
+                self.close()
+                if logger is not None:
+                    logger.close()
+        m = k + 1
+        return RunResult(
+            n_samples=m,
+            duration=(m - 1) * self.dt,
+            trip=trip,
+            n_clamped=n_clamped,
+            deadline_misses=misses,
+            worst_lateness=worst,
+            wall_time=time.perf_counter() - wall0,
+            columns={c: v[:m] for c, v in cols.items()},
+        )
