@@ -38,21 +38,30 @@ def register(sub: argparse._SubParsersAction) -> None:
     ol.add_argument("--free-vibration", type=float, metavar="DEG",
                     help="hub held at zero, link released from DEG degrees of tip deflection")  # fmt: skip
     p.add_argument("--target-deg", type=float, default=80.0, help="step target (closed loop)")
+    from .step import add_joint_target_arg
+
+    add_joint_target_arg(p)  # --model arm: the joint targets, e.g. --target theta_1=30deg
     p.add_argument("--t-end", type=float, default=5.0, help="duration (s, default 5)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument(
         "--calibration", metavar="FILE", help="calibration JSON from 'flexlink calibrate'"
     )
-    p.add_argument("--vmax", type=float, default=10.0, help="voltage clamp (V, default 10)")
+    p.add_argument("--vmax", type=float, default=None, help="voltage clamp (V, default 10)")
+    p.add_argument("--imax", type=float, default=None,
+                   help="--model arm: current clamp of every joint (A, default 2; per joint "
+                   "--set u_max_k=A)")  # fmt: skip
     p.add_argument("--tip-trip-deg", type=float, default=30.0, help="tip trip (deg, default 30)")
     p.add_argument("--hub-limit-deg", type=float, default=180.0,
                    help="hub-angle limits ±DEG (default 180)")  # fmt: skip
     p.add_argument("--watchdog-samples", type=int, default=5,
                    help="samples without a command before the watchdog trips (default 5)")  # fmt: skip
-    p.add_argument("--estimator", choices=["differentiator", "kalman"], default="differentiator",
+    p.add_argument("--estimator", choices=["differentiator", "kalman", "state"],
+                   default="differentiator",
                    help="state estimate from the encoder and strain gauge: filtered "
                    "differentiation (Section 5.5; design model states theta, alpha and rates) "
-                   "or a steady-state Kalman filter on the design model (any model: LQG)")  # fmt: skip
+                   "or a steady-state Kalman filter on the design model (any model: LQG); "
+                   "--model arm: 'state' hands the controller the emulated arm's true state "
+                   "(the ideal reference run)")  # fmt: skip
     p.add_argument("--omega-c", type=float, default=200.0,
                    help="corner of the filtered differentiators (rad/s, default 200)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the step metrics as JSON")
@@ -76,6 +85,18 @@ def run(args: argparse.Namespace) -> int:
     )
     from ._control_args import controller_from_args, has_controller
 
+    if args.model == "arm":
+        return _run_arm(args)
+    if args.imax is not None:
+        raise DesignError("--imax is the arm's current clamp (--model arm); use --vmax")
+    if args.estimator == "state":
+        raise DesignError("--estimator state is for the emulated arm (--model arm)")
+    if args.vmax is None:
+        args.vmax = 10.0
+    from .step import _split_targets
+
+    if _split_targets(args):
+        raise DesignError("--target theta_k=ANGLE is for --model arm; use --target-deg")
     open_loop = [o for o in ("voltage_step", "voltage_pulse", "free_vibration")
                  if getattr(args, o) is not None]  # fmt: skip
     if open_loop and has_controller(args):
@@ -175,3 +196,107 @@ def _print_setup(args: argparse.Namespace, meta: dict) -> None:
         print(f"gains K                  {gains}")
     if c.get("Ki") is not None:
         print(f"integral gain Ki         {c['Ki']}")
+
+
+def _run_arm(args: argparse.Namespace) -> int:
+    """``--model arm``: the emulated serial arm (rig/arm_rig.py), per-joint safety and log."""
+    import numpy as np
+
+    from ..control.arm import _controller
+    from ..control.montecarlo_arm import arm_joint_metrics
+    from ..errors import DesignError
+    from ..rig.arm_rig import (
+        ArmRigDriver,
+        ArmRigParameters,
+        VirtualArmRig,
+        joint_limits,
+        run_arm_to_dir,
+        split_rig_overrides,
+    )
+    from ._control_args import specs_from_args
+    from .step import arm_args
+
+    if args.rig != "virtual":
+        raise DesignError(f"--rig {args.rig}: the arm runs on the emulated rig only (--rig "
+                          "virtual); a real 2DSFL backend would subclass MultiJointRig")  # fmt: skip
+    for o in ("voltage_step", "voltage_pulse", "free_vibration", "calibration"):
+        if getattr(args, o) is not None:
+            raise DesignError(f"--{o.replace('_', '-')} is not available for the arm: give "
+                              "--lqr or --pid and --target theta_k=ANGLE")  # fmt: skip
+    if args.estimator == "kalman":
+        raise DesignError("--estimator kalman: the arm's LQG is not available on the rig; use "
+                          "differentiator or state")  # fmt: skip
+    if args.vmax is not None:
+        raise DesignError("--vmax: the emulated arm is current-commanded; use --imax")
+    sets_all, targets, kind, opts = arm_args(args)
+    if not kind:
+        raise DesignError("give a controller for the arm: --lqr or --pid (joint PD)")
+    if not targets:
+        raise DesignError("give the arm's joint targets: --target theta_1=30deg [...]")
+    from ..bondgraph.params import parse_assignments
+
+    arm_sets, rig_sets = split_rig_overrides(sets_all)
+    from ..models.arm_params import resolve_arm
+
+    cfg = resolve_arm(arm_sets)
+    rp = ArmRigParameters.from_overrides(cfg, rig_sets)
+    umax_default = {"current": 2.0, "torque": 10.0, "voltage": 10.0}
+    drive = next((j.drive for j in cfg.joints if j.joint == "driven"), "current")
+    lims = joint_limits(cfg.n_links, rig_sets,
+                        u_max=args.imax if args.imax is not None else umax_default[drive],
+                        tip_trip_deg=args.tip_trip_deg, hub_limit_deg=args.hub_limit_deg)  # fmt: skip
+    rig = VirtualArmRig(arm_sets, rp, seed=args.seed, paced=args.paced, limits=lims,
+                        watchdog_samples=args.watchdog_samples)  # fmt: skip
+    design_sets = {**arm_sets, **parse_assignments(args.model_set)}
+    with progress(args, "designing the controller"):
+        c = _controller(design_sets, targets, kind, dt=rig.dt, **opts)
+    driver = ArmRigDriver(c, rig, estimator=args.estimator, omega_c=args.omega_c)
+    ref = np.array([targets.get(f"theta_{k}", cfg.joints[k - 1].q) for k in
+                    range(1, cfg.n_links + 1)])  # fmt: skip
+    meta = {"seed": args.seed, "experiment": "closed-loop", "model": "arm", "model_set":
+            args.model_set, "controller": c.to_dict(), "estimator": args.estimator,
+            "omega_c": args.omega_c,
+            "targets_deg": {k: float(np.rad2deg(v)) for k, v in sorted(targets.items())}}  # fmt: skip
+    with progress(args, f"running {args.t_end:g} s on the emulated arm"):
+        res = run_arm_to_dir(rig, driver, args.t_end, args.out, meta=meta,
+                             reference=lambda t: ref)  # fmt: skip
+    cols = res.columns
+    n = cfg.n_links
+    th = {k: cols[f"theta_{k}"] for k in range(1, n + 1)}
+    al = {k: cols[f"alpha_{k}"] for k in range(1, n + 1)}
+    u = {k + 1: cols[f"{rig.input_name}_{k + 1}"] for k in rig.system.input_joint}
+    drives = {k: cfg.joints[k - 1].drive for k in range(1, n + 1)}
+    m = arm_joint_metrics(cols["t"], th, al, u, targets, drives, specs_from_args(args),
+                          {k: lims[k - 1].u_max for k in u})  # fmt: skip
+    import json
+    import os
+
+    from ..rig._util import write_json
+
+    meta_path = os.path.join(args.out, "meta.json")
+    with open(meta_path, encoding="utf-8") as f:
+        done = json.load(f)
+    write_json(meta_path, {**done, "metrics": m})
+    out = {"kind": c.kind, "model": "arm", "rig": "virtual", "rate_hz": rig.rate_hz, **m,
+           "trip": None if res.trip is None else res.trip.to_dict(),
+           "n_samples": res.n_samples, "n_clamped": res.n_clamped,
+           "deadline_misses": res.deadline_misses, "out": args.out}  # fmt: skip
+    if args.json:
+        print_json(out)
+        return 0
+    if res.trip is not None:
+        print(f"TRIPPED: {res.trip}")
+    print(f"rig                      virtual arm ({', '.join(f'{k}={v}' for k, v in arm_sets.items())}"
+          f"), {rig.rate_hz:g} Hz, {rig.input_name}-commanded")  # fmt: skip
+    print(f"controller               {c.kind}, estimator {args.estimator}")
+    for name, o in m["outputs"].items():
+        print(f"{name} -> {o['target_deg']:g} deg: settling {o['settling_time']:.3f} s, "
+              f"overshoot {o['overshoot_pct']:.1f} %, error {o['steady_state_error_pct']:.2f} %  "
+              f"specs {'met' if o['specs']['passed'] else 'NOT met'}")  # fmt: skip
+    for name, a in m["links"].items():
+        print(f"{name}: max {a['max_deflection_deg']:+.2f} deg (limit {a['limit_deg']})")
+    for name, ui in m["inputs"].items():
+        print(f"{name}: peak {ui['peak']:.4g} {ui['unit']} (limit {ui['limit']})")
+    print(f"samples {res.n_samples}, clamped {res.n_clamped}, deadline misses "
+          f"{res.deadline_misses}; log in {args.out}")  # fmt: skip
+    return 0

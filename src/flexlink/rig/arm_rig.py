@@ -63,6 +63,8 @@ __all__ = [
     "state_from_measurements",
     "run_arm_to_dir",
     "ARM_RATE_HZ",
+    "ARM_LIMIT_FIELDS",
+    "joint_limits",
 ]
 
 #: the 2DSFL's sample rate (data README: dt = 0.002 s)
@@ -77,6 +79,12 @@ ARM_RIG_FIELDS: dict[str, str] = {
     "sg_noise": "strain-gauge noise (V rms, default 0.005)",
     "sg_range": "strain-gauge saturation (±V, default 10)",
     "tau_coulomb": "Coulomb friction at the joint (N m; default 0.1 joint 1, 0.02 others)",
+}
+#: per-joint safety limits (``NAME`` every joint, ``NAME_k`` joint k): JointLimits fields
+ARM_LIMIT_FIELDS: dict[str, str] = {
+    "u_max": "amplifier/command clamp (joint's input unit: A for current drive)",
+    "tip_trip_deg": "trip on link k's |tip deflection| beyond this (deg)",
+    "hub_limit_deg": "trip on joint k's |angle| beyond this (deg)",
 }
 #: rig parameters that are one number for the whole rig
 ARM_RIG_GLOBALS: dict[str, str] = {
@@ -140,6 +148,8 @@ class ArmRigParameters:
             if head in ARM_RIG_GLOBALS and k is None:
                 glob[head] = v
                 continue
+            if head in ARM_LIMIT_FIELDS:
+                continue  # joint_limits
             if head not in ARM_RIG_FIELDS:
                 raise ParameterError(f"unknown rig parameter {name!r}")
             if k is not None and not 1 <= k <= n:
@@ -193,11 +203,58 @@ def split_rig_overrides(overrides: Mapping[str, Any]) -> tuple[dict[str, Any], d
     arm, rig = {}, {}
     for name, v in overrides.items():
         head = _joint_of(name)[0]
-        if head in ARM_RIG_FIELDS or name in ARM_RIG_GLOBALS:
+        if head in ARM_RIG_FIELDS or head in ARM_LIMIT_FIELDS or name in ARM_RIG_GLOBALS:
             rig[name] = v
         else:
             arm[name] = v
     return arm, rig
+
+
+def joint_limits(
+    n: int,
+    overrides: Mapping[str, Any] | None = None,
+    *,
+    u_max: float = 2.0,
+    tip_trip_deg: float = 30.0,
+    hub_limit_deg: float = 180.0,
+) -> list[JointLimits]:
+    """Per-joint :class:`JointLimits` from defaults and ``--set`` values
+    (:data:`ARM_LIMIT_FIELDS`; ``NAME_k`` overrides ``NAME``); other names are ignored.
+
+    Raises
+    ------
+    ParameterError
+        Naming a joint that does not exist or a value that is not a positive number.
+
+    Examples
+    --------
+    >>> [lim.tip_trip_deg for lim in joint_limits(2, {"tip_trip_deg_2": "5"})]
+    [30.0, 5.0]
+    """
+    vals = {"u_max": [u_max] * n, "tip_trip_deg": [tip_trip_deg] * n,
+            "hub_limit_deg": [hub_limit_deg] * n}  # fmt: skip
+    items = (overrides or {}).items()
+    for name, raw in sorted(items, key=lambda kv: _joint_of(kv[0])[1] is not None):
+        head, k = _joint_of(name)
+        if head not in ARM_LIMIT_FIELDS:
+            continue
+        if k is not None and not 1 <= k <= n:
+            raise ParameterError(
+                f"rig parameter {name!r}: joint {k} does not exist (n_links = {n})"
+            )
+        try:
+            v = float(raw)
+        except (TypeError, ValueError) as exc:
+            raise ParameterError(f"rig parameter {name}={raw!r} is not a number") from exc
+        if not v > 0:
+            raise ParameterError(f"rig parameter {name}={raw!r} must be > 0")
+        for j in range(n) if k is None else [k - 1]:
+            vals[head][j] = v
+    return [
+        JointLimits(u_max=vals["u_max"][j], tip_trip_deg=vals["tip_trip_deg"][j],
+                    hub_min_deg=-vals["hub_limit_deg"][j], hub_max_deg=vals["hub_limit_deg"][j])
+        for j in range(n)
+    ]  # fmt: skip
 
 
 def _static_shape(body: Any) -> np.ndarray:
