@@ -45,8 +45,9 @@ def test_cli_prints_a_fit_per_joint_output(capsys):
     import flexlink
 
     path = Path(flexlink.__file__).parent / "rig" / "data" / "2dsfl" / "lqr_full_10deg.mat"
+    # --replay linear keeps this fast; the default nonlinear replay: test_rig_arm_compare.py
     rc = main(["compare", str(path), "arm", "--profile", "2dsfl", "--set", "params=2dsfl",
-               "--closed-loop", "--json"])  # fmt: skip
+               "--closed-loop", "--json", "--replay", "linear"])  # fmt: skip
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
     assert set(out["fit"]) == {"theta_1", "theta_2", "alpha_1", "alpha_2"}

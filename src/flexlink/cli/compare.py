@@ -38,6 +38,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="actuator limit applied in the replay of a voltage-driven model (V)")  # fmt: skip
     p.add_argument("--imax", type=float, metavar="A",
                    help="actuator limit applied in the replay of a current-driven model (A)")  # fmt: skip
+    p.add_argument("--replay", choices=("nonlinear", "linear"),
+                   help="arm with a multi-joint log: close the recorded controller around the "
+                   "nonlinear arm (default; ~25 s of CPU for the lab's 102 s log) or around its "
+                   "linearisation (fast); other models replay linear")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("--plot", metavar="FILE.png",
                    help="overlay plot of theta, alpha and the input (png, pdf or svg)")  # fmt: skip
@@ -82,8 +86,17 @@ def compare_result(args: argparse.Namespace, lin: Any = None) -> tuple[dict, Any
     from ._control_args import controller_from_args
 
     log = log_from_args(args)
+    model = None
     if lin is None:
-        lin = load_from_args(args).linearize().dense()
+        model = load_from_args(args)
+        lin = model.linearize().dense()
+    replay = getattr(args, "replay", None)
+    system = getattr(model, "system", None) if args.model == "arm" else None
+    if replay == "nonlinear" and system is None:
+        raise DesignError(f"--replay nonlinear: model {args.model!r} has no nonlinear replay "
+                          "(the arm has)")  # fmt: skip
+    if replay == "linear":
+        system = None
     c = controller_from_args(args, lin)
     if c is None and args.closed_loop:
         d = (log.meta or {}).get("controller")
@@ -94,7 +107,7 @@ def compare_result(args: argparse.Namespace, lin: Any = None) -> tuple[dict, Any
     kind = args.input_kind or log_input_kind(log)
     r = compare_log(log, lin, controller=c,
                     target=None if args.target is None else math.radians(args.target),
-                    input_kind=kind, u_max=_u_max(args, kind, log))  # fmt: skip
+                    input_kind=kind, u_max=_u_max(args, kind, log), nonlinear=system)  # fmt: skip
     return r, log
 
 
@@ -118,7 +131,8 @@ def run(args: argparse.Namespace) -> int:
         print_json(pub)
         return 0
     lim = "" if r["u_max"] is None else f", limit {r['u_max']:g}"
-    print(f"{r['mode']} replay of {log.source} through {r['model']} ({r['input_kind']} input{lim})")
+    print(f"{r['mode']} {r.get('replay', 'linear')} replay of {log.source} through "
+          f"{r['model']} ({r['input_kind']} input{lim})")  # fmt: skip
     me, mm = r["metrics"]["experiment"], r["metrics"]["model"]
     blocks = me.items() if isinstance(next(iter(me.values())), dict) else [("", me)]
     for name, e in blocks:

@@ -357,6 +357,85 @@ def _replay_profile_controller(
     return out
 
 
+class _StageController:
+    """The profile's per-joint gains as a controller of the nonlinear arm's full state:
+    ``u_k = K_k (r_k(t) e1 - [theta_k, alpha_k, theta_k', alpha_k'])`` (limit applied)."""
+
+    def __init__(self, rows: np.ndarray, Ks: list[np.ndarray], refs: list[np.ndarray],
+                 x_eq: np.ndarray, dt: float, u_max: float | None):  # fmt: skip
+        self.rows, self.Ks, self.refs = rows, Ks, refs
+        self.x_eq, self.dt, self.u_max = x_eq, dt, u_max
+        self.inputs: tuple[str, ...] = ()
+        self.outputs: tuple[str, ...] = ()
+
+    def reset(self, y0: np.ndarray, r0: np.ndarray) -> None:
+        return None
+
+    def step(self, t: float, x: np.ndarray, r: np.ndarray) -> np.ndarray:
+        i = min(int(round(t / self.dt)), len(self.refs[0]) - 1)
+        y = self.rows @ (x - self.x_eq)
+        u = np.array([K @ (ref[i] * np.array([1.0, 0, 0, 0]) - y[4 * j : 4 * j + 4])
+                      for j, (K, ref) in enumerate(zip(self.Ks, self.refs, strict=True))])  # fmt: skip
+        if self.u_max is not None:
+            np.clip(u, -self.u_max, self.u_max, out=u)
+        return u
+
+
+def _replay_profile_nonlinear(
+    system: Any, lin: LinearModel, log: Any, ctl: dict[str, Any], x0: np.ndarray,
+    u_max: float | None, h_max: float | None = None,
+) -> dict[str, Any]:  # fmt: skip
+    """The profile's closed loop on the *nonlinear* arm (``system``: an
+    :class:`~flexlink.models.arm.ArmSystem`), sampled at the log's rate with the command
+    held, from ``x0`` (the linearised model's deviation state at the first sample)."""
+    from ..models.arm_sim import integrate
+
+    joints = log.joints
+    stages = {int(st.get("joint", 1)): st for st in ctl.get("stages", [])}
+    missing = [k for k in joints if k not in stages]
+    if missing:
+        raise DesignError(f"the recorded controller has no stage for joint(s) {missing}")
+    if len(system.inputs) != len(joints):
+        raise DesignError(
+            f"the arm has {len(system.inputs)} driven joint(s) ({', '.join(system.inputs)}) "
+            f"for a {len(joints)}-joint log"
+        )
+    if list(lin.states) != system.state_names():
+        raise DesignError("the linearised arm's states are not the nonlinear arm's")
+    A = as_dense(lin.A)
+    rows, Ks, refs = [], [], []
+    for k in joints:
+        Cy = _out_rows(lin, [f"theta_{k}", f"alpha_{k}"])
+        rows.append(np.vstack([Cy, Cy @ A]))
+        Kk = np.asarray(stages[k]["K"], float).reshape(-1)
+        if Kk.size != 4:
+            raise DesignError(f"stage {k}: K has {Kk.size} gains, expected 4 (theta, alpha, rates)")
+        Ks.append(Kk)
+        r = log.col("reference", k)
+        if r is None:
+            raise DataError(f"{log.source}: no reference column for joint {k}")
+        refs.append(np.asarray(r, float))
+    x_eq, _ = system.static_equilibrium()
+    dt = log.dt
+    t = np.arange(len(log.t)) * dt
+    c = _StageController(np.vstack(rows), Ks, refs, x_eq, dt, u_max)
+    # one midpoint step per log sample (2 ms) is not enough: the FE's fast modes map near
+    # z = -1 there and the sampled alpha-rate feedback drives them unstable (measured on the
+    # lab's log: the replay blew up at t = 0.27 s); 1 ms steps follow the exact linear loop
+    res = integrate(system, t, np.zeros((t.size, len(joints))), x_eq + x0, controller=c,
+                    h_max=h_max or min(dt, 1e-3))  # fmt: skip
+    if res.message is not None:
+        raise ReplayDiverged(f"the nonlinear replay stopped: {res.message}")
+    Y = np.array([system.outputs(x) for x in res.x])
+    names = system.output_names()
+    out: dict[str, Any] = {"X": res.x - x_eq, "U": res.u}
+    for j, k in enumerate(joints):
+        out[f"theta_{k}"] = Y[:, names.index(f"theta_{k}")]
+        out[f"alpha_{k}"] = Y[:, names.index(f"alpha_{k}")]
+        out[f"u_{k}"] = res.u[:, j]
+    return out
+
+
 def _metrics(t: np.ndarray, th: np.ndarray, al: np.ndarray, u: np.ndarray, target: float):  # noqa: ANN202
     return step_metrics_of(t - t[0], th, al, u, target)
 
@@ -370,6 +449,7 @@ def compare_log(
     input_kind: str | None = None,
     u_max: float | None = None,
     closed_loop: bool | None = None,
+    nonlinear: Any = None,
 ) -> dict[str, Any]:
     """Replay a log through ``lin`` from the log's own state; metrics, steps, fits, traces.
 
@@ -384,6 +464,10 @@ def compare_log(
         ``voltage``, ``current`` or ``torque``; default the log's (its profile), else voltage.
     u_max : float, optional
         Actuator limit (V or A, the input kind's unit) applied in the replay.
+    nonlinear : ArmSystem, optional
+        The nonlinear arm ``lin`` linearises: a multi-joint log's profile controller is then
+        closed around it (implicit midpoint, one step per log sample, command held) instead
+        of around ``lin``; ``replay`` in the result says which.
 
     Raises
     ------
@@ -424,7 +508,9 @@ def compare_log(
         )
     t = log.t - log.t[0]
     x0, x0_info = initial_state(lin, log)
-    if closed and isinstance(controller, dict):
+    if closed and isinstance(controller, dict) and nonlinear is not None and multi:
+        sim = _replay_profile_nonlinear(nonlinear, lin, log, controller, x0, u_max)
+    elif closed and isinstance(controller, dict):
         sim = _replay_profile_controller(lin, log, controller, x0, u_max)
     elif multi:
         raise DataError(
@@ -501,6 +587,7 @@ def compare_log(
     out["steps"] = steps
     out["input_kind"] = kind
     out["u_max"] = u_max
+    out["replay"] = "nonlinear" if "U" in sim and nonlinear is not None and multi else "linear"
     out["initial_state"] = x0_info["measured"]
     out["initial_state_residual"] = x0_info["residual"]
     out["_sim"] = sim
