@@ -118,3 +118,37 @@ def test_parse_weight_forms_and_errors(refs):
         parse_weight([[1, 2], [0, 1]], 2)
     with pytest.raises(DesignError, match="positive definite"):
         lqr(*refs.lumped_AB(), Q=1, R=0)
+
+
+def test_hautus_margin_by_hand():
+    # A = diag(-1, -2), B = [1, 1]/sqrt(2): left eigenvectors e1, e2, so the Hautus
+    # measure is |e_i^T B| = 1/sqrt(2) at each eigenvalue (balancing leaves a diagonal A)
+    r = controllability(np.diag([-1.0, -2.0]), np.array([[1.0], [1.0]]))
+    assert r.controllable and r.rank == 2
+    assert r.margin == pytest.approx(1 / np.sqrt(2), rel=1e-12)
+    # B = e1: the mode at -2 is orthogonal to the input (uncontrollable), rank 1
+    r = controllability(np.diag([-1.0, -2.0]), np.array([[1.0], [0.0]]))
+    assert not r.controllable and r.rank == 1
+    assert r.margin == 0.0 and r.worst_eigenvalue == pytest.approx(-2.0)
+
+
+def test_symmetric_two_mass_chain_loses_the_antisymmetric_mode():
+    # wall -k- m1 -k- m2 -k- wall with the same force on both masses: the antisymmetric
+    # mode (x1 = -x2, omega^2 = 3k/m) is never excited; the symmetric one (k/m) is.
+    # Stiff (k/m = 1e8) to stress the scaling; with the force on m1 only, both modes move.
+    k, m = 1e8, 1.0
+    Kq = np.array([[2 * k, -k], [-k, 2 * k]]) / m
+    A = np.block([[np.zeros((2, 2)), np.eye(2)], [-Kq, np.zeros((2, 2))]])
+    r = controllability(A, np.array([[0.0], [0.0], [1.0], [1.0]]))
+    assert not r.controllable and r.rank == 2
+    assert abs(abs(r.worst_eigenvalue) - np.sqrt(3 * k / m)) < 1e-6 * np.sqrt(k)
+    r = controllability(A, np.array([[0.0], [0.0], [1.0], [0.0]]))
+    assert r.controllable and r.rank == 4 and r.margin > 1e-6
+
+
+def test_defective_double_integrator_cluster():
+    # rigid body (Jordan block at 0) and a decoupled uncontrolled integrator
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    r = controllability(A, np.array([[0.0], [1.0], [0.0]]))
+    assert not r.controllable and r.rank == 2 and r.margin < 1e-12
+    assert controllability(A[:2, :2], np.array([[0.0], [1.0]])).margin == pytest.approx(1.0)

@@ -90,6 +90,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FlexlinkError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except Exception as exc:  # a numerical failure deep in numpy/scipy: named, exit 3
+        import numpy as np
+
+        if not isinstance(exc, np.linalg.LinAlgError):
+            raise
+        print(f"error: numerical failure ({type(exc).__name__}: {exc})", file=sys.stderr)
+        return 3
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return 130

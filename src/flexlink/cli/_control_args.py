@@ -94,6 +94,22 @@ def add_controller_args(p: argparse.ArgumentParser, *, with_specs: bool = True) 
         default=0.05,
         help="required relative margin on every spec for --auto (default 0.05)",
     )
+    g.add_argument(
+        "--lqg",
+        action="store_true",
+        help="arm: LQR on one Kalman filter for all joints fed by the encoders theta_k and "
+        "strain gauges alpha_k (with --target theta_k=ANGLE)",
+    )
+    g.add_argument("--input-noise", type=float, metavar="SIGMA",
+                   help="arm --lqg: process-noise std on every input, in the input's unit "
+                   "(default 5%% of the Bryson input scale)")  # fmt: skip
+    g.add_argument("--encoder-noise-deg", type=float,
+                   help="arm --lqg: encoder noise std (deg; default 4096-count quantisation)")  # fmt: skip
+    g.add_argument("--gauge-noise-deg", type=float,
+                   help="arm --lqg: strain-gauge noise std (deg; default 5 mV on 16.5 V/rad)")  # fmt: skip
+    g.add_argument("--umax", type=float,
+                   help="arm --mpc: hard limit on every |u_k| in the input's unit (A, V or "
+                   "N m; default the Bryson input scale: 1 A, 10 V, 5 N m)")  # fmt: skip
     from ._advanced_args import add_advanced_args
 
     add_advanced_args(g)  # --pid, --mpc, --hinf, --h2, --smc and their options

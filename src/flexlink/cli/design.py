@@ -157,6 +157,9 @@ def run(args: argparse.Namespace) -> int:
         if args.model != "arm":
             raise DesignError("--target theta_k=ANGLE is for the arm model")
         return _run_arm(args)
+    from .step import refuse_arm_only
+
+    refuse_arm_only(args)
     lin = load_from_args(args).linearize().dense()
     if not has_controller(args):
         if args.json:
@@ -209,7 +212,7 @@ def _run_arm(args: argparse.Namespace) -> int:
 
     sets, targets, kind, opts = arm_args(args)
     if not kind:
-        raise DesignError("give a controller for the arm: --lqr or --pid (joint PD)")
+        raise DesignError("give a controller for the arm: --lqg, --mpc, --lqr or --pid (joint PD)")
     d = arm_design(sets, targets, kind, **opts)
     if args.json:
         print_json(d)

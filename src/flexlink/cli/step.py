@@ -24,7 +24,7 @@ from ._common import (
 )
 from ._control_args import add_controller_args
 
-__all__ = ["register", "run", "step_result", "add_joint_target_arg", "arm_args"]
+__all__ = ["register", "run", "step_result", "add_joint_target_arg", "arm_args", "refuse_arm_only"]
 
 
 def add_joint_target_arg(p: argparse.ArgumentParser) -> None:
@@ -56,15 +56,33 @@ def _split_targets(args: argparse.Namespace) -> list[str]:
     return joint
 
 
-_ARM_UNSUPPORTED = ("place", "auto", "design", "mpc", "hinf", "h2", "smc", "shaping",
+_ARM_UNSUPPORTED = ("place", "auto", "design", "hinf", "h2", "smc", "shaping",
                     "integral", "feedforward", "map_gains", "Q", "ki", "k_alpha")  # fmt: skip
+
+
+_ARM_ONLY = ("lqg", "input_noise", "encoder_noise_deg", "gauge_noise_deg", "umax")
+
+
+def refuse_arm_only(args: argparse.Namespace) -> None:
+    """Arm-only options without joint targets: a named error (exit 2)."""
+    from ..errors import DesignError
+
+    for opt in _ARM_ONLY:
+        if getattr(args, opt, None) not in (None, False):
+            raise DesignError(
+                f"--{opt.replace('_', '-')} is for the arm's joint targets (--target "
+                "theta_k=ANGLE); a single link's LQG is 'run-experiment --estimator kalman'"
+            )
 
 
 def arm_args(args: argparse.Namespace) -> tuple[dict, dict, str, dict]:
     """``(sets, targets, kind, options)`` of an ``arm`` design or step from the CLI options.
 
-    ``--lqr`` is the MIMO LQR, ``--pid`` the decentralised joint PD (``--kp``/``--kd`` in
-    N m/rad and N m s/rad on every joint); other controller options are refused by name.
+    ``--lqr`` is the MIMO LQR, ``--lqg`` the LQR on a Kalman filter (``--input-noise``,
+    ``--encoder-noise-deg``, ``--gauge-noise-deg``), ``--mpc`` the MPC with hard limits
+    (``--horizon``, ``--umax``, ``--alpha-max-deg``, ``--soft-penalty``), ``--pid`` the
+    decentralised joint PD (``--kp``/``--kd`` in N m/rad and N m s/rad on every joint);
+    other controller options are refused by name.
     """
     from ..bondgraph.params import parse_assignments
     from ..control.arm import parse_joint_targets
@@ -76,10 +94,25 @@ def arm_args(args: argparse.Namespace) -> tuple[dict, dict, str, dict]:
         if v not in (None, False, "", []):
             flag = opt.replace("_", "-") if opt != "Q" else "Q"
             raise DesignError(f"--{flag} is not available for the arm: use --lqr or --pid")
-    if getattr(args, "lqr", False) and getattr(args, "pid", False):
-        raise DesignError("choose one of --lqr and --pid")
-    kind = "pd" if getattr(args, "pid", False) else "lqr" if getattr(args, "lqr", False) else ""
+    kinds = [k for k in ("lqr", "lqg", "mpc", "pid") if getattr(args, k, False)]
+    if len(kinds) > 1:
+        raise DesignError(
+            f"choose one of --lqr, --lqg, --mpc and --pid; got --{' and --'.join(kinds)}"
+        )
+    kind = {"pid": "pd"}.get(kinds[0], kinds[0]) if kinds else ""
     opts: dict = {}
+    import math
+
+    for opt, key, scale in (("input_noise", "input_noise", 1.0),
+                            ("encoder_noise_deg", "encoder_noise", math.pi / 180),
+                            ("gauge_noise_deg", "gauge_noise", math.pi / 180),
+                            ("umax", "u_max", 1.0), ("alpha_max_deg", "alpha_max", math.pi / 180),
+                            ("soft_penalty", "soft_l1", 1.0)):  # fmt: skip
+        v = getattr(args, opt, None)
+        if v is not None:
+            opts[key] = float(v) * scale
+    if kind == "mpc":
+        opts["horizon"] = int(getattr(args, "horizon", 50))
     if getattr(args, "R", None) is not None:
         try:
             opts["R"] = float(args.R)
@@ -201,7 +234,7 @@ def _run_arm(args: argparse.Namespace) -> int:
         raise DesignError("--delay is not available for the arm yet")
     sets, targets, kind, opts = arm_args(args)
     if not kind:
-        raise DesignError("give a controller for the arm: --lqr or --pid (joint PD)")
+        raise DesignError("give a controller for the arm: --lqg, --mpc, --lqr or --pid (joint PD)")
     out, _ = arm_step(sets, targets, kind, t_end=float(args.t_end), dt=float(args.dt),
                       specs=specs_from_args(args), **opts)  # fmt: skip
     rc = 1 if out["message"] else 0  # the loop blew up: what was computed is printed
@@ -234,6 +267,7 @@ def run(args: argparse.Namespace) -> int:
         from ..errors import DesignError
 
         raise DesignError("--target theta_k=ANGLE is for the arm model; use --target-deg")
+    refuse_arm_only(args)
     # arguments first, before any model is loaded or library imported
     if not math.isfinite(args.target_deg) or args.target_deg == 0:
         raise UsageError("--target-deg must be finite and non-zero")

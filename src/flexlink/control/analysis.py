@@ -3,17 +3,29 @@
 The textbook test, ``rank([B, AB, ..., A^{n-1}B]) == n``, fails on stiff models: the
 columns of the controllability matrix of the thesis's Rayleigh model (Appendix III)
 span sixteen orders of magnitude, so ``numpy.linalg.matrix_rank`` reports rank 3
-for a system that is controllable (rank 5). This module instead
+for a system that is controllable (rank 5); on the 68-state two-link arm with FE
+frequencies of 1e4-1e5 rad/s the matrix overflows and the SVD does not converge. This
+module instead
 
 1. balances ``A`` with a diagonal similarity (``scipy.linalg.matrix_balance``, LAPACK
-   ``gebal``) and scales the columns of ``B`` (rows of ``C``) to unit norm, and then
-2. applies the Popov-Belevitch-Hautus (PBH) test at every eigenvalue ``λ`` of ``A``:
-   the system is controllable iff ``[λI - A, B]`` has full row rank for every ``λ``.
+   ``gebal``) and scales the columns of ``B`` (rows of ``C``) to unit norm;
+2. decides the rank with the orthogonal controllability staircase form (SLICOT
+   ``AB01ND`` through slycot: orthogonal similarity transformations only, backward
+   stable): ``rank`` is the order of the controllable part, ``controllable`` means
+   ``rank == n``; ``tol`` is the staircase's rank tolerance (a lower bound on the
+   reciprocal condition number of its blocks; default SLICOT's ``n² eps``);
+3. measures each eigenvalue with the Popov-Belevitch-Hautus eigenvector test: the
+   *margin* at ``λ`` is the smallest singular value of ``W^H B`` with ``W`` an
+   orthonormal basis of the left eigenvectors of ``λ`` (a defective eigenvalue, such
+   as a rigid-body mode's double 0, counted once with its independent eigenvectors):
+   0 exactly when some mode is orthogonal to every input, 1 when an input acts on the
+   mode alone (the modal controllability measure of Hamdan & Nayfeh, J. Guid. Control
+   Dyn. 12(3), 1989). ``margin`` is the smallest over the eigenvalues and
+   ``worst_eigenvalue`` where it occurs: the least controllable mode.
 
-The *margin* is the smallest singular value ``σ_n([λI - A, B])`` over the eigenvalues,
-relative to ``‖[A, B]‖₂`` of the balanced system: a distance-to-uncontrollability
-estimate in relative terms. The system counts as controllable when the margin
-exceeds ``tol`` (default ``1e-9``).
+On stiff FE models the margin of the highest modes is small (an input's share in
+a mode falls like ``1/omega`` in these coordinates: 1e-9 on the default ``arm``) while
+the staircase still finds full rank; the margin ranks the modes, the staircase decides.
 
 Examples
 --------
@@ -74,6 +86,11 @@ def _ctrb(A: np.ndarray, B: np.ndarray, t: int | None = None) -> np.ndarray:
     return np.hstack(cols)
 
 
+def _krylov(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    with np.errstate(over="ignore", invalid="ignore"):
+        return _ctrb(A, B)
+
+
 def obsv(*args: Any, t: int | None = None) -> np.ndarray:
     """The observability matrix ``[C; CA; ...; CA^{t-1}]`` (no scaling).
 
@@ -116,17 +133,19 @@ class RankReport:
     Attributes
     ----------
     controllable : bool
-        ``True`` when every PBH margin exceeds ``tol`` (for observability, read it as
-        "observable"; the attribute ``observable`` is an alias).
+        ``True`` when the staircase form finds full rank (for observability, read it
+        as "observable"; the attribute ``observable`` is an alias).
     margin : float
-        Smallest relative singular value ``σ_n([λI - A, B]) / ‖[A, B]‖₂`` (balanced).
+        Smallest Hautus modal measure ``σ_min(W_λ^H B)`` over the eigenvalues
+        (balanced, unit-norm input columns): 0 for an uncontrollable mode.
     worst_eigenvalue : complex
         The eigenvalue of ``A`` at which the margin is attained.
     rank : int
-        Numerical rank from the PBH test (``n`` minus the number of weak eigenvalues).
-    raw_rank : int
+        Order of the controllable part (staircase form, SLICOT ``AB01ND``).
+    raw_rank : int or None
         ``numpy.linalg.matrix_rank`` of the *unscaled* controllability matrix: the
-        pitfall, kept for comparison.
+        pitfall, kept for comparison; ``None`` when that matrix overflows or its SVD
+        does not converge (large stiff models).
     n_states : int
     tol : float
     margins : list of float
@@ -140,7 +159,7 @@ class RankReport:
     margin: float
     worst_eigenvalue: complex
     rank: int
-    raw_rank: int
+    raw_rank: int | None
     n_states: int
     tol: float
     margins: list[float] = field(default_factory=list)
@@ -164,55 +183,109 @@ class RankReport:
         }
 
 
-def _pbh(A: np.ndarray, B: np.ndarray, tol: float, kind: str, raw_rank: int) -> RankReport:
+def _raw_rank(P: np.ndarray) -> int | None:
+    """``matrix_rank`` of the unscaled Krylov matrix, or ``None`` when it overflows."""
+    if not np.all(np.isfinite(P)):
+        return None
+    try:
+        return int(np.linalg.matrix_rank(P))
+    except np.linalg.LinAlgError:  # "SVD did not converge" on 1e300-wide columns
+        return None
+
+
+def _staircase(Ab: np.ndarray, Bb: np.ndarray, tol: float | None) -> int:
+    """Order of the controllable part: SLICOT ``AB01ND`` (orthogonal staircase form)."""
+    import slycot
+
+    n, m = Bb.shape
+    if m == 0 or not np.any(Bb):
+        return 0
+    try:
+        out = slycot.ab01nd(n, m, Ab.copy(), Bb.copy(), jobz="N", tol=0.0 if tol is None else tol)
+    except Exception as exc:  # slycot raises SlycotArithmeticError / ValueError
+        raise DesignError(f"the controllability staircase (SLICOT AB01ND) failed: {exc}") from exc
+    return int(out[2])
+
+
+def _clusters(ev: np.ndarray, scale: float) -> list[np.ndarray]:
+    """Group eigenvalues that are one eigenvalue to rounding: a defective eigenvalue of
+    multiplicity ``k`` comes back spread by about ``(eps ||A||)^(1/k)``."""
+    n = ev.size
+    used = np.zeros(n, bool)
+    groups = []
+    spread = 10.0 * np.sqrt(np.finfo(float).eps * scale)
+    for i in range(n):
+        if used[i]:
+            continue
+        near = ~used & (np.abs(ev - ev[i]) <= max(spread, 1e-6 * abs(ev[i])))
+        idx = np.flatnonzero(near)
+        used[idx] = True
+        groups.append(idx)
+    return groups
+
+
+def _modal_margins(Ab: np.ndarray, Bb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The Hautus eigenvector test with a measure: per eigenvalue, the smallest singular
+    value of ``W^H B`` (``W`` an orthonormal basis of the left eigenvectors of that
+    eigenvalue, ``B``'s columns of unit norm): 0 exactly when a left eigenvector is
+    orthogonal to every input (the mode is uncontrollable), 1 when an input acts on the
+    mode alone (Hamdan & Nayfeh's modal controllability measure, 1989)."""
+    import scipy.linalg as sla
+
+    n = Ab.shape[0]
+    try:
+        ev, W = sla.eig(Ab, left=True, right=False)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise DesignError(f"the eigenvalues of A did not converge: {exc}") from exc
+    if not np.all(np.isfinite(ev)):
+        raise DesignError("the state matrix A has non-finite eigenvalues")
+    W = W / np.linalg.norm(W, axis=0)
+    margins = np.empty(n)
+    for idx in _clusters(ev, float(np.linalg.norm(Ab, 1))):
+        U, s, _ = np.linalg.svd(W[:, idx], full_matrices=False)
+        r = max(1, int(np.sum(s > 1e-6 * s[0])))  # independent eigenvectors of the cluster
+        sv = np.linalg.svd(U[:, :r].conj().T @ Bb, compute_uv=False)
+        margins[idx] = sv[r - 1] if sv.size >= r else 0.0
+    return ev, margins
+
+
+def _pbh(
+    A: np.ndarray, B: np.ndarray, tol: float | None, kind: str, raw_rank: int | None
+) -> RankReport:
     n = A.shape[0]
     if n == 0:
-        return RankReport(True, np.inf, 0j, 0, 0, 0, tol, [], [], kind)
+        return RankReport(True, np.inf, 0j, 0, 0, 0, 0.0, [], [], kind)
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+        raise DesignError(f"{kind}: the state-space matrices hold non-finite entries")
     Ab, Bb, _ = balance(A, B)
-    scale = np.linalg.norm(np.hstack([Ab, Bb]), 2)
-    if scale == 0:
-        scale = 1.0
-    ev = np.linalg.eigvals(Ab)
-    margins = []
-    eye = np.eye(n)
-    for lam in ev:
-        M = np.hstack([lam * eye - Ab, Bb.astype(complex)])
-        s = np.linalg.svd(M, compute_uv=False)
-        margins.append(float(s[n - 1] / scale))
-    margins_a = np.asarray(margins)
-    i = int(np.argmin(margins_a))
-    # eigenvalues whose PBH matrix loses rank, counted once per distinct value
-    weak = ev[margins_a <= tol]
-    lost = 0
-    if weak.size:
-        distinct: list[complex] = []
-        for lam in weak:
-            if not any(abs(lam - d) <= 1e-8 * max(1.0, abs(d)) for d in distinct):
-                distinct.append(lam)
-        lost = len(distinct)
+    rank = _staircase(Ab, Bb, tol)
+    ev, margins = _modal_margins(Ab, Bb)
+    i = int(np.argmin(margins))
+    eff = tol if tol is not None else n * n * np.finfo(float).eps
     return RankReport(
-        controllable=bool(margins_a[i] > tol),
-        margin=float(margins_a[i]),
+        controllable=bool(rank == n),
+        margin=float(margins[i]),
         worst_eigenvalue=complex(ev[i]),
-        rank=n - lost,
+        rank=rank,
         raw_rank=raw_rank,
         n_states=n,
-        tol=tol,
-        margins=[float(m) for m in margins_a],
+        tol=float(eff),
+        margins=[float(m) for m in margins],
         eigenvalues=[complex(e) for e in ev],
         kind=kind,
     )
 
 
-def controllability(*args: Any, tol: float = 1e-9) -> RankReport:
+def controllability(*args: Any, tol: float | None = None) -> RankReport:
     """Test controllability with balancing + PBH: ``controllability(sys)`` or ``(A, B)``.
 
     Parameters
     ----------
     sys : LinearModel, control.StateSpace or scipy.signal.StateSpace
         The model; or give the matrices ``A, B``.
-    tol : float, default 1e-9
-        Relative margin below which an eigenvalue counts as uncontrollable.
+    tol : float, optional
+        Rank tolerance of the staircase form (a lower bound on the reciprocal
+        condition number of its blocks); default SLICOT's ``n² eps``.
 
     Returns
     -------
@@ -225,17 +298,17 @@ def controllability(*args: Any, tol: float = 1e-9) -> RankReport:
     >>> r.controllable, r.rank
     (True, 2)
     """
-    if tol <= 0:
+    if tol is not None and not tol > 0:
         raise DesignError(f"tol must be positive, got {tol}")
     ss, rest = split_system("controllability", args)
     if rest:
         raise DesignError("controllability: give a system, or the matrices A and B")
     A, Bm = ss.A, ss.B
-    raw = int(np.linalg.matrix_rank(_ctrb(A, Bm))) if A.size else 0
+    raw = _raw_rank(_krylov(A, Bm)) if A.size else 0
     return _pbh(A, Bm, tol, "controllability", raw)
 
 
-def observability(*args: Any, tol: float = 1e-9) -> RankReport:
+def observability(*args: Any, tol: float | None = None) -> RankReport:
     """Test observability (the dual PBH test): ``observability(sys)`` or ``(A, C)``.
 
     Examples
@@ -244,11 +317,11 @@ def observability(*args: Any, tol: float = 1e-9) -> RankReport:
     >>> observability(np.array([[0.0, 1.0], [0.0, 0.0]]), [[0.0, 1.0]]).observable
     False
     """
-    if tol <= 0:
+    if tol is not None and not tol > 0:
         raise DesignError(f"tol must be positive, got {tol}")
     ss, rest = split_system("observability", args, ("C",))
     if rest:
         raise DesignError("observability: give a system, or the matrices A and C")
     A, Cm = ss.A, ss.C
-    raw = int(np.linalg.matrix_rank(_ctrb(A.T, Cm.T).T)) if A.size else 0
+    raw = _raw_rank(_krylov(A.T, Cm.T)) if A.size else 0
     return _pbh(A.T, Cm.T, tol, "observability", raw)

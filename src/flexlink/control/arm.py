@@ -23,6 +23,7 @@ Examples
 
 from __future__ import annotations
 
+import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -35,6 +36,10 @@ from ..sim.controller import Controller
 
 __all__ = [
     "ArmLQR",
+    "ArmLQG",
+    "ArmReduction",
+    "reduce_arm",
+    "arm_weights",
     "ArmJointPD",
     "ArmClosedLoop",
     "arm_closed_loop",
@@ -63,8 +68,154 @@ def _target_model(sets: Mapping[str, Any], targets: Mapping[str, float]):
     return base, load_model("arm", over)
 
 
+@dataclass
+class ArmReduction:
+    """Modal truncation of the linearised arm (second-order form).
+
+    The arm's linearisation is ``x = [q; q']`` with ``A = [[0, I], [-M⁻¹K, -M⁻¹D]]``.
+    The eigenvectors ``Φ`` of ``M⁻¹K`` (real; rigid modes at ``ω = 0`` included) give
+    modal coordinates ``η = Φ⁻¹ q``; the modes with ``ω ≤ omega_max`` are kept and the
+    design state is ``z = [η_r; η_r'] = T (x − x*)``. ``A_r = [[0, I], [-Ω², -D_r]]``
+    with ``D_r`` the Galerkin projection of the damping, ``B_r``, ``C_r = C V``
+    (``V`` the kept shapes). A gain ``K_r`` on ``z`` is ``K_r T`` on the full state: the
+    closed loop of the full linearisation is then block-triangular in modal
+    coordinates, its eigenvalues those of ``A_r − B_r K_r`` and of the truncated modes
+    (left as they are: a sampled loop cannot act on modes above its Nyquist rate).
+    """
+
+    T: np.ndarray
+    V: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    omegas: np.ndarray
+    omega_max: float
+    n_full: int
+
+    def to_dict(self) -> dict[str, Any]:  # noqa: D102
+        return {
+            "kept_modes": int(self.omegas.size),
+            "omega_n": [float(w) for w in self.omegas],
+            "omega_max": float(self.omega_max),
+            "design_states": int(self.A.shape[0]),
+            "full_states": int(self.n_full),
+        }
+
+
+def reduce_arm(lin: Any, dt: float, omega_max: float | None = None) -> ArmReduction:
+    """:class:`ArmReduction` of the arm's linearisation ``lin``.
+
+    ``omega_max`` (rad/s) defaults to half the Nyquist rate ``π / (2 dt)``.
+
+    Examples
+    --------
+    >>> from flexlink.models.registry import load_model
+    >>> r = reduce_arm(load_model("arm", {"N": 2}).linearize(), 1e-3)
+    >>> r.A.shape[0] <= 20, r.omegas[:2].tolist()
+    (True, [0.0, 0.0])
+    """
+    A, B, C = (np.asarray(getattr(lin, k), float) for k in "ABC")
+    n = A.shape[0]
+    nq = n // 2
+    if n % 2 or not (np.all(A[:nq, :nq] == 0) and np.allclose(A[:nq, nq:], np.eye(nq))):
+        raise DesignError(
+            "the arm's linearisation is not in second-order form [q; q'] (a voltage drive "
+            "with armature inductance adds states): no modal reduction"
+        )
+    if omega_max is None:
+        omega_max = 0.5 * np.pi / dt
+    X = -A[nq:, :nq]
+    try:
+        w2, Phi = np.linalg.eig(X)
+    except np.linalg.LinAlgError as exc:
+        raise DesignError(f"modal reduction: the eigenproblem did not converge ({exc})") from exc
+    w2, Phi = w2.real, Phi.real
+    order = np.argsort(w2)
+    w2, Phi = w2[order], Phi[:, order]
+    omegas = np.sqrt(np.clip(w2, 0.0, None))
+    keep = omegas <= omega_max
+    if not np.any(keep):
+        raise DesignError(f"modal reduction: no mode below omega_max = {omega_max:g} rad/s")
+    Tq = np.linalg.inv(Phi)[keep]
+    Vq = Phi[:, keep]
+    r = int(keep.sum())
+    Dr = Tq @ (-A[nq:, nq:]) @ Vq
+    Ar = np.block([[np.zeros((r, r)), np.eye(r)], [-np.diag(omegas[keep] ** 2), -Dr]])
+    Br = np.vstack([Tq @ B[:nq], Tq @ B[nq:]])
+    Z = np.zeros_like(Tq)
+    T = np.block([[Tq, Z], [Z, Tq]])
+    V = np.block([[Vq, Z.T], [Z.T, Vq]])
+    return ArmReduction(T, V, Ar, Br, C @ V, omegas[keep], float(omega_max), n)
+
+
+def _input_scale(jk: Any) -> float:
+    """Bryson's largest acceptable input of a joint, in its unit (documented defaults)."""
+    if jk.drive == "voltage":
+        return 10.0  # V: Table 5.1's peak voltage
+    if jk.drive == "current":
+        return 1.0  # A: the 2DSFL profile's current limit (rig/data/profiles/2dsfl.toml)
+    return 5.0  # N m
+
+
+def arm_weights(
+    lin: Any,
+    red: ArmReduction,
+    cfg: Any,
+    *,
+    steps: Mapping[str, float] | None = None,
+    alpha_deg: float = 10.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Bryson's rule on the reduced arm: ``(Q, R)`` of the design state ``z``.
+
+    Each weight is one over the square of the largest acceptable value:
+    ``Q = C_r^T W C_r + 1e-6 I`` with ``W = 1/Δθ_k²`` on each joint angle ``theta_k``
+    (``Δθ_k`` the joint's step, ``steps[theta_k]`` in rad, at least 1°; 10° for a joint
+    not stepped) and ``1/alpha_deg²`` (Table 5.1's 10°) on each strain-gauge angle
+    ``alpha_k``; ``R = diag(1/u_max,k²)`` with ``u_max`` 10 V (voltage drive, Table 5.1),
+    1 A (current drive: the 2DSFL profile's amplifier limit) or 5 N m (torque drive).
+    """
+    steps = dict(steps or {})
+    names = list(lin.outputs)
+    w = np.zeros(len(names))
+    for i, nm in enumerate(names):
+        if nm.startswith("theta_"):
+            d = max(abs(float(steps.get(nm, np.deg2rad(10.0)))), np.deg2rad(1.0))
+            w[i] = 1.0 / d**2
+        elif nm.startswith("alpha_"):
+            w[i] = 1.0 / np.deg2rad(alpha_deg) ** 2
+    Q = red.C.T @ (w[:, None] * red.C) + 1e-6 * np.eye(red.A.shape[0])
+    joints = [cfg.joints[int(nm.rpartition("_")[2]) - 1] for nm in lin.inputs]
+    R = np.diag([1.0 / _input_scale(j) ** 2 for j in joints])
+    return Q, R
+
+
+def _dlqr(control: Any, Phi: np.ndarray, G: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple:
+    """python-control's ``dlqr``; where slycot's solver gives up (it warns about modes
+    near the unit circle: undamped, barely weighted FE modes), scipy's
+    ``solve_discrete_are``, accepted only if its closed loop is stable."""
+    import warnings
+
+    import scipy.linalg as sla
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            K, S, E = control.dlqr(Phi, G, Q, R)
+        return np.asarray(K, float), np.asarray(S, float), np.asarray(E)
+    except Exception as first:  # python-control / slycot raise several types
+        try:
+            S = sla.solve_discrete_are(Phi, G, Q, R)
+            K = np.linalg.solve(R + G.T @ S @ G, G.T @ S @ Phi)
+            E = np.linalg.eigvals(Phi - G @ K)
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            raise DesignError(f"LQR design failed on the linearised arm: {first}; {exc}") from exc
+        if not (np.all(np.isfinite(K)) and np.max(np.abs(E)) < 1.0):
+            raise DesignError(f"LQR design failed on the linearised arm: {first}") from first
+        return K, S, E
+
+
 class ArmLQR(Controller):
-    """Full-state LQR about the target pose (see module docstring).
+    """Discrete LQR about the target pose on the modally truncated arm (module docstring).
 
     Parameters
     ----------
@@ -73,11 +224,14 @@ class ArmLQR(Controller):
     targets : mapping
         ``theta_k`` (rad) of driven joints; the others keep their pose.
     Q, R : array_like, optional
-        Weights on the state deviation and the inputs. Default (Bryson-like):
-        ``Q = C^T diag(q) C`` on the outputs ``theta_k`` (1/(1 deg)^2) and ``alpha_k``
-        (1/(1 deg)^2), plus ``1e-4`` on every state; ``R = I`` per input unit.
+        Weights on the design state ``z`` (:class:`ArmReduction`) and the inputs;
+        default :func:`arm_weights` (Bryson). ``R`` may be a number ``r``: then
+        ``R = r R_default``.
     dt : float, default 1e-3
         Sample period (s).
+    omega_max : float, optional
+        Highest natural frequency kept in the design model (rad/s); default
+        ``π / (2 dt)``.
     """
 
     kind = "lqr"
@@ -90,13 +244,15 @@ class ArmLQR(Controller):
         Q: Any = None,  # noqa: N803
         R: Any = None,  # noqa: N803
         dt: float = 1e-3,
+        omega_max: float | None = None,
     ):
         import control
 
+        if not (np.isfinite(dt) and dt > 0):
+            raise DesignError(f"the sample period dt must be > 0, got {dt}")
         base, model = _target_model(sets, targets)
         lin = model.linearize()
-        A, B, C = (np.asarray(getattr(lin, k), float) for k in "ABC")
-        if B.shape[1] == 0:
+        if np.asarray(lin.B).shape[1] == 0:
             raise DesignError("the arm has no driven joint: nothing to control")
         n_free = sum(1 for j in model.cfg.joints if j.joint == "free")
         if n_free:
@@ -104,26 +260,38 @@ class ArmLQR(Controller):
                 "LQR needs every moving joint driven: a free joint is an uncontrollable "
                 "rigid mode (set joint_k = driven or locked)"
             )
+        red = reduce_arm(lin, dt, omega_max)
+        x_start = base.system.initial_state()
+        names = list(lin.states)
+        steps = {k: v - x_start[names.index(k)] for k, v in targets.items()}
+        Qd, Rd = arm_weights(lin, red, model.cfg, steps=steps)
         if Q is None:
-            w = np.zeros(C.shape[0])
-            for i, nm in enumerate(lin.outputs):
-                if nm.startswith(("theta_", "alpha_")):
-                    w[i] = 1.0 / np.deg2rad(1.0) ** 2
-            Q = C.T @ (w[:, None] * C) + 1e-4 * np.eye(A.shape[0])
+            Q = Qd
         if R is None:
-            R = np.eye(B.shape[1])
+            R = Rd
+        elif np.ndim(R) == 0:
+            R = float(R) * Rd
+        Q, R = np.asarray(Q, float), np.asarray(R, float)
+        if Q.shape != red.A.shape or R.shape != Rd.shape:
+            raise DesignError(
+                f"arm LQR weights: Q must be {red.A.shape[0]} x {red.A.shape[0]} (the design "
+                f"state) and R {Rd.shape[0]} x {Rd.shape[0]}"
+            )
         from ..sim.linear import discretize
 
-        Phi, G = discretize(A, B, dt)[:2]
-        try:
-            K, _, E = control.dlqr(Phi, G, Q * dt, R * dt)
-        except Exception as exc:  # python-control raises several types
-            raise DesignError(f"LQR design failed on the linearised arm: {exc}") from exc
+        Phi, G = discretize(red.A, red.B, dt)[:2]
+        Kr, S, E = _dlqr(control, np.asarray(Phi), np.asarray(G), Q * dt, R * dt)
         op = lin.meta["operating_point"]
-        self.K = np.asarray(K, float)
+        self.reduction = red
+        self.Phi, self.G = np.asarray(Phi), np.asarray(G)
+        self.Q, self.R = Q, R
+        self.S = np.asarray(S, float)
+        self.K_design = np.asarray(Kr, float)
+        self.K = self.K_design @ red.T
         self.closed_loop_poles = np.asarray(E)
         self.x_star = np.asarray(op["x0"], float)
         self.u_star = np.asarray(op["u0"], float)
+        self.lin = lin
         self.inputs = tuple(lin.states)
         self.outputs = tuple(lin.inputs)
         self.references = tuple(sorted(targets))
@@ -138,10 +306,133 @@ class ArmLQR(Controller):
         return self.u_star - self.K @ (np.asarray(y, float) - self.x_star)
 
     def assumptions(self) -> dict[str, Any]:  # noqa: D102
-        return {"feedback": "full state", "sensors": list(self.inputs), "estimator": None}
+        return {
+            "feedback": "full state",
+            "sensors": list(self.inputs),
+            "estimator": None,
+            "design_model": self.reduction.to_dict(),
+        }
 
     def to_dict(self) -> dict[str, Any]:  # noqa: D102
         return {**super().to_dict(), "K": self.K.tolist(), "targets": self.targets}
+
+
+#: standard deviation of a 4096-count encoder's quantisation (rad)
+ENCODER_SIGMA = 2 * np.pi / 4096 / np.sqrt(12)
+#: standard deviation of a strain-gauge angle: 5 mV of noise on a 16.5 V/rad gauge (rad)
+GAUGE_SIGMA = 0.005 / 16.5
+
+
+class ArmLQG(Controller):
+    """LQG for the arm: :class:`ArmLQR`'s gain on one Kalman filter for all joints.
+
+    The filter is the steady-state discrete Kalman filter (current-estimator form, as
+    :func:`flexlink.control.observers.discrete_kalman`) of the LQR's design model (the
+    modally truncated linearisation at the target pose), in deviations from the target
+    equilibrium. Sensors: every link's encoder ``theta_k`` and strain gauge
+    ``alpha_k``, read from the nonlinear arm's outputs. Noise: process noise enters
+    through the inputs with standard deviation ``input_noise`` (default 5 % of each
+    input's Bryson scale: 0.05 A, 0.5 V or 0.25 N m); measurement noise standard
+    deviations ``encoder_noise`` (default a 4096-count encoder's quantisation,
+    2π/4096/√12 rad) and ``gauge_noise`` (default 5 mV on 16.5 V/rad, 3.0e-4 rad).
+    The estimate starts at the known initial pose, at rest. Measurements are taken
+    noise-free in the simulation (the covariances shape the filter only).
+    """
+
+    kind = "lqg"
+
+    def __init__(
+        self,
+        sets: Mapping[str, Any],
+        targets: Mapping[str, float],
+        *,
+        R: Any = None,  # noqa: N803
+        dt: float = 1e-3,
+        omega_max: float | None = None,
+        input_noise: Any = None,
+        encoder_noise: float = ENCODER_SIGMA,
+        gauge_noise: float = GAUGE_SIGMA,
+    ):
+        import scipy.linalg as sla
+
+        lqr = ArmLQR(sets, targets, R=R, dt=dt, omega_max=omega_max)
+        self.lqr = lqr
+        lin, red = lqr.lin, lqr.reduction
+        s = lqr.model.system
+        names = list(lin.outputs)
+        self.sensors = [nm for nm in names if nm.startswith(("theta_", "alpha_"))]
+        idx = [names.index(nm) for nm in self.sensors]
+        self._sel = np.array([s.output_names().index(nm) for nm in self.sensors], dtype=int)
+        Cm = red.C[idx]
+        cfg = lqr.model.cfg
+        joints = [cfg.joints[int(nm.rpartition("_")[2]) - 1] for nm in lin.inputs]
+        if input_noise is None:
+            input_noise = [0.05 * _input_scale(j) for j in joints]
+        su = np.broadcast_to(np.asarray(input_noise, float), (len(joints),))
+        sy = np.array([encoder_noise if nm.startswith("theta_") else gauge_noise
+                       for nm in self.sensors])  # fmt: skip
+        if not (np.all(su > 0) and np.all(sy > 0) and np.all(np.isfinite(np.r_[su, sy]))):
+            raise DesignError("LQG: the noise standard deviations must be finite and > 0")
+        Phi, G = lqr.Phi, lqr.G
+        r = Phi.shape[0]
+        Qn = G @ np.diag(su**2) @ G.T + 1e-12 * np.eye(r)
+        Rn = np.diag(sy**2)
+        try:
+            P = sla.solve_discrete_are(Phi.T, Cm.T, Qn, Rn)
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            raise DesignError(f"LQG: no stabilising Kalman Riccati solution ({exc})") from exc
+        self.M = P @ Cm.T @ np.linalg.inv(Cm @ P @ Cm.T + Rn)
+        self.P = P
+        self.Cm = Cm
+        ev = np.linalg.eigvals((np.eye(r) - self.M @ Cm) @ Phi)
+        self.observer_poles = ev[np.argsort(-np.abs(ev))]
+        if np.max(np.abs(ev)) >= 1.0:
+            raise DesignError("LQG: the Kalman filter is not stable on the design model")
+        self.y_star = np.asarray(s.outputs(lqr.x_star), float)[self._sel]
+        self.noise = {"input_sigma": su.tolist(), "encoder_sigma_rad": float(encoder_noise),
+                      "gauge_sigma_rad": float(gauge_noise)}  # fmt: skip
+        self.K = lqr.K
+        self.x_star, self.u_star = lqr.x_star, lqr.u_star
+        self.closed_loop_poles = lqr.closed_loop_poles
+        self.inputs = tuple(lin.states)  # the simulator hands the state; sensors read from it
+        self.outputs = lqr.outputs
+        self.references = lqr.references
+        self.dt = dt
+        self.model = lqr.model
+        self.targets = lqr.targets
+        self._s = s
+        self._z = np.zeros(r)
+
+    def reset(self, y0: np.ndarray, r0: np.ndarray) -> None:  # noqa: D102
+        x0 = np.asarray(y0, float)
+        self._z = self.lqr.reduction.T @ (x0 - self.x_star)  # known initial pose, at rest
+
+    def measure(self, x: np.ndarray) -> np.ndarray:
+        """The sensors' readings ``[theta_k..., alpha_k...]`` of the nonlinear state ``x``."""
+        return np.asarray(self._s.outputs(np.asarray(x, float)), float)[self._sel]
+
+    def update(self, y: np.ndarray) -> np.ndarray:
+        """One sample: correct with the readings ``y``, return ``u`` and predict."""
+        zp = self._z + self.M @ (np.asarray(y, float) - self.y_star - self.Cm @ self._z)
+        du = -self.lqr.K_design @ zp
+        self._z = self.lqr.Phi @ zp + self.lqr.G @ du
+        return self.u_star + du
+
+    def step(self, t: float, y: np.ndarray, r: np.ndarray) -> np.ndarray:  # noqa: D102
+        return self.update(self.measure(y))
+
+    def assumptions(self) -> dict[str, Any]:  # noqa: D102
+        return {
+            "feedback": "estimated state",
+            "sensors": list(self.sensors),
+            "estimator": "steady-state discrete Kalman filter on the design model",
+            "noise": self.noise,
+            "design_model": self.lqr.reduction.to_dict(),
+        }
+
+    def to_dict(self) -> dict[str, Any]:  # noqa: D102
+        return {**super().to_dict(), "K": self.K.tolist(), "L": self.M.tolist(),
+                "targets": self.targets}  # fmt: skip
 
 
 class ArmJointPD(Controller):
@@ -226,9 +517,34 @@ class ArmClosedLoop:
     u: np.ndarray
     metrics: dict[str, StepMetrics]
     message: str | None
+    controller_times: list[float] | None = None
+
+    def time_per_sample(self) -> float:
+        """Median wall time of one controller sample (s); NaN without samples."""
+        return float(np.median(self.controller_times)) if self.controller_times else float("nan")
 
 
-def arm_closed_loop(controller: ArmLQR | ArmJointPD, *, t_end: float, dt: float) -> ArmClosedLoop:
+class _Timed(Controller):
+    """Delegates to a controller and records the wall time of each ``step``."""
+
+    def __init__(self, inner: Controller):
+        self.inner = inner
+        self.inputs, self.outputs = inner.inputs, inner.outputs
+        self.references, self.dt, self.kind = inner.references, inner.dt, inner.kind
+        self.times: list[float] = []
+
+    def reset(self, y0: np.ndarray, r0: np.ndarray) -> None:  # noqa: D102
+        self.times = []
+        self.inner.reset(y0, r0)
+
+    def step(self, t: float, y: np.ndarray, r: np.ndarray) -> np.ndarray:  # noqa: D102
+        t0 = time.perf_counter()
+        u = self.inner.step(t, y, r)
+        self.times.append(time.perf_counter() - t0)
+        return u
+
+
+def arm_closed_loop(controller: Controller, *, t_end: float, dt: float) -> ArmClosedLoop:
     """Run ``controller`` on the nonlinear arm from the set's pose to its targets.
 
     The simulation step equals the controller's sample period ``dt``. Step metrics per
@@ -239,9 +555,8 @@ def arm_closed_loop(controller: ArmLQR | ArmJointPD, *, t_end: float, dt: float)
 
     s = controller.model.system
     t = np.arange(int(round(t_end / dt)) + 1) * dt
-    res = integrate(
-        s, t, np.zeros((t.size, len(s.inputs))), s.initial_state(), controller=controller
-    )
+    timed = _Timed(controller)
+    res = integrate(s, t, np.zeros((t.size, len(s.inputs))), s.initial_state(), controller=timed)
     Y = np.array([s.outputs(x) for x in res.x])
     names = s.output_names()
     outs = {nm: Y[:, i] for i, nm in enumerate(names)}
@@ -252,7 +567,7 @@ def arm_closed_loop(controller: ArmLQR | ArmJointPD, *, t_end: float, dt: float)
         metrics[name] = step_metrics(
             res.t, outs[name], target=float(target), alpha=outs[f"alpha_{k}"], u=res.u[:, j]
         )
-    return ArmClosedLoop(res.t, outs, res.u, metrics, res.message)
+    return ArmClosedLoop(res.t, outs, res.u, metrics, res.message, timed.times)
 
 
 _UNITS = {"torque": "N m", "current": "A", "voltage": "V"}
@@ -302,18 +617,35 @@ def _controller(
     R: float | None = None,  # noqa: N803
     Kp: float | None = None,  # noqa: N803
     Kd: float | None = None,  # noqa: N803
-) -> ArmLQR | ArmJointPD:
+    **extra: Any,
+) -> Controller:
+    if kind != "pd" and (Kp is not None or Kd is not None):
+        raise DesignError(f"--kp/--kd go with --pid (the joint PD), not --{kind}")
+    if kind != "lqg" and any(extra.get(k) is not None for k in _LQG_OPTS):
+        raise DesignError("--input-noise/--encoder-noise-deg/--gauge-noise-deg go with --lqg")
+    if kind != "mpc" and any(extra.get(k) is not None for k in _MPC_OPTS):
+        raise DesignError("--horizon/--umax/--alpha-max-deg/--soft-penalty go with --mpc")
     if kind == "lqr":
-        if Kp is not None or Kd is not None:
-            raise DesignError("--kp/--kd go with --pid (the joint PD), not --lqr")
-        n_in = len(_target_model(sets, targets)[0].system.inputs)
-        Rm = None if R is None else float(R) * np.eye(n_in)
-        return ArmLQR(sets, targets, R=Rm, dt=dt)
+        return ArmLQR(sets, targets, R=R, dt=dt)
+    if kind == "lqg":
+        kw = {k: extra[k] for k in _LQG_OPTS if extra.get(k) is not None}
+        return ArmLQG(sets, targets, R=R, dt=dt, **kw)
+    if kind == "mpc":
+        from .arm_mpc import ArmMPC
+
+        kw = {k: extra[k] for k in _MPC_OPTS if extra.get(k) is not None}
+        return ArmMPC(sets, targets, R=R, dt=dt, **kw)
     if kind == "pd":
         if R is not None:
-            raise DesignError("--R goes with --lqr")
+            raise DesignError("--R goes with --lqr, --lqg or --mpc")
         return ArmJointPD(sets, targets, Kp=Kp, Kd=Kd, dt=dt)
-    raise DesignError(f"arm: controller {kind!r} is not available (use --lqr or --pid)")
+    raise DesignError(
+        f"arm: controller {kind!r} is not available (use --lqr, --lqg, --mpc or --pid)"
+    )
+
+
+_LQG_OPTS = ("input_noise", "encoder_noise", "gauge_noise")
+_MPC_OPTS = ("horizon", "u_max", "alpha_max", "soft_l1")
 
 
 def arm_design(
@@ -325,6 +657,7 @@ def arm_design(
     R: float | None = None,  # noqa: N803
     Kp: float | None = None,  # noqa: N803
     Kd: float | None = None,  # noqa: N803
+    **extra: Any,
 ) -> dict[str, Any]:
     """The ``flexlink design arm --json`` object: gains, states, closed-loop poles.
 
@@ -332,7 +665,7 @@ def arm_design(
     pose (``closed_loop_poles_z``) and their continuous equivalents ``log(z)/dt``
     (``closed_loop_eigenvalues``, ``[re, im]`` pairs); ``stable`` is ``max |z| < 1``.
     """
-    c = _controller(sets, targets, kind, dt=dt, R=R, Kp=Kp, Kd=Kd)
+    c = _controller(sets, targets, kind, dt=dt, R=R, Kp=Kp, Kd=Kd, **extra)
     d: dict[str, Any] = {
         "kind": c.kind,
         "model": "arm",
@@ -341,7 +674,7 @@ def arm_design(
         "dt": dt,
         "controller": c.to_dict(),
     }
-    if isinstance(c, ArmLQR):
+    if not isinstance(c, ArmJointPD):
         z = np.asarray(c.closed_loop_poles, complex)
         s = np.log(z) / dt
         order = np.argsort(np.abs(s))
@@ -350,6 +683,14 @@ def arm_design(
         d["closed_loop_poles_z"] = [[float(p.real), float(p.imag)] for p in z[order]]
         d["closed_loop_eigenvalues"] = [[float(p.real), float(p.imag)] for p in s[order]]
         d["stable"] = bool(np.max(np.abs(z)) < 1.0)
+        d["design_model"] = c.assumptions()["design_model"]
+        d["assumptions"] = c.assumptions()
+        if isinstance(c, ArmLQG):
+            d["L"] = c.M.tolist()
+            ev = np.asarray(c.observer_poles, complex)
+            d["observer_poles_z"] = [[float(p.real), float(p.imag)] for p in ev]
+            d["sensors"] = list(c.sensors)
+            d["noise"] = c.noise
     else:
         d["Kp"] = c.Kp.tolist()
         d["Kd"] = c.Kd.tolist()
@@ -369,6 +710,7 @@ def arm_step(
     R: float | None = None,  # noqa: N803
     Kp: float | None = None,  # noqa: N803
     Kd: float | None = None,  # noqa: N803
+    **extra: Any,
 ) -> tuple[dict[str, Any], ArmClosedLoop]:
     """The ``flexlink step arm --json`` object and the run behind it.
 
@@ -386,7 +728,7 @@ def arm_step(
     if not targets:
         raise DesignError("give the joint targets: --target theta_1=30deg [--target theta_2=...]")
     specs = specs if specs is not None else Specs()
-    c = _controller(sets, targets, kind, dt=dt, R=R, Kp=Kp, Kd=Kd)
+    c = _controller(sets, targets, kind, dt=dt, R=R, Kp=Kp, Kd=Kd, **extra)
     run = arm_closed_loop(c, t_end=t_end, dt=dt)
     s = c.model.system
     outputs: dict[str, Any] = {}
@@ -431,7 +773,13 @@ def arm_step(
         "message": run.message,
         "controller": c.to_dict(),
     }
-    if isinstance(c, ArmLQR):
+    if not isinstance(c, ArmJointPD):
         out["K"] = c.K.tolist()
         out["states"] = list(c.inputs)
+    out["time_per_sample_s"] = run.time_per_sample()  # median wall time of one sample
+    if c.kind == "mpc":
+        out["solve_time_s"] = c.solve_time_stats()
+        out["clamped_samples"] = int(c.clamped_samples)
+        out["softened_samples"] = int(c.softened_samples)
+        out["fallback_samples"] = int(c.fallback_samples)
     return out, run
