@@ -335,7 +335,9 @@ class ArmLQG(Controller):
     input's Bryson scale: 0.05 A, 0.5 V or 0.25 N m); measurement noise standard
     deviations ``encoder_noise`` (default a 4096-count encoder's quantisation,
     2π/4096/√12 rad) and ``gauge_noise`` (default 5 mV on 16.5 V/rad, 3.0e-4 rad).
-    The estimate starts at the known initial pose, at rest. Measurements are taken
+    ``state_noise`` (default 0) adds white noise of that standard deviation on every
+    design state (a faster filter that trusts the model less). The estimate starts at
+    the known initial pose, at rest. Measurements are taken
     noise-free in the simulation (the covariances shape the filter only).
     """
 
@@ -352,6 +354,7 @@ class ArmLQG(Controller):
         input_noise: Any = None,
         encoder_noise: float = ENCODER_SIGMA,
         gauge_noise: float = GAUGE_SIGMA,
+        state_noise: float = 0.0,
     ):
         import scipy.linalg as sla
 
@@ -375,7 +378,9 @@ class ArmLQG(Controller):
             raise DesignError("LQG: the noise standard deviations must be finite and > 0")
         Phi, G = lqr.Phi, lqr.G
         r = Phi.shape[0]
-        Qn = G @ np.diag(su**2) @ G.T + 1e-12 * np.eye(r)
+        if not (np.isfinite(state_noise) and state_noise >= 0):
+            raise DesignError("LQG: state_noise must be finite and >= 0")
+        Qn = G @ np.diag(su**2) @ G.T + (state_noise**2 + 1e-12) * np.eye(r)
         Rn = np.diag(sy**2)
         try:
             P = sla.solve_discrete_are(Phi.T, Cm.T, Qn, Rn)
@@ -755,6 +760,8 @@ def arm_step(
     for j, (nm, k) in enumerate(zip(s.inputs, s.input_joint, strict=True)):
         drive = s.cfg.joints[k].drive
         lim = specs.peak_voltage if drive == "voltage" else None
+        if getattr(c, "u_max", None) is not None:  # the MPC's hard limit
+            lim = float(c.u_max[j])
         peak = float(np.max(np.abs(run.u[:, j]))) if run.u.size else float("nan")
         ok = None if lim is None else bool(peak <= lim)
         passed = passed and ok is not False

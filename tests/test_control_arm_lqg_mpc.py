@@ -1,0 +1,117 @@
+"""Arm LQG and MPC (issue 10 item 5, issue 12 item 5) against independent references.
+
+- LQG with (nearly) noise-free measurements and a fast observer approaches the LQR
+  (the separation principle: the estimate converges to the state);
+- MPC without active constraints equals the LQR with the Riccati terminal cost
+  (the finite-horizon problem with terminal cost ``S`` is the infinite-horizon one);
+- with an active input limit, the limit holds at every sample;
+- the modal reduction keeps the exact natural frequencies of the linearisation.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from flexlink.cli import main
+from flexlink.control.arm import ArmLQG, ArmLQR, arm_closed_loop, reduce_arm
+from flexlink.control.arm_mpc import ArmMPC
+from flexlink.errors import DesignError
+
+SETS = {"N": 2, "zeta": 0.02, "J_stator_2": 0.01}
+TARGETS = {"theta_1": np.deg2rad(30.0), "theta_2": np.deg2rad(-20.0)}
+
+
+def test_reduction_keeps_the_linearisation_frequencies():
+    from flexlink.models.registry import load_model
+
+    lin = load_model("arm", {"N": 8}).linearize()  # undamped: eigenvalues ±jω of A
+    red = reduce_arm(lin, 1e-3)
+    ev = np.linalg.eigvals(np.asarray(lin.A))
+    # two rigid modes (a double 0 each, by hand: both joints driven, no spring on them)
+    w_ref = np.r_[0.0, 0.0, np.sort(ev.imag[ev.imag > 1e-6])]
+    kept = red.omegas
+    assert np.allclose(kept, w_ref[: kept.size], rtol=1e-7, atol=1e-5)
+    assert kept.max() <= np.pi / 2e-3 < w_ref[kept.size]
+    # and the reduced model's own eigenvalues are ±jω of the kept modes
+    er = np.linalg.eigvals(red.A)
+    assert np.allclose(np.sort(er.imag[er.imag > 1e-6]), kept[2:], rtol=1e-7)
+
+
+def test_lqg_with_fast_observer_approaches_lqr():
+    # the estimator's model is the linearisation, the plant nonlinear: the gap closes as
+    # the filter trusts the (noise-free) sensors more than its model
+    lqr = ArmLQR(SETS, TARGETS)
+    r0 = arm_closed_loop(lqr, t_end=1.0, dt=1e-3)
+    gaps = []
+    for kw in ({}, {"encoder_noise": 1e-7, "gauge_noise": 1e-7, "state_noise": 1.0}):
+        lqg = ArmLQG(SETS, TARGETS, **kw)
+        assert lqg.sensors == ["theta_1", "theta_2", "alpha_1", "alpha_2"]
+        assert np.max(np.abs(lqg.observer_poles)) < 1.0
+        r = arm_closed_loop(lqg, t_end=1.0, dt=1e-3)
+        assert r.message is None
+        gaps.append(max(np.max(np.abs(r.outputs[k] - r0.outputs[k])) / abs(TARGETS[k])
+                        for k in TARGETS))  # fmt: skip
+    assert gaps[1] < 0.6 * gaps[0] and gaps[1] < 1e-2
+
+
+def test_mpc_without_active_constraints_is_the_lqr():
+    c = ArmMPC(SETS, TARGETS, horizon=20, u_max=1e6, alpha_max=None, eps=1e-12, max_iter=400000)
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        z0 = 1e-2 * rng.standard_normal(c.Phi.shape[0])
+        du, info = c.solve(z0)
+        assert info["ok"]
+        ref = -c.lqr.K_design @ z0
+        assert np.allclose(du, ref, rtol=1e-6, atol=1e-6 * np.max(np.abs(ref)))
+
+
+def test_mpc_input_limit_holds_at_every_sample():
+    c = ArmMPC(SETS, TARGETS, horizon=20, u_max=0.5)
+    r = arm_closed_loop(c, t_end=0.3, dt=1e-3)
+    assert r.message is None
+    assert np.max(np.abs(r.u)) <= 0.5 + 1e-9
+    assert np.max(np.abs(r.u)) > 0.49  # the limit is active on this step
+    assert c.clamped_samples == 0 and c.fallback_samples == 0
+    assert len(c.solve_times) == r.t.size
+
+
+def test_step_arm_mpc_json_shape(capsys):
+    argv = ["step", "arm", "--mpc", "--horizon", "10", "--umax", "2", "--t-end", "0.2", "--json",
+            "--set", "N=2", "--set", "zeta=0.02", "--set", "J_stator_2=0.01",
+            "--target", "theta_1=30deg", "--target", "theta_2=-20deg"]  # fmt: skip
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out["solve_time_s"]) == {"median", "max"}
+    assert out["clamped_samples"] == 0
+    assert set(out["outputs"]) == {"theta_1", "theta_2"}
+    assert all(u["limit"] == 2.0 and u["peak"] <= 2.0 + 1e-9 for u in out["inputs"].values())
+
+
+def test_design_arm_lqg_json_and_bad_options(capsys):
+    argv = ["design", "arm", "--lqg", "--json", "--set", "N=2", "--target", "theta_1=10deg"]
+    assert main(argv) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["kind"] == "lqg" and d["stable"] is True
+    assert d["sensors"] == ["theta_1", "theta_2", "alpha_1", "alpha_2"]
+    assert np.shape(d["L"]) == (d["design_model"]["design_states"], 4)
+    assert main(["design", "arm", "--lqr", "--input-noise", "1", "--target", "theta_1=1deg"]) == 2
+    assert "--lqg" in capsys.readouterr().err
+    assert main(["step", "lumped", "--lqg"]) == 2
+    assert "run-experiment --estimator kalman" in capsys.readouterr().err
+    with pytest.raises(DesignError, match="noise"):
+        ArmLQG(SETS, TARGETS, encoder_noise=0.0)
+
+
+def test_design_2dsfl_arm_does_not_crash(capsys):
+    # the Krylov matrix of this 68-state arm overflows; the staircase decides
+    assert main(["design", "arm", "--set", "params=2dsfl", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["controllability"]["controllable"] and d["controllability"]["rank"] == 68
+    assert d["controllability"]["raw_rank"] is None
+    # a free elbow: no torque acts on it, its conjugate momentum is conserved (rank 67)
+    assert main(["design", "arm", "--set", "params=2dsfl", "--set", "joint_2=free", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert not d["controllability"]["controllable"] and d["controllability"]["rank"] == 67
