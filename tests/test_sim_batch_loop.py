@@ -72,8 +72,10 @@ def test_stepped_batch_equals_one_at_a_time(opts, lumped_ref):
 def test_stepped_batch_with_controller_state_equals_one_at_a_time(lumped_ref):
     # integral action: a controller with a state, discretised at the sample period
     lin, plants = _plants(lumped_ref, 4, seed=2)
-    c = lqr_integral(lin, "diag(150,1,1,3)", 1.0, q_integral=50.0)
-    opts = StepOptions.from_deg(60.0, t_end=1.5, vmax=10.0, sample_rate=500.0)
+    # (with R = 1 the loop sampled at 500 Hz is unstable and chatters at ±vmax: the
+    # batch path flags it, test_montecarlo_stepped.py)
+    c = lqr_integral(lin, "diag(150,1,1,3)", 10.0, q_integral=50.0)
+    opts = StepOptions.from_deg(60.0, t_end=1.5, vmax=6.0, sample_rate=500.0)
     M = closed_loop_metrics(plants, c, opts)
     for i, p in enumerate(plants):
         _, m = step_response(p, c, opts)

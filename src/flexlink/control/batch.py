@@ -195,7 +195,10 @@ def stack_metrics(
         and design.shaper is None
         and Acl.shape[1] <= _TAIL_MAX_STATES
     ):
-        return _select(_truncated(Acl, Bcl, Cs, Ds, ok, o, n_jobs), keys)
+        from ..sim.batch import batch_discretize
+
+        Phi, Gam = batch_discretize(Acl, Bcl, o.dt)
+        return _select(_truncated(Phi, Gam, Cs, Ds, ok, o, n_jobs), keys)
     return _select(_continuous(Acl, Bcl, Cs, Ds, ok, [design.shaper] * len(ok), o, n_jobs), keys)
 
 
@@ -248,11 +251,15 @@ _TAIL_GROUP = 500
 
 
 def _truncated(
-    A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, ok: np.ndarray,
-    o: StepOptions, n_jobs: int,
+    Phi: np.ndarray, Gam: np.ndarray, C: np.ndarray, D: np.ndarray, ok: np.ndarray,
+    o: StepOptions, n_jobs: int, lift: int = 1, z0: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:  # fmt: skip
-    """The summary metrics, each loop simulated only as far as they can still change."""
-    from ..sim.batch import _map, batch_discretize
+    """The summary metrics, each loop simulated only as far as they can still change.
+
+    ``Phi``, ``Gam``, ``C``, ``D``: the loops discretised on the grid, or lifted to
+    ``lift`` grid samples per step (a sampled controller, :func:`flexlink.sim.batch.lifted_loop`);
+    ``z0`` their initial states (default zero)."""
+    from ..sim.batch import _map
 
     N = len(ok)
     out = _nan_metrics(N)
@@ -260,11 +267,12 @@ def _truncated(
     idx = np.nonzero(ok)[0]
     if idx.size == 0:
         return out
-    Phi, Gam = batch_discretize(A[idx], B[idx], o.dt)
+    Phi, Gam = Phi[idx], Gam[idx]
     groups = [slice(g0, min(g0 + _TAIL_GROUP, idx.size)) for g0 in range(0, idx.size, _TAIL_GROUP)]
 
     def group(g: slice) -> list[tuple[np.ndarray, dict[str, np.ndarray]]]:
-        return _truncated_group(Phi[g], Gam[g], C[idx[g]], D[idx[g]], o, g.start)
+        x0 = None if z0 is None else z0[idx[g]]
+        return _truncated_group(Phi[g], Gam[g], C[idx[g]], D[idx[g]], o, g.start, lift, x0)
 
     for parts in _map(group, groups, n_jobs):  # type: ignore[arg-type]
         for sel, m in parts:
@@ -274,21 +282,30 @@ def _truncated(
 
 def _truncated_group(
     Phi: np.ndarray, Gam: np.ndarray, Cs: np.ndarray, Ds: np.ndarray, o: StepOptions,
-    offset: int,
+    offset: int, lift: int = 1, z0: np.ndarray | None = None, prefix: np.ndarray | None = None,
 ) -> list[tuple[np.ndarray, dict[str, np.ndarray]]]:  # fmt: skip
     """One group of loops: tail bounds, a horizon per loop, the windows simulated in
-    blocks of similar length, longer windows where the bound is not yet conclusive."""
+    blocks of similar length, longer windows where the bound is not yet conclusive.
+
+    ``prefix`` ``(n, K, 3)``: the first ``K`` grid samples already simulated (a saturated
+    start); the loops then run linearly from the states ``z0`` at sample ``K``."""
     from ..sim.batch import step_tail_bounds
     from ..sim.linear import time_grid
 
     t = time_grid(o.t_end, o.dt)
     T = t.size
+    K = 0 if prefix is None else prefix.shape[1]
     n = Phi.shape[0]
     amp = np.full(n, float(o.target))
-    tb = step_tail_bounds(Phi, Gam, Cs, Ds, amp, T, block=_BLOCK)
-    bound, y_inf, starts = tb["bound"], tb["y_inf"], tb["starts"]
+    tb = step_tail_bounds(Phi, Gam, Cs, Ds, amp, T - K, block=_BLOCK, x0=z0, lift=lift)
+    bound, y_inf, starts = tb["bound"], tb["y_inf"], tb["starts"] + K
     ops = (tb["P"], tb["S"], tb["states"])
-    y0 = Ds[:, 0, 0] * amp
+    if prefix is not None:
+        y0 = prefix[:, 0, 0]
+    elif z0 is not None:
+        y0 = np.einsum("ci,ci->c", Cs[:, 0], z0) + Ds[:, 0, 0] * amp
+    else:
+        y0 = Ds[:, 0, 0] * amp
     # first guess: the first block start after which every sample is inside the band
     step_lo = np.abs(y_inf[:, 0] - y0) - bound[:, -1, 0]
     settle = bound[:, :, 0] + bound[:, -1:, 0] < _THR * step_lo[:, None] * (1 - 1e-9)
@@ -310,10 +327,11 @@ def _truncated_group(
                 continue
             order = sub[np.argsort(need[sub], kind="stable")]
             for sel in _similar_windows(order, need[order]):
+                pre = None if prefix is None else prefix[sel]
                 ok, m = _window(Phi[sel], Gam[sel], Cs[sel], Ds[sel], amp[sel], t,
                                 int(need[sel].max()), bound[sel], y_inf[sel], starts,
                                 scan, ops[0][sel], ops[1][sel], ops[2][sel], need, peak_tail,
-                                sel)  # fmt: skip
+                                sel, lift, pre)  # fmt: skip
                 done.append((sel[ok] + offset, {k: v[ok] for k, v in m.items()}))
                 redo.append(sel[~ok])
         todo = np.concatenate(redo) if redo else np.zeros(0, int)
@@ -324,16 +342,19 @@ def _window(
     Phi: np.ndarray, Gam: np.ndarray, Cs: np.ndarray, Ds: np.ndarray, amp: np.ndarray,
     t: np.ndarray, To: int, bound: np.ndarray, y_inf: np.ndarray, starts: np.ndarray,
     scan: bool, P: np.ndarray, S: np.ndarray, xs: np.ndarray, need: np.ndarray,
-    peak_tail: np.ndarray, sel: np.ndarray,
+    peak_tail: np.ndarray, sel: np.ndarray, lift: int = 1, prefix: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:  # fmt: skip
     """Simulate and measure the first ``To`` samples of some loops; which are proved
     (``need`` and ``peak_tail`` are updated for the others)."""
     from ..sim.batch import _run_chunk
 
     T = t.size
-    res = _run_chunk(Phi, Gam, Cs, Ds, amp, None, T, _BLOCK, T_out=To, ops=(P, S),
-                     tail_extremes=scan and To < T, states=xs)  # fmt: skip
+    K = 0 if prefix is None else prefix.shape[1]
+    res = _run_chunk(Phi, Gam, Cs, Ds, amp, None, T - K, _BLOCK, T_out=To - K, ops=(P, S),
+                     tail_extremes=scan and To < T, states=xs, lift=lift)  # fmt: skip
     Y, y_last = res[0], res[1]
+    if prefix is not None:
+        Y = np.concatenate([prefix, Y], axis=1)
     m = step_metrics_batch(
         t[:To], Y[:, :, 0], target=float(amp[0]), alpha=Y[:, :, 1], u=Y[:, :, 2],
         final_value=y_last[:, 0], keys=_WINDOW_KEYS,
@@ -438,8 +459,17 @@ def _stepped_batch(
     keys: Sequence[str] | None = None,
 ) -> dict[str, np.ndarray]:
     """Delay, saturation or sampling: the stepped loop vectorised over the plants
-    (``stack`` = the plants' ``(A, B, C, D)`` stacked; ``p0`` names their signals)."""
-    from ..sim.batch import batch_loop
+    (``stack`` = the plants' ``(A, B, C, D)`` stacked; ``p0`` names their signals).
+
+    A loop is unstable (NaN metrics, ``flag_unstable``) when its continuous loop is or
+    when the loop simulated — the plant ZOH on the grid, the command delayed and sampled
+    (:func:`flexlink.sim.batch.lifted_loop`, saturation aside) — is. For the summary
+    metrics, the linear loop lifted to the controller period goes through the truncated
+    path (:func:`_truncated`); with saturation, each loop is stepped only until a tail
+    bound proves its command can never reach the limit again, and continues linearly
+    from there (:func:`_saturated`). The numbers equal ``step_response`` one plant at a
+    time."""
+    from ..sim.batch import batch_discretize, batch_loop, lifted_loop, loop_setup
     from ..sim.closed_loop import closed_loop_arrays
 
     ctrl = design.controller(p0)
@@ -449,12 +479,42 @@ def _stepped_batch(
     # stability of the continuous loop, as design.closed_loop_eigenvalues(plant)
     Acl = closed_loop_arrays(A, B, C, D, ctrl)[0]
     ok = np.max(np.linalg.eigvals(Acl).real, axis=-1) < 0
-    out["flag_unstable"] = ~ok
-    idx = np.nonzero(ok)[0]
-    if idx.size == 0:
-        return out
     ih, ia = _rows(p0)
     pn = p0.n_outputs
+    cd, ratio, d, ulim = loop_setup(ctrl, o)
+    idx = np.nonzero(ok)[0]
+    if idx.size == 0:
+        out["flag_unstable"] = ~ok
+        return out
+    Phi, Gam = batch_discretize(A[idx], B[idx], o.dt)
+    M, g, H, h, probe = lifted_loop(Phi, Gam, C[idx], D[idx], cd, ratio, d, [ih, ia])
+    with np.errstate(all="ignore"):
+        stable = np.max(np.abs(np.linalg.eigvals(M)), axis=-1) < 1
+    # a loop whose linear part diverges: no numbers (saturated, it chatters at the limit)
+    ok[idx[~stable]] = False
+    out["flag_unstable"] = ~ok
+    keep = np.nonzero(stable)[0]
+    idx = idx[keep]
+    if idx.size == 0:
+        return out
+    summary = keys is not None and set(keys) <= set(SUMMARY_KEYS) and design.shaper is None
+    if summary and probe.nz <= _TAIL_MAX_STATES and probe.m == 1:
+        M, g, H, h, Phi, Gam = M[keep], g[keep], H[keep], h[keep], Phi[keep], Gam[keep]
+        z0 = None
+        if probe.nc and np.any(cd.x0):
+            z0 = np.zeros((idx.size, probe.nz))
+            z0[:, probe.n : probe.n + probe.nc] = cd.x0
+        lims = [o.vmax] + ([ulim] if probe.nc else [])
+        lims = [float(v) for v in lims if v is not None]
+        if not lims:
+            res = _truncated(M, g, H, h, np.ones(idx.size, bool), o, n_jobs, ratio, z0)
+        else:
+            plant = (Phi, Gam, C[idx], D[idx])
+            res = _saturated(plant, (M, g, H, h), cd, (ratio, d, o.vmax, ulim), min(lims),
+                             [ih, ia], o, n_jobs)  # fmt: skip
+        res.pop("flag_unstable", None)
+        _scatter(out, res, idx)
+        return out
 
     def reduce(t: np.ndarray, Y: np.ndarray, sl: slice) -> dict[str, np.ndarray]:
         alpha = Y[:, :, ia] if ia is not None else np.zeros_like(Y[:, :, ih])
@@ -467,6 +527,115 @@ def _stepped_batch(
     return out
 
 
+#: grid samples between two checks that a saturated loop has become linear for good
+_SAT_CHECK = 16
+#: loops stepped together through the saturated start
+_SAT_GROUP = 1000
+
+
+def _saturated(
+    plant: tuple[np.ndarray, ...], lifted: tuple[np.ndarray, ...], cd: Any,
+    loop: tuple[int, int, float | None, float | None], lim: float, rows: list[int | None],
+    o: StepOptions, n_jobs: int,
+) -> dict[str, np.ndarray]:  # fmt: skip
+    """Summary metrics of saturated loops: stepped (:class:`flexlink.sim.batch.SteppedLoop`)
+    until the tail bound of the linear loop from the current state (lifted,
+    :func:`flexlink.sim.batch.tail_bound`) shows the command stays below ``lim`` forever —
+    from then on the saturated loop *is* the linear one — then the truncated linear path
+    from that state with the stepped samples as its prefix. Loops never proved linear are
+    stepped to the end."""
+    from ..sim.batch import _map
+
+    N = plant[0].shape[0]
+    out = _nan_metrics(N)
+    out["flag_unstable"][:] = False
+    groups = [slice(g0, min(g0 + _SAT_GROUP, N)) for g0 in range(0, N, _SAT_GROUP)]
+
+    def group(g: slice) -> list[tuple[np.ndarray, dict[str, np.ndarray]]]:
+        return _saturated_group(tuple(a[g] for a in plant), tuple(a[g] for a in lifted), cd,
+                                loop, lim, rows, o, g.start)  # fmt: skip
+
+    for parts in _map(group, groups, n_jobs):  # type: ignore[arg-type]
+        for sel, m in parts:
+            _scatter(out, m, sel)
+    return out
+
+
+def _saturated_group(
+    plant: tuple[np.ndarray, ...], lifted: tuple[np.ndarray, ...], cd: Any,
+    loop: tuple[int, int, float | None, float | None], lim: float, rows: list[int | None],
+    o: StepOptions, offset: int,
+) -> list[tuple[np.ndarray, dict[str, np.ndarray]]]:  # fmt: skip
+    from ..sim.batch import SteppedLoop, tail_bound, tail_operators
+    from ..sim.linear import time_grid
+
+    ratio, d, vmax, ulim = loop
+    Phi, Gam, C, D = plant
+    M, g, H, h = lifted
+    t = time_grid(o.t_end, o.dt)
+    T = t.size
+    n = Phi.shape[0]
+    amp = np.full(n, float(o.target))
+    ops = tail_operators(M, g, H, h, amp)
+    with np.errstate(over="ignore", invalid="ignore"):
+        sl = SteppedLoop(Phi, Gam, C, D, cd, amp, ratio, d, vmax, ulim)
+        every = ratio * -(-_SAT_CHECK // ratio)
+        active = np.arange(n)
+        blocks: list[tuple[np.ndarray, np.ndarray]] = []  # (plants, outputs (3, len, .))
+        done: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []
+        proved = np.zeros(n, bool)
+        k = 0
+        while active.size:
+            k1 = min(T, k + every)
+            X = np.empty((k1 - k, sl.n, active.size))
+            U = np.empty((k1 - k, sl.m, active.size))
+            sl.run(k1, X, U)
+            blocks.append((active, sl.outputs(X, U, rows)))
+            k = k1
+            if k >= T:
+                Y = _gather(blocks, active)
+                m = step_metrics_batch(t, Y[:, :, 0], target=o.target, alpha=Y[:, :, 1],
+                                       u=Y[:, :, 2], keys=SUMMARY_KEYS)  # fmt: skip
+                done.append((active + offset, m))
+                break
+            z = sl.state()
+            sub = {key: v[active] for key, v in ops.items()}
+            b, y_inf = tail_bound(sub, z[:, None, :], ratio)
+            proved[active] |= np.abs(y_inf[:, 2]) + b[:, 0, 2] < lim * (1 - 1e-9)
+            new = proved[active]
+            # released in batches (a few calls of the truncated path), or all at the end
+            if new.sum() >= max(1, active.size // 2) or (new.any() and k % (16 * every) == 0):
+                rel = active[new]
+                pre = _gather(blocks, rel)
+                for sel, m in _truncated_group(M[rel], g[rel], H[rel], h[rel], o, 0, ratio,
+                                               z[new], pre):  # fmt: skip
+                    done.append((rel[sel] + offset, m))
+                sl.keep(~new)
+                active = active[~new]
+    return done
+
+
+def _gather(blocks: list[tuple[np.ndarray, np.ndarray]], cols: np.ndarray) -> np.ndarray:
+    """The stepped outputs of the loops ``cols`` so far: ``(len(cols), K, 3)``."""
+    parts = [Y[:, :, np.searchsorted(act, cols)] for act, Y in blocks]
+    return np.concatenate(parts, axis=1).transpose(2, 1, 0)
+
+
+def _stepped_stable(p: LinearModel, ctrl: Any, o: StepOptions) -> np.ndarray:
+    """Whether the linear part of the stepped loop of ``p`` under ``ctrl`` (the plant ZOH
+    on the grid, the command delayed and sampled; :func:`flexlink.sim.batch.lifted_loop`)
+    is stable: its period map has every eigenvalue inside the unit circle."""
+    from ..sim.batch import batch_discretize, lifted_loop, loop_setup
+
+    ih, ia = _rows(p)
+    cd, ratio, d, _ = loop_setup(ctrl, o)
+    A, B, C, D = (as_dense(getattr(p, k))[None] for k in "ABCD")
+    Phi, Gam = batch_discretize(A, B, o.dt)
+    M = lifted_loop(Phi, Gam, C, D, cd, ratio, d, [ih, ia])[0]
+    with np.errstate(all="ignore"):
+        return np.max(np.abs(np.linalg.eigvals(M)), axis=-1) < 1
+
+
 def _one_at_a_time(
     plants: Sequence[LinearModel], controllers: Sequence[Any], o: StepOptions
 ) -> dict[str, np.ndarray]:
@@ -476,6 +645,8 @@ def _one_at_a_time(
     out = _nan_metrics(N)
     for i, (p, c) in enumerate(zip(plants, controllers, strict=True)):
         stable = np.max(c.closed_loop_eigenvalues(p).real) < 0
+        if stable and (o.delay or o.vmax is not None or o.sample_rate is not None):
+            stable = bool(_stepped_stable(p, c.controller(p), o)[0])
         out["flag_unstable"][i] = not stable
         if not stable:
             continue

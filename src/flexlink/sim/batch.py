@@ -37,6 +37,11 @@ __all__ = [
     "stack_systems",
     "expm_stack",
     "step_tail_bounds",
+    "tail_operators",
+    "tail_bound",
+    "SteppedLoop",
+    "lifted_loop",
+    "loop_setup",
 ]
 
 
@@ -169,6 +174,11 @@ def _block_operators(Phi: np.ndarray, g: np.ndarray, b: int) -> tuple[np.ndarray
     return P, S
 
 
+def _steps_per_block(block: int, T: int, lift: int) -> int:
+    """Steps of a (lifted) system per block of the propagation over ``T`` grid samples."""
+    return int(max(1, min(block, -(-T // lift))))
+
+
 def _run_chunk(
     Phi: np.ndarray,
     Gam: np.ndarray,
@@ -182,6 +192,7 @@ def _run_chunk(
     ops: tuple[np.ndarray, np.ndarray] | None = None,
     tail_extremes: bool = False,
     states: np.ndarray | None = None,
+    lift: int = 1,
 ) -> Any:
     """Advance a chunk under a constant input; return Y of shape (Nc, T, p).
 
@@ -197,27 +208,33 @@ def _run_chunk(
     (only that output is formed there): ``(Y, y_last, (max, min))``. ``states`` are the
     states at every block start if already known (``(Nc, n_blocks, n)``, from
     :func:`step_tail_bounds`): the recursion is then not run again.
+
+    ``lift > 1``: a system lifted to a period of ``lift`` grid samples (a sampled
+    controller, :func:`lifted_loop`): each step of ``Phi`` outputs ``lift`` grid samples
+    (``C``, ``D`` hold ``lift`` blocks of ``p`` rows, sub-sample major); ``T``, ``T_out``
+    and the returned arrays are on the grid.
     """
     Nc, n, _ = Phi.shape
-    p = C.shape[1]
-    b = int(max(1, min(block, T)))
+    p = C.shape[1] // lift
+    b = _steps_per_block(block, T, lift)
+    B = b * lift  # grid samples per block
     g = Gam[:, :, 0] * amp[:, None]  # (Nc, n)
-    yconst = D[:, :, 0] * amp[:, None]  # (Nc, p)
+    yconst = D[:, :, 0] * amp[:, None]  # (Nc, lift p)
     P, S = _block_operators(Phi, g, b) if ops is None else ops
-    CP = (C[:, None] @ P[:, :b]).reshape(Nc, b * p, n)  # (Nc, b p, n)
-    CS = np.einsum("cpi,cji->cjp", C, S[:, :b]) + yconst[:, None, :]  # (Nc, b, p)
+    CP = (C[:, None] @ P[:, :b]).reshape(Nc, B * p, n)  # (Nc, B p, n)
+    CS = (np.einsum("cpi,cji->cjp", C, S[:, :b]) + yconst[:, None, :]).reshape(Nc, B, p)
     Pb, Sb = P[:, b], S[:, b]
     x = np.zeros((Nc, n)) if x0 is None else np.array(x0, dtype=float)
     To = T if T_out is None else int(min(T_out, T))
     Y = np.empty((Nc, To, p))
     y_last = None
     if tail_extremes:
-        CP0 = np.ascontiguousarray(CP.reshape(Nc, b, p, n)[:, :, 0])
+        CP0 = np.ascontiguousarray(CP.reshape(Nc, B, p, n)[:, :, 0])
         CS0 = CS[:, :, 0]
         hi = np.full(Nc, -np.inf)
         lo = np.full(Nc, np.inf)
-    for ib, k0 in enumerate(range(0, T, b)):
-        m = min(b, T - k0)
+    for ib, k0 in enumerate(range(0, T, B)):
+        m = min(B, T - k0)
         if states is not None:
             x = states[:, ib]
             if k0 >= To and k0 + m < T and not tail_extremes:
@@ -228,7 +245,7 @@ def _run_chunk(
             np.maximum(hi, y0.max(axis=1), out=hi)
             np.minimum(lo, y0.min(axis=1), out=lo)
         if k0 < To or k0 + m >= T:
-            blk = (CP @ x[:, :, None]).reshape(Nc, b, p)
+            blk = (CP @ x[:, :, None]).reshape(Nc, B, p)
             if k0 < To:
                 mo = min(m, To - k0)
                 Y[:, k0 : k0 + mo] = blk[:, :mo] + CS[:, :mo]
@@ -243,7 +260,7 @@ def _run_chunk(
 
 def step_tail_bounds(
     Phi: np.ndarray, Gam: np.ndarray, C: np.ndarray, D: np.ndarray, amp: np.ndarray,
-    T: int, block: int = 64,
+    T: int, block: int = 64, x0: np.ndarray | None = None, lift: int = 1,
 ) -> dict[str, np.ndarray]:  # fmt: skip
     """Rigorous bounds on the tail of each step response (stable ``Phi`` only).
 
@@ -255,18 +272,42 @@ def step_tail_bounds(
     ``sum_i |c_p^T v_i| |(V^-1 z_k)_i|`` (each mode's magnitude only decays) is used
     when smaller.
 
+    ``x0`` starts the response from a state other than zero; ``lift`` is as in
+    :func:`_run_chunk` (a system lifted to ``lift`` grid samples per step): the bounds are
+    then on the grid (the largest over the sub-samples, plus the rounding difference of
+    their final values).
+
     Returns
     -------
     dict
-        ``starts`` (block start indices), ``bound`` ``(N, n_blocks, p)`` (the bound on
-        ``|y_j - y_inf|`` for all ``j >= starts[i]``), ``y_inf`` ``(N, p)``;
+        ``starts`` (block start indices on the grid), ``bound`` ``(N, n_blocks, p)`` (the
+        bound on ``|y_j - y_inf|`` for all ``j >= starts[i]``), ``y_inf`` ``(N, p)``;
         ``bound`` is ``inf`` where ``P`` could not be formed (an unstable or
         ill-conditioned system); ``P``, ``S`` the block operators of the propagation
         (``Phi^j`` and the accumulated input for ``j = 0..block``); ``states`` the
         states at the block starts ``(N, n_blocks, n)``.
     """
     N, n, _ = Phi.shape
-    b = int(max(1, min(block, T)))
+    b = _steps_per_block(block, T, lift)
+    ops = tail_operators(Phi, Gam, C, D, amp)
+    P1, S1 = _block_operators(Phi, Gam[:, :, 0] * amp[:, None], b)
+    Pb, Sb = P1[:, b], S1[:, b]
+    starts = np.arange(0, T, b * lift)
+    x = np.zeros((N, n)) if x0 is None else np.array(x0, dtype=float)
+    xs = np.empty((N, starts.size, n))
+    for i in range(starts.size):
+        xs[:, i] = x
+        x = (Pb @ x[:, :, None])[:, :, 0] + Sb
+    bound, y_inf = tail_bound(ops, xs, lift)
+    return {"starts": starts, "bound": bound, "y_inf": y_inf, "P": P1, "S": S1, "states": xs}
+
+
+def tail_operators(
+    Phi: np.ndarray, Gam: np.ndarray, C: np.ndarray, D: np.ndarray, amp: np.ndarray
+) -> dict[str, np.ndarray]:
+    """What :func:`tail_bound` needs of each system (:func:`step_tail_bounds`): the final
+    state and output, the Lyapunov matrix and output weights, the modal decomposition."""
+    N, n, _ = Phi.shape
     g = Gam[:, :, 0] * amp[:, None]
     eye = np.eye(n)
     x_inf = np.linalg.solve(eye - Phi, g[:, :, None])[:, :, 0]
@@ -283,8 +324,6 @@ def step_tail_bounds(
     w = np.sqrt(np.maximum(np.einsum("cpi,cip->cp", C, Pinv_C), 0.0))
     # positive definite (the Lyapunov solution of a stable Phi) or no bound
     ok &= np.all(np.linalg.eigvalsh(Pm) > 0, axis=1)
-    P1, S1 = _block_operators(Phi, g, b)
-    Pb, Sb = P1[:, b], S1[:, b]
     # the modal bound: with Phi = V diag(mu) V^-1 (|mu| < 1),
     # |c^T Phi^j z| <= sum_i |c^T v_i| |(V^-1 z)_i| for every j >= 0 (tighter when V is
     # well conditioned; both bounds hold, the smaller is used)
@@ -293,26 +332,38 @@ def step_tail_bounds(
         condV = np.linalg.cond(V)
     modal = np.isfinite(condV) & (condV < 1e8) & np.all(np.abs(mu) < 1, axis=1)
     Vm = np.where(modal[:, None, None], V, np.eye(n))
-    Winv = np.linalg.inv(Vm)
-    acv = np.abs(C @ Vm)  # (N, p, n)
-    cnorm = np.linalg.norm(C, axis=2)  # (N, p)
-    starts = np.arange(0, T, b)
-    x = np.zeros((N, n))
-    xs = np.empty((N, starts.size, n))
-    for i in range(starts.size):
-        xs[:, i] = x
-        x = (Pb @ x[:, :, None])[:, :, 0] + Sb
-    Z = xs - x_inf[:, None, :]  # (N, n_blocks, n)
-    nz = np.sqrt(np.maximum(((Z @ Pm) * Z).sum(axis=2), 0.0))
-    awz = np.abs(Z @ Winv.transpose(0, 2, 1))  # |V^-1 z| at every block start
-    mb = awz @ acv.transpose(0, 2, 1)  # (N, n_blocks, p)
-    mb += 1e-10 * cnorm[:, None, :] * np.linalg.norm(Z, axis=2)[:, :, None]  # eigen-solver error
+    return {
+        "x_inf": x_inf, "y_inf": y_inf, "P": Pm, "w": w, "ok": ok, "modal": modal,
+        "Winv": np.linalg.inv(Vm), "acv": np.abs(C @ Vm), "cnorm": np.linalg.norm(C, axis=2),
+    }  # fmt: skip
+
+
+def tail_bound(
+    ops: dict[str, np.ndarray], xs: np.ndarray, lift: int = 1
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(bound, y_inf)``: ``bound[:, i]`` bounds ``|y_j - y_inf|`` for every step ``j``
+    from the state ``xs[:, i]`` on (``xs`` ``(N, k, n)``; ``inf`` where no bound is
+    known); with ``lift``, folded onto the grid outputs as in :func:`step_tail_bounds`."""
+    y_inf = ops["y_inf"]
+    Z = xs - ops["x_inf"][:, None, :]  # (N, k, n)
+    nz = np.sqrt(np.maximum(((Z @ ops["P"]) * Z).sum(axis=2), 0.0))
+    awz = np.abs(Z @ ops["Winv"].transpose(0, 2, 1))  # |V^-1 z| at every state
+    mb = awz @ ops["acv"].transpose(0, 2, 1)  # (N, k, p)
+    mb += 1e-10 * ops["cnorm"][:, None, :] * np.linalg.norm(Z, axis=2)[:, :, None]  # eig error
     # a margin for rounding in P and in the recursion
-    bound = (nz[:, :, None] * w[:, None, :]) * (1 + 1e-6) + 1e-12 * np.abs(y_inf)[:, None, :]
-    bound[~ok] = np.inf
+    bound = (nz[:, :, None] * ops["w"][:, None, :]) * (1 + 1e-6) + 1e-12 * np.abs(y_inf)[:, None, :]
+    bound[~ops["ok"]] = np.inf
     mb = mb * (1 + 1e-6) + 1e-12 * np.abs(y_inf)[:, None, :]
-    bound = np.where(modal[:, None, None], np.minimum(bound, mb), bound)
-    return {"starts": starts, "bound": bound, "y_inf": y_inf, "P": P1, "S": S1, "states": xs}
+    bound = np.where(ops["modal"][:, None, None], np.minimum(bound, mb), bound)
+    if lift == 1:
+        return bound, y_inf
+    N, k, pl = bound.shape
+    p = pl // lift
+    y_sub = y_inf.reshape(N, lift, p)
+    spread = np.abs(y_sub - y_sub[:, :1]).max(
+        axis=1
+    )  # sub-samples' final values differ by rounding
+    return bound.reshape(N, k, lift, p).max(axis=2) + spread[:, None, :], y_sub[:, 0]
 
 
 def batch_step(
@@ -432,8 +483,6 @@ def batch_loop(
         Outputs ``[y; u]`` on the grid (``u`` the applied input), or the reduced results.
         Equal to :func:`flexlink.sim.simulate_loop` one plant at a time.
     """
-    from .closed_loop import _sample_ratio
-    from .linear import delay_samples
     from .options import StepOptions
 
     o = options if options is not None else StepOptions()
@@ -451,15 +500,7 @@ def batch_loop(
     dt = o.dt
     t = time_grid(o.t_end, dt)
     T = t.size
-    d = delay_samples(o.delay, dt)
-    if o.sample_rate is not None:
-        ratio = _sample_ratio(o.sample_rate, dt)
-    elif c.dt is not None:
-        ratio = _sample_ratio(1.0 / c.dt, dt)
-    else:
-        ratio = 1
-    cd = c.discretize(ratio * dt) if c.n_c else c
-    ulim = o.vmax if cd.u_limit is None else cd.u_limit
+    cd, ratio, d, ulim = loop_setup(c, o)
     amp = np.broadcast_to(
         np.asarray(o.target if amplitude is None else amplitude, float), (N,)
     ).astype(float)
@@ -491,6 +532,190 @@ def _matvec(M: np.ndarray, v: np.ndarray, out: np.ndarray) -> np.ndarray:
     return out
 
 
+class SteppedLoop:
+    """The stepped loop of :func:`flexlink.sim.simulate_loop` for many plants under one
+    discrete (or static) :class:`LinearController`, the plants on the last (fast) axis.
+
+    Same order of operations as ``simulate_loop``: at every controller instant
+    (``k % ratio == 0``) the command is formed from the state (and the measured output
+    with the previous applied input), held, clipped to ``±vmax``, and fed back to the
+    controller state clipped to ``±ulim``; it reaches the plant ``d`` samples later
+    (zero before). The loop's state between two samples is
+    ``z = [x; xc; u_hold(k-1), ..., u_hold(k-L)]`` (:meth:`state`), ``L = d`` (``d + 1``
+    when the controller reads an output with feedthrough): :meth:`set_state` restarts
+    from one, so a run can be split, compacted (:meth:`keep`) or probed
+    (:func:`lifted_loop`).
+    """
+
+    def __init__(
+        self, Phi: np.ndarray, Gam: np.ndarray, C: np.ndarray, D: np.ndarray, c: Any,
+        amp: np.ndarray, ratio: int, d: int, vmax: float | None, ulim: float | None,
+    ) -> None:  # fmt: skip
+        Nc, n, _ = Phi.shape
+        self.n, self.m, self.p = n, Gam.shape[2], C.shape[1]
+        self.PhiT = np.ascontiguousarray(Phi.transpose(1, 2, 0))
+        self.GamT = np.ascontiguousarray(Gam.transpose(1, 2, 0))
+        self.CT = np.ascontiguousarray(C.transpose(1, 2, 0))
+        self.DT = np.ascontiguousarray(D.transpose(1, 2, 0))
+        self.hasD = bool(np.any(D))
+        self.c, self.ratio, self.d, self.vmax, self.ulim = c, int(ratio), int(d), vmax, ulim
+        self.nc = c.n_c
+        self.use_y = bool(np.any(c.D_y)) or bool(np.any(c.B_y))
+        self.lag = self.d + (1 if self.use_y and self.hasD else 0)
+        self.amp = np.asarray(amp, dtype=float)
+        self.x = np.zeros((n, Nc))
+        self.xc = np.repeat(c.x0[:, None], Nc, axis=1) if self.nc else np.zeros((0, Nc))
+        self.hist = np.zeros((self.d + 1, self.m, Nc))  # ring buffer of the held command
+        self.u_hold = np.zeros((self.m, Nc))
+        self.k = 0
+
+    @property
+    def nz(self) -> int:
+        """Size of the loop state :meth:`state`."""
+        return self.n + self.nc + self.lag * self.m
+
+    def state(self) -> np.ndarray:
+        """The loop state ``z`` (plants first, ``(Nc, nz)``) before sample ``k``."""
+        h = [self.hist[(self.k - j) % (self.d + 1)] for j in range(1, self.lag + 1)]
+        return np.concatenate([self.x, self.xc, *h], axis=0).T.copy()
+
+    def set_state(self, z: np.ndarray, k: int = 0) -> None:
+        """Restart from the loop state ``z`` (``(Nc, nz)``) before sample ``k``
+        (a controller instant)."""
+        zt = np.asarray(z, dtype=float).T
+        n, nc, m = self.n, self.nc, self.m
+        self.k = int(k)
+        self.x = np.ascontiguousarray(zt[:n])
+        self.xc = np.ascontiguousarray(zt[n : n + nc])
+        self.hist = np.zeros((self.d + 1, m, zt.shape[1]))
+        for j in range(1, self.lag + 1):
+            self.hist[(self.k - j) % (self.d + 1)] = zt[n + nc + (j - 1) * m : n + nc + j * m]
+        self.u_hold = self.hist[(self.k - 1) % (self.d + 1)].copy()
+
+    def keep(self, cols: np.ndarray) -> None:
+        """Keep only the plants ``cols`` (drop the others from the run)."""
+        for nm in ("PhiT", "GamT", "CT", "DT", "x", "xc", "hist", "u_hold"):
+            setattr(self, nm, np.ascontiguousarray(getattr(self, nm)[..., cols]))
+        self.amp = self.amp[cols]
+
+    def run(self, k1: int, X: np.ndarray | None = None, U: np.ndarray | None = None) -> None:
+        """Advance to sample ``k1``, storing the states ``X[k - k0]`` (``(., n, Nc)``) and
+        the applied inputs ``U[k - k0]`` when given."""
+        c, ratio, d, vmax, ulim = self.c, self.ratio, self.d, self.vmax, self.ulim
+        nc, Nc = self.nc, self.x.shape[1]
+        n, m, p = self.n, self.m, self.p
+        r = self.amp[None, :]  # (1, Nc): the reference on every sample (a step at t = 0)
+        Dr_r = c.D_r @ r  # constant part of the command
+        Br_r = c.B_r @ r if nc else None
+        x, xc, hist, u_hold = self.x, self.xc, self.hist, self.u_hold
+        tx, tg, cmd = np.empty((n, Nc)), np.empty((n, Nc)), np.empty((m, Nc))
+        ty = np.empty((p, Nc))
+        k0 = self.k
+        for k in range(k0, k1):
+            if X is not None:
+                X[k - k0] = x
+            if k % ratio == 0:
+                np.matmul(c.D_x, x, out=cmd)
+                cmd += Dr_r
+                ym = None
+                if self.use_y:
+                    ym = _matvec(self.CT, x, ty).copy()
+                    if self.hasD:  # the input applied at k - 1
+                        ym += _matvec(self.DT, hist[k % (d + 1)], np.empty((p, Nc)))
+                    cmd += c.D_y @ ym
+                if nc:
+                    cmd += c.C @ xc
+                u_hold = cmd.copy() if vmax is None else np.clip(cmd, -vmax, vmax)
+                if nc:
+                    ufb = cmd if ulim is None else np.clip(cmd, -ulim, ulim)
+                    w = Br_r + c.B_x @ x + c.B_u @ ufb
+                    if self.use_y:
+                        w += c.B_y @ ym
+                    xc = c.A @ xc + w
+            hist[k % (d + 1)] = u_hold
+            u = hist[(k - d) % (d + 1)]  # zero before the first command arrives
+            if U is not None:
+                U[k - k0] = u
+            xn = _matvec(self.PhiT, x, tx)
+            xn += _matvec(self.GamT, u, tg)
+            x, tx = xn, x
+        self.x, self.xc, self.hist, self.u_hold, self.k = x, xc, hist, u_hold, k1
+
+    def outputs(self, X: np.ndarray, U: np.ndarray, rows: list[int | None]) -> np.ndarray:
+        """``[y_rows; u]`` from stored ``X (T, n, Nc)``, ``U (T, m, Nc)``: ``(len(rows) + m,
+        T, Nc)`` (a ``None`` row is zero); coefficients zero for every plant are skipped."""
+        T, Nc = X.shape[0], X.shape[2]
+        Yt = np.zeros((len(rows) + self.m, T, Nc))
+        for iq, q in enumerate(rows):
+            if q is None:
+                continue
+            for i in range(self.n):
+                if np.any(self.CT[q, i]):
+                    Yt[iq] += X[:, i, :] * self.CT[q, i]
+            if self.hasD:
+                for j in range(self.m):
+                    if np.any(self.DT[q, j]):
+                        Yt[iq] += U[:, j, :] * self.DT[q, j]
+        Yt[len(rows) :] = U.transpose(1, 0, 2)
+        return Yt
+
+
+def loop_setup(c: Any, o: Any) -> tuple[Any, int, int, float | None]:
+    """The loop ``simulate_loop`` runs for a :class:`LinearController` ``c`` under
+    :class:`StepOptions` ``o``: ``(discrete controller, ratio, delay samples, ulim)``
+    (``ratio`` grid samples per controller period; ``ulim`` the clip of the command fed
+    back to the controller state)."""
+    from .closed_loop import _sample_ratio
+    from .linear import delay_samples
+
+    d = delay_samples(o.delay, o.dt)
+    if o.sample_rate is not None:
+        ratio = _sample_ratio(o.sample_rate, o.dt)
+    elif c.dt is not None:
+        ratio = _sample_ratio(1.0 / c.dt, o.dt)
+    else:
+        ratio = 1
+    cd = c.discretize(ratio * o.dt) if c.n_c else c
+    ulim = o.vmax if cd.u_limit is None else cd.u_limit
+    return cd, ratio, d, ulim
+
+
+def lifted_loop(
+    Phi: np.ndarray, Gam: np.ndarray, C: np.ndarray, D: np.ndarray, c: Any, ratio: int,
+    d: int, rows: list[int | None],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, SteppedLoop]:  # fmt: skip
+    """The linear stepped loop (no saturation) lifted to the controller period: one
+    period maps the loop state ``z`` (:class:`SteppedLoop`) to ``M z + g r`` and its
+    ``ratio`` grid samples output ``[y_rows; u]_i = H_i z + h_i r`` — the exact
+    discretisation at the controller rate of the ZOH plant (``Phi``, ``Gam`` on the
+    grid), found by running the loop itself over one period from each unit state.
+
+    Returns ``(M (N, nz, nz), g (N, nz, 1), H (N, ratio q, nz), h (N, ratio q, 1),
+    loop)``, ``q = len(rows) + m`` outputs per grid sample, sub-sample major.
+    """
+    N = Phi.shape[0]
+    probe = SteppedLoop(Phi[:1], Gam[:1], C[:1], D[:1], c, np.ones(1), ratio, d, None, None)
+    nz = probe.nz
+    k = nz + 1  # one run per unit state, one for the reference
+
+    def rep(a: np.ndarray) -> np.ndarray:
+        return np.repeat(a, k, axis=0)
+
+    amp = np.tile(np.r_[np.zeros(nz), 1.0], N)
+    loop = SteppedLoop(rep(Phi), rep(Gam), rep(C), rep(D), c, amp, ratio, d, None, None)
+    loop.set_state(np.tile(np.vstack([np.eye(nz), np.zeros((1, nz))]), (N, 1)), 0)
+    X = np.empty((ratio, loop.n, N * k))
+    U = np.empty((ratio, loop.m, N * k))
+    loop.run(ratio, X, U)
+    z1 = loop.state().reshape(N, k, nz)
+    M = z1[:, :nz].transpose(0, 2, 1).copy()
+    g = z1[:, nz, :, None].copy()
+    Y = loop.outputs(X, U, rows)  # (q, ratio, N k)
+    q = Y.shape[0]
+    Y = Y.reshape(q, ratio, N, k).transpose(2, 1, 0, 3).reshape(N, ratio * q, k)
+    return M, g, Y[:, :, :nz].copy(), Y[:, :, nz:].copy(), probe
+
+
 def _loop_chunk(
     Phi: np.ndarray,
     Gam: np.ndarray,
@@ -504,70 +729,15 @@ def _loop_chunk(
     vmax: float | None,
     ulim: float | None,
 ) -> np.ndarray:
-    """The stepped loop of one chunk (same order of operations as ``simulate_loop``).
+    """The stepped loop of one chunk over ``T`` samples (:class:`SteppedLoop`).
 
     Only the state and the applied input are advanced per sample; the outputs
-    ``y = C x + D u`` are formed once at the end from the stored states (unless the
-    controller reads ``y``).
+    ``y = C x + D u`` are formed once at the end from the stored states.
     """
-    Nc, n, _ = Phi.shape
-    m = Gam.shape[2]
-    p = C.shape[1]
-    PhiT = np.ascontiguousarray(Phi.transpose(1, 2, 0))
-    GamT = np.ascontiguousarray(Gam.transpose(1, 2, 0))
-    CT = np.ascontiguousarray(C.transpose(1, 2, 0))
-    DT = np.ascontiguousarray(D.transpose(1, 2, 0))
-    hasD = bool(np.any(D))
-    nc = c.n_c
-    use_y = bool(np.any(c.D_y)) or bool(np.any(c.B_y))
-    r = amp[None, :]  # (1, Nc): the reference on every sample (a step at t = 0)
-    Dr_r = c.D_r @ r  # constant part of the command
-    Br_r = c.B_r @ r if nc else None
-    x = np.zeros((n, Nc))
-    xc = np.repeat(c.x0[:, None], Nc, axis=1) if nc else np.zeros((0, Nc))
-    u_hold = np.zeros((m, Nc))
-    zero_u = np.zeros((m, Nc))
-    hist = np.zeros((d + 1, m, Nc))  # ring buffer of the saturated command
-    X = np.empty((T, n, Nc))
-    U = np.empty((T, m, Nc))
-    tx, tg, cmd = np.empty((n, Nc)), np.empty((n, Nc)), np.empty((m, Nc))
-    ty = np.empty((p, Nc))
-    for k in range(T):
-        X[k] = x
-        if k % ratio == 0:
-            np.matmul(c.D_x, x, out=cmd)
-            cmd += Dr_r
-            ym = None
-            if use_y:
-                ym = _matvec(CT, x, ty).copy()
-                if hasD and k:
-                    ym += _matvec(DT, U[k - 1], np.empty((p, Nc)))
-                cmd += c.D_y @ ym
-            if nc:
-                cmd += c.C @ xc
-            u_hold = cmd.copy() if vmax is None else np.clip(cmd, -vmax, vmax)
-            if nc:
-                ufb = cmd if ulim is None else np.clip(cmd, -ulim, ulim)
-                w = Br_r + c.B_x @ x + c.B_u @ ufb
-                if use_y:
-                    w += c.B_y @ ym
-                xc = c.A @ xc + w
-        hist[k % (d + 1)] = u_hold
-        u = hist[(k - d) % (d + 1)] if k >= d else zero_u
-        U[k] = u
-        xn = _matvec(PhiT, x, tx)
-        xn += _matvec(GamT, u, tg)
-        x, tx = xn, x
-    # y = C x + D u, one output row at a time on the (T, Nc) planes; coefficients that
-    # are zero for every plant (C selecting states) are skipped
-    Yt = np.zeros((p + m, T, Nc))
-    for q in range(p):
-        for i in range(n):
-            if np.any(CT[q, i]):
-                Yt[q] += X[:, i, :] * CT[q, i]
-        if hasD:
-            for j in range(m):
-                if np.any(DT[q, j]):
-                    Yt[q] += U[:, j, :] * DT[q, j]
-    Yt[p:] = U.transpose(1, 0, 2)
+    loop = SteppedLoop(Phi, Gam, C, D, c, amp, ratio, d, vmax, ulim)
+    Nc = Phi.shape[0]
+    X = np.empty((T, loop.n, Nc))
+    U = np.empty((T, loop.m, Nc))
+    loop.run(T, X, U)
+    Yt = loop.outputs(X, U, list(range(loop.p)))
     return Yt.transpose(2, 1, 0)  # (Nc, T, p + m), a view
