@@ -28,6 +28,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--target-deg", type=float, default=80.0, help="step target (deg)")
     p.add_argument("--t-end", type=float, default=5.0, help="simulated time (s)")
     p.add_argument("--dt", type=float, default=1e-3, help="grid (s)")
+    p.add_argument("--delay", type=float, help="transport delay (s, whole grid steps)")
+    p.add_argument("--vmax", type=float, help="actuator saturation (V)")
+    p.add_argument("--sample-rate", type=float,
+                   help="digital control at this rate (Hz; the plant ZOH on the grid)")  # fmt: skip
     p.add_argument(
         "--backend",
         choices=("auto", "vectorized", "joblib", "dask"),
@@ -41,6 +45,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--jobs", type=int, default=2,
                    help="threads (vectorized) or processes (joblib), default 2")  # fmt: skip
     p.add_argument("--scheduler", metavar="ADDRESS", help="dask.distributed scheduler address")
+    p.add_argument("--keep-traces", nargs="?", const="montecarlo-traces", metavar="DIR",
+                   help="also write every sample's trajectories (theta, alpha, u) to DIR "
+                   "(default montecarlo-traces/), one chunk_NNNNNN.npz per chunk; by default "
+                   "only the metrics are kept")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON object")
     add_quiet_arg(p)
     p.set_defaults(func=run)
@@ -72,8 +80,13 @@ def run(args: argparse.Namespace) -> int:
     if is_sampled(c):  # PID, MPC, H-inf, SMC: each sample run sample by sample
         from ..rig.bench import monte_carlo_sampled
 
+        if args.sample_rate is not None:
+            raise DesignError(f"--{c.kind} runs at --rate-hz; do not give --sample-rate")
+        if args.keep_traces is not None:
+            raise DesignError(f"--keep-traces is not available for --{c.kind}")
+
         def mc(model, c, **kw):  # noqa: ANN001 - same call as monte_carlo
-            for k in ("backend", "n_jobs", "scheduler", "chunk_size"):
+            for k in ("backend", "n_jobs", "scheduler", "chunk_size", "keep_traces"):
                 kw.pop(k, None)
             return monte_carlo_sampled(model, c, **kw)
 
@@ -92,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
             n_jobs=args.jobs,
             scheduler=args.scheduler,
             chunk_size=args.chunk_size,
+            keep_traces=args.keep_traces,
         )
     d = res.to_dict()
     if args.json:

@@ -19,7 +19,8 @@ Examples
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+import os
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -126,6 +127,10 @@ class MonteCarloResult:
     metrics: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
     passed: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, bool))
     backend: str = "vectorized"
+    #: the folder of the chunks' trajectories (``keep_traces``), else None
+    traces: str | None = None
+    #: dask only: workers, chunks, peak resident memory of the client and each worker (MiB)
+    resources: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {"n": self.n}
@@ -135,6 +140,10 @@ class MonteCarloResult:
         d["perturb"] = self.perturb
         d["seed"] = self.seed
         d["backend"] = self.backend
+        if self.traces is not None:
+            d["traces"] = self.traces
+        if self.resources:
+            d["resources"] = dict(self.resources)
         return d
 
 
@@ -147,8 +156,10 @@ def _run_chunk(
     options: StepOptions,
     specs: dict[str, Any],
     n_jobs: int = 1,
+    traces: tuple[str, int, int] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Metrics (k x len(SUMMARY_KEYS)) and pass flags for a block of samples."""
+    """Metrics (k x len(SUMMARY_KEYS)) and pass flags for a block of samples; with
+    ``traces = (folder, chunk index, first sample)`` its trajectories are written there."""
     from ..models.registry import load_model
     from .batch import stack_metrics
     from .controller import controller_from_dict
@@ -168,7 +179,52 @@ def _run_chunk(
         stack = tuple(np.stack([getattr(p, k) for p in plants]) for k in "ABCD")
     d = stack_metrics(template, *stack, ctrl, options, n_jobs=n_jobs, keys=SUMMARY_KEYS)
     M = np.column_stack([d[k] for k in SUMMARY_KEYS])
+    if traces is not None:
+        _write_traces(traces, template, stack, ctrl, options, d["flag_unstable"], len(values))
     return M, sp.passed_many({k: d[k] for k in SUMMARY_KEYS})
+
+
+def _write_traces(
+    traces: tuple[str, int, int], template: Any, stack: tuple[np.ndarray, ...], ctrl: Any,
+    options: StepOptions, unstable: np.ndarray, k: int,
+) -> None:  # fmt: skip
+    """``folder/chunk_NNNNNN.npz``: ``t``, ``theta``, ``alpha``, ``u`` (``(k, T)``, rad, rad,
+    V; NaN rows for unstable loops) and ``first`` (the chunk's first sample index) — the
+    whole-horizon responses the metrics describe (one simulation more per chunk)."""
+    from ..sim.batch import batch_loop, batch_step
+    from ..sim.closed_loop import closed_loop_arrays
+    from ..sim.linear import time_grid
+    from .batch import _rows, _shape_block
+
+    folder, index, first = traces
+    o = options
+    t = time_grid(o.t_end, o.dt)
+    ih, ia = _rows(template)
+    pn = template.n_outputs
+    Y = np.full((k, t.size, 3), np.nan)
+    ok = np.nonzero(~np.asarray(unstable, bool))[0]
+    A, B, C, D = (a[ok] for a in stack)
+    lc = ctrl.controller(template)
+    if ok.size and (o.delay or o.vmax is not None or o.sample_rate is not None):
+        if ctrl.shaper is not None:
+            raise DesignError("--keep-traces: a shaped design with --delay, --vmax or "
+                              "--sample-rate is not supported")  # fmt: skip
+        Yl = batch_loop(A, B, C, D, lc, o)
+        Y[ok, :, 0] = Yl[:, :, ih]
+        Y[ok, :, 1] = Yl[:, :, ia] if ia is not None else 0.0
+        Y[ok, :, 2] = Yl[:, :, pn]
+    elif ok.size:
+        Acl, Bcl, Ccl, Dcl = closed_loop_arrays(A, B, C, D, lc)
+        rows = [ih, ia if ia is not None else ih, pn]
+        Yc = batch_step(Acl, Bcl, Ccl[:, rows], Dcl[:, rows], amplitude=o.target,
+                        t_end=o.t_end, dt=o.dt)  # fmt: skip
+        if ia is None:
+            Yc[:, :, 1] = 0.0
+        Y[ok] = _shape_block(Yc, [ctrl.shaper] * ok.size, o.dt)
+    path = os.path.join(folder, f"chunk_{index:06d}.npz")
+    tmp = path + ".part.npz"
+    np.savez(tmp, t=t, theta=Y[:, :, 0], alpha=Y[:, :, 1], u=Y[:, :, 2], first=first)
+    os.replace(tmp, path)  # a chunk recomputed elsewhere (a lost worker) rewrites it whole
 
 
 def _run_dask(
@@ -177,11 +233,15 @@ def _run_dask(
     chunks: list[np.ndarray],
     head: tuple[Any, ...],
     tail: tuple[Any, ...],
-) -> list[tuple[np.ndarray, np.ndarray]]:
+    traces: list[Any],
+    on_chunk: Callable[[int, int], None] | None = None,
+) -> tuple[list[tuple[np.ndarray, np.ndarray]], dict[str, Any]]:
     """The chunks on a ``dask.distributed`` cluster (a local one without ``scheduler``),
     streamed: at most a few chunks per worker in flight, only their metrics come back,
     placed by chunk index (the numbers do not depend on the order of completion, the
-    number of workers or a worker lost and its chunks recomputed)."""
+    number of workers or a worker lost and its chunks recomputed — ``dask.distributed``
+    reschedules the tasks of a lost worker). Returns the parts and the resources used
+    (workers, chunks, peak resident memory of the client and of each worker, MiB)."""
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError as exc:
@@ -201,28 +261,49 @@ def _run_dask(
     except OSError as exc:
         raise DesignError(f"cannot reach dask scheduler {scheduler!r}: {exc}") from exc
     parts: list[Any] = [None] * len(chunks)
+    res: dict[str, Any] = {"chunks": len(chunks)}
     try:
         workers = max(1, len(client.scheduler_info().get("workers", {})))
+        res["workers"] = workers
         window = 4 * workers
         futs: dict[Any, int] = {}
         pending = iter(enumerate(chunks))
 
         def submit(i: int, c: np.ndarray) -> Any:
-            f = client.submit(_run_chunk, *head, c, *tail, pure=False)
+            f = client.submit(_run_chunk, *head, c, *tail, traces=traces[i], pure=False)
             futs[f] = i
             return f
 
         ac = as_completed([submit(i, c) for i, c in _take(pending, window)])
+        done = 0
         for f in ac:
             parts[futs.pop(f)] = f.result()
             f.release()
+            done += 1
+            if on_chunk is not None:
+                on_chunk(done, len(chunks))
             for i, c in _take(pending, 1):
                 ac.add(submit(i, c))
+        try:
+            rss = client.run(_peak_rss_mib)
+            res["peak_rss_mib_workers"] = [round(v, 1) for v in rss.values()]
+        except Exception:  # noqa: BLE001 - a worker leaving at the end: no figure, no failure
+            res["peak_rss_mib_workers"] = []
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
-    return parts
+    res["peak_rss_mib_client"] = round(_peak_rss_mib(), 1)
+    return parts, res
+
+
+def _peak_rss_mib() -> float:
+    """Peak resident memory of this process (MiB; ``ru_maxrss`` is KiB on Linux)."""
+    import resource
+    import sys
+
+    r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return r / (2**20 if sys.platform == "darwin" else 2**10)
 
 
 def _take(it: Any, k: int) -> list[Any]:
@@ -250,6 +331,8 @@ def monte_carlo(
     n_jobs: int = 2,
     scheduler: str | None = None,
     chunk_size: int = 1000,
+    keep_traces: str | None = None,
+    on_chunk: Callable[[int, int], None] | None = None,
 ) -> MonteCarloResult:
     """Run the Monte Carlo study.
 
@@ -277,6 +360,13 @@ def monte_carlo(
         Address of a ``dask.distributed`` scheduler (needs the ``distributed`` extra).
     chunk_size : int
         Samples per task.
+    keep_traces : str, optional
+        A folder: every chunk also writes its whole-horizon trajectories there
+        (``chunk_NNNNNN.npz``: ``t``, ``theta``, ``alpha``, ``u``, ``first``; about 120 kB
+        per sample on the default grid). By default only the metrics are kept. On a
+        cluster the folder must be shared by the workers.
+    on_chunk : callable, optional
+        ``on_chunk(done, total)`` after each chunk (progress; dask and vectorized).
     """
     specs = specs or Specs()
     if not (isinstance(chunk_size, int) and chunk_size >= 1):
@@ -295,16 +385,30 @@ def monte_carlo(
     sim = options if options is not None else StepOptions()
     sdict = specs.to_dict()
     chunks = [values[i : i + chunk_size] for i in range(0, n, chunk_size)]
+    traces: list[Any] = [None] * len(chunks)
+    if keep_traces is not None:
+        folder = os.path.abspath(os.fspath(keep_traces))
+        if os.path.exists(folder) and not os.path.isdir(folder):
+            raise DesignError(f"--keep-traces: {folder!r} exists and is not a folder")
+        os.makedirs(folder, exist_ok=True)
+        traces = [(folder, i, i * chunk_size) for i in range(len(chunks))]
+    resources: dict[str, Any] = {}
     if backend == "vectorized":
-        parts = [_run_chunk(model, base, cdict, names, c, sim, sdict, n_jobs) for c in chunks]
+        parts = []
+        for i, c in enumerate(chunks):
+            parts.append(_run_chunk(model, base, cdict, names, c, sim, sdict, n_jobs, traces[i]))
+            if on_chunk is not None:
+                on_chunk(i + 1, len(chunks))
     elif backend == "joblib":
         from joblib import Parallel, delayed
 
         parts = Parallel(n_jobs=n_jobs)(
-            delayed(_run_chunk)(model, base, cdict, names, c, sim, sdict) for c in chunks
+            delayed(_run_chunk)(model, base, cdict, names, c, sim, sdict, 1, traces[i])
+            for i, c in enumerate(chunks)
         )
     else:
-        parts = _run_dask(scheduler, n_jobs, chunks, (model, base, cdict, names), (sim, sdict))
+        parts, resources = _run_dask(scheduler, n_jobs, chunks, (model, base, cdict, names),
+                                     (sim, sdict), traces, on_chunk)  # fmt: skip
     M = np.vstack([p[0] for p in parts])
     passed = np.concatenate([p[1] for p in parts])
     metrics = {k: M[:, j] for j, k in enumerate(SUMMARY_KEYS)}
@@ -319,4 +423,6 @@ def monte_carlo(
         metrics=metrics,
         passed=passed,
         backend=backend,
+        traces=None if keep_traces is None else os.path.abspath(os.fspath(keep_traces)),
+        resources=resources,
     )
