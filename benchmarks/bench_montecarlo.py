@@ -5,14 +5,21 @@ Times, in the same run:
 1. the command a user types, from the shell, start-up included::
 
        flexlink montecarlo lumped --lqr --Q "diag(150,1,1,3)" --R 1 --n 10000 \
-           --perturb 0.3 --seed 1 --json [--delay D | --vmax V | --sample-rate F]
+           --perturb 0.3 --seed 1 --json [--delay 0.001 | --vmax 10 | --sample-rate 500]
 
-   (``--shell`` variants: plain, ``--delay 0.001``, ``--vmax 10``, ``--sample-rate 500``
-   through the Python API since ``montecarlo`` has no such options on the command line);
-2. the peer a user would write instead: a loop of python-control ``step_response`` on the
-   same perturbed closed loops (timed on ``--ref`` cases and scaled to ``--n``);
+   and the same with ``--R 10`` (a design every perturbed loop survives with the delay
+   and the 500 Hz sampling; ``--vmax 5`` so that the limit is reached);
+2. the peer a user would write instead: a loop of python-control ``step_response`` (+
+   ``step_info``) on the same perturbed closed loops (timed on ``--ref`` cases, scaled to
+   ``--n``, before and after the flexlink runs),
 
-and prints each ratio. Issue 15's target: >= 100x the python-control loop.
+and prints each ratio. Issue 15's target: >= 100x the python-control loop for each.
+
+With the thesis's LQR (R = 1, a 1.7 krad/s crossover) a 1 ms delay or 500 Hz sampling
+makes most perturbed loops unstable, and sampled at 1 kHz with a 10 V limit some chatter
+at the limit: those samples are flagged unstable (NaN metrics, not simulated to the end);
+``unstable`` gives their number for each row, so the R = 10 rows are the ones where every
+loop is simulated.
 
 Wall and CPU time (``resource.getrusage`` of the child processes, ``process_time`` of the
 peer) are both reported, with the load average before and after: on a shared machine
@@ -33,8 +40,19 @@ import time
 
 import numpy as np
 
-CMD = ["montecarlo", "lumped", "--lqr", "--Q", "diag(150,1,1,3)", "--R", "1", "--perturb",
-       "0.3", "--seed", "1", "--json"]  # fmt: skip
+CMD = ["montecarlo", "lumped", "--lqr", "--Q", "diag(150,1,1,3)", "--perturb", "0.3",
+       "--seed", "1", "--json"]  # fmt: skip
+#: (label, R, extra options)
+ROWS = [
+    ("plain", "1", []),
+    ("--delay 0.001", "1", ["--delay", "0.001"]),
+    ("--vmax 10", "1", ["--vmax", "10"]),
+    ("--sample-rate 500", "1", ["--sample-rate", "500"]),
+    ("R=10 plain", "10", []),
+    ("R=10 --delay 0.001", "10", ["--delay", "0.001"]),
+    ("R=10 --vmax 5", "10", ["--vmax", "5"]),
+    ("R=10 --sample-rate 500", "10", ["--sample-rate", "500"]),
+]
 
 
 def _child_cpu() -> float:
@@ -42,31 +60,16 @@ def _child_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def shell(n: int) -> tuple[float, float]:
-    """Wall and CPU time of the CLI command in a fresh interpreter (start-up included)."""
+def shell(n: int, R: str = "1", extra: list[str] | None = None) -> tuple[float, float, int]:
+    """Wall and CPU time of the CLI command in a fresh interpreter (start-up included),
+    and the number of samples flagged unstable."""
     exe = os.path.join(os.path.dirname(sys.executable), "flexlink")
     cmd = [exe] if os.path.exists(exe) else [sys.executable, "-m", "flexlink"]
     c0, t0 = _child_cpu(), time.perf_counter()
-    subprocess.run(cmd + CMD + ["--n", str(n)], check=True, stdout=subprocess.DEVNULL)
-    return time.perf_counter() - t0, _child_cpu() - c0
-
-
-def api(n: int, **opts: float) -> tuple[float, float]:
-    """Wall and CPU time of the same study through the Python API in a fresh interpreter."""
-    code = (
-        "import time; t0 = time.perf_counter()\n"
-        "from flexlink.control import StateFeedback, lqr, monte_carlo\n"
-        "from flexlink.models.registry import load_model\n"
-        "from flexlink.sim import StepOptions\n"
-        "lin = load_model('lumped').linearize().dense()\n"
-        "c = StateFeedback(lqr(lin, Q='diag(150,1,1,3)', R=1).K, lin.states, 'theta')\n"
-        f"monte_carlo('lumped', c, n={n}, perturb=0.3, seed=1,\n"
-        f"            options=StepOptions.from_deg(80.0, **{opts!r}))\n"
-        "print(time.perf_counter() - t0)\n"
-    )
-    c0, t0 = _child_cpu(), time.perf_counter()
-    subprocess.run([sys.executable, "-c", code], check=True, stdout=subprocess.DEVNULL)
-    return time.perf_counter() - t0, _child_cpu() - c0
+    out = subprocess.run(cmd + CMD + ["--R", R, "--n", str(n)] + (extra or []), check=True,
+                         stdout=subprocess.PIPE, text=True).stdout  # fmt: skip
+    wall, cpu = time.perf_counter() - t0, _child_cpu() - c0
+    return wall, cpu, int(json.loads(out)["rise_time"]["n_nonfinite"])
 
 
 def python_control_loop(n: int, ref: int) -> tuple[float, float]:
@@ -101,19 +104,17 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=10_000)
     ap.add_argument("--ref", type=int, default=100, help="python-control cases to time")
     ap.add_argument(
-        "--shell-only", action="store_true", help="skip the --delay/--vmax/--sample-rate runs"
+        "--shell-only", action="store_true", help="only the plain command (no variants)"
     )
     args = ap.parse_args()
     load0 = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
-    # the peer timed on both sides of the flexlink run (the machine's load drifts)
+    # the peer timed on both sides of the flexlink runs (the machine's load drifts)
     ref_a = python_control_loop(args.n, args.ref // 2 or 1)
-    rows = {"shell (no delay, continuous)": shell(args.n)}
+    rows = {}
+    for label, R, extra in ROWS[:1] if args.shell_only else ROWS:
+        rows[label] = shell(args.n, R, extra)
     ref_b = python_control_loop(args.n, args.ref // 2 or 1)
     t_ref, c_ref = (ref_a[0] + ref_b[0]) / 2, (ref_a[1] + ref_b[1]) / 2
-    if not args.shell_only:
-        for label, opts in (("api --delay 0.001", {"delay": 0.001}), ("api --vmax 10", {"vmax": 10.0}),
-                            ("api --sample-rate 500", {"sample_rate": 500.0})):  # fmt: skip
-            rows[label] = api(args.n, **opts)
     out = {
         "n": args.n,
         "python_control_loop_s": round(t_ref, 2),
@@ -122,6 +123,7 @@ def main() -> None:
         "python_control_per_step_cpu_ms": round(1e3 * c_ref / args.n, 3),
         "flexlink_s": {k: round(v[0], 2) for k, v in rows.items()},
         "flexlink_cpu_s": {k: round(v[1], 2) for k, v in rows.items()},
+        "unstable": {k: v[2] for k, v in rows.items()},
         "ratio": {k: round(t_ref / v[0], 1) for k, v in rows.items()},
         "ratio_cpu": {k: round(c_ref / v[1], 1) for k, v in rows.items()},
         "load_average": [load0, os.getloadavg()[0] if hasattr(os, "getloadavg") else None],
