@@ -219,13 +219,15 @@ class ArmJointPD(Controller):
 
 @dataclass
 class ArmClosedLoop:
-    """A closed-loop run: time, outputs by name, inputs, per-joint step metrics."""
+    """A closed-loop run: time, outputs by name, inputs, per-joint step metrics; ``x`` the
+    nonlinear arm's states on the same grid (``system.state_names()``), for drawing it."""
 
     t: np.ndarray
     outputs: dict[str, np.ndarray]
     u: np.ndarray
     metrics: dict[str, StepMetrics]
     message: str | None
+    x: np.ndarray | None = None
 
 
 def arm_closed_loop(controller: ArmLQR | ArmJointPD, *, t_end: float, dt: float) -> ArmClosedLoop:
@@ -252,7 +254,7 @@ def arm_closed_loop(controller: ArmLQR | ArmJointPD, *, t_end: float, dt: float)
         metrics[name] = step_metrics(
             res.t, outs[name], target=float(target), alpha=outs[f"alpha_{k}"], u=res.u[:, j]
         )
-    return ArmClosedLoop(res.t, outs, res.u, metrics, res.message)
+    return ArmClosedLoop(res.t, outs, res.u, metrics, res.message, x=res.x)
 
 
 _UNITS = {"torque": "N m", "current": "A", "voltage": "V"}

@@ -62,6 +62,8 @@ def reproduce(out: str = "results", *, config: StudyConfig | None = None, force:
             if png:
                 staged.write_bytes(f"figures/{spec.fid}.png", render_png(spec))
             staged.write_text(f"figures/{spec.fid}.csv", to_csv(spec))
+        for aid, (_cap, svg) in study.animations.items():
+            staged.write_text(f"figures/{aid}.svg", svg)
         staged.write_text("results.json", results_json(study.results))
         notes = findings(study)
         staged.write_text("report.html", render_html(study, svgs, notes))

@@ -62,6 +62,9 @@ MODEL_COLORS: dict[str, str] = {
     "thesis": "#6b6b6b",
     "limit": "#b3261e",
     "other": "#E69F00",
+    "arm": "#56B4E9",
+    "measured": "#000000",
+    "reference": "#888888",
 }
 #: per variant within a model: SVG dash pattern, matplotlib dashes, marker
 _DASHES = ("", "7,3", "2,2.5", "9,3,2,3", "4,2")

@@ -5,7 +5,8 @@
  * points in px; this script maps them back to data once, then redraws them for a new x
  * range: drag across a panel to zoom (the y range follows the visible data),
  * double-click to reset; hovering shows the value of every series at the cursor.
- * Without scripts the SVG is complete and static.
+ * Without scripts the SVG is complete and static. An animated figure (<svg class="fl-anim">,
+ * SMIL: it plays without scripts) pauses and resumes on a click.
  */
 (function () {
   "use strict";
@@ -243,6 +244,16 @@
       c.appendChild(s);
     });
     document.documentElement.setAttribute("data-fl-plots", String(panels.length));
+    var anims = document.querySelectorAll("svg.fl-anim");
+    anims.forEach(function (svg) {
+      svg.setAttribute("data-paused", "false");
+      svg.addEventListener("click", function () {
+        if (svg.animationsPaused()) svg.unpauseAnimations();
+        else svg.pauseAnimations();
+        svg.setAttribute("data-paused", String(svg.animationsPaused()));
+      });
+    });
+    document.documentElement.setAttribute("data-fl-anims", String(anims.length));
   }
 
   if (document.readyState === "loading") document.addEventListener("DOMContentLoaded", init);

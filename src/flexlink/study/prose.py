@@ -33,6 +33,8 @@ __all__ = [
     "REASONS_5_5",
     "REASONS_5_6",
     "CONFIG_FIELDS",
+    "two_links_notes",
+    "two_links_findings",
     "CAPTIONS",
     "caption",
     "findings",
@@ -185,6 +187,19 @@ CAPTIONS: dict[str, str] = {
     "LQG on the emulated rig (colour: model; line style and marker: controller)",
     "fig_rayleigh_rig": "Beyond (future work 4): Rayleigh-model LQR gains on the emulated rig",
     "fig_convergence": "Beyond (future work 1): convergence in the number of elements",
+    "fig_arm_pose": "Two links: the first two natural frequencies of De Luca's arm against the "
+    "elbow angle (8 elements per link), joints driven without feedback and locked; diamonds: "
+    "the exact chain at the straight pose",
+    "fig_arm_control": "Two links: LQR against decentralised joint PD on the nonlinear arm "
+    "(De Luca's, ζ = 0.02, J_stator_2 = 0.01 kg m²), step from the straight pose to θ₁ = 30°, "
+    "θ₂ = −20° (colour: model; line style and marker: controller)",
+    "fig_arm_2dsfl": "Two links: the real 2DSFL log (lab's LQR run) against the arm replayed "
+    "closed loop with the lab's gains and the measured references, first {window:g} s of "
+    "102 s (every second sample shown)",
+    "anim_arm": "Two links: the deflected arm under LQR (left) and joint PD (right), to scale "
+    "(deflections not exaggerated), a frame every {frame_dt:g} s of simulated time played in "
+    "real time; dashed: the target pose; faint: the payload's path; the dot on the bar is "
+    "the time. Click to pause",
 }
 
 
@@ -206,6 +221,12 @@ CONFIG_FIELDS: dict[str, str] = {
     "rig": "emulated rig run",
     "seed": "seed of the emulated rig",
     "quick": "reduced configuration (tests)",
+    "arm_t_end": "two links: horizon of the arm's closed loops (s)",
+    "arm_dt": "two links: sample period of the arm's closed loops (s); the integrator's "
+    "internal step is at most 1 ms",
+    "arm_pose_step_deg": "two links: elbow-angle step of the pose map (deg)",
+    "arm_frame_dt": "two links: simulated time between animation frames (s)",
+    "arm_log_window": "two links: seconds of the 2DSFL log in its figure (the fits use all)",
 }
 
 
@@ -273,8 +294,91 @@ def findings(R: dict[str, Any]) -> list[str]:
             f"rad/s at N = {last['N']} vs {ex:.3f} rad/s; Table 3.1's link as described "
             "has 27.75 rad/s, not 18.5 rad/s."
         )
+    out.extend(two_links_findings(R.get("two_links", {})))
     out.append(
         "Rows measured on the thesis's rig are compared with an emulated rig; its "
         "numbers describe our emulator, not the thesis's hardware."
     )
     return out
+
+
+def _pct(v: float) -> str:
+    return f"{v:.1f} %"
+
+
+def two_links_findings(T: dict[str, Any]) -> list[str]:
+    """Findings of the "Two links" section (``results["two_links"]``)."""
+    out = []
+    md = T.get("modes")
+    if md:
+        worst = max(c["max_abs_rel_err"] for c in md["cases"])
+        out.append(
+            f"Two links: De Luca's arm with {md['elements_per_link']} elements per link matches "
+            f"the exact Euler-Bernoulli chain in its first {md['n_modes']} frequencies to "
+            f"{worst:.1e} (relative) in all {len(md['cases'])} locked/free joint cases."
+        )
+    c = T.get("control")
+    if c and "lqr" in c and "pd" in c:
+        a_l = max(abs(v["max_deflection_deg"]) for v in c["lqr"]["links"].values())
+        a_p = max(abs(v["max_deflection_deg"]) for v in c["pd"]["links"].values())
+        out.append(
+            f"On the nonlinear arm, the default LQR deflects the links by up to {a_l:.1f}° "
+            f"(Table 5.1: 10°), the default joint PD by {a_p:.1f}° but far more slowly; "
+            f"Table 5.1 passed: LQR {c['lqr']['passed']}, PD {c['pd']['passed']}."
+        )
+    r = T.get("rig_2dsfl")
+    if r:
+        f = r["fit"]
+        out.append(
+            "The real 2DSFL log replayed through the arm with the lab's gains: fit θ₁ "
+            f"{_pct(f['theta_1'])}, θ₂ {_pct(f['theta_2'])}, but α₁ {_pct(f['alpha_1'])} and "
+            f"α₂ {_pct(f['alpha_2'])}: the joint angles are predicted, the deflections are not."
+        )
+    return out
+
+
+def two_links_notes(T: dict[str, Any]) -> dict[str, list[str]]:
+    """The explanations of the "Two links" section, with the run's numbers."""
+    notes: dict[str, list[str]] = {}
+    c = T.get("control", {})
+    if c:
+        notes["control"] = [
+            "Both controllers are exactly flexlink step arm --lqr / --pid with their "
+            "defaults (LQR: 1/(1°)² on every θ_k and α_k, R = I, designed at the target pose "
+            "and discretised at the sample period; PD: a rigid joint loop at 0.3 × the "
+            "lowest locked-joint frequency, damping 0.7). Neither is tuned for Table 5.1.",
+            "De Luca's elbow has no stator inertia (J_stator_2 = 0): then the elbow torque's "
+            "reaction acts on link 1's bare tip rotation, a stiff FE mode that any sampled "
+            "loop destabilises within 10 ms. The control study gives the elbow servo's "
+            "housing 0.01 kg m² and the links 2 % modal damping.",
+            "The inputs are torques (N m): Table 5.1's limit is a voltage (10 V), so |u_k| "
+            "is reported with its peak and not judged (no torque limit is defined for this "
+            "arm).",
+        ]
+    r = T.get("rig_2dsfl", {})
+    if r:
+        sl = r["closed_loop_slowest"]
+        lk = r["locked_joints_first_rad_s"]
+        notes["rig"] = [
+            "The replay runs on the arm linearised at the straight pose (exact ZOH on the "
+            f"log's 2 ms grid, {r['n_states']} states), as flexlink compare does; the joint "
+            "angles stay within a few tens of degrees, where the linearisation holds "
+            "(docs/arm.md compares it with the nonlinear arm over the first 5 s).",
+            "Link 1's ringing: between steps the lab's link 1 rings at about 12.3–12.7 rad/s "
+            "with a damping ratio of a few percent (the data's README, measured outside "
+            "flexlink). Under the lab's gains the replayed arm has no such lightly damped "
+            f"mode: its slowest closed-loop pairs are {sl[0]['omega_n']:.1f} rad/s "
+            f"(ζ {sl[0]['zeta']:.2f}) and {sl[1]['omega_n']:.1f} rad/s (ζ {sl[1]['zeta']:.2f}); "
+            f"with every joint locked the arm's first frequency is {lk[0]:.1f} rad/s. The "
+            "model's α₁ dies out where the lab's keeps ringing.",
+            "The coupling of stage 1 into stage 2 is under-predicted: when joint 1 slews, "
+            "the lab's θ₂ and α₂ swing by more than the model's (the second servo rides on "
+            "link 1's tip).",
+            "α₁ reads exactly 0 for the log's first second (the strain-gauge channel starts "
+            "late), and the NRMSE fit of a small signal is sensitive to every such offset; "
+            "per step the median fits are "
+            + ", ".join(f"joint {k[-1]}: θ {v['theta_fit_median']:.1f} %, α "
+                        f"{v['alpha_fit_median']:.1f} %" for k, v in r["steps"].items())
+            + ".",
+        ]  # fmt: skip
+    return notes

@@ -19,7 +19,15 @@ from .._io import to_jsonable
 from .prose import CONFIG_FIELDS, DIFF_DEFINITION, MARKS_NOTE
 from .thesis_data import METRIC_LABELS, METRICS, TABLE_5_1
 
-__all__ = ["clean", "results_json", "summary_rows", "SUMMARY_HEADER", "render_html", "CSS"]
+__all__ = [
+    "clean",
+    "results_json",
+    "summary_rows",
+    "SUMMARY_HEADER",
+    "render_html",
+    "CSS",
+    "two_links_html",
+]
 
 _SIG = 10
 
@@ -127,8 +135,9 @@ td.diff { color: var(--muted); font-size: .9em; }
 .tag.emu { background:#f2d27a; }
 .pass { color: var(--good); font-weight: 600; } .fail { color: var(--bad); font-weight: 600; }
 figure { margin: 1.2em 0 2em; }
-figure svg.fl-fig { display: block; width: 100%; max-width: 960px; height: auto;
-                    border: 1px solid var(--line); }
+figure svg.fl-fig, figure svg.fl-anim { display: block; width: 100%; max-width: 960px;
+                    height: auto; border: 1px solid var(--line); }
+figure svg.fl-anim { cursor: pointer; }
 figcaption { color: var(--muted); font-size: .95em; margin-top: .3em; max-width: 960px; }
 .fl-hint { font-style: italic; }
 table caption { caption-side: top; text-align: left; color: var(--muted); font-size: .9em;
@@ -339,6 +348,7 @@ def render_html(study: Any, svgs: dict[str, str], findings: list[str]) -> str:
       "</li><li><a href='#ch5'>Chapter 5: control (Figs. 5.3–5.14; Tables 5.2–5.6)</a></li>"
       "<li><a href='#beyond'>Beyond the thesis</a></li>"
       "<li><a href='#convergence'>Convergence in N</a></li>"
+      "<li><a href='#two-links'>Two links: the serial arm</a></li>"
       "<li><a href='#inputs'>Inferred inputs and run details</a></li></ol></nav>")  # fmt: skip
     # summary
     a("<h2 id='summary'>1. Summary and findings</h2><ul>")
@@ -514,7 +524,8 @@ def render_html(study: Any, svgs: dict[str, str], findings: list[str]) -> str:
                 )
         a("</table>")
     a(fig("fig_convergence"))
-    a("<h2 id='inputs'>8. Inferred inputs and run details</h2><ul>")
+    a(two_links_html(study, fig))
+    a("<h2 id='inputs'>9. Inferred inputs and run details</h2><ul>")
     for k, v in R["inputs"].items():
         a(
             f"<li><code>{_esc(k)}</code>: {_esc(v['model'])}, {_esc(v['family'])}: V = "
@@ -531,3 +542,178 @@ def render_html(study: Any, svgs: dict[str, str], findings: list[str]) -> str:
     a("<h3>Configuration of this run</h3>" + _config_html(clean(R["config"])))
     a("</main><script>" + plot_script() + "</script></body></html>")
     return "\n".join(parts)
+
+
+# ----------------------------------------------------------------------------------
+# the "Two links" section
+# ----------------------------------------------------------------------------------
+def _signed(v: float, digits: int) -> str:
+    return f"{v:+.{digits}f}".replace("-", "−")
+
+
+def _pf(ok: bool | None) -> str:
+    if ok is None:
+        return "<td>not judged</td>"
+    return f'<td class="{"pass" if ok else "fail"}">{"pass" if ok else "FAIL"}</td>'
+
+
+def _modes_html(md: dict[str, Any]) -> str:
+    h = [f"<h3 id='two-links-modes'>Natural frequencies against the exact chain</h3><p>De "
+         f"Luca &amp; Siciliano's arm (<code>--set params=deluca</code>, "
+         f"{md['elements_per_link']} Euler-Bernoulli elements per link) linearised at the "
+         "straight pose, against the exact Euler-Bernoulli frequency equation of the chain "
+         "with its hubs and payload (<code>flexlink.models.arm_reference</code>: transfer "
+         "matrices, numpy and scipy only, independent of the FE code; the tests use the "
+         f"same). Tolerance stated and tested: {md['tolerance']:g} relative.</p>",
+         "<table class='arm-modes'><tr><th class='l'>Joints 1, 2</th><th>Mode</th>"
+         "<th>arm, FE (rad/s)</th><th>exact chain (rad/s)</th><th>relative error</th></tr>"]  # fmt: skip
+    for c in md["cases"]:
+        for i, (f, r, e) in enumerate(zip(c["fe_rad_s"], c["exact_rad_s"], c["rel_err"],
+                                          strict=True)):  # fmt: skip
+            lab = _esc(", ".join(c["joints"])) if i == 0 else ""
+            h.append(f"<tr><td class='l'>{lab}</td><td>{i + 1}</td><td>{f:.6f}</td>"
+                     f"<td>{r:.6f}</td><td>{e:.2e}</td></tr>".replace("-", "−"))  # fmt: skip
+    h.append("</table><p class='small'>Free joints are frictionless pins (a driven joint "
+             "without feedback linearises the same way); their rigid-body modes (ω = 0) are "
+             "left out. The frequencies De Luca &amp; Siciliano print are per-link "
+             "clamped-mass basis frequencies, not the arm's natural frequencies.</p>")  # fmt: skip
+    return "".join(h)
+
+
+def _arm_control_html(c: dict[str, Any]) -> str:
+    from .prose import two_links_notes
+
+    tg = ", ".join(f"{k.replace('theta_', 'θ')} = {v:g}°" for k, v in c["targets_deg"].items())
+    h = ["<h3 id='two-links-control'>LQR against decentralised joint PD on the nonlinear arm"
+         f"</h3><p>Step from the straight pose to {_esc(tg)}; {c['t_end']:g} s sampled at "
+         f"{1 / c['dt']:g} Hz, the closed loop simulated on the <b>nonlinear</b> arm "
+         "(<code>flexlink step arm --lqr|--pid --set params=deluca --set zeta=0.02 --set "
+         "J_stator_2=0.01 --target theta_1=30deg --target theta_2=-20deg --t-end "
+         f"{c['t_end']:g} --dt {c['dt']:g} --json</code>). Table 5.1 per joint (settling, "
+         "overshoot, steady-state error) and per link (|α_k| ≤ 10°).</p>"]  # fmt: skip
+    cols = ("rise_time", "settling_time", "overshoot_pct", "steady_state_error_pct",
+            "max_deflection_deg")  # fmt: skip
+    h.append("<table class='arm-control'><tr><th class='l'>Controller</th><th class='l'>Joint"
+             "</th>" + "".join(f"<th>{_esc(METRIC_LABELS[k])}</th>" for k in cols)
+             + "<th>Peak |τ| (N m)</th><th>Table 5.1 (joint)</th></tr>")  # fmt: skip
+    for kind, lab in (("lqr", "LQR"), ("pd", "joint PD")):
+        d = c.get(kind)
+        if not d:
+            continue
+        for j, (name, m) in enumerate(sorted(d["outputs"].items())):
+            k = name.rpartition("_")[2]
+            h.append(f"<tr><td class='l'>{lab if j == 0 else ''}</td><td class='l'>θ{k}</td>"
+                     + "".join(f"<td>{_fmt(m.get(q))}</td>" for q in cols)
+                     + f"<td>{_fmt(m.get('peak_voltage'))}</td>"
+                     + _pf(m["specs"]["passed"]) + "</tr>")  # fmt: skip
+    h.append("</table>")
+    h.append("<table class='arm-specs'><tr><th class='l'>Controller</th><th class='l'>Item</th>"
+             "<th>Value</th><th>Limit</th><th class='l'>Unit</th><th>Pass</th></tr>")  # fmt: skip
+    for kind, lab in (("lqr", "LQR"), ("pd", "joint PD")):
+        d = c.get(kind)
+        if not d:
+            continue
+        rows = []
+        for name, m in sorted(d["outputs"].items()):
+            for spec, r in m["specs"]["table"].items():
+                rows.append((f"θ{name[-1]}: {_SPEC_LABELS.get(spec, spec)}", r.get("value"),
+                             r.get("limit"), r.get("unit", ""), r.get("passed")))  # fmt: skip
+        for name, v in sorted(d["links"].items()):
+            rows.append((f"link {name[-1]}: max |α{name[-1]}|", abs(v["max_deflection_deg"]),
+                         v["limit_deg"], "deg", v["passed"]))  # fmt: skip
+        for name, v in sorted(d["inputs"].items()):
+            rows.append((f"joint {name[-1]}: peak |u{name[-1]}|", v["peak"], v["limit"],
+                         v["unit"], v["passed"]))  # fmt: skip
+        for i, (item, val, limit, unit, ok) in enumerate(rows):
+            h.append(f"<tr><td class='l'>{lab if i == 0 else ''}</td><td class='l'>{_esc(item)}"
+                     f"</td><td>{_fmt(val)}</td><td>{_fmt(limit) if limit is not None else 'none'}"
+                     f"</td><td class='l'>{_esc(unit)}</td>{_pf(ok)}</tr>")  # fmt: skip
+        verdict = "pass" if d["passed"] else "FAIL"
+        msg = f" ({_esc(d['message'])})" if d.get("message") else ""
+        h.append(f"<tr><td class='l'></td><td class='l'><b>all of Table 5.1</b>{msg}</td>"
+                 f"<td></td><td></td><td></td><td class='{verdict.lower()}'>{verdict}</td></tr>")  # fmt: skip
+    h.append("</table>")
+    notes = two_links_notes({"control": c}).get("control", [])
+    h.append("<div class='reasons'><b>About this comparison</b><ul>"
+             + "".join(f"<li>{_esc(n)}</li>" for n in notes) + "</ul></div>")  # fmt: skip
+    return "".join(h)
+
+
+def _rig_2dsfl_html(r: dict[str, Any]) -> str:
+    from .prose import two_links_notes
+
+    f = r["fit"]
+    h = ["<h3 id='two-links-2dsfl'>The real two-link rig: the lab's LQR run replayed</h3>"
+         f"<p>The Quanser 2DSFL log <code>lqr_full_10deg.mat</code> ({r['duration_s']:.1f} s, "
+         f"{r['n_samples']} samples at 500 Hz, both stages tracking smoothed square waves; "
+         "measured by a university lab, MIT licence, shipped in "
+         "<code>flexlink/rig/data/2dsfl/</code>) replayed through <code>arm</code> with "
+         "<code>params=2dsfl</code> in closed loop with the lab's own gains (K1, K2 from the "
+         "file), from the log's first sample, with the measured references: exactly "
+         f"<code>{_esc(r['command'])}</code>. NRMSE fit, 100 % = perfect, over the whole "
+         "log:</p>",
+         "<table class='arm-fit'><tr><th class='l'>Output</th><th>θ₁</th><th>α₁</th>"
+         "<th>θ₂</th><th>α₂</th></tr><tr><td class='l'>fit (%)</td>"
+         + "".join(f"<td>{_fmt(f[k])}</td>" for k in ("theta_1", "alpha_1", "theta_2",
+                                                     "alpha_2"))
+         + "</tr></table>"]  # fmt: skip
+    h.append(
+        "<table class='arm-fit-steps'><tr><th class='l'>Joint</th><th>steps</th>"
+        "<th>median θ fit per step (%)</th><th>median α fit per step (%)</th></tr>"
+    )
+    for k, v in r["steps"].items():
+        h.append(f"<tr><td class='l'>{_esc(k.replace('_', ' '))}</td><td>{v['n_steps']}</td>"
+                 f"<td>{_fmt(v['theta_fit_median'])}</td><td>{_fmt(v['alpha_fit_median'])}</td>"
+                 "</tr>")  # fmt: skip
+    h.append("</table>")
+    notes = two_links_notes({"rig_2dsfl": r}).get("rig", [])
+    h.append("<div class='reasons'><b>What limits the fits</b><ul>"
+             + "".join(f"<li>{_esc(n)}</li>" for n in notes) + "</ul></div>")  # fmt: skip
+    return "".join(h)
+
+
+def _animation_html(aid: str, caption: str, svg: str) -> str:
+    return (f"<figure class='fl-figure fl-anim-figure' id='{aid}'>{svg}<figcaption>"
+            f"{_esc(caption)}. File: <a href='figures/{aid}.svg'>SVG</a> (animated, opens in "
+            "a browser).</figcaption></figure>")  # fmt: skip
+
+
+def two_links_html(study: Any, fig: Any) -> str:
+    """The section "Two links" (``results["two_links"]``, its figures and animation)."""
+    T = study.results.get("two_links") or {}
+    if not T:
+        return ""
+    h = ["<h2 id='two-links'>8. Two links: the serial flexible arm</h2><p>The thesis's "
+         "future work ends with two- and three-link flexible manipulators. "
+         "<code>arm</code> is a planar serial chain of flexible links in floating frames "
+         "with the full nonlinear rigid-body coupling (docs/arm.md). This section checks its "
+         "modes against an exact reference, maps them over the elbow angle, compares two "
+         "controllers on the nonlinear arm and replays a real two-link rig's log.</p>"]  # fmt: skip
+    if "modes" in T:
+        h.append(_modes_html(T["modes"]))
+    pm = T.get("pose_map")
+    if pm:
+        fr, lk = pm["free"], pm["locked"]
+        i90 = min(range(len(pm["angle_deg"])), key=lambda i: abs(pm["angle_deg"][i] - 90))
+        step = pm["angle_deg"][1] - pm["angle_deg"][0]
+
+        def ch(rows: list, i: int, m: int) -> str:
+            return _signed(100 * (rows[i][m] / rows[0][m] - 1), 2 if m == 0 else 1)
+
+        h.append("<h3 id='two-links-pose'>Pose map</h3><p>The linearisation depends on the "
+                 "pose: the first two natural frequencies against the elbow angle q₂ from 0 "
+                 f"to 180° in {step:g}° steps (<code>flexlink.models.arm.pose_map</code>). "
+                 f"At {pm['angle_deg'][i90]:g}° the second frequency is {ch(fr, i90, 1)} % "
+                 f"(joints driven without feedback) and {ch(lk, i90, 1)} % (joints locked) "
+                 f"from the straight pose; the first moves by {ch(fr, i90, 0)} % and "
+                 f"{ch(lk, i90, 0)} %.</p>")  # fmt: skip
+        h.append(fig("fig_arm_pose"))
+    if "control" in T:
+        h.append(_arm_control_html(T["control"]))
+        h.append(fig("fig_arm_control"))
+        for aid, (cap, svg) in study.animations.items():
+            h.append(_animation_html(aid, cap, svg))
+    if "rig_2dsfl" in T:
+        h.append(_rig_2dsfl_html(T["rig_2dsfl"]))
+        h.append(fig("fig_arm_2dsfl"))
+    return "\n".join(h)

@@ -42,6 +42,7 @@ from .thesis_data import (
     TABLE_5_1,
     TABLES,
 )
+from .two_links import sec_two_links
 
 __all__ = ["StudyConfig", "Study", "run_study", "SECTIONS", "OpenLoopInputs", "Designs"]
 
@@ -73,6 +74,14 @@ class StudyConfig:
         Run the emulated rig (else its rows are left empty).
     seed : int
         Seed of the emulated rig and the automatic design.
+    arm_t_end, arm_dt : float
+        "Two links": horizon (s) and sample period (s) of the nonlinear arm's closed loops.
+    arm_pose_step_deg : float
+        Elbow-angle step of the pose map (deg).
+    arm_frame_dt : float
+        Simulated time between frames of the arm's animation (s).
+    arm_log_window : float
+        Seconds of the 2DSFL log shown in its figure (the fits use all of it).
     """
 
     t_end: float = 5.0
@@ -85,6 +94,11 @@ class StudyConfig:
     rig: bool = True
     seed: int = 2024
     quick: bool = False
+    arm_t_end: float = 2.5
+    arm_dt: float = 2e-3
+    arm_pose_step_deg: float = 10.0
+    arm_frame_dt: float = 0.04
+    arm_log_window: float = 20.0
 
     @classmethod
     def quick_config(cls) -> StudyConfig:
@@ -98,6 +112,10 @@ class StudyConfig:
             am_conv=(1, 2, 3),
             auto_budget=(16, 1, 8),
             quick=True,
+            arm_t_end=1.0,
+            arm_pose_step_deg=30.0,
+            arm_frame_dt=0.05,
+            arm_log_window=6.0,
         )
 
 
@@ -229,12 +247,14 @@ class Study:
     traces: dict[str, dict[str, Any]] = field(default_factory=dict)
     figures: list[FigureSpec] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
+    #: animated SVGs of the report: id -> (caption, SVG text)
+    animations: dict[str, tuple[str, str]] = field(default_factory=dict)
     _models: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.results.setdefault("format", "flexlink-reproduce/1")
         self.results.setdefault("config", asdict(self.config))
-        for k in ("models", "inputs", "studies", "controllers", "tables", "beyond"):
+        for k in ("models", "inputs", "studies", "controllers", "tables", "beyond", "two_links"):
             self.results.setdefault(k, {})
 
     # -- models -------------------------------------------------------------------
@@ -1045,6 +1065,7 @@ SECTIONS: tuple[str, ...] = (
     "Chapter 5: control",
     "beyond: design, shaping, LQG, robustness",
     "beyond: convergence in N",
+    "two links: the serial arm",
 )
 
 
@@ -1075,6 +1096,7 @@ def run_study(config: StudyConfig | None = None, *,
     designs = section(sec_ch5, inputs)
     section(sec_beyond, designs)
     section(sec_convergence)
+    section(sec_two_links)
     if progress is not None:
         progress("done", n, n)
     return s
