@@ -15,6 +15,7 @@ import re
 import shutil
 from html.parser import HTMLParser
 
+import numpy as np
 import pytest
 
 from flexlink.study import StudyConfig, reproduce
@@ -230,6 +231,35 @@ def test_png_on_request_has_the_figure_width(run):
     assert width == WIDTH_PX and height > 200
 
 
+def test_two_links_section(run):
+    """The "Two links" section: its tables filled, its figures and the animation inline."""
+    _, study, page, R = run
+    assert "<h2 id='two-links'>" in page and "href='#two-links'" in page
+    T = R["two_links"]
+    assert {"modes", "pose_map", "control", "rig_2dsfl", "animation"} <= set(T)
+    tables = {tb["attrs"].get("class"): tb for tb in _tables(page)}
+    modes = tables["arm-modes"]["rows"]
+    n = sum(len(c["fe_rad_s"]) for c in T["modes"]["cases"])
+    assert len(modes) == 1 + n
+    assert all(abs(float(r[-1].replace("−", "-"))) <= 1e-4 for r in modes[1:])
+    ctl = tables["arm-control"]["rows"]
+    assert [r[1] for r in ctl[1:]] == ["θ1", "θ2", "θ1", "θ2"]
+    specs = tables["arm-specs"]["rows"]
+    items = [r[1] for r in specs[1:]]
+    for want in ("link 1: max |α1|", "link 2: max |α2|", "joint 1: peak |u1|"):
+        assert want in items
+    assert {r[-1] for r in specs[1:]} <= {"pass", "FAIL", "not judged"}
+    fit = tables["arm-fit"]["rows"]
+    assert fit[0][1:] == ["θ₁", "α₁", "θ₂", "α₂"]
+    want = [T["rig_2dsfl"]["fit"][k] for k in ("theta_1", "alpha_1", "theta_2", "alpha_2")]
+    got = [float(v.replace("−", "-")) for v in fit[1][1:]]
+    np.testing.assert_allclose(got, want, atol=0.051)
+    for fid in ("fig_arm_pose", "fig_arm_control", "fig_arm_2dsfl"):
+        assert f"<figure class='fl-figure' id='{fid}'" in page
+    assert page.count('<svg xmlns="http://www.w3.org/2000/svg" class="fl-anim"') == 1
+    assert '<animate attributeName="points"' in page
+
+
 # ----------------------------------------------------------------------------------
 # in a real browser
 # ----------------------------------------------------------------------------------
@@ -295,6 +325,18 @@ def test_report_in_chromium(run):
             ov.dblclick()
             assert page.locator("figure#fig5_14 g.fl-panel").first.get_attribute(
                 "data-view") is None  # fmt: skip
+            # the arm's animation plays (SMIL): two times, two drawings; a click pauses it
+            anim = page.locator("figure#anim_arm svg.fl-anim")
+            anim.scroll_into_view_if_needed()
+            assert anim.is_visible() and anim.bounding_box()["width"] > 600
+            pts = anim.evaluate("""s => { s.pauseAnimations(); const out = [];
+                for (const t of [0.1, 0.6]) { s.setCurrentTime(t);
+                  const p = s.querySelector('polyline.fl-anim-link[data-link="2"]');
+                  out.push([...p.animatedPoints].map(q => q.x + ',' + q.y).join(' ')); }
+                s.unpauseAnimations(); return out; }""")
+            assert pts[0] and pts[0] != pts[1]
+            anim.click()
+            assert anim.get_attribute("data-paused") == "true"
             assert not errors, errors
             # without scripts the static SVG is all there is, and complete
             ctx = browser.new_context(java_script_enabled=False)
