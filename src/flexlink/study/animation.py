@@ -206,12 +206,13 @@ def render_arm_animation(runs: Sequence[AnimatedRun], *, aid: str, caption: str,
         out.append(f'<line x1="{bx0:.1f}" x2="{bx1:.1f}" y1="{by:.1f}" y2="{by:.1f}" '
                    'stroke="#555" stroke-width="1"/>')  # fmt: skip
         step = 0.5 if T <= 4 else 1.0
-        for tk in np.arange(0.0, T + 1e-9, step):
+        ticks = np.arange(0.0, T + 1e-9, step)
+        for i, tk in enumerate(ticks):
             X = bx0 + (bx1 - bx0) * tk / T
+            unit = " s" if i == len(ticks) - 1 else ""
             out.append(f'<line x1="{X:.1f}" x2="{X:.1f}" y1="{by - 4:.1f}" y2="{by + 4:.1f}" '
                        f'stroke="#555"/><text x="{X:.1f}" y="{by + 18:.1f}" '
-                       f'text-anchor="middle">{tk:g}</text>')  # fmt: skip
-        out.append(f'<text x="{bx1 + 4:.1f}" y="{by + 18:.1f}">s</text>')
+                       f'text-anchor="middle">{tk:g}{unit}</text>')  # fmt: skip
         xs = [bx0 + (bx1 - bx0) * v / T for v in times[j]] + [bx1]
         out.append(
             f'<circle class="fl-anim-clock" r="5" fill="{r.color}" cx="{bx0:.1f}" cy="{by:.1f}">'

@@ -348,9 +348,10 @@ def two_links_notes(T: dict[str, Any]) -> dict[str, list[str]]:
             "and discretised at the sample period; PD: a rigid joint loop at 0.3 × the "
             "lowest locked-joint frequency, damping 0.7). Neither is tuned for Table 5.1.",
             "De Luca's elbow has no stator inertia (J_stator_2 = 0): then the elbow torque's "
-            "reaction acts on link 1's bare tip rotation, a stiff FE mode that any sampled "
-            "loop destabilises within 10 ms. The control study gives the elbow servo's "
-            "housing 0.01 kg m² and the links 2 % modal damping.",
+            "reaction acts on link 1's bare tip rotation, a stiff FE mode (~10⁴ rad/s) that "
+            "the sampled loops destabilise (docs/arm.md: at 1 kHz both blow up within "
+            "10 ms). The control study gives the elbow servo's housing 0.01 kg m² and the "
+            "links 2 % modal damping.",
             "The inputs are torques (N m): Table 5.1's limit is a voltage (10 V), so |u_k| "
             "is reported with its peak and not judged (no torque limit is defined for this "
             "arm).",
@@ -359,11 +360,13 @@ def two_links_notes(T: dict[str, Any]) -> dict[str, list[str]]:
     if r:
         sl = r["closed_loop_slowest"]
         lk = r["locked_joints_first_rad_s"]
+        cp = r["coupling"]
         notes["rig"] = [
             "The replay runs on the arm linearised at the straight pose (exact ZOH on the "
-            f"log's 2 ms grid, {r['n_states']} states), as flexlink compare does; the joint "
-            "angles stay within a few tens of degrees, where the linearisation holds "
-            "(docs/arm.md compares it with the nonlinear arm over the first 5 s).",
+            f"log's 2 ms grid, {r['n_states']} states), as flexlink compare does; in the log "
+            f"|θ₁| ≤ {r['max_abs_deg']['theta_1']:.1f}° and |θ₂| ≤ "
+            f"{r['max_abs_deg']['theta_2']:.1f}° (docs/arm.md compares the linearised with "
+            "the nonlinear arm over the first 5 s: the fits agree within 1.8 points).",
             "Link 1's ringing: between steps the lab's link 1 rings at about 12.3–12.7 rad/s "
             "with a damping ratio of a few percent (the data's README, measured outside "
             "flexlink). Under the lab's gains the replayed arm has no such lightly damped "
@@ -371,9 +374,13 @@ def two_links_notes(T: dict[str, Any]) -> dict[str, list[str]]:
             f"(ζ {sl[0]['zeta']:.2f}) and {sl[1]['omega_n']:.1f} rad/s (ζ {sl[1]['zeta']:.2f}); "
             f"with every joint locked the arm's first frequency is {lk[0]:.1f} rad/s. The "
             "model's α₁ dies out where the lab's keeps ringing.",
-            "The coupling of stage 1 into stage 2 is under-predicted: when joint 1 slews, "
-            "the lab's θ₂ and α₂ swing by more than the model's (the second servo rides on "
-            "link 1's tip).",
+            "The coupling of stage 1 into stage 2 is under-predicted: in the 1.5 s after "
+            "each step of joint 1 (joint 2 holding), the largest |θ₂ − r₂| is "
+            f"{cp['theta_2_log_deg']:.2f}° in the log and {cp['theta_2_sim_deg']:.2f}° in the "
+            f"model, the largest |α₂| {cp['alpha_2_log_deg']:.2f}° and "
+            f"{cp['alpha_2_sim_deg']:.2f}° (medians over {cp['n_windows']} steps): the second "
+            "servo rides on link 1's tip, and the model under-predicts how much link 1's "
+            "motion excites it.",
             "α₁ reads exactly 0 for the log's first second (the strain-gauge channel starts "
             "late), and the NRMSE fit of a small signal is sensitive to every such offset; "
             "per step the median fits are "

@@ -564,7 +564,8 @@ def _modes_html(md: dict[str, Any]) -> str:
          "straight pose, against the exact Euler-Bernoulli frequency equation of the chain "
          "with its hubs and payload (<code>flexlink.models.arm_reference</code>: transfer "
          "matrices, numpy and scipy only, independent of the FE code; the tests use the "
-         f"same). Tolerance stated and tested: {md['tolerance']:g} relative.</p>",
+         f"same). Tolerance stated and tested: {md['tolerance']:.0e} relative.</p>".replace(
+             "e-0", "e−"),
          "<table class='arm-modes'><tr><th class='l'>Joints 1, 2</th><th>Mode</th>"
          "<th>arm, FE (rad/s)</th><th>exact chain (rad/s)</th><th>relative error</th></tr>"]  # fmt: skip
     for c in md["cases"]:
@@ -678,6 +679,34 @@ def _animation_html(aid: str, caption: str, svg: str) -> str:
             "a browser).</figcaption></figure>")  # fmt: skip
 
 
+def _what_was_run_html(T: dict[str, Any]) -> str:
+    """What this run computed, with the reductions that keep reproduce fast."""
+    items = []
+    md, pm, c, r = (T.get(k) for k in ("modes", "pose_map", "control", "rig_2dsfl"))
+    if md:
+        items.append(f"{len(md['cases'])} joint cases × {md['n_modes']} frequencies, "
+                     f"{md['elements_per_link']} elements per link, against the exact chain")  # fmt: skip
+    if pm:
+        step = pm["angle_deg"][1] - pm["angle_deg"][0]
+        items.append(f"pose map: {len(pm['angle_deg'])} elbow angles ({step:g}° steps) × "
+                     "2 joint configurations")  # fmt: skip
+    if c:
+        items.append(f"2 closed loops on the nonlinear arm: {c['t_end']:g} s each, sampled at "
+                     f"{1 / c['dt']:g} Hz (the 2DSFL's rate; the implicit integrator's internal "
+                     "step is at most 1 ms), a shorter horizon than the thesis's 5 s steps to "
+                     "keep flexlink reproduce under 10 s; add --t-end 5 to the command below "
+                     "for the full step")  # fmt: skip
+    a = T.get("animation")
+    if a:
+        items.append(f"the animation: the two runs' states, a frame every {a['frame_dt']:g} s "
+                     f"({a['frames']} frames per run)")  # fmt: skip
+    if r:
+        items.append(f"one closed-loop replay of the whole 2DSFL log ({r['n_samples']} samples) "
+                     f"through the linearised arm ({r['n_states']} states)")  # fmt: skip
+    return ("<p class='small'><b>What was run:</b> " + "; ".join(_esc(i) for i in items)
+            + ".</p>")  # fmt: skip
+
+
 def two_links_html(study: Any, fig: Any) -> str:
     """The section "Two links" (``results["two_links"]``, its figures and animation)."""
     T = study.results.get("two_links") or {}
@@ -689,6 +718,7 @@ def two_links_html(study: Any, fig: Any) -> str:
          "with the full nonlinear rigid-body coupling (docs/arm.md). This section checks its "
          "modes against an exact reference, maps them over the elbow angle, compares two "
          "controllers on the nonlinear arm and replays a real two-link rig's log.</p>"]  # fmt: skip
+    h.append(_what_was_run_html(T))
     if "modes" in T:
         h.append(_modes_html(T["modes"]))
     pm = T.get("pose_map")

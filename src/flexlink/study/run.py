@@ -94,7 +94,7 @@ class StudyConfig:
     rig: bool = True
     seed: int = 2024
     quick: bool = False
-    arm_t_end: float = 2.5
+    arm_t_end: float = 2.0
     arm_dt: float = 2e-3
     arm_pose_step_deg: float = 10.0
     arm_frame_dt: float = 0.04

@@ -197,7 +197,28 @@ def compare_2dsfl() -> tuple[dict[str, Any], dict[str, Any]]:
             tr[f"{q}_{k}_log"] = np.asarray(log.col(q, k))
             tr[f"{q}_{k}_sim"] = np.asarray(sim[f"{q}_{k}"])
         tr[f"reference_{k}"] = np.asarray(log.col("reference", k))
+    res["max_abs_deg"] = {f"theta_{k}": float(np.rad2deg(np.max(np.abs(tr[f"theta_{k}_log"]))))
+                          for k in log.joints}  # fmt: skip
+    res["coupling"] = _coupling(tr, [st["t_start"] - float(log.t[0]) for st in r["steps"]
+                                     if st.get("joint") == 1])  # fmt: skip
     return res, tr
+
+
+def _coupling(tr: dict[str, Any], starts: list[float], span: float = 1.5) -> dict[str, Any]:
+    """How much joint 1's steps move stage 2 (which holds): log against model."""
+    t = tr["t"]
+    r2 = tr["reference_2"]
+    rows = []
+    for t0 in starts:
+        w = (t >= t0) & (t < t0 + span)
+        if not w.any() or np.ptp(r2[w]) > 1e-9:  # joint 2 moving too: not a clean window
+            continue
+        rows.append([np.max(np.abs(tr[f"theta_2_{s}"][w] - r2[w])) for s in ("log", "sim")]
+                    + [np.max(np.abs(tr[f"alpha_2_{s}"][w])) for s in ("log", "sim")])  # fmt: skip
+    med = np.rad2deg(np.median(np.array(rows), axis=0)) if rows else [np.nan] * 4
+    keys = ("theta_2_log_deg", "theta_2_sim_deg", "alpha_2_log_deg", "alpha_2_sim_deg")
+    return {"window_s": span, "n_windows": len(rows),
+            **{k: float(v) for k, v in zip(keys, med, strict=True)}}  # fmt: skip
 
 
 # ----------------------------------------------------------------------------------
