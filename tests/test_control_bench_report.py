@@ -23,3 +23,5 @@ def test_bench_section_table_and_figure():
     assert all(len(p.series) == len(b["rows"]) for p in fig.panels)
     limits = [m.y for m in fig.panels[2].marks if m.kind == "limit"]
     assert sorted(limits) == [-10.0, 10.0]
+    bands = [(m.y, m.y2) for p in fig.panels for m in p.marks if m.kind == "band"]
+    assert bands[1:] == [(-10.0, 10.0), (-10.0, 10.0)] and bands[0] == (78.4, 81.6)

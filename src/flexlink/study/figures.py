@@ -101,9 +101,10 @@ class Mark:
     """A reference drawn on a panel.
 
     ``kind`` is ``"limit"`` (Table 5.1, dashed red), ``"thesis"`` (a value the thesis
-    printed: a grey point at ``(x, y)``, or a dotted grey line when only ``y`` is known)
-    or ``"guide"`` (e.g. the 80° target, dotted grey). ``y`` alone: a horizontal line;
-    ``x`` alone: a vertical line; both: a point.
+    printed: a grey point at ``(x, y)``, or a dotted grey line when only ``y`` is known),
+    ``"guide"`` (e.g. the 80° target, dotted grey) or ``"band"`` (an allowed region,
+    light green: ``y`` to ``y2``, over ``x`` to ``x2`` when given, else the whole x
+    range). ``y`` alone: a horizontal line; ``x`` alone: a vertical line; both: a point.
     """
 
     kind: str
@@ -111,9 +112,13 @@ class Mark:
     y: float | None = None
     x: float | None = None
     model: str | None = None  # colour of a thesis value: the model it belongs to
+    y2: float | None = None  # upper edge of a band
+    x2: float | None = None  # right edge of a band
 
     @property
     def color(self) -> str:
+        if self.kind == "band":
+            return "#2e7d32"
         if self.kind == "limit":
             return MODEL_COLORS["limit"]
         if self.kind == "thesis":
@@ -255,7 +260,7 @@ def _axes(panel: Panel, x0: float, y0: float, w: float, h: float) -> _Axes:
         if m.x is not None and m.y is not None:
             xs.append(np.array([m.x]))
         if m.y is not None and panel.xlim is None:
-            ys.append(np.array([m.y]))
+            ys.append(np.array([m.y] if m.y2 is None else [m.y, m.y2]))
     if panel.logx:
         xs = [np.log10(np.where(a > 0, a, np.nan)) for a in xs]
     if panel.logy:
@@ -337,6 +342,8 @@ def _legend_items(panel: Panel) -> list[tuple[str, str, str, str | None]]:
         seen.add(m.label)
         if m.kind == "limit":
             items.append((m.label, m.color, "6,4", None))
+        elif m.kind == "band":
+            items.append((m.label, m.color, "", None))
         elif m.kind == "thesis":
             point = m.x is not None and m.y is not None
             items.append((m.label, m.color, "" if point else "1.5,3",
@@ -425,6 +432,20 @@ def _svg_panel(spec: FigureSpec, k: int, panel: Panel, px: float, py: float, pw:
     big = 1e6
     for m in panel.marks:
         color = m.color
+        if m.kind == "band":  # an allowed region: a light rectangle
+            xa = (
+                ax.x0 - big if m.x is None else float(ax.px(np.array([m.x]), np.array([1.0]))[0][0])
+            )
+            xb = ax.x0 + ax.w + big
+            if m.x2 is not None:
+                xb = float(ax.px(np.array([m.x2]), np.array([1.0]))[0][0])
+            ya, yb = ax.px(np.array([1.0, 1.0]), np.array([m.y, m.y2]))[1]
+            # a closed polyline (not a rect) so that the report's zoom redraws it too
+            BX, BY = np.array([xa, xb, xb, xa, xa]), np.array([ya, ya, yb, yb, ya])
+            out.append(f'<polyline class="fl-m fl-band" data-label="{_esc(m.label)}" '
+                       f'fill="{color}" fill-opacity="0.12" stroke="none" '
+                       f'points="{_points(BX, BY)}"/>')  # fmt: skip
+            continue
         dash = {"limit": "6,4"}.get(m.kind, "1.5,3")
         if m.x is not None and m.y is not None:
             mid, d = _marker_def(spec.fid, "diamond-open", color)
@@ -557,6 +578,16 @@ def render_png(spec: FigureSpec, dpi: int = 100) -> bytes:
         for k, panel in enumerate(spec.panels):
             ax = axes[k // ncols][k % ncols]
             for m in panel.marks:
+                if m.kind == "band":
+                    bk = {"color": m.color, "alpha": 0.12, "lw": 0, "label": m.label}
+                    if m.x is None and m.x2 is None:
+                        ax.axhspan(m.y, m.y2, **bk)
+                    else:
+                        right = max(float(np.nanmax(np.asarray(s.x, float)))
+                                    for s in panel.series) if panel.series else m.x  # fmt: skip
+                        ax.fill_between([m.x or 0.0, right if m.x2 is None else m.x2],
+                                        m.y, m.y2, **bk)  # fmt: skip
+                    continue
                 kw: dict[str, Any] = {"lw": 1.1, "color": m.color}
                 kw["ls"] = (0, (6, 4)) if m.kind == "limit" else (0, (1.5, 3))
                 if m.x is not None and m.y is not None:

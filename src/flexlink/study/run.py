@@ -1097,16 +1097,23 @@ def sec_bench(s: Study) -> None:
                    "full bench: flexlink bench-controllers lumped --rig virtual",
         "rows": rows, "skipped": dict(b.skipped)}  # fmt: skip
     lt, la = _limit_marks()
-    vmax = TABLE_5_1["peak_voltage"]
+    vmax, amax = TABLE_5_1["peak_voltage"], TABLE_5_1["max_deflection_deg"]
+    ts, t_end = TABLE_5_1["settling_time"], b.t_end
+    band = "Table 5.1: allowed"
     s.figure("fig_bench", "Controllers on one bench (lumped, 80° step, nominal plant): hub "
-             "angle, tip deflection and voltage of each controller at 1 kHz; red dashed: the "
-             "Table 5.1 limits (edges of the allowed bands: overshoot, settling time, |α|, "
-             "|V|).",
+             "angle, tip deflection and voltage of each controller at 1 kHz. Green bands: "
+             "where Table 5.1 allows the curve (θ within the 2 % settling band after the "
+             "settling-time limit, |α| and |V| within their limits); red dashed: the "
+             "overshoot and settling-time limits.",
              [Panel(th_s, "hub angle θ (deg)", title="(a) hub angle",
-                    marks=[Mark("guide", "80° target", y=TARGET_DEG), *lt]),
-              Panel(al_s, "tip deflection α (deg)", title="(b) tip deflection", marks=la),
+                    marks=[Mark("band", band, y=0.98 * TARGET_DEG, y2=1.02 * TARGET_DEG,
+                                x=ts, x2=t_end),
+                           Mark("guide", "80° target", y=TARGET_DEG), *lt]),
+              Panel(al_s, "tip deflection α (deg)", title="(b) tip deflection",
+                    marks=[Mark("band", band, y=-amax, y2=amax), *la]),
               Panel(v_s, "voltage V (V)", title="(c) applied voltage",
-                    marks=[Mark("limit", "Table 5.1 limit", y=vmax),
+                    marks=[Mark("band", band, y=-vmax, y2=vmax),
+                           Mark("limit", "Table 5.1 limit", y=vmax),
                            Mark("limit", "Table 5.1 limit", y=-vmax)])],
              ncols=3)  # fmt: skip
 
