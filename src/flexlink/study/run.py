@@ -1059,7 +1059,7 @@ def sec_convergence(s: Study) -> None:
 
 #: the controllers of the report's (reduced) bench, its step horizon (s)
 BENCH_REPORT_KINDS: tuple[str, ...] = ("pd", "mpc", "smc")
-BENCH_REPORT_T_END = 1.2
+BENCH_REPORT_T_END = 1.0
 #: colours (report models) and variants of the bench figure's controllers
 _BENCH_STYLE = (("lumped", 0), ("beam", 1), ("assumed-modes", 2), ("thesis-rayleigh", 3),
                 ("other", 4), ("rig", 0), ("lumped", 2), ("beam", 3), ("other", 1))  # fmt: skip
@@ -1067,7 +1067,7 @@ _BENCH_STYLE = (("lumped", 0), ("beam", 1), ("assumed-modes", 2), ("thesis-rayle
 
 def sec_bench(s: Study) -> None:
     """Controllers on one bench (issue 12): a reduced ``bench-controllers lumped`` — the
-    PD, MPC and sliding mode on the nominal plant, 1.2 s — for ``make reproduce``'s time
+    PD, MPC and sliding mode on the nominal plant, 1.0 s — for ``make reproduce``'s time
     budget; the full bench (nine controllers, five perturbed plants, the emulated rig) is
     ``flexlink bench-controllers lumped --rig virtual``. One figure overlays the
     controllers' θ, α and V with the Table 5.1 limits (the edges of the allowed bands)."""
