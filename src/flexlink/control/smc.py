@@ -312,9 +312,16 @@ def sliding_mode(
             f"boundary layer too thin for {rate_hz:g} Hz: T·eta/phi = {T * eta / phi:.3g} "
             "must be < 1 (widen --boundary-layer or lower eta)"
         )
-    plants = _uncertain_plants(plant) if isinstance(uncertain, str) else list(uncertain or [])
     if isinstance(uncertain, str) and uncertain != "default":
         raise DesignError(f"uncertain must be plants, 'default' or None; got {uncertain!r}")
+    note = None
+    if isinstance(uncertain, str):
+        try:
+            plants = _uncertain_plants(plant)
+        except DesignError as exc:  # the gain is then chosen on the nominal plant only
+            plants, note = [], str(exc)
+    else:
+        plants = list(uncertain or [])
 
     def make(qv: float) -> SlidingMode:
         return SlidingMode(
@@ -336,6 +343,9 @@ def sliding_mode(
         c = _robust_gain(make, plant, plants, T=T, eta=eta, phi=phi, vmax=vmax,
                          target=math.radians(target_deg))  # fmt: skip
     c.Q = Qm  # the weight of the sliding surface
+    if note is not None:
+        c.design["uncertainty_note"] = note
+        c.design["robust_stable"] = False  # not checked against any perturbed plant
     if T * (c.q + eta / phi) >= 1.0:
         raise DesignError(
             f"reaching law too fast for {rate_hz:g} Hz: T (q + eta/phi) = "
@@ -360,7 +370,7 @@ def _uncertain_plants(plant: LinearModel) -> list[LinearModel]:
     except (KeyError, ValueError, TypeError) as exc:  # not a reloadable bundled model
         raise DesignError(
             f"sliding mode: cannot rebuild {plant.name!r} with perturbed parameters ({exc}); "
-            "pass uncertain=[...] or uncertain=None"
+            "the gain q was chosen on the nominal plant only (pass uncertain=[...])"
         ) from exc
     return out
 

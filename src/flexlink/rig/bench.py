@@ -275,7 +275,14 @@ class BenchResult:
 
 # -- designs --------------------------------------------------------------------------------
 def _design(
-    key: str, lin: LinearModel, specs: Specs, *, target_deg: float, rate_hz: float, seed: int
+    key: str,
+    lin: LinearModel,
+    specs: Specs,
+    *,
+    target_deg: float,
+    rate_hz: float,
+    seed: int,
+    uncertain: Sequence[LinearModel] | None = None,
 ) -> tuple[Controller, dict[str, Any]]:
     vmax = specs.peak_voltage or 10.0
     amax = specs.max_deflection_deg or 10.0
@@ -331,7 +338,14 @@ def _design(
     if key == "smc":
         from ..control.smc import sliding_mode
 
-        c = sliding_mode(lin, rate_hz=rate_hz, target_deg=target_deg, vmax=vmax)
+        # the reaching gain is chosen against the bench's own perturbed plants
+        c = sliding_mode(
+            lin,
+            rate_hz=rate_hz,
+            target_deg=target_deg,
+            vmax=vmax,
+            uncertain="default" if uncertain is None else list(uncertain),
+        )
         return c, {"eta": c.eta, "phi": c.phi, "q": c.q, "gain_design": c.design}
     raise DesignError(f"unknown bench controller {key!r}; known: {list(BENCH_KINDS)}")
 
@@ -478,7 +492,15 @@ def bench_controllers(
     skipped: dict[str, str] = {}
     for key in keys:
         try:
-            c, info = _design(key, lin, specs, target_deg=target_deg, rate_hz=rate_hz, seed=seed)
+            c, info = _design(
+                key,
+                lin,
+                specs,
+                target_deg=target_deg,
+                rate_hz=rate_hz,
+                seed=seed,
+                uncertain=[p for _, p, _ in pert if p is not None] if pert else None,
+            )
         except DesignError as exc:
             skipped[key] = str(exc)
             continue
