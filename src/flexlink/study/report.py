@@ -327,9 +327,11 @@ def _bench_html(bench: dict[str, Any] | None) -> str:
             [(r["name"] + f" ({r['kind']})", r["metrics"]) for r in rows],
             passed=[r["passed"] for r in rows],
         )  # fmt: skip
-        + "<p class='small'>Computation time per sample (median): "
-        + ", ".join(f"{_esc(r['name'])} {1e6 * r['time_per_sample_s']:.0f} µs" for r in rows)
-        + " (the run's machine).</p>"
+        + "<p class='small'>RMS voltage: "
+        + ", ".join(f"{_esc(r['name'])} {_fmt(r['rms_voltage'])} V" for r in rows)
+        + ". The computation time per sample is machine-dependent and so not in these "
+        "(deterministic) results: <code>flexlink bench-controllers lumped</code> prints it, "
+        "<code>benchmarks/bench_mpc.py</code> measures the MPC's.</p>"
     )
 
 

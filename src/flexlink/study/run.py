@@ -1082,7 +1082,6 @@ def sec_bench(s: Study) -> None:
         m["flags"] = list(r.metrics.get("flags", []))
         rows.append({"name": r.name, "kind": r.kind, "metrics": m, "passed": r.specs.passed,
                      "rms_voltage": r.rms_voltage,
-                     "time_per_sample_s": r.time_per_sample_s,
                      "assumptions": r.controller.assumptions()})  # fmt: skip
         model, var = _BENCH_STYLE[i % len(_BENCH_STYLE)]
         res = r.result
