@@ -166,7 +166,8 @@ def test_tables_read_as_text(run):
     assert len(cfg) == 1 and {r[0] for r in cfg[0]["rows"][1:]} >= {"t_end", "seed"}
     assert "<b>B</b>" in page  # matrix B beside A and C
     rob = [tb for tb in tables if tb["rows"] and tb["rows"][0][-1] == "Table 5.1"]
-    assert len(rob) == 3 and all(r[-1] in ("pass", "FAIL", "–") for tb in rob
+    # the beyond loops, robustness (stiffness, payload) and the controllers-on-one-bench tables
+    assert len(rob) == 4 and all(r[-1] in ("pass", "FAIL", "–") for tb in rob
                                  for r in tb["rows"][1:])  # fmt: skip
 
 
