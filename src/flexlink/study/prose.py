@@ -15,6 +15,7 @@ Examples
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 __all__ = [
@@ -321,10 +322,15 @@ def two_links_findings(T: dict[str, Any]) -> list[str]:
     if c and "lqr" in c and "pd" in c:
         a_l = max(abs(v["max_deflection_deg"]) for v in c["lqr"]["links"].values())
         a_p = max(abs(v["max_deflection_deg"]) for v in c["pd"]["links"].values())
+        th = {k: math.degrees(c[k]["outputs"]["theta_1"]["final_value"]) for k in ("lqr", "pd")}
+        verdict = {(True, True): "both meet", (False, False): "neither meets",
+                   (True, False): "only the LQR meets", (False, True): "only the PD meets"}[
+            (bool(c["lqr"]["passed"]), bool(c["pd"]["passed"]))]  # fmt: skip
         out.append(
-            f"On the nonlinear arm, the default LQR deflects the links by up to {a_l:.1f}° "
-            f"(Table 5.1: 10°), the default joint PD by {a_p:.1f}° but far more slowly; "
-            f"Table 5.1 passed: LQR {c['lqr']['passed']}, PD {c['pd']['passed']}."
+            f"On the nonlinear two-link arm the default LQR deflects the links by up to "
+            f"{a_l:.1f}° (Table 5.1: 10°); the default joint PD by only {a_p:.1f}°, but after "
+            f"{c['t_end']:g} s its θ₁ is at {th['pd']:.1f}° of {c['targets_deg']['theta_1']:g}° "
+            f"(LQR {th['lqr']:.1f}°); {verdict} Table 5.1."
         )
     r = T.get("rig_2dsfl")
     if r:
