@@ -515,7 +515,8 @@ class ArmJointPD(Controller):
 
 @dataclass
 class ArmClosedLoop:
-    """A closed-loop run: time, outputs by name, inputs, per-joint step metrics."""
+    """A closed-loop run: time, outputs by name, inputs, per-joint step metrics; ``x`` the
+    nonlinear arm's states on the same grid (``system.state_names()``), for drawing it."""
 
     t: np.ndarray
     outputs: dict[str, np.ndarray]
@@ -523,6 +524,7 @@ class ArmClosedLoop:
     metrics: dict[str, StepMetrics]
     message: str | None
     controller_times: list[float] | None = None
+    x: np.ndarray | None = None
 
     def time_per_sample(self) -> float:
         """Median wall time of one controller sample (s); NaN without samples."""
@@ -572,7 +574,7 @@ def arm_closed_loop(controller: Controller, *, t_end: float, dt: float) -> ArmCl
         metrics[name] = step_metrics(
             res.t, outs[name], target=float(target), alpha=outs[f"alpha_{k}"], u=res.u[:, j]
         )
-    return ArmClosedLoop(res.t, outs, res.u, metrics, res.message, timed.times)
+    return ArmClosedLoop(res.t, outs, res.u, metrics, res.message, timed.times, x=res.x)
 
 
 _UNITS = {"torque": "N m", "current": "A", "voltage": "V"}
