@@ -13,6 +13,7 @@ import io
 import json
 import math
 import re
+import shlex
 import xml.etree.ElementTree as ET
 from contextlib import redirect_stdout
 from importlib import resources
@@ -114,9 +115,13 @@ def test_control_rows_are_what_step_arm_prints(section):
 
 def test_2dsfl_fits_are_what_compare_prints(section):
     r = section.results["two_links"]["rig_2dsfl"]
-    path = str(resources.files("flexlink.rig").joinpath("data/2dsfl/lqr_full_10deg.mat"))
-    cli = _cli_json(["compare", path, "arm", "--profile", "2dsfl", "--set", "params=2dsfl",
-                     "--closed-loop", "--json"])  # fmt: skip
+    # the command the report prints, run as it stands (the shipped copy of the log)
+    argv = shlex.split(r["command"])
+    assert argv[0] == "flexlink" and argv[1] == "compare"
+    argv[2] = str(resources.files("flexlink.rig").joinpath("data/2dsfl/lqr_full_10deg.mat"))
+    assert argv[3:] == ["arm", "--profile", "2dsfl", "--set", "params=2dsfl", "--closed-loop",
+                        "--replay", "linear", "--json"]  # fmt: skip
+    cli = _cli_json(argv[1:])
     assert set(r["fit"]) == {"theta_1", "alpha_1", "theta_2", "alpha_2"}
     for k, v in cli["fit"].items():
         assert r["fit"][k] == pytest.approx(v, rel=1e-12)

@@ -14,7 +14,9 @@
    (:func:`flexlink.control.arm.arm_step`, exactly ``flexlink step arm --lqr|--pid``),
    a joint-angle step, Table 5.1 per joint and per link.
 4. **The real 2DSFL log** replayed closed loop with the lab's gains: exactly
-   ``flexlink compare LOG arm --profile 2dsfl --set params=2dsfl --closed-loop --json``.
+   ``flexlink compare LOG arm --profile 2dsfl --set params=2dsfl --closed-loop --replay
+   linear --json`` (the linearised arm: ``compare``'s default nonlinear replay takes about
+   25 s of CPU for the 102 s log, beyond the report's budget).
 5. An animation of the deflected arm under both controllers
    (:mod:`flexlink.study.animation`).
 
@@ -58,7 +60,7 @@ TARGETS_DEG: dict[str, float] = {"theta_1": 30.0, "theta_2": -20.0}
 LOG_2DSFL = "data/2dsfl/lqr_full_10deg.mat"
 COMPARE_COMMAND = (
     "flexlink compare src/flexlink/rig/data/2dsfl/lqr_full_10deg.mat arm --profile 2dsfl "
-    "--set params=2dsfl --closed-loop --json"
+    "--set params=2dsfl --closed-loop --replay linear --json"
 )
 #: joint kinds of the mode study (joint 1, joint 2)
 MODE_CASES: tuple[tuple[str, str], ...] = (
@@ -158,7 +160,7 @@ def compare_2dsfl() -> tuple[dict[str, Any], dict[str, Any]]:
     log = load_log(str(path), profile="2dsfl")
     lin = load_model("arm", {"params": "2dsfl"}).linearize().dense()
     ctl = log.meta["controller"]
-    r = compare_log(log, lin, controller=ctl, input_kind=log_input_kind(log))
+    r = compare_log(log, lin, controller=ctl, input_kind=log_input_kind(log), nonlinear=None)
     steps: dict[str, Any] = {}
     for k in log.joints:
         fs = [st["fit"] for st in r["steps"] if st.get("joint") == k]
@@ -183,7 +185,7 @@ def compare_2dsfl() -> tuple[dict[str, Any], dict[str, Any]]:
         "input_kind": r["input_kind"],
         "n_samples": int(len(log.t)),
         "duration_s": float(log.t[-1] - log.t[0]),
-        "replay": "arm linearised at the straight pose, exact ZOH on the log's grid",
+        "replay": r.get("replay", "linear"),
         "n_states": int(lin.n_states),
         "closed_loop_slowest": [
             {"omega_n": float(abs(z)), "zeta": float(-z.real / abs(z))} for z in osc
