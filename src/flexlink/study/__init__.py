@@ -10,7 +10,9 @@ Modules: :mod:`~flexlink.study.thesis_data` (published values),
 :mod:`~flexlink.study.run` (the sections, computations only),
 :mod:`~flexlink.study.prose` (the report's words), :mod:`~flexlink.study.figures`
 (SVG, PNG, CSV of each figure), :mod:`~flexlink.study.report` (HTML, JSON),
-:mod:`~flexlink.study.output` (manifest and atomic publishing).
+:mod:`~flexlink.study.output` (manifest and atomic publishing),
+:mod:`~flexlink.study.two_links` (the section on the serial arm) and
+:mod:`~flexlink.study.animation` (the arm drawn and animated, SMIL SVG).
 """
 
 from __future__ import annotations

@@ -22,6 +22,12 @@
 
 Numbers go to ``results["two_links"]``, traces to ``study.traces``, figures to
 ``study.figures`` and the animation to ``study.animations``.
+
+Examples
+--------
+>>> md = modes_against_reference()
+>>> md["passed"], md["tolerance"], [c["joints"] for c in md["cases"]][:2]
+(True, 0.0001, [['locked', 'locked'], ['free', 'free']])
 """
 
 from __future__ import annotations
