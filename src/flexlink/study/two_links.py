@@ -246,7 +246,7 @@ def _pose_figure(s: Study, pm: dict[str, Any]) -> None:
                  for k in ("free", "locked")]  # fmt: skip
         panels.append(Panel(ser, f"ω{i + 1} (rad/s)", xlabel="elbow angle q₂ (deg)",
                             title=title, marks=marks, kind="marker",
-                            xlim=(0.0, 180.0)))  # fmt: skip
+                            xlim=(-5.0, 185.0)))  # fmt: skip
     s.figure("fig_arm_pose", prose.caption("fig_arm_pose"), panels)
 
 
