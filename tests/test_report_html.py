@@ -337,6 +337,9 @@ def test_report_in_chromium(run):
             assert pts[0] and pts[0] != pts[1]
             anim.click()
             assert anim.get_attribute("data-paused") == "true"
+            page.wait_for_timeout(100)
+            clock = anim.locator("text.fl-anim-time").first.text_content()
+            assert re.fullmatch(r"t = \d+\.\d\d s", clock), clock
             assert not errors, errors
             # without scripts the static SVG is all there is, and complete
             ctx = browser.new_context(java_script_enabled=False)

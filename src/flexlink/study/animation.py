@@ -148,7 +148,7 @@ def render_arm_animation(runs: Sequence[AnimatedRun], *, aid: str, caption: str,
     out = [
         f'<svg xmlns="http://www.w3.org/2000/svg" class="fl-anim" id="{aid}-svg" '
         f'width="{width}" height="{H}" viewBox="0 0 {width} {H}" role="img" '
-        f'aria-label="{_esc(caption)}" data-duration="{dur:.3f}">'
+        f'aria-label="{_esc(caption)}" data-duration="{dur:.3f}" data-t-end="{T:.6g}">'
         "<style>text{font-family:'DejaVu Sans','Liberation Sans',Arial,sans-serif;"
         "font-size:12.5px;fill:#1d2125}.fl-title{font-weight:600}</style>"
         f'<rect width="{width}" height="{H}" fill="#ffffff"/>'
@@ -165,6 +165,8 @@ def render_arm_animation(runs: Sequence[AnimatedRun], *, aid: str, caption: str,
             out.append(f'<line x1="{x0:.1f}" x2="{x0:.1f}" y1="8" y2="{H - 8}" stroke="#d8dde3"/>')
         out.append(f'<text class="fl-title" x="{x0 + pw / 2:.1f}" y="22" '
                    f'text-anchor="middle">{_esc(r.label)}</text>')  # fmt: skip
+        out.append(f'<text class="fl-anim-time" x="{x0 + pw - pad:.1f}" y="22" '
+                   'text-anchor="end"></text>')  # fmt: skip
         base = px(np.zeros(2))[0]
         out.append(f'<path d="M{base[0] - 9:.1f},{base[1] + 12:.1f}h18l-9,-12z" fill="#5a6470"/>')
         if tgt_pts:

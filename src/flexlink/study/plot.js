@@ -253,6 +253,19 @@
         svg.setAttribute("data-paused", String(svg.animationsPaused()));
       });
     });
+    // the simulated time of the frame shown, written by the script (the bar shows it too)
+    function clock() {
+      anims.forEach(function (svg) {
+        var dur = Number(svg.getAttribute("data-duration"));
+        var tEnd = Number(svg.getAttribute("data-t-end"));
+        var t = Math.min(svg.getCurrentTime() % dur, tEnd);
+        svg.querySelectorAll("text.fl-anim-time").forEach(function (el) {
+          el.textContent = "t = " + t.toFixed(2) + " s";
+        });
+      });
+      window.requestAnimationFrame(clock);
+    }
+    if (anims.length) window.requestAnimationFrame(clock);
     document.documentElement.setAttribute("data-fl-anims", String(anims.length));
   }
 
