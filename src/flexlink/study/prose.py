@@ -364,36 +364,51 @@ def two_links_notes(T: dict[str, Any]) -> dict[str, list[str]]:
         ]
     r = T.get("rig_2dsfl", {})
     if r:
-        sl = r["closed_loop_slowest"]
-        lk = r["locked_joints_first_rad_s"]
-        cp = r["coupling"]
-        notes["rig"] = [
-            "The replay runs on the arm linearised at the straight pose (exact ZOH on the "
-            f"log's 2 ms grid, {r['n_states']} states: compare --replay linear); compare's "
-            "default closes the lab's gains around the nonlinear arm instead, about 25 s of "
-            "CPU for this log, beyond the report's 10 s budget. In the log "
-            f"|θ₁| ≤ {r['max_abs_deg']['theta_1']:.1f}° and |θ₂| ≤ "
-            f"{r['max_abs_deg']['theta_2']:.1f}° (docs/arm.md compares the linearised with "
-            "the nonlinear arm over the first 5 s: the fits agree within 1.8 points).",
-            "Link 1's ringing: between steps the lab's link 1 rings at about 12.3–12.7 rad/s "
-            "with a damping ratio of a few percent (the data's README, measured outside "
-            "flexlink). Under the lab's gains the replayed arm has no such lightly damped "
-            f"mode: its slowest closed-loop pairs are {sl[0]['omega_n']:.1f} rad/s "
-            f"(ζ {sl[0]['zeta']:.2f}) and {sl[1]['omega_n']:.1f} rad/s (ζ {sl[1]['zeta']:.2f}); "
-            f"with every joint locked the arm's first frequency is {lk[0]:.1f} rad/s. The "
-            "model's α₁ dies out where the lab's keeps ringing.",
-            "The coupling of stage 1 into stage 2 is under-predicted: in the 1.5 s after "
-            "each step of joint 1 (joint 2 holding), the largest |θ₂ − r₂| is "
-            f"{cp['theta_2_log_deg']:.2f}° in the log and {cp['theta_2_sim_deg']:.2f}° in the "
-            f"model, the largest |α₂| {cp['alpha_2_log_deg']:.2f}° and "
-            f"{cp['alpha_2_sim_deg']:.2f}° (medians over {cp['n_windows']} steps): the second "
-            "servo rides on link 1's tip, and the model under-predicts how much link 1's "
-            "motion excites it.",
-            "α₁ reads exactly 0 for the log's first second (the strain-gauge channel starts "
-            "late), and the NRMSE fit of a small signal is sensitive to every such offset; "
-            "per step the median fits are "
-            + ", ".join(f"joint {k[-1]}: θ {v['theta_fit_median']:.1f} %, α "
-                        f"{v['alpha_fit_median']:.1f} %" for k, v in r["steps"].items())
-            + ".",
-        ]  # fmt: skip
+        notes["rig"] = _rig_notes(r)
     return notes
+
+
+def _rig_notes(r: dict[str, Any]) -> list[str]:
+    """Why the 2DSFL fits are what they are; every claim follows the run's numbers."""
+    out = [
+        "The replay runs on the arm linearised at the straight pose (exact ZOH on the "
+        f"log's 2 ms grid, {r['n_states']} states: compare --replay linear); compare's "
+        "default closes the lab's gains around the nonlinear arm instead, about 25 s of "
+        "CPU for this log, beyond the report's 10 s budget. In the log "
+        f"|θ₁| ≤ {r['max_abs_deg']['theta_1']:.1f}° and |θ₂| ≤ "
+        f"{r['max_abs_deg']['theta_2']:.1f}° (docs/arm.md compares the linearised with "
+        "the nonlinear arm over the first 5 s: the fits agree within 1.8 points)."
+    ]
+    sl, lk = r["closed_loop_slowest"], r["locked_joints_first_rad_s"]
+    pairs = " and ".join(f"{p['omega_n']:.1f} rad/s (ζ {p['zeta']:.2f})" for p in sl[:2])
+    light = [p for p in sl if p["zeta"] < 0.1 and p["omega_n"] < 40.0]  # near 12.5 rad/s
+    out.append(
+        "Link 1's ringing: between steps the lab's link 1 rings at about 12.3–12.7 rad/s "
+        "with a damping ratio of a few percent (the data's README, measured outside "
+        f"flexlink). The replayed closed loop's slowest pairs are {pairs}; with every joint "
+        f"locked the arm's first frequency is {lk[0]:.1f} rad/s. "
+        + ("No closed-loop pair below 40 rad/s is lightly damped (ζ < 0.1), so the model's α₁ "
+           "dies out where the lab's keeps ringing." if not light else
+           f"A lightly damped pair at {light[0]['omega_n']:.1f} rad/s remains.")
+    )  # fmt: skip
+    cp = r.get("coupling", {})
+    if cp.get("n_windows"):
+        under = cp["theta_2_sim_deg"] < cp["theta_2_log_deg"]
+        out.append(
+            f"The coupling of stage 1 into stage 2 is {'under' if under else 'over'}-predicted: "
+            f"in the {cp['window_s']:g} s after each step of joint 1 (joint 2 holding), the "
+            f"largest |θ₂ − r₂| is {cp['theta_2_log_deg']:.2f}° in the log and "
+            f"{cp['theta_2_sim_deg']:.2f}° in the model, the largest |α₂| "
+            f"{cp['alpha_2_log_deg']:.2f}° and {cp['alpha_2_sim_deg']:.2f}° (medians over "
+            f"{cp['n_windows']} steps); the second servo rides on link 1's tip."
+        )
+    steps = ", ".join(f"joint {k[-1]}: θ {v['theta_fit_median']:.1f} %, α "
+                      f"{v['alpha_fit_median']:.1f} %" for k, v in r["steps"].items())  # fmt: skip
+    z = r.get("alpha_1_zero_s", 0.0)
+    out.append(
+        (f"α₁ reads exactly 0 for the log's first {z:.2f} s (the strain-gauge channel starts "
+         "late); " if z > 0 else "")
+        + "the NRMSE fit of a small signal is sensitive to every offset and phase error; per "
+        f"step the median fits are {steps}."
+    )  # fmt: skip
+    return out

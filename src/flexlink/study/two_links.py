@@ -205,6 +205,9 @@ def compare_2dsfl() -> tuple[dict[str, Any], dict[str, Any]]:
             tr[f"{q}_{k}_log"] = np.asarray(log.col(q, k))
             tr[f"{q}_{k}_sim"] = np.asarray(sim[f"{q}_{k}"])
         tr[f"reference_{k}"] = np.asarray(log.col("reference", k))
+    a1 = tr["alpha_1_log"]
+    nz = np.flatnonzero(a1 != 0.0)
+    res["alpha_1_zero_s"] = float(tr["t"][nz[0]] - tr["t"][0]) if nz.size else float("nan")
     res["max_abs_deg"] = {f"theta_{k}": float(np.rad2deg(np.max(np.abs(tr[f"theta_{k}_log"]))))
                           for k in log.joints}  # fmt: skip
     res["coupling"] = _coupling(tr, [st["t_start"] - float(log.t[0]) for st in r["steps"]
