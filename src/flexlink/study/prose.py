@@ -335,10 +335,13 @@ def two_links_findings(T: dict[str, Any]) -> list[str]:
     r = T.get("rig_2dsfl")
     if r:
         f = r["fit"]
+        th, al = min(f["theta_1"], f["theta_2"]), max(f["alpha_1"], f["alpha_2"])
+        verdict = ("the joint angles are predicted, the deflections are not" if th >= 80 and al < 50
+                   else "see the section for what limits the fits")  # fmt: skip
         out.append(
             "The real 2DSFL log replayed through the arm with the lab's gains: fit θ₁ "
-            f"{_pct(f['theta_1'])}, θ₂ {_pct(f['theta_2'])}, but α₁ {_pct(f['alpha_1'])} and "
-            f"α₂ {_pct(f['alpha_2'])}: the joint angles are predicted, the deflections are not."
+            f"{_pct(f['theta_1'])}, θ₂ {_pct(f['theta_2'])}, α₁ {_pct(f['alpha_1'])}, "
+            f"α₂ {_pct(f['alpha_2'])} (NRMSE, 100 % = perfect): {verdict}."
         )
     return out
 
