@@ -88,10 +88,10 @@ def test_arm_joint_targets_step_equals_cli(client):
         "step", "arm", "--lqr", "--set", "N=2", "--set", "zeta=0.02",
         "--target", "theta_1=30deg", "--target", "theta_2=-20deg", "--t-end", "2", "--json",
     )  # fmt: skip
-    assert r.json() == ref
+    assert _untimed(r.json()) == _untimed(ref)
     assert set(ref["outputs"]) == {"theta_1", "theta_2"}
     run = client.post("/api/run", json=ARM).json()
-    assert run["step"] == ref
+    assert _untimed(run["step"]) == _untimed(ref)
     arm = run["curves"]["arm"]
     assert arm["n"] == 2 and arm["L"] == [0.5, 0.5]
     n = len(run["curves"]["t"])
