@@ -14,12 +14,20 @@
    (:func:`flexlink.control.arm.arm_step`, exactly ``flexlink step arm --lqr|--pid``),
    a joint-angle step, Table 5.1 per joint and per link.
 4. **The real 2DSFL log** replayed closed loop with the lab's gains: exactly
-   ``flexlink compare LOG arm --profile 2dsfl --set params=2dsfl --closed-loop --json``.
+   ``flexlink compare LOG arm --profile 2dsfl --set params=2dsfl --closed-loop --replay
+   linear --json`` (the linearised arm: ``compare``'s default nonlinear replay takes about
+   25 s of CPU for the 102 s log, beyond the report's budget).
 5. An animation of the deflected arm under both controllers
    (:mod:`flexlink.study.animation`).
 
 Numbers go to ``results["two_links"]``, traces to ``study.traces``, figures to
 ``study.figures`` and the animation to ``study.animations``.
+
+Examples
+--------
+>>> md = modes_against_reference()
+>>> md["passed"], md["tolerance"], [c["joints"] for c in md["cases"]][:2]
+(True, 0.0001, [['locked', 'locked'], ['free', 'free']])
 """
 
 from __future__ import annotations
@@ -58,7 +66,7 @@ TARGETS_DEG: dict[str, float] = {"theta_1": 30.0, "theta_2": -20.0}
 LOG_2DSFL = "data/2dsfl/lqr_full_10deg.mat"
 COMPARE_COMMAND = (
     "flexlink compare src/flexlink/rig/data/2dsfl/lqr_full_10deg.mat arm --profile 2dsfl "
-    "--set params=2dsfl --closed-loop --json"
+    "--set params=2dsfl --closed-loop --replay linear --json"
 )
 #: joint kinds of the mode study (joint 1, joint 2)
 MODE_CASES: tuple[tuple[str, str], ...] = (
@@ -158,7 +166,7 @@ def compare_2dsfl() -> tuple[dict[str, Any], dict[str, Any]]:
     log = load_log(str(path), profile="2dsfl")
     lin = load_model("arm", {"params": "2dsfl"}).linearize().dense()
     ctl = log.meta["controller"]
-    r = compare_log(log, lin, controller=ctl, input_kind=log_input_kind(log))
+    r = compare_log(log, lin, controller=ctl, input_kind=log_input_kind(log), nonlinear=None)
     steps: dict[str, Any] = {}
     for k in log.joints:
         fs = [st["fit"] for st in r["steps"] if st.get("joint") == k]
@@ -183,7 +191,7 @@ def compare_2dsfl() -> tuple[dict[str, Any], dict[str, Any]]:
         "input_kind": r["input_kind"],
         "n_samples": int(len(log.t)),
         "duration_s": float(log.t[-1] - log.t[0]),
-        "replay": "arm linearised at the straight pose, exact ZOH on the log's grid",
+        "replay": r.get("replay", "linear"),
         "n_states": int(lin.n_states),
         "closed_loop_slowest": [
             {"omega_n": float(abs(z)), "zeta": float(-z.real / abs(z))} for z in osc
@@ -197,6 +205,9 @@ def compare_2dsfl() -> tuple[dict[str, Any], dict[str, Any]]:
             tr[f"{q}_{k}_log"] = np.asarray(log.col(q, k))
             tr[f"{q}_{k}_sim"] = np.asarray(sim[f"{q}_{k}"])
         tr[f"reference_{k}"] = np.asarray(log.col("reference", k))
+    a1 = tr["alpha_1_log"]
+    nz = np.flatnonzero(a1 != 0.0)
+    res["alpha_1_zero_s"] = float(tr["t"][nz[0]] - tr["t"][0]) if nz.size else float("nan")
     res["max_abs_deg"] = {f"theta_{k}": float(np.rad2deg(np.max(np.abs(tr[f"theta_{k}_log"]))))
                           for k in log.joints}  # fmt: skip
     res["coupling"] = _coupling(tr, [st["t_start"] - float(log.t[0]) for st in r["steps"]
@@ -238,7 +249,7 @@ def _pose_figure(s: Study, pm: dict[str, Any]) -> None:
                  for k in ("free", "locked")]  # fmt: skip
         panels.append(Panel(ser, f"ω{i + 1} (rad/s)", xlabel="elbow angle q₂ (deg)",
                             title=title, marks=marks, kind="marker",
-                            xlim=(0.0, 180.0)))  # fmt: skip
+                            xlim=(-5.0, 185.0)))  # fmt: skip
     s.figure("fig_arm_pose", prose.caption("fig_arm_pose"), panels)
 
 
