@@ -147,7 +147,7 @@ def sampled_loop_eigenvalues(
     Examples
     --------
     >>> from flexlink.core.linear import LinearModel
-    >>> p = LinearModel([[0.0]], [[1.0]], [[1.0]], [[0.0]])
+    >>> p = LinearModel(np.zeros((1, 1)), np.ones((1, 1)), np.ones((1, 1)), np.zeros((1, 1)))
     >>> np.round(sampled_loop_eigenvalues(p, 0.1, np.array([[-5.0]])).real, 4)   # z = 0.5
     array([-6.9315])
     """
