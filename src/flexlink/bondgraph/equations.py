@@ -62,13 +62,25 @@ class Assembly:
     n_u: int
     algebraic_loops: list[list[str]]
     time_varying: list[str] = field(default_factory=list)  # two-ports linearised at t = 0
+    # formal variables y (the columns of Z) and energy variables: z = T y; T is the
+    # identity except on inertias in flow coordinates (blocks of their mass matrices)
+    T: Any = None
+    flow_coords: frozenset[str] = frozenset()
 
 
 class _LinearContext:
     """What a law's ``linear`` method writes into: the sparse ``G`` and ``H`` triplets."""
 
-    def __init__(self, caus: Causality, pidx: dict, input_cols: dict[str, int], col_d: int):
+    def __init__(
+        self,
+        caus: Causality,
+        pidx: dict,
+        input_cols: dict[str, int],
+        col_d: int,
+        flow_coords: frozenset[str] = frozenset(),
+    ):
         self.sets = caus.sets_effort
+        self.flow_coords = flow_coords
         self.pidx = pidx
         self._input_cols = input_cols
         self.col_d = col_d
@@ -140,7 +152,10 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
     col_u = s
     col_d = s + m
 
-    ctx = _LinearContext(caus, pidx, {n: col_u + i for i, n in enumerate(input_sources)}, col_d)
+    flow_coords = _flow_coordinate_elements(flat, caus)
+    ctx = _LinearContext(
+        caus, pidx, {n: col_u + i for i, n in enumerate(input_sources)}, col_d, flow_coords
+    )
     for n in names:
         LAWS[els[n].kind].linear(els[n], ctx)
     gr, gc, gv, g_blocks = ctx.gr, ctx.gc, ctx.gv, ctx.g_blocks
@@ -174,8 +189,68 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
             raise CausalityError(f"algebraic loop cannot be solved: elements {names_}")
         Z = sp.csr_matrix(Zd)
     return Assembly(
-        flat, caus, ports, pidx, inputs, input_sources, Z.tocsr(), s, m, loops, ctx.time_varying
+        flat,
+        caus,
+        ports,
+        pidx,
+        inputs,
+        input_sources,
+        Z.tocsr(),
+        s,
+        m,
+        loops,
+        ctx.time_varying,
+        _energy_map(els, pidx, s, flow_coords),
+        flow_coords,
     )
+
+
+def _flow_coordinate_elements(flat: FlatGraph, caus: Causality) -> frozenset[str]:
+    """Inertias (I, IF) with a port in derivative causality, formulated in port flows.
+
+    Their formal variables are their port flows ``phi`` (momenta ``z = M phi``), so the
+    constraints of their dependent ports read ``phi_dep = (flows of other ports)``,
+    sparse and exact, instead of a cascade through inverse element mass matrices
+    (which, for the FE beam, amplifies geometrically along the link). An inertia on a
+    0-junction keeps its momentum (it may share a state with another one there).
+    """
+    els = flat.elements
+    out = set()
+    for name in {n for n, _ in caus.derivative}:
+        el = els[name]
+        if el.kind not in ("I", "IF") or "law" in el.params:
+            continue
+        if all(els[flat.other_end(flat.bonds[b], name)[0]].kind != "0" for b in el.bonds.values()):
+            out.add(name)
+    return frozenset(out)
+
+
+def _energy_map(
+    els: Mapping[str, Any], pidx: dict, s: int, flow_coords: frozenset[str]
+) -> sp.csr_matrix:
+    """``T`` with ``z = T y``: identity, and the mass matrix of each inertia in flow coordinates."""
+    diag = np.ones(s)
+    rows, cols, vals = [], [], []
+    cache: dict = {}
+    for name in sorted(flow_coords):
+        el = els[name]
+        field_matrix(el, cache)  # a zero or singular mass is reported here, by name
+        idx = np.array([pidx[(name, p)] for p in el.ports], dtype=np.int64)
+        M = np.atleast_2d(np.asarray(el.params["M"] if el.kind == "IF" else el.params["I"], float))
+        diag[idx] = 0.0
+        r, c = np.meshgrid(idx, idx, indexing="ij")
+        rows.append(r.ravel())
+        cols.append(c.ravel())
+        vals.append(M.ravel())
+    keep = np.nonzero(diag)[0]
+    rows.append(keep)
+    cols.append(keep)
+    vals.append(diag[keep])
+    T = sp.csr_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(s, s)
+    )
+    T.eliminate_zeros()
+    return T
 
 
 def _neumann(Gm: sp.csr_matrix, Hm: sp.csr_matrix) -> sp.csr_matrix:
@@ -332,23 +407,27 @@ def linearize_flat(
 
 @dataclass
 class _Reduction:
-    """The storage ports of an assembly and what the reduction made of them."""
+    """The storage ports of an assembly and what the reduction made of them.
+
+    Formal variables ``y`` (the columns of ``Z``; energy variables ``z = T y``), split
+    into integral and dependent ports; the constraints give ``y_dep = S y_int``, so
+    ``z_int = Qi y_int`` and ``z_dep = Qd y_int``; merging gives ``y_int = U w``; the
+    states are ``x = W w`` (generalised momenta where inertias merged).
+    """
 
     integ: list[tuple[str, str]]  # integral ports
     dep: list[tuple[str, str]]  # derivative ports
     ii: np.ndarray  # their formal-state indices
     di: np.ndarray
-    # elimination of the dependent ports: z_dep = S z_int, S nonzero in columns `used`
-    used: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
-    S_used: np.ndarray | None = None
-    P_dd: Any = None  # rates of integral ports over the derivatives d
-    P_zd: Any = None  # rates of integral ports over the dependent states
+    S: Any = None  # y_dep = S y_int (sparse)
+    Qi: Any = None  # z_int = Qi y_int (sparse)
+    Qd: Any = None  # z_dep = Qd y_int (sparse)
     # merging
     group_of: dict[int, int] = field(default_factory=dict)
     reps: list[int] = field(default_factory=list)
-    U: Any = None  # z_int = U w (signed selection)
-    Rsel: Any = None  # w = Rsel z_int (representatives)
-    winv: _BlockInverse | None = None  # the generalised-momentum change of variables
+    U: Any = None  # y_int = U w (signed selection)
+    Rsel: Any = None  # w = Rsel y_int (representatives)
+    winv: _BlockInverse | None = None  # right multiplication by W^-1 (x = W w)
 
     @classmethod
     def of(cls, asm: Assembly) -> _Reduction:
@@ -359,18 +438,23 @@ class _Reduction:
         di = np.array([pidx[p] for p in dep], dtype=int)
         return cls(integ, dep, ii, di)
 
-    def to_x(self, rows_int: Any) -> Any:
-        """Rows over z_int -> rows over x (z_int = U W0^-1 x)."""
+    def to_x(self, rows_int: Any) -> sp.spmatrix | np.ndarray:
+        """Rows over y_int -> rows over x (y_int = U W^-1 x)."""
         r = sp.csr_matrix(rows_int) @ self.U
-        return sp.csr_matrix(self.winv.right(r.toarray())) if self.winv is not None else r
+        return self.winv.right(r) if self.winv is not None else r
 
-    def dep_to_x(self, rows_dep: Any) -> Any:
-        """Rows over z_dep -> rows over x (z_dep = S z_int)."""
-        r = sp.csr_matrix(rows_dep)
-        dense = np.zeros((r.shape[0], len(self.integ)))
-        if len(self.used):
-            dense[:, self.used] = r @ self.S_used
-        return self.to_x(dense)
+    def ydep_to_x(self, rows_dep: Any) -> sp.spmatrix | np.ndarray:
+        """Rows over y_dep -> rows over x (y_dep = S y_int)."""
+        return self.to_x(sp.csr_matrix(rows_dep) @ self.S)
+
+    def zint_to_x(self, rows_int: Any) -> sp.spmatrix | np.ndarray:
+        """Rows over the energy variables z_int -> rows over x."""
+        r = sp.csr_matrix(rows_int)
+        return self.to_x(r @ self.Qi if self.Qi is not None else r)
+
+    def zdep_to_x(self, rows_dep: Any) -> sp.spmatrix | np.ndarray:
+        """Rows over the energy variables z_dep -> rows over x."""
+        return self.to_x(sp.csr_matrix(rows_dep) @ self.Qd)
 
 
 def _rate_selection(els: Mapping[str, Any], ports: list[tuple[str, str]], n_var: int, co: bool):
@@ -405,10 +489,13 @@ def _integral_rates(asm: Assembly, red: _Reduction) -> sp.csc_matrix:
 
 
 def _eliminate_dependent(asm: Assembly, red: _Reduction) -> None:
-    """Solve the constraints of the derivative ports for ``z_dep = S z_int``.
+    """Solve the constraints of the derivative ports for ``y_dep = S y_int``.
 
     ``Phi = (received co-energy variable) - (constitutive law)`` is zero for every
     dependent port; it must not involve inputs or derivatives (reported by name).
+    For an inertia in flow coordinates the law is its own port flow, so ``Phi`` is
+    minus the identity in the dependent columns and ``S`` is the (sparse, exact)
+    junction structure; otherwise ``Phi_d`` is factorised by sparse LU.
     """
     if not red.dep:
         return
@@ -422,6 +509,11 @@ def _eliminate_dependent(asm: Assembly, red: _Reduction) -> None:
     inv_cache: dict = {}
     for r_i, (name, port) in enumerate(dep):
         el = els[name]
+        if name in asm.flow_coords:  # phi = y
+            law_r.append(r_i)
+            law_c.append(pidx[(name, port)])
+            law_v.append(1.0)
+            continue
         if name not in fm_cache:
             fm_cache[name] = field_matrix(el, inv_cache)
         i = el.ports.index(port)
@@ -433,9 +525,26 @@ def _eliminate_dependent(asm: Assembly, red: _Reduction) -> None:
     Phi = (sel @ asm.Z - law).tocsc()
     Phi.sum_duplicates()
     _check_eliminable(Phi, dep, s, m)
-    Phi_i = Phi[:, red.ii].tocsc()
+    S = _solve_constraints(Phi[:, red.di].tocsc(), Phi[:, red.ii].tocsc(), dep)
+    T = asm.T.tocsr()
+    Ti, Td = T[red.ii], T[red.di]
+    red.S = S
+    red.Qi = (Ti[:, red.ii] + Ti[:, red.di] @ S).tocsr()
+    red.Qd = (Td[:, red.ii] + Td[:, red.di] @ S).tocsr()
+
+
+def _solve_constraints(
+    Phi_d: sp.csc_matrix, Phi_i: sp.csc_matrix, dep: list[tuple[str, str]]
+) -> sp.csr_matrix:
+    """``S = -Phi_d^-1 Phi_i`` (sparse): a diagonal ``Phi_d`` directly, else sparse LU."""
+    Phi_d = Phi_d.copy()
+    Phi_d.eliminate_zeros()
+    diag = Phi_d.diagonal()
+    if Phi_d.nnz == np.count_nonzero(diag) == Phi_d.shape[0]:
+        return (-(sp.diags(1.0 / diag) @ Phi_i)).tocsr()
+    nd, ni = Phi_i.shape
     try:
-        lu = spla.splu(Phi[:, red.di].tocsc())
+        lu = spla.splu(Phi_d)
         # only the columns of Phi_i that are not empty (the independent inertias,
         # not the C ports) need a solve
         used = np.nonzero(np.diff(Phi_i.indptr))[0]
@@ -446,7 +555,8 @@ def _eliminate_dependent(asm: Assembly, red: _Reduction) -> None:
             "storage elements in derivative causality cannot be eliminated "
             f"(singular constraint): {', '.join(who)}"
         ) from exc
-    red.used, red.S_used = used, np.ascontiguousarray(S_used)
+    S = sp.coo_matrix(S_used)
+    return sp.csr_matrix((S.data, (S.row, used[S.col])), shape=(nd, ni))
 
 
 def _lu_solve(lu: Any, B: np.ndarray) -> np.ndarray:
@@ -511,41 +621,25 @@ def _merge(flat: FlatGraph, red: _Reduction) -> None:
 def _state_matrices(red: _Reduction, P: sp.csc_matrix, s: int, m: int) -> tuple[Any, Any]:
     """``A`` and ``B`` over the merged states (generalised momenta where inertias merged).
 
-    ``W0 = R (I - P_d S) U`` differs from the identity only in the columns ``pc`` of
-    the independent inertias' states: ``W0 = [[W11, 0], [W21, I]]`` after
-    permutation, so ``W0^-1 = [[W11^-1, 0], [-W21 W11^-1, I]]``.
+    With ``y_dep = S y_int``, ``d = dz_dep/dt = Qd dy_int/dt`` and the rates
+    ``dz_int/dt = Qi dy_int/dt = P [y | u | d]``:
+    ``(Qi - P_d Qd) dy_int/dt = (P_i + P_yd S) y_int + P_u u``. With ``y_int = U w``
+    and the states ``x = W w``, ``W = R (Qi - P_d Qd) U`` (for the FE beam: the
+    assembled, banded consistent mass matrix), ``A = R (P_i + P_yd S) U W^-1``:
+    every factor sparse, ``W`` factorised by sparse LU (:class:`_BlockInverse`).
     """
     Rsel, U = red.Rsel, red.U
-    nw = U.shape[1]
-    P_zi = P[:, red.ii]
-    base = (Rsel @ P_zi @ U).tocsr()
+    P_i = P[:, red.ii]
     B = (Rsel @ P[:, s : s + m]).tocsr()
-    if not red.dep or len(red.used) == 0:
-        return base, B
-    P_dd = P[:, [s + m + int(j) for j in red.di]].tocsr()
-    P_zd = P[:, red.di].tocsr()
-    Uu = U[red.used].tocsc()
-    pc = np.nonzero(np.diff(Uu.indptr))[0]
-    npc_mask = np.ones(nw, dtype=bool)
-    npc_mask[pc] = False
-    notpc = np.nonzero(npc_mask)[0]
-    Uu_pc = Uu[:, pc]
-    # R (P_d S) U and R (P_zd S) U: the sparse factors first, then one dense product
-    # each with S (the corrections live in the columns `used`)
-    S_pc = _times_selection(red.S_used, Uu_pc)  # S U restricted to the columns pc
-    X = np.asarray((Rsel @ P_dd).tocsr() @ S_pc)  # nw x npc
-    W = -X
-    W[pc, np.arange(len(pc))] += 1.0
-    try:
-        W11inv = np.linalg.inv(W[pc])
-    except np.linalg.LinAlgError as exc:
-        raise CausalityError("merged storage has a singular generalised inertia") from exc
-    red.winv = _BlockInverse(pc, notpc, W11inv, W[notpc], nw)
-    Y = np.asarray((Rsel @ P_zd).tocsr() @ S_pc)  # nw x npc
-    A = base.toarray()
-    A[:, pc] += Y
-    red.winv.right_inplace(A)
-    return A, B
+    if not red.dep:
+        return (Rsel @ P_i @ U).tocsr(), B
+    P_dd = P[:, s + m + red.di]
+    Nm = (Rsel @ (P_i + P[:, red.di] @ red.S) @ U).tocsr()
+    W = (Rsel @ (red.Qi - P_dd @ red.Qd) @ U).tocsr()
+    red.winv = _BlockInverse.of(W)
+    if red.winv is None:
+        return Nm, B
+    return red.winv.right(Nm), B
 
 
 def _state_names(
@@ -584,7 +678,6 @@ def _outputs(
     spec: dict[str, tuple[str, str]] = {d: (d, "") for d in sorted(flat.detectors, key=natural_key)}
     spec.update(flat.outputs)
     spec.update(dict(outputs or {}))
-    Ad = A if sp.issparse(A) else sp.csr_matrix(A)
     integ_idx = {p: i for i, p in enumerate(red.integ)}
     dep_idx = {p: i for i, p in enumerate(red.dep)}
     rows_C, rows_D, names = [], [], []
@@ -596,11 +689,11 @@ def _outputs(
             port = var[var.index("[") + 1 : -1] if "[" in var else el.ports[0]
             p = (elname, port)
             if p in integ_idx:
-                row = red.to_x(
+                row = red.zint_to_x(
                     sp.csr_matrix(([1.0], ([0], [integ_idx[p]])), shape=(1, len(red.integ)))
                 )
             else:
-                row = red.dep_to_x(
+                row = red.zdep_to_x(
                     sp.csr_matrix(([1.0], ([0], [dep_idx[p]])), shape=(1, len(red.dep)))
                 )
             rows_C.append(sp.csr_matrix(row))
@@ -610,10 +703,12 @@ def _outputs(
             Crow = red.to_x(r[:, red.ii] if len(red.ii) else sp.csr_matrix((1, 0)))
             Drow = r[:, s : s + m]
             if red.dep:
-                Crow = Crow + red.dep_to_x(r[:, red.di])
-                SZ = red.dep_to_x(r[:, [s + m + int(j) for j in red.di]])  # d = S dz_int/dt
-                Crow = Crow + SZ @ Ad
-                Drow = Drow + SZ @ B
+                Crow = Crow + red.ydep_to_x(r[:, red.di])
+                rd = r[:, s + m + red.di]
+                if rd.nnz:  # d = dz_dep/dt = (row SZ over x) dx/dt
+                    SZ = sp.csr_matrix(red.zdep_to_x(rd))
+                    Crow = sp.csr_matrix(Crow) + sp.csr_matrix(SZ @ A)
+                    Drow = Drow + SZ @ B
             rows_C.append(sp.csr_matrix(Crow))
             rows_D.append(sp.csr_matrix(Drow))
         if oname in flat.gains:
@@ -642,49 +737,95 @@ def _drop_constant_states(
     if not const.any():
         return A, B, C, names, constant
     keep = np.nonzero(~const)[0]
-    A = Acsr[keep][:, keep] if sp.issparse(A) else A[np.ix_(keep, keep)]
+    if sp.issparse(A):
+        A = Acsr[keep][:, keep]
+    elif len(keep) > 0.9 * len(names):  # a few pinned ports: cheaper than a fancy copy
+        drop = np.nonzero(const)[0]
+        A = np.delete(np.delete(A, drop, axis=0), drop, axis=1)
+    else:
+        A = A[np.ix_(keep, keep)]
     return A, Bcsr[keep], sp.csr_matrix(C)[:, keep], [names[i] for i in keep], constant
 
 
-def _times_selection(X: np.ndarray, Usel: sp.spmatrix) -> np.ndarray:
-    """``X @ Usel`` for a signed selection ``Usel`` (at most one entry per row).
+def _chunked_solve(lu: Any, B: np.ndarray, chunk: int = 32) -> np.ndarray:
+    """``lu.solve(B)`` a few columns at a time.
 
-    Column gathers instead of scipy's dense-times-sparse, which transposes and copies
-    the dense operand (seconds for the FE beam at N = 1000).
+    SuperLU's solve slows down more than linearly with the number of right-hand sides
+    (3.6 s for 2001 columns of the FE beam's 2001 x 2001 banded inertia, 0.2 s in
+    blocks of 32).
     """
-    coo = sp.coo_matrix(Usel)
-    out = np.zeros((X.shape[0], Usel.shape[1]))
-    if len(np.unique(coo.col)) == coo.nnz:
-        out[:, coo.col] = X[:, coo.row] * coo.data
-    else:  # merged columns: accumulate
-        for r, c, v in zip(coo.row, coo.col, coo.data, strict=True):
-            out[:, c] += v * X[:, r]
+    out = np.empty(B.shape, order="F")
+    for j in range(0, B.shape[1], chunk):
+        out[:, j : j + chunk] = lu.solve(np.asfortranarray(B[:, j : j + chunk]))
     return out
 
 
 class _BlockInverse:
-    """Right multiplication by ``W0^-1`` for ``W0 = [[W11, 0], [W21, I]]`` (permuted)."""
+    """Right multiplication by ``W^-1`` for ``W = [[W11, 0], [W21, I]]`` (permuted).
 
-    def __init__(
-        self, pc: np.ndarray, notpc: np.ndarray, W11inv: np.ndarray, W21: np.ndarray, n: int
-    ):  # noqa: N803
-        self.pc, self.notpc, self.W11inv, self.W21, self.n = pc, notpc, W11inv, W21, n
+    ``W`` differs from the identity only in the columns ``pc`` (the generalised
+    momenta), so ``X W^-1 = [(X_pc - X_rest W21) W11^-1, X_rest]``. ``W11`` is
+    scaled symmetrically by its diagonal (``D W11 D``, unit diagonal: the FE beam's
+    translational and rotational masses differ by ``l^2``) and factorised by sparse
+    LU (SuperLU); nothing is inverted explicitly.
+    """
 
-    def right(self, X: np.ndarray) -> np.ndarray:
-        out = np.array(X, dtype=float)
-        self.right_inplace(out)
-        return out
+    def __init__(self, pc: np.ndarray, notpc: np.ndarray, lu: Any, d: np.ndarray, W21: Any, n: int):
+        self.pc, self.notpc, self.lu, self.d, self.W21, self.n = pc, notpc, lu, d, W21, n
 
-    def right_inplace(self, X: np.ndarray) -> None:
-        """``X <- X W0^-1``; rows that are zero in the columns ``pc`` are left alone."""
-        Xpc = X[:, self.pc]
-        if self.W21.size and np.any(self.W21):
-            Xpc = Xpc - X[:, self.notpc] @ self.W21
-        rows = np.nonzero(np.any(Xpc != 0.0, axis=1))[0]
-        if len(rows) == X.shape[0]:
-            X[:, self.pc] = Xpc @ self.W11inv
-        elif len(rows):
-            X[np.ix_(rows, self.pc)] = Xpc[rows] @ self.W11inv
+    @classmethod
+    def of(cls, W: sp.csr_matrix) -> _BlockInverse | None:
+        """The inverse of ``W``, or ``None`` when ``W`` is the identity."""
+        n = W.shape[0]
+        Dm = (W - sp.identity(n, format="csr")).tocsc()
+        Dm.eliminate_zeros()
+        pc = np.nonzero(np.diff(Dm.indptr))[0]
+        if not len(pc):
+            return None
+        mask = np.ones(n, dtype=bool)
+        mask[pc] = False
+        notpc = np.nonzero(mask)[0]
+        W11 = W[pc][:, pc]
+        diag = np.abs(W11.diagonal())
+        d = np.where(diag > 0.0, 1.0 / np.sqrt(np.where(diag > 0.0, diag, 1.0)), 1.0)
+        Dd = sp.diags(d)
+        try:
+            lu = spla.splu((Dd @ W11 @ Dd).T.tocsc())
+        except RuntimeError as exc:
+            raise CausalityError("merged storage has a singular generalised inertia") from exc
+        return cls(pc, notpc, lu, d, W[notpc][:, pc].tocsr(), n)
+
+    def right(self, X: Any) -> sp.csr_matrix | np.ndarray:
+        """``X W^-1`` (sparse, or dense when the result is mostly non-zero)."""
+        X = sp.csr_matrix(X)
+        nr = X.shape[0]
+        X_rest = X[:, self.notpc]
+        Xpc = (X[:, self.pc] - X_rest @ self.W21).tocsr()
+        Xpc.eliminate_zeros()
+        rows = np.nonzero(np.diff(Xpc.indptr))[0]
+        # Y W11^-1 = (W11^-T Y^T)^T, W11^-1 = D (D W11 D)^-1 D
+        Yt = Xpc[rows].toarray().T if len(rows) else np.zeros((len(self.pc), 0))
+        Zt = self.d[:, None] * _chunked_solve(self.lu, self.d[:, None] * Yt)
+        if not np.all(np.isfinite(Zt)):
+            raise CausalityError("merged storage has a singular generalised inertia")
+        if nr > 64 and len(rows) * len(self.pc) > 0.2 * nr * self.n:
+            out = np.zeros((nr, self.n))
+            Rc = X_rest.tocoo()
+            out[Rc.row, self.notpc[Rc.col]] = Rc.data
+            out[np.ix_(rows, self.pc)] = Zt.T
+            return out
+        Zc = sp.coo_matrix(Zt.T)
+        Rc = X_rest.tocoo()
+        return sp.csr_matrix(
+            (
+                np.concatenate([Rc.data, Zc.data]),
+                (
+                    np.concatenate([Rc.row, rows[Zc.row]]),
+                    np.concatenate([self.notpc[Rc.col], self.pc[Zc.col]]),
+                ),
+            ),
+            shape=(nr, self.n),
+        )
 
 
 def negative_elements(flat: FlatGraph) -> list[Diagnostic]:

@@ -241,8 +241,17 @@ class Storage(Law):
         self.description = description
 
     def linear(self, el: Any, ctx: Any) -> None:
-        Kmat = field_matrix(el, ctx.inv_cache)
         cols = [ctx.pidx[(el.name, p)] for p in el.ports]
+        if not self.capacitive and el.name in ctx.flow_coords:
+            # formal variables are the port flows (z = M phi): no inverse mass
+            for i, p in enumerate(el.ports):
+                b = el.bonds[p]
+                if ctx.sets(el.name, p):  # derivative: e = dz/dt
+                    ctx.H(E(b), ctx.col_d + cols[i], 1.0)
+                else:  # integral: f = s * phi
+                    ctx.H(F(b), cols[i], float(el.signs[p]))
+            return
+        Kmat = field_matrix(el, ctx.inv_cache)
         for i, p in enumerate(el.ports):
             b = el.bonds[p]
             sets = ctx.sets(el.name, p)

@@ -451,6 +451,5 @@ def modal_damping_matrix(M: Any, K: Any, zeta: float, n_rigid: int) -> np.ndarra
     solver = MassSolver(M)
     Kd = K.toarray() if sp.issparse(K) else np.asarray(K, float)
     MinvD = modal_damping_term(solver, solver.solve_UT(Kd), zeta, n_rigid)
-    Md = M.toarray() if sp.issparse(M) else np.asarray(M, float)
-    D = Md @ MinvD
+    D = M @ MinvD if sp.issparse(M) else np.asarray(M, float) @ MinvD  # banded M: O(n^2)
     return 0.5 * (D + D.T)
