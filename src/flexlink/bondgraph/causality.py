@@ -24,11 +24,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import CausalityError
-from .flat import FlatGraph
+from .flat import FlatGraph, no_gc
 
 __all__ = ["Causality", "assign_causality"]
 
 _FREE, _TAIL, _HEAD = 0, 1, 2
+_CONSTRAINED = frozenset(("0", "1", "TF", "MTF", "GY", "MGY", "Se", "MSe", "Sf", "MSf"))
 
 
 class _Conflict(Exception):
@@ -57,12 +58,13 @@ class Causality:
 
     def sets_effort(self, element: str, port: str) -> bool:
         """Whether ``element`` imposes the effort on the bond at ``port``."""
-        el = self.graph.elements[element]
-        b = self.graph.bonds[el.bonds[port]]
-        by = self.effort_by[b.index]
-        return bool(
-            (by == _TAIL and b.tail == (element, port))
-            or (by == _HEAD and b.head == (element, port))
+        by_list = self.__dict__.get("_by")
+        if by_list is None or len(by_list) != len(self.effort_by):
+            by_list = self.__dict__["_by"] = self.effort_by.tolist()  # fast to index
+        b = self.graph.bonds[self.graph.elements[element].bonds[port]]
+        by = by_list[b.index]
+        return (by == _TAIL and b.tail == (element, port)) or (
+            by == _HEAD and b.head == (element, port)
         )
 
     def table(self) -> list[dict[str, str]]:
@@ -115,10 +117,22 @@ def _label(g: FlatGraph, b: int, end: str) -> str:
 
 def assign_causality(g: FlatGraph) -> Causality:
     """Run SCAP on ``g`` and return the :class:`Causality`."""
+    with no_gc():
+        return _assign(g)
+
+
+def _assign(g: FlatGraph) -> Causality:
     nb = len(g.bonds)
-    cause = np.zeros(nb, dtype=np.int8)
+    cause = bytearray(nb)  # _FREE / _TAIL / _HEAD per bond (a bytearray: fast to index)
     els = g.elements
     bonds = g.bonds
+    tails = [bd.tail for bd in bonds]
+    kinds = {n: el.kind for n, el in els.items()}
+    # only junctions, two-ports and sources constrain causality: only they are queued
+    tail_el = [t[0] if kinds[t[0]] in _CONSTRAINED else None for t in tails]
+    head_el = [bd.head[0] if kinds[bd.head[0]] in _CONSTRAINED else None for bd in bonds]
+    # per element: (port, bond, whether the element is the bond's tail), in bond order
+    ends = {n: [(p, b, tails[b] == (n, p)) for p, b in el.bonds.items()] for n, el in els.items()}
     log: list[int] = []
     queue: list[str] = []
 
@@ -126,23 +140,27 @@ def assign_causality(g: FlatGraph) -> Causality:
         c = cause[b]
         if c == _FREE:
             return None
-        bond = bonds[b]
-        if bond.tail == (elem, port):
-            return bool(c == _TAIL)
-        return bool(c == _HEAD)
+        if tails[b] == (elem, port):
+            return c == _TAIL
+        return c == _HEAD
 
-    def assign(b: int, elem: str, port: str, sets: bool) -> None:
-        bond = bonds[b]
-        at_tail = bond.tail == (elem, port)
+    def assign_end(b: int, at_tail: bool, elem: str, sets: bool) -> None:
         want = _TAIL if (at_tail == sets) else _HEAD
-        if cause[b] != _FREE:
-            if cause[b] != want:
+        c = cause[b]
+        if c != _FREE:
+            if c != want:
                 raise _Conflict(_explain(b, elem, sets))
             return
         cause[b] = want
         log.append(b)
-        queue.append(bond.tail[0])
-        queue.append(bond.head[0])
+        t, h = tail_el[b], head_el[b]
+        if t is not None:
+            queue.append(t)
+        if h is not None:
+            queue.append(h)
+
+    def assign(b: int, elem: str, port: str, sets: bool) -> None:
+        assign_end(b, tails[b] == (elem, port), elem, sets)
 
     def _explain(b: int, elem: str, sets: bool) -> str:
         bond = bonds[b]
@@ -171,29 +189,34 @@ def assign_causality(g: FlatGraph) -> Causality:
         return _label(g, b, "h") if bond.tail[0] == elem else _label(g, b, "t")
 
     def check(elem: str) -> None:
-        el = els[elem]
-        k = el.kind
-        if k in ("0", "1"):
-            items = list(el.bonds.items())
-            st = [(p, b, is_setter(b, elem, p)) for p, b in items]
+        k = kinds[elem]
+        if k == "0" or k == "1":
+            one = k == "1"
+            special = []
+            free = []
+            for end in ends[elem]:
+                c = cause[end[1]]
+                if c == _FREE:
+                    free.append(end)
+                elif ((c == _TAIL) if end[2] else (c == _HEAD)) is one:
+                    special.append(end)
             # 0: junction must NOT set effort on exactly one bond; 1: must set on exactly one
-            special = [x for x in st if x[2] is (k == "1")]
-            free = [x for x in st if x[2] is None]
             if len(special) > 1:
                 names = ", ".join(repr(others(elem, b)) for _, b, _ in special)
                 what = "impose the effort" if k == "0" else "impose the flow"
                 raise _Conflict(f"{k}-junction {elem!r}: {names} all {what}")
             if len(special) == 1:
-                for p, b, _ in free:
-                    assign(b, elem, p, k == "0")
+                for _p, b, at in free:
+                    assign_end(b, at, elem, not one)
             elif len(free) == 1:
-                p, b, _ = free[0]
-                assign(b, elem, p, k == "1")
+                _p, b, at = free[0]
+                assign_end(b, at, elem, one)
             elif not free:
                 what = "effort" if k == "0" else "flow"
-                names = ", ".join(repr(others(elem, b)) for _, b, _ in st)
+                names = ", ".join(repr(others(elem, b)) for _, b, _ in ends[elem])
                 raise _Conflict(f"{k}-junction {elem!r}: nothing imposes the {what} ({names})")
         elif k in ("TF", "MTF", "GY", "MGY"):
+            el = els[elem]
             (p1, b1), (p2, b2) = (
                 (el.ports[0], el.bonds[el.ports[0]]),
                 (
@@ -210,11 +233,11 @@ def assign_causality(g: FlatGraph) -> Causality:
             elif s1 is not None and s2 is not None and ((s1 == s2) != same):
                 raise _Conflict(f"{k} {elem!r}: causality of its two ports is inconsistent")
         elif k in ("Se", "MSe"):
-            p = el.ports[0]
-            assign(el.bonds[p], elem, p, True)
+            p, b, at = ends[elem][0]
+            assign_end(b, at, elem, True)
         elif k in ("Sf", "MSf"):
-            p = el.ports[0]
-            assign(el.bonds[p], elem, p, False)
+            p, b, at = ends[elem][0]
+            assign_end(b, at, elem, False)
 
     def run() -> None:
         while queue:
@@ -292,11 +315,12 @@ def assign_causality(g: FlatGraph) -> Causality:
     # final consistency check of every constrained element
     try:
         for name in names:
-            check(name)
+            if kinds[name] in _CONSTRAINED:
+                check(name)
     except _Conflict as exc:
         raise CausalityError(f"causal conflict: {exc.message}") from exc
 
-    result = Causality(g, cause)
+    result = Causality(g, np.frombuffer(bytes(cause), dtype=np.int8).copy())
     for name in names:
         el = els[name]
         if el.kind not in ("C", "I", "CF", "IF"):

@@ -34,8 +34,17 @@ from ..errors import CausalityError, ModelError
 from .causality import Causality, assign_causality
 from .diagnostics import Diagnostic
 from .elements import Input
-from .flat import FlatGraph, merge_groups, natural_key
-from .laws import LAWS, SOURCES, STORAGE, field_matrix, is_zero_source, source_value, state_name
+from .flat import FlatGraph, merge_groups, natural_key, no_gc
+from .laws import (
+    LAWS,
+    SOURCES,
+    STORAGE,
+    Junction,
+    field_matrix,
+    is_zero_source,
+    source_value,
+    state_name,
+)
 
 __all__ = [
     "linearize",
@@ -79,7 +88,15 @@ class _LinearContext:
         col_d: int,
         flow_coords: frozenset[str] = frozenset(),
     ):
-        self.sets = caus.sets_effort
+        by = caus.effort_by.tolist()
+        els = caus.graph.elements
+
+        def sets(element: str, port: str) -> bool:
+            # the element is the bond's tail when its port's sign is -1
+            el = els[element]
+            return by[el.bonds[port]] == (1 if el.signs[port] < 0 else 2)
+
+        self.sets = sets
         self.flow_coords = flow_coords
         self.pidx = pidx
         self._input_cols = input_cols
@@ -156,8 +173,14 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
     ctx = _LinearContext(
         caus, pidx, {n: col_u + i for i, n in enumerate(input_sources)}, col_d, flow_coords
     )
+    junctions = []
     for n in names:
-        LAWS[els[n].kind].linear(els[n], ctx)
+        el = els[n]
+        if el.kind in ("0", "1"):
+            junctions.append(el)
+        else:
+            LAWS[el.kind].linear(el, ctx)
+    Junction.linear_all(junctions, caus.effort_by, ctx)
     gr, gc, gv, g_blocks = ctx.gr, ctx.gc, ctx.gv, ctx.g_blocks
     hr, hc, hv = ctx.hr, ctx.hc, ctx.hv
 
@@ -370,6 +393,13 @@ def linearize_flat(
         if outputs:
             raise ModelError("extra outputs of a state-dependent graph: declare them on the graph")
         return NonlinearSystem(flat).linearize()
+    with no_gc():
+        return _linearize_linear(flat, caus, outputs)
+
+
+def _linearize_linear(
+    flat: FlatGraph, caus: Causality, outputs: Mapping[str, tuple[str, str]] | None
+) -> LinearModel:
     asm = assemble(flat, caus)
     red = _Reduction.of(asm)
     P = _integral_rates(asm, red)

@@ -18,9 +18,11 @@ True
 
 from __future__ import annotations
 
+import gc
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -39,6 +41,7 @@ __all__ = [
     "is_number",
     "merge_groups",
     "junction_classes",
+    "no_gc",
 ]
 
 
@@ -104,6 +107,32 @@ class FlatGraph:
 
     def other_end(self, bond: Bond, element: str) -> tuple[str, str]:
         return bond.head if bond.tail[0] == element else bond.tail
+
+
+@contextmanager
+def no_gc() -> Iterator[None]:
+    """Pause Python's cyclic garbage collector while building a large graph.
+
+    Flattening, causality and assembly create millions of small objects without
+    reference cycles; each generation-2 collection walks all of them, which made a
+    100,000-stage chain's build about 2.5 times slower. The collector's previous
+    state is restored on exit (nesting is safe).
+
+    Examples
+    --------
+    >>> with no_gc():
+    ...     gc.isenabled()
+    False
+    >>> gc.isenabled()
+    True
+    """
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 def natural_key(name: str) -> tuple:

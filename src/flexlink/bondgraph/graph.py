@@ -41,7 +41,7 @@ from ..errors import ConnectionError_, ModelError, ParameterError
 from .causality import Causality, assign_causality
 from .elements import FIELDS, KINDS, Input
 from .equations import element_diagnostics, linearize
-from .flat import FlatElement, FlatGraph, connect, is_number, resolve_value
+from .flat import FlatElement, FlatGraph, connect, is_number, no_gc, resolve_value
 from .signals import StateFunction
 from .symbolic import symbolic_equations
 
@@ -66,6 +66,11 @@ class _InstanceDef:
     capsule: Capsule
     name: str
     params: dict[str, Any]
+
+
+def _plain_values(params: Mapping[str, Any]) -> bool:
+    """Whether resolved values can be shared by copies (numbers and input markers)."""
+    return all(isinstance(v, float | Input) for v in params.values())
 
 
 def _split_ref(ref: str) -> tuple[str, str | None]:
@@ -429,7 +434,8 @@ class BondGraph(_Container):
         cached = getattr(self, "_flat_cache", None)
         if cached is not None and cached[0] == key:
             return cached[1]
-        flat = self._flatten(symbolic=False)
+        with no_gc():
+            flat = self._flatten(symbolic=False)
         self._flat_cache = (key, flat)
         return flat
 
@@ -461,7 +467,11 @@ class BondGraph(_Container):
         bonds_raw: list[tuple[tuple[str, str | None], tuple[str, str | None], str]] = []
         outputs: dict[str, tuple[str, str]] = {}
         self._all_gains: dict[str, float] = {}  # output gains, capsule outputs prefixed
-        self._flatten_into(self, "", scope, elements, bonds_raw, outputs, symbolic, depth=0)
+        self._param_memo: dict[Any, list[dict[str, Any]]] = {}
+        try:
+            self._flatten_into(self, "", scope, elements, bonds_raw, outputs, symbolic, depth=0)
+        finally:
+            self._param_memo = {}
         flat = connect(self.name, elements, bonds_raw, outputs, symbolic)
         self._flatten_signals(flat, scope, symbolic)
         return flat
@@ -519,16 +529,26 @@ class BondGraph(_Container):
             raise ModelError(
                 f"capsules nested more than 50 deep at {prefix!r} (recursive capsule?)"
             )
+        # the resolved values of a capsule's elements depend only on the capsule and its
+        # scope: copies in a chain with the same scope resolve them once
+        memo_key = self._memo_key(cont, scope, symbolic, depth)
+        memo = self._param_memo.get(memo_key) if memo_key is not None else None
+        resolved = []
         for name, ed in cont._elements.items():
             full = prefix + name
-            params = {
-                k: self._element_value(ed.kind, k, v, scope, full, symbolic)
-                for k, v in ed.params.items()
-            }
-            ports = list(ed.port_names)
+            if memo is not None:
+                params = dict(memo[len(resolved)])
+            else:
+                params = {
+                    k: self._element_value(ed.kind, k, v, scope, full, symbolic)
+                    for k, v in ed.params.items()
+                }
+            resolved.append(params)
             if full in elements:
                 raise ModelError(f"duplicate element name {full!r} after expanding capsules")
-            elements[full] = FlatElement(full, ed.kind, params, ports)
+            elements[full] = FlatElement(full, ed.kind, params, list(ed.port_names))
+        if memo is None and memo_key is not None and all(map(_plain_values, resolved)):
+            self._param_memo[memo_key] = [dict(p) for p in resolved]
         for iname, inst in cont._instances.items():
             cap = inst.capsule
             sub: dict[str, Any] = dict(scope)
@@ -549,6 +569,17 @@ class BondGraph(_Container):
             outputs[prefix + oname] = (prefix + el, var)
         for oname, gain in cont._gains.items():
             self._all_gains[prefix + oname] = gain
+
+    def _memo_key(self, cont: Any, scope: dict[str, Any], symbolic: bool, depth: int) -> Any:
+        """The key under which ``cont``'s resolved element values are memoised, or None."""
+        if symbolic or depth == 0 or not cont._elements:
+            return None
+        try:
+            key = (id(cont), tuple(scope.items()))
+            hash(key)
+        except TypeError:  # a matrix-valued parameter: resolve each copy
+            return None
+        return key
 
     def _element_value(
         self, kind: str, key: str, v: Any, scope: dict[str, Any], full: str, symbolic: bool

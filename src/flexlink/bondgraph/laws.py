@@ -532,6 +532,43 @@ class Junction(Law):
             ctx.G(common(b), common(bs), 1.0)
             ctx.G(summed(bs), summed(b), -el.signs[p] / ss)
 
+    @staticmethod
+    def linear_all(junctions: list[Any], effort_by: np.ndarray, ctx: Any) -> None:
+        """:meth:`linear` of every junction at once, on arrays (the junction structure).
+
+        ``effort_by`` is the causality's per-bond setter (1: tail, 2: head). A junction
+        port's sign is -1 when the junction is the bond's tail.
+        """
+        if not junctions:
+            return
+        jid, bnd, sgn = [], [], []
+        for k, el in enumerate(junctions):
+            for p, b in el.bonds.items():
+                jid.append(k)
+                bnd.append(b)
+                sgn.append(el.signs[p])
+        jid_a = np.asarray(jid, dtype=np.int64)
+        b_a = np.asarray(bnd, dtype=np.int64)
+        s_a = np.asarray(sgn, dtype=float)
+        by = effort_by[b_a]
+        sets = ((by == 1) & (s_a < 0)) | ((by == 2) & (s_a > 0))
+        zero = np.array([el.kind == "0" for el in junctions])[jid_a]
+        strong = sets != zero  # the bond imposing the common variable (first one)
+        idx = np.nonzero(strong)[0]
+        owners, at = np.unique(jid_a[idx], return_index=True)  # first strong port of each
+        if len(owners) != len(junctions):  # pragma: no cover - causality guarantees one each
+            raise CausalityError("a junction has no bond imposing its common variable")
+        first = idx[at]
+        f = first[jid_a]
+        rest = np.arange(len(jid_a)) != f
+        b, bs = b_a[rest], b_a[f[rest]]
+        sb, ss, z = s_a[rest], s_a[f[rest]], zero[rest]
+        # 0: common effort, summed flow; 1: common flow, summed effort (E = 2b, F = 2b + 1)
+        common, csrc = 2 * b + (~z), 2 * bs + (~z)
+        summed, ssrc = 2 * bs + z, 2 * b + z
+        ctx.G_block(common, csrc, np.ones(len(b)))
+        ctx.G_block(summed, ssrc, -sb / ss)
+
     def symbolic(self, el: Any, ctx: Any) -> list[Any]:
         bs = list(el.bonds.items())
         _p0, b0 = bs[0]
