@@ -132,7 +132,11 @@ def _assign(g: FlatGraph) -> Causality:
     tail_el = [t[0] if kinds[t[0]] in _CONSTRAINED else None for t in tails]
     head_el = [bd.head[0] if kinds[bd.head[0]] in _CONSTRAINED else None for bd in bonds]
     # per element: (port, bond, whether the element is the bond's tail), in bond order
-    ends = {n: [(p, b, tails[b] == (n, p)) for p, b in el.bonds.items()] for n, el in els.items()}
+    ends = {
+        n: [(p, b, tails[b] == (n, p)) for p, b in el.bonds.items()]
+        for n, el in els.items()
+        if el.kind in _CONSTRAINED
+    }
     log: list[int] = []
     queue: list[str] = []
 

@@ -135,9 +135,14 @@ def no_gc() -> Iterator[None]:
             gc.enable()
 
 
+_DIGITS = re.compile(r"(\d+)")
+
+
 def natural_key(name: str) -> tuple:
     """Sort key comparing digit runs numerically (``beam.9`` before ``beam.10``)."""
-    return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", name))
+    parts: list = _DIGITS.split(name)  # digit runs at the odd positions
+    parts[1::2] = map(int, parts[1::2])
+    return tuple(parts)
 
 
 def is_number(v: Any) -> bool:
@@ -198,7 +203,17 @@ def connect(
     detectors: dict[str, str] = {}
     used: dict[tuple[str, str], int] = {}
 
-    def port_of(elem: str, port: str | None, bond_txt: str) -> tuple[str, str] | None:
+    def port_of(elem: str, port: str | None, raw: tuple) -> tuple[str, str] | None:
+        el = elements.get(elem)
+        if el is not None:  # the common cases, checked without building messages
+            if port is None and len(el.ports) == 1 and el.kind not in ("0", "1"):
+                port = el.ports[0]
+            if port is not None and port in el.ports and (elem, port) not in used:
+                return elem, port
+        if el is not None and el.kind in ("0", "1") and (port is None or port == ""):
+            return None  # a new junction port
+        (te, tp), (he, hp) = raw
+        bond_txt = f"{te}{':' + tp if tp else ''} -> {he}{':' + hp if hp else ''}"
         if elem not in elements:
             raise ConnectionError_(f"bond {bond_txt}: unknown element {elem!r}")
         el = elements[elem]
@@ -229,10 +244,12 @@ def connect(
             raise ConnectionError_(f"port {where!r} is bonded twice (bond {bond_txt})")
         return elem, port
 
+    dets = {n for n, el in elements.items() if el.kind in ("De", "Df")}
     for (te, tp), (he, hp), _owner in bonds_raw:
-        txt = f"{te}{':' + tp if tp else ''} -> {he}{':' + hp if hp else ''}"
+        raw = ((te, tp), (he, hp))
         # detectors attach to junctions without power
-        for det, other in ((te, he), (he, te)):
+        for det, other in ((te, he), (he, te)) if (te in dets or he in dets) else ():
+            txt = f"{te}{':' + tp if tp else ''} -> {he}{':' + hp if hp else ''}"
             if det in elements and elements[det].kind in ("De", "Df"):
                 if other not in elements:
                     raise ConnectionError_(f"bond {txt}: unknown element {other!r}")
@@ -249,8 +266,8 @@ def connect(
                 break
         else:
             idx = len(bonds)
-            t = port_of(te, tp, txt)
-            h = port_of(he, hp, txt)
+            t = port_of(te, tp, raw)
+            h = port_of(he, hp, raw)
             if t is None:
                 t = (te, f"#{idx}")
             if h is None:
@@ -329,7 +346,15 @@ def merge_groups(
 
 def junction_classes(flat: FlatGraph) -> dict[str, str]:
     """Union-find of junctions joined directly to a junction of the same kind."""
-    parent = {n: n for n, el in flat.elements.items() if el.kind in ("0", "1")}
+    els = flat.elements
+    same = [
+        (b.tail[0], b.head[0])
+        for b in flat.bonds
+        if els[b.tail[0]].kind in ("0", "1") and els[b.tail[0]].kind == els[b.head[0]].kind
+    ]
+    parent = {n: n for n, el in els.items() if el.kind in ("0", "1")}
+    if not same:  # no junction bonded to one of its kind: each is its own class
+        return parent
 
     def find(x: str) -> str:
         while parent[x] != x:
@@ -337,10 +362,8 @@ def junction_classes(flat: FlatGraph) -> dict[str, str]:
             x = parent[x]
         return x
 
-    for b in flat.bonds:
-        t, h = b.tail[0], b.head[0]
-        if t in parent and h in parent and flat.elements[t].kind == flat.elements[h].kind:
-            rt, rh = find(t), find(h)
-            if rt != rh:
-                parent[max(rt, rh)] = min(rt, rh)
+    for t, h in same:
+        rt, rh = find(t), find(h)
+        if rt != rh:
+            parent[max(rt, rh)] = min(rt, rh)
     return {n: find(n) for n in parent}
