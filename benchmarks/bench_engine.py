@@ -1,20 +1,30 @@
 """Engine benchmark: build, causality and A, B, C, D assembly for large chains.
 
-Run: ``.venv/bin/python benchmarks/bench_engine.py`` (or ``make bench``).
-Reports, for a chain of N (I, C, R) stages and for N thesis Rayleigh capsules in
-series, the wall time of each phase and the peak traced memory, for
-N = 10, 100, 1000, 5000; and the symbolic path for a chain of N = 20 stages.
+Run: ``.venv/bin/python benchmarks/bench_engine.py`` (or ``make bench``). It prints
 
-``--scaling 1000,10000,100000`` times the (I, C, R) chain alone (build, causality,
-equations) and fits the exponent ``p`` of ``time ~ N^p``; ``--loader 1000,2000,4000``
-writes model files of N written-out (1-junction, I, R) stages and times loading and
-linearising them (``ModelFile`` + ``linearize``), with the fitted exponent.
+1. the scaling table of issue 15: a chain of 1,000 / 10,000 / 100,000 (I, C, R) stages,
+   each size in a fresh process (build = capsules + flattening, causality, equations;
+   wall and CPU seconds; peak resident memory from ``resource.getrusage``), and the
+   fitted exponent ``p`` of ``time ~ N^p`` (wall and CPU);
+2. ``beam`` N = 1000 (zeta = 0 and 0.02) linearised through the bond graph and by the
+   direct FE assembly, wall and CPU seconds.
+
+``--stages 1000,10000,100000`` and ``--beam-n 1000`` change the sizes, ``--json`` prints
+the same as JSON. ``--sizes 10,100,1000,5000`` prints the older per-phase table (chains of
+(I, C, R) stages and of thesis Rayleigh capsules, peak traced memory) and the symbolic path
+on a 20-stage chain. ``--scaling 1000,10000,100000`` times the (I, C, R) chain alone in this
+process and fits the exponent; ``--loader 1000,2000,4000`` writes model files of N
+written-out (1-junction, I, R) stages and times loading and linearising them.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
+import subprocess
+import sys
 import time
 import tracemalloc
 
@@ -143,13 +153,131 @@ def loader(sizes: list[int]) -> dict:
     return {"rows": rows, "exponent": round(fitted_exponent(sizes, ts), 3)}
 
 
+def one_chain(n: int) -> dict:
+    """Build, causality and equations of an n-stage chain in this (fresh) process."""
+    w, c = time.perf_counter, time.process_time
+    w0, c0 = w(), c()
+    flat = icr_chain(n).flatten()
+    w1, c1 = w(), c()
+    caus = assign_causality(flat)
+    w2, c2 = w(), c()
+    lin = linearize_flat(flat, caus)
+    w3, c3 = w(), c()
+    return {
+        "stages": n,
+        "states": lin.n_states,
+        "build_s": round(w1 - w0, 3),
+        "causality_s": round(w2 - w1, 3),
+        "equations_s": round(w3 - w2, 3),
+        "total_s": round(w3 - w0, 3),
+        "build_cpu_s": round(c1 - c0, 3),
+        "causality_cpu_s": round(c2 - c1, 3),
+        "equations_cpu_s": round(c3 - c2, 3),
+        "total_cpu_s": round(c3 - c0, 3),
+        "peak_rss_MiB": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+    }
+
+
+def chain_table(sizes: list[int]) -> dict:
+    """:func:`one_chain` for each size in a fresh interpreter (clean peak memory)."""
+    rows = []
+    env = dict(os.environ)
+    src = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src")
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (src, env.get("PYTHONPATH")) if p)
+    for n in sizes:
+        out = subprocess.run(
+            [sys.executable, os.path.abspath(__file__), "--one-chain", str(n)],
+            check=True,
+            capture_output=True,
+            text=True,
+            env=env,
+        ).stdout
+        rows.append(json.loads(out))
+    return {
+        "rows": rows,
+        "exponent_wall": round(fitted_exponent(sizes, [r["total_s"] for r in rows]), 3),
+        "exponent_cpu": round(fitted_exponent(sizes, [r["total_cpu_s"] for r in rows]), 3),
+    }
+
+
+def beam_times(n: int) -> list[dict]:
+    """``beam`` N = n linearised through the bond graph and directly (zeta = 0, 0.02)."""
+    from flexlink.models.registry import load_model
+
+    for assembly in ("bondgraph", "direct"):  # warm up: imports, first-call costs
+        load_model("beam", {"N": 2, "zeta": 0.02, "assembly": assembly}).linearize()
+    rows = []
+    for zeta in (0.0, 0.02):
+        for assembly in ("bondgraph", "direct"):
+            w0, c0 = time.perf_counter(), time.process_time()
+            lin = load_model("beam", {"N": n, "zeta": zeta, "assembly": assembly}).linearize()
+            rows.append(
+                {
+                    "N": n,
+                    "zeta": zeta,
+                    "assembly": assembly,
+                    "states": lin.n_states,
+                    "wall_s": round(time.perf_counter() - w0, 3),
+                    "cpu_s": round(time.process_time() - c0, 3),
+                }
+            )
+    return rows
+
+
+def load_average() -> float:
+    try:
+        return round(os.getloadavg()[0], 1)
+    except OSError:  # pragma: no cover - not on every platform
+        return float("nan")
+
+
+def print_tables(out: dict) -> None:
+    t = out["icr_chain"]
+    print(
+        f"(I, C, R) chain: build (capsules + flatten), causality, equations; wall s, "
+        f"CPU s, peak RSS (load average {out['load_average']})"
+    )
+    print(
+        f"{'stages':>7} {'states':>7} {'build':>7} {'causal':>7} {'equat':>7} "
+        f"{'total':>7} {'CPU':>7} {'RSS MiB':>8}"
+    )
+    for r in t["rows"]:
+        print(
+            f"{r['stages']:>7} {r['states']:>7} {r['build_s']:>7} {r['causality_s']:>7} "
+            f"{r['equations_s']:>7} {r['total_s']:>7} {r['total_cpu_s']:>7} {r['peak_rss_MiB']:>8}"
+        )
+    print(f"fitted exponent (time ~ N^p): p = {t['exponent_wall']} wall, {t['exponent_cpu']} CPU")
+    print("\nbeam linearise: through the bond graph vs direct FE assembly")
+    print(f"{'N':>5} {'zeta':>5} {'assembly':>10} {'states':>7} {'wall s':>7} {'CPU s':>7}")
+    for r in out["beam"]:
+        print(
+            f"{r['N']:>5} {r['zeta']:>5} {r['assembly']:>10} {r['states']:>7} "
+            f"{r['wall_s']:>7} {r['cpu_s']:>7}"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--sizes", default="10,100,1000,5000")
+    ap.add_argument("--stages", default="1000,10000,100000", help="chain sizes of the table")
+    ap.add_argument("--beam-n", type=int, default=1000, help="beam elements (0: skip)")
+    ap.add_argument("--one-chain", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--sizes", help="the older per-phase table, e.g. 10,100,1000,5000")
     ap.add_argument("--scaling", help="comma-separated N: the (I, C, R) chain alone, with exponent")
     ap.add_argument("--loader", help="comma-separated N: written-out model files, with exponent")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
+    if args.one_chain:
+        print(json.dumps(one_chain(args.one_chain)))
+        return
+    if not (args.sizes or args.scaling or args.loader):
+        out = {"load_average": load_average()}
+        out["icr_chain"] = chain_table([int(x) for x in args.stages.split(",")])
+        out["beam"] = beam_times(args.beam_n) if args.beam_n else []
+        if args.json:
+            print(json.dumps(out, indent=2))
+        else:
+            print_tables(out)
+        return
     if args.scaling or args.loader:
         out = {}
         if args.scaling:

@@ -49,9 +49,10 @@ def test_bondgraph_beam_keeps_the_rigid_body_mode_and_flags_the_loss_field():
     assert "el.2.M.p[w1]" in m.linearize().meta["derivative_causality"]
 
 
-def test_auto_assembly_switches_to_direct_for_large_n():
+def test_auto_assembly_uses_the_bond_graph_at_every_n():
     assert load_model("beam", {"N": 10}).assembly() == "bondgraph"
-    assert load_model("beam", {"N": 500}).assembly() == "direct"
+    assert load_model("beam", {"N": 5000}).assembly() == "bondgraph"
+    assert load_model("beam", {"N": 500, "assembly": "direct"}).assembly() == "direct"
 
 
 def test_bondgraph_beam_n50_equals_the_generalised_eigenproblem():

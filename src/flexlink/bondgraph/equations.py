@@ -405,10 +405,10 @@ def _linearize_linear(
     P = _integral_rates(asm, red)
     _eliminate_dependent(asm, red)
     _merge(flat, red)
-    A, B = _state_matrices(red, P, asm.n_z, asm.n_u)
+    A, B, keep = _state_matrices(red, P, asm.n_z, asm.n_u)
     names, merged, absorbed = _state_names(flat, red)
-    C, D, out_names = _outputs(asm, red, A, B, outputs)
-    A, B, C, names, constant = _drop_constant_states(A, B, C, names)
+    C, D, out_names = _outputs(asm, red, A, B, outputs, keep)
+    A, B, C, names, constant = _drop_constant_states(A, B, C, names, keep)
     if len(names) <= 400 or not sp.issparse(A):  # small models dense
         A = np.asarray(A.toarray() if sp.issparse(A) else A)
         B, C, D = sp.csr_matrix(B).toarray(), sp.csr_matrix(C).toarray(), sp.csr_matrix(D).toarray()
@@ -648,7 +648,9 @@ def _merge(flat: FlatGraph, red: _Reduction) -> None:
     red.Rsel = sp.csr_matrix(([1.0] * nw, (list(range(nw)), reps)), shape=(nw, ni))
 
 
-def _state_matrices(red: _Reduction, P: sp.csc_matrix, s: int, m: int) -> tuple[Any, Any]:
+def _state_matrices(
+    red: _Reduction, P: sp.csc_matrix, s: int, m: int
+) -> tuple[Any, Any, np.ndarray | None]:
     """``A`` and ``B`` over the merged states (generalised momenta where inertias merged).
 
     With ``y_dep = S y_int``, ``d = dz_dep/dt = Qd dy_int/dt`` and the rates
@@ -657,19 +659,27 @@ def _state_matrices(red: _Reduction, P: sp.csc_matrix, s: int, m: int) -> tuple[
     and the states ``x = W w``, ``W = R (Qi - P_d Qd) U`` (for the FE beam: the
     assembled, banded consistent mass matrix), ``A = R (P_i + P_yd S) U W^-1``:
     every factor sparse, ``W`` factorised by sparse LU (:class:`_BlockInverse`).
+    Returns ``A``, ``B`` and, when ``W`` is not the identity, the states kept (``A`` is
+    then over those only; ``B`` over all).
     """
     Rsel, U = red.Rsel, red.U
     P_i = P[:, red.ii]
     B = (Rsel @ P[:, s : s + m]).tocsr()
     if not red.dep:
-        return (Rsel @ P_i @ U).tocsr(), B
+        return (Rsel @ P_i @ U).tocsr(), B, None
     P_dd = P[:, s + m + red.di]
     Nm = (Rsel @ (P_i + P[:, red.di] @ red.S) @ U).tocsr()
     W = (Rsel @ (red.Qi - P_dd @ red.Qd) @ U).tocsr()
     red.winv = _BlockInverse.of(W)
     if red.winv is None:
-        return Nm, B
-    return red.winv.right(Nm), B
+        return Nm, B, None
+    # states that never change (zero rates: a C port on a pinned node) are dropped
+    # before the product, so a dense A is never copied to drop them
+    Nm.eliminate_zeros()
+    Bz = B.copy()
+    Bz.eliminate_zeros()
+    keep = np.nonzero((np.diff(Nm.indptr) > 0) | (np.diff(Bz.indptr) > 0))[0]
+    return red.winv.right(Nm[keep], cols=keep), B, keep
 
 
 def _state_names(
@@ -700,8 +710,12 @@ def _outputs(
     A: Any,
     B: Any,
     outputs: Mapping[str, tuple[str, str]] | None,
+    keep: np.ndarray | None = None,
 ) -> tuple[sp.csr_matrix, sp.csr_matrix, list[str]]:
-    """``C`` and ``D``: detectors, then declared outputs, then ``outputs``."""
+    """``C`` and ``D``: detectors, then declared outputs, then ``outputs``.
+
+    ``A`` is over the states ``keep`` only when given (the others have zero rates).
+    """
     flat = asm.flat
     s, m = asm.n_z, asm.n_u
     nw = red.U.shape[1]
@@ -737,7 +751,7 @@ def _outputs(
                 rd = r[:, s + m + red.di]
                 if rd.nnz:  # d = dz_dep/dt = (row SZ over x) dx/dt
                     SZ = sp.csr_matrix(red.zdep_to_x(rd))
-                    Crow = sp.csr_matrix(Crow) + sp.csr_matrix(SZ @ A)
+                    Crow = sp.csr_matrix(Crow) + _times_rates(SZ, A, keep, nw)
                     Drow = Drow + SZ @ B
             rows_C.append(sp.csr_matrix(Crow))
             rows_D.append(sp.csr_matrix(Drow))
@@ -750,10 +764,32 @@ def _outputs(
     return C, D, names
 
 
+def _times_rates(SZ: sp.csr_matrix, A: Any, keep: np.ndarray | None, nw: int) -> sp.csr_matrix:
+    """``SZ @ A`` over all states, for an ``A`` over the states ``keep`` only."""
+    if keep is None:
+        return sp.csr_matrix(SZ @ A)
+    r = sp.coo_matrix(sp.csr_matrix(SZ)[:, keep] @ A)
+    return sp.csr_matrix((r.data, (r.row, keep[r.col])), shape=(SZ.shape[0], nw))
+
+
 def _drop_constant_states(
-    A: Any, B: Any, C: Any, names: list[str]
+    A: Any, B: Any, C: Any, names: list[str], keep: np.ndarray | None = None
 ) -> tuple[Any, Any, Any, list[str], list[str]]:
-    """Drop states that never change (a C port on a pinned node): spurious zero modes."""
+    """Drop states that never change (a C port on a pinned node): spurious zero modes.
+
+    With ``keep`` given, ``A`` is already over the kept states only.
+    """
+    if keep is not None:
+        const = np.ones(len(names), dtype=bool)
+        const[keep] = False
+        constant = [names[i] for i in np.nonzero(const)[0]]
+        return (
+            A,
+            sp.csr_matrix(B)[keep],
+            sp.csr_matrix(C)[:, keep],
+            [names[i] for i in keep],
+            constant,
+        )
     if sp.issparse(A):
         Acsr = sp.csr_matrix(A)
         Acsr.eliminate_zeros()
@@ -825,8 +861,8 @@ class _BlockInverse:
             raise CausalityError("merged storage has a singular generalised inertia") from exc
         return cls(pc, notpc, lu, d, W[notpc][:, pc].tocsr(), n)
 
-    def right(self, X: Any) -> sp.csr_matrix | np.ndarray:
-        """``X W^-1`` (sparse, or dense when the result is mostly non-zero)."""
+    def right(self, X: Any, cols: np.ndarray | None = None) -> sp.csr_matrix | np.ndarray:
+        """``X W^-1`` (sparse, or dense when mostly non-zero), only the columns ``cols``."""
         X = sp.csr_matrix(X)
         nr = X.shape[0]
         X_rest = X[:, self.notpc]
@@ -838,23 +874,33 @@ class _BlockInverse:
         Zt = self.d[:, None] * _chunked_solve(self.lu, self.d[:, None] * Yt)
         if not np.all(np.isfinite(Zt)):
             raise CausalityError("merged storage has a singular generalised inertia")
-        if nr > 64 and len(rows) * len(self.pc) > 0.2 * nr * self.n:
-            out = np.zeros((nr, self.n))
-            Rc = X_rest.tocoo()
-            out[Rc.row, self.notpc[Rc.col]] = Rc.data
-            out[np.ix_(rows, self.pc)] = Zt.T
-            return out
-        Zc = sp.coo_matrix(Zt.T)
+        # output column of each state (-1: not wanted)
+        if cols is None:
+            n_out, pos = self.n, np.arange(self.n)
+        else:
+            n_out, pos = len(cols), np.full(self.n, -1)
+            pos[cols] = np.arange(len(cols))
+        rest_pos, pc_pos = pos[self.notpc], pos[self.pc]
         Rc = X_rest.tocoo()
+        rc_keep = rest_pos[Rc.col] >= 0
+        r_row, r_col, r_val = Rc.row[rc_keep], rest_pos[Rc.col[rc_keep]], Rc.data[rc_keep]
+        pc_keep = np.nonzero(pc_pos >= 0)[0]
+        Zkeep = Zt.T if len(pc_keep) == len(self.pc) else Zt.T[:, pc_keep]
+        if nr > 64 and len(rows) * len(pc_keep) > 0.2 * nr * n_out:
+            out = np.zeros((nr, n_out))
+            out[r_row, r_col] = r_val
+            out[np.ix_(rows, pc_pos[pc_keep])] = Zkeep
+            return out
+        Zc = sp.coo_matrix(Zkeep)
         return sp.csr_matrix(
             (
-                np.concatenate([Rc.data, Zc.data]),
+                np.concatenate([r_val, Zc.data]),
                 (
-                    np.concatenate([Rc.row, rows[Zc.row]]),
-                    np.concatenate([self.notpc[Rc.col], self.pc[Zc.col]]),
+                    np.concatenate([r_row, rows[Zc.row]]),
+                    np.concatenate([r_col, pc_pos[pc_keep][Zc.col]]),
                 ),
             ),
-            shape=(nr, self.n),
+            shape=(nr, n_out),
         )
 
 

@@ -18,8 +18,9 @@ Two assembly paths give the same model (tests check the transfer functions agree
   gears, modal damping and outputs. States: ``hub.theta`` (unless ``hub=clamped``),
   ``node1.w``, ``node1.psi``, ..., then their velocities (``hub.theta_dot``, ...), then
   ``motor.i`` (armature current, A) when ``La > 0``.
-- ``assembly = auto`` (default): bond graph up to N = 200 elements, direct above (the
-  engine's elimination of the merged inertias is dense and costs seconds at N = 1000).
+- ``assembly = auto`` (default): the bond graph at every N (the engine eliminates the
+  merged inertias in flow coordinates and factorises the banded generalised inertia by
+  sparse LU; ``assembly = direct`` gives the same model, to the eigensolver's accuracy).
 
 Examples
 --------
@@ -369,8 +370,8 @@ def link_flags(values: Mapping[str, Any]) -> list[Diagnostic]:
 # ---------------------------------------------------------------------------
 # the model
 # ---------------------------------------------------------------------------
-#: largest N for which ``assembly = auto`` builds the beam through the bond graph
-AUTO_BONDGRAPH_MAX_N = 200
+#: largest N for which ``assembly = auto`` builds the beam through the bond graph (every N)
+AUTO_BONDGRAPH_MAX_N = 5000
 
 
 class BeamModel(Model):
@@ -387,9 +388,8 @@ class BeamModel(Model):
 
         ``auto`` (the default) takes the bond graph (element capsules with 4-port I- and
         C-fields, through the engine's numeric path) up to ``AUTO_BONDGRAPH_MAX_N``
-        elements and the direct banded assembly above, where the engine's dense
-        elimination of the merged inertias costs seconds (the two agree to 1e-9 in
-        transfer function; tests check it).
+        elements, i.e. at every N the parameter allows (the direct banded assembly gives
+        the same eigenvalues and transfer functions; tests check it).
         """
         choice = self.values.get("assembly", "auto")
         if choice == "auto":
@@ -442,8 +442,7 @@ def _parameters() -> ParameterSet:
                 "auto",
                 "",
                 "how the linear model is built: bondgraph (element capsules through the "
-                f"engine), direct (banded M, K assembly), or auto (bondgraph up to N = "
-                f"{AUTO_BONDGRAPH_MAX_N}, direct above)",
+                "engine), direct (banded M, K assembly), or auto (bondgraph at every N)",
                 kind="choice",
                 choices=("auto", "bondgraph", "direct"),
             ),
