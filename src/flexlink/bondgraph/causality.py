@@ -196,6 +196,15 @@ def _assign(g: FlatGraph) -> Causality:
         k = kinds[elem]
         if k == "0" or k == "1":
             one = k == "1"
+            n_special = n_free = 0
+            for _p, b, at in ends[elem]:
+                c = cause[b]
+                if c == _FREE:
+                    n_free += 1
+                elif ((c == _TAIL) == at) is one:
+                    n_special += 1
+            if n_special == 1 and not n_free:
+                return  # settled (most calls): nothing to assign, nothing to report
             special = []
             free = []
             for end in ends[elem]:
@@ -330,7 +339,8 @@ def _assign(g: FlatGraph) -> Causality:
         if el.kind not in ("C", "I", "CF", "IF"):
             continue
         for port in el.ports:
-            sets = result.sets_effort(name, port)
+            # the element is the bond's tail when its port's sign is -1
+            sets = cause[el.bonds[port]] == (_TAIL if el.signs[port] < 0 else _HEAD)
             integral = sets if el.kind in ("C", "CF") else not sets
             (result.integral if integral else result.derivative).append((name, port))
     return result
