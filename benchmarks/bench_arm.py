@@ -12,8 +12,12 @@ Timings (best of ``--repeat`` runs, wall clock and CPU time of the process):
 - simulate De Luca's two-link arm nonlinearly for 2 s of torque pulses (8 elements per
   link, output step 1 ms, internal step 1 ms; target < 0.5 s), with the deviation from
   a run at a quarter of the step (``--accuracy``);
-- the same 2 s case in Exudyn (ANCF cables) when ``import exudyn`` works; it is an
-  optional peer and is skipped with a message otherwise.
+- the same 2 s case in Exudyn (:func:`run_exudyn`: ANCF Cable2D links, 8 elements per
+  link, hubs, elbow and payload as 2-D rigid bodies, revolute and clamping joints,
+  generalised-alpha at h = 1 ms) when ``import exudyn`` works, timed in the same run with
+  the ratio printed, and the two models' ``theta_1, theta_2, x_tip, y_tip`` compared at
+  full torque and at 1 % torque (where both are linear). Exudyn is an optional peer:
+  skipped with a message if it does not import, or with ``--no-exudyn``.
 
 ``--convergence`` prints the first four natural frequencies of the straight two-link
 De Luca arm (joints free, joints locked) against the exact Euler-Bernoulli chain (the
@@ -79,10 +83,192 @@ def bench_simulate(repeat: int, accuracy: bool) -> dict:
     return out
 
 
-def bench_exudyn() -> dict:
+# ---------------------------------------------------------------------------
+# the peer: the same arm in Exudyn, ANCF cable elements (optional)
+# ---------------------------------------------------------------------------
+#: axial stiffness of the ANCF links (N): De Luca's EI = 1 N m^2 and rhoA = 0.2 kg/m as a
+#: steel strip (A = rhoA / 7800 = 2.56e-5 m^2, 17 x 1.5 mm) gives EA = 2e11 A = 5.1e6 N;
+#: the floating-frame model has no axial strain (EA infinite)
+EXUDYN_EA = 2e11 * 0.2 / 7800
+
+
+def _exudyn_arm(cfg, torque, n_el: int, EA: float):
+    """De Luca's arm in Exudyn: two ANCF Cable2D links of ``n_el`` elements each.
+
+    Hub 1 is a 2-D rigid body pinned to the ground (revolute joint) carrying rotor 1's
+    inertia; link 1's root node is clamped to it (position and slope direction). The elbow
+    is a rigid body with the servo's mass and rotor 2's inertia, pinned to link 1's tip
+    node (position only) and clamped to link 2's root; the payload is a rigid body clamped
+    to link 2's tip. ``tau_1`` acts on hub 1; ``tau_2`` on the elbow rotor and, reacting, on
+    link 1's tip. Returns the system and its sensors (stored internally).
+    """
+    import exudyn as exu
+    from exudyn import itemInterface as ii
+
+    SC = exu.SystemContainer()
+    mbs = SC.AddSystem()
+    ground = mbs.AddObject(ii.ObjectGround(referencePosition=[0.0, 0.0, 0.0]))
+    links = cfg.links
+    j1, j2 = cfg.joints
+    L1, L2 = links[0].L, links[1].L
+
+    def rigid(x: float, m: float, J: float) -> tuple[int, int, int]:
+        node = mbs.AddNode(ii.NodeRigidBody2D(referenceCoordinates=[x, 0.0, 0.0]))
+        body = mbs.AddObject(ii.ObjectRigidBody2D(nodeNumber=node, mass=m, inertia=J))
+        return (
+            node,
+            body,
+            mbs.AddMarker(ii.MarkerBodyRigid(bodyNumber=body, localPosition=[0, 0, 0])),
+        )
+
+    def cable(x0: float, lk) -> list[int]:
+        le = lk.L / n_el
+        nodes = [
+            mbs.AddNode(ii.NodePoint2DSlope1(referenceCoordinates=[x0 + i * le, 0.0, 1.0, 0.0]))
+            for i in range(n_el + 1)
+        ]
+        for a, b in zip(nodes[:-1], nodes[1:], strict=True):
+            mbs.AddObject(
+                ii.ObjectANCFCable2D(
+                    nodeNumbers=[a, b],
+                    length=le,
+                    massPerLength=lk.rhoA,
+                    bendingStiffness=lk.EI,
+                    axialStiffness=EA,
+                )
+            )
+        return nodes
+
+    def joint(node: int, marker: int, rotation: bool) -> int:
+        m = mbs.AddMarker(ii.MarkerNodeRigid(nodeNumber=node))
+        axes = [1, 1, 0, 0, 0, 1 if rotation else 0]
+        mbs.AddObject(ii.ObjectJointGeneric(markerNumbers=[m, marker], constrainedAxes=axes))
+        return m
+
+    # hub 1 is pinned at the origin: its mass does not act
+    n1, _, m_hub1 = rigid(0.0, 1.0, j1.J_rotor)
+    m_ground = mbs.AddMarker(ii.MarkerBodyRigid(bodyNumber=ground, localPosition=[0, 0, 0]))
+    mbs.AddObject(ii.ObjectJointRevolute2D(markerNumbers=[m_ground, m_hub1]))
+    c1 = cable(0.0, links[0])
+    joint(c1[0], m_hub1, True)
+    n2, _, m_rotor2 = rigid(L1, j2.m_hub, j2.J_rotor)
+    m_tip1 = joint(c1[-1], m_rotor2, False)
+    c2 = cable(L1, links[1])
+    joint(c2[0], m_rotor2, True)
+    n3, _, m_pay = rigid(L1 + L2, cfg.payload_mass, cfg.payload_inertia)
+    joint(c2[-1], m_pay, True)
+
+    def load(marker: int, k: int, sign: float) -> None:
+        def uf(mbs, t, load_vector):  # noqa: ANN001, ARG001
+            return [0.0, 0.0, sign * torque(t)[k]]
+
+        mbs.AddLoad(ii.LoadTorqueVector(markerNumber=marker, loadVectorUserFunction=uf))
+
+    load(m_hub1, 0, 1.0)
+    load(m_rotor2, 1, 1.0)
+    load(m_tip1, 1, -1.0)
+    coords = exu.OutputVariableType.Coordinates
+    sensors = {
+        name: mbs.AddSensor(
+            ii.SensorNode(
+                nodeNumber=node, outputVariableType=ovt, storeInternal=True, writeToFile=False
+            )
+        )
+        for name, node, ovt in (
+            ("hub1", n1, coords),
+            ("rotor2", n2, coords),
+            ("tip1", c1[-1], coords),
+            ("payload", n3, exu.OutputVariableType.Position),
+        )
+    }
+    mbs.Assemble()
+    return SC, mbs, sensors
+
+
+def _pulse_scalar(t: float, scale: float = 1.0) -> tuple[float, float]:
+    """:func:`pulses` at one time (Exudyn's load user functions)."""
+    if t < 0.5:
+        return 0.5 * scale, 0.2 * scale
+    if t < 1.0:
+        return -0.5 * scale, -0.2 * scale
+    return 0.0, 0.0
+
+
+def run_exudyn(cfg, *, t_end: float = 2.0, h: float = 1e-3, n_el: int = 8,
+               scale: float = 1.0, EA: float = EXUDYN_EA) -> dict:  # fmt: skip
+    """Solve the Exudyn arm (generalised-alpha, Exudyn's default implicit integrator, step
+    ``h``, modified Newton, relative tolerance 1e-6, sparse solver); the solve's wall and CPU time and
+    ``theta_1, theta_2, x_tip, y_tip`` on the ``h`` grid (the arm's definitions: theta_2
+    relative to link 1's tip tangent, the tip the payload point)."""
+    import exudyn as exu
+
+    _, mbs, sensors = _exudyn_arm(cfg, lambda t: _pulse_scalar(t, scale), n_el, EA)
+    ss = exu.SimulationSettings()
+    ss.timeIntegration.numberOfSteps = int(round(t_end / h))
+    ss.timeIntegration.endTime = t_end
+    ss.timeIntegration.verboseMode = 0
+    ss.timeIntegration.newton.useModifiedNewton = True
+    # Exudyn's default 1e-8 fails at 1 % torque (residuals at rounding level of the stiff
+    # EA); 1e-6 moves theta_1 by 3e-6 rad at full torque
+    ss.timeIntegration.newton.relativeTolerance = 1e-6
+    ss.solution.file.write = False
+    ss.solution.sensors.writePeriod = h
+    ss.show.computationTime = False
+    ss.linearSolver.solverType = exu.LinearSolverType.EigenSparse
+    t0, c0 = time.perf_counter(), time.process_time()
+    mbs.SolveDynamic(ss)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    d = {k: mbs.GetSensorStoredData(v) for k, v in sensors.items()}
+    slope = d["tip1"][:, 3:5]  # link 1's tip slope vector less its reference (1, 0)
+    tip_angle = np.arctan2(slope[:, 1], 1.0 + slope[:, 0])
+    y = np.column_stack(
+        [d["hub1"][:, 3], d["rotor2"][:, 3] - tip_angle, d["payload"][:, 1], d["payload"][:, 2]]
+    )
+    return {"t": d["hub1"][:, 0], "y": y, "seconds": wall, "cpu_seconds": cpu}
+
+
+COMPARED = ("theta_1", "theta_2", "x_tip", "y_tip")
+
+
+def _flexlink_outputs(s, t: np.ndarray, scale: float = 1.0, h: float = 1e-3) -> np.ndarray:
+    res = integrate(s, t, scale * pulses(t), s.initial_state(), h_max=h)
+    names = s.output_names()
+    cols = [names.index(k) for k in COMPARED]
+    return np.array([s.outputs(x) for x in res.x])[:, cols]
+
+
+def bench_exudyn(repeat: int, flexlink_cpu: float | None, flexlink_wall: float | None,
+                 accuracy: bool) -> dict:  # fmt: skip
     if importlib.util.find_spec("exudyn") is None:
         return {"case": "exudyn", "skipped": "exudyn is not installed (optional peer)"}
-    return {"case": "exudyn", "skipped": "the Exudyn ANCF model of the arm is not written yet"}
+    cfg = load_model("arm", {"params": "deluca", "N": 8}).cfg
+    s = load_model("arm", {"params": "deluca", "N": 8}).system
+    out: dict = {"case": "Exudyn: De Luca 2 s, ANCF Cable2D 8 per link, h=1 ms", "EA": EXUDYN_EA}
+    runs = [run_exudyn(cfg) for _ in range(repeat)]
+    out["seconds"] = min(r["seconds"] for r in runs)
+    out["cpu_seconds"] = min(r["cpu_seconds"] for r in runs)
+    if flexlink_cpu:
+        out["ratio exudyn/flexlink (CPU)"] = out["cpu_seconds"] / flexlink_cpu
+        out["ratio exudyn/flexlink (wall)"] = out["seconds"] / flexlink_wall
+    t = np.arange(0.0, 2.0 + 1e-12, 1e-3)
+    # the two models' tip trajectories: full pulses (|alpha| ~ 0.3: the geometric
+    # nonlinearity ANCF has and the floating frame lacks shows), and at 1 % of the
+    # torque, where both are linear and must agree up to discretisation and integrator
+    for scale, tag in ((1.0, ""), (0.01, " at 1% torque")):
+        ye = runs[0]["y"] if scale == 1.0 else run_exudyn(cfg, scale=scale)["y"]
+        yf = _flexlink_outputs(s, t, scale)
+        for j, k in enumerate(COMPARED):
+            d = float(np.max(np.abs(ye[:, j] - yf[:, j])))
+            out[f"max |{k} exudyn - flexlink|{tag}"] = d
+            if k != "x_tip":  # x_tip moves only to second order at 1 %
+                out[f"max |{k} exudyn - flexlink| / range{tag}"] = d / float(np.ptp(yf[:, j]))
+    if accuracy:
+        fine = run_exudyn(cfg, h=2.5e-4)["y"][::4]
+        for j, k in enumerate(COMPARED[:2]):
+            out[f"exudyn max |{k}(h) - {k}(h/4)| (rad)"] = float(
+                np.max(np.abs(runs[0]["y"][:, j] - fine[:, j]))
+            )
+    return out
 
 
 def _reference():
@@ -122,6 +308,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--accuracy", action="store_true", help="also the step-size deviation")
     ap.add_argument("--convergence", action="store_true")
+    ap.add_argument("--no-exudyn", action="store_true", help="skip the Exudyn peer")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     if args.convergence:
@@ -136,7 +323,9 @@ def main() -> None:
             print(f"{r['joints']:7s} {r['discretisation']:14s} {str(r['n'] or ''):>3s} {om}  {err}")
         return
     results = [bench_linearize(args.repeat), bench_simulate(args.repeat, args.accuracy)]
-    results.append(bench_exudyn())
+    if not args.no_exudyn:
+        sim = results[1]
+        results.append(bench_exudyn(args.repeat, sim["cpu_seconds"], sim["seconds"], args.accuracy))
     if args.json:
         print(json.dumps(results))
         return

@@ -375,7 +375,8 @@ class ArmSystem:
         self._mu3 = np.tile(mu, (3, 3))
         self._T3 = np.tile(tri, (3, 3))
         self._diagP = (np.arange(n), np.arange(n))
-        self._zz = np.empty((nz, 2))
+        self._zz = np.empty((2, nz))  # rows z, z' (one contiguous [z; z'])
+        self._KD = np.hstack([self.Kz, self.Dz])
         self._consts = [
             (float(b.L), float(b.sx), float(b.m), float(self.g) * float(b.m)) for b in bodies
         ]
@@ -393,9 +394,9 @@ class ArmSystem:
         """
         n = self.n
         zz = self._zz
-        zz[:, 0] = z
-        zz[:, 1] = zd
-        yzm = self._YM @ zz
+        zz[0] = z
+        zz[1] = zd
+        yzm = self._YM @ zz.T
         Mtez = yzm[3 * n :, 0]
         eM = (self._Lind @ (z[:, None] * yzm[3 * n :])).tolist()  # e.Mte.e, e.Mte.e'
         y = yzm[: 3 * n].tolist()
@@ -449,9 +450,9 @@ class ArmSystem:
         H = self._T3 * (U @ V.T)
         G = self._mu3 * (U @ U.T) + H + H.T
         G[self._diagP] += [e[0] for e in eM]
-        f = self._Y.T @ np.array(fy) + (self._Lind.T @ np.array(w2s)) * Mtez
-        f -= self.Kz @ z
-        f -= self.Dz @ zd
+        fw = np.array(fy + w2s)
+        f = self._Y.T @ fw[: 3 * n] + (self._Lind.T @ fw[3 * n :]) * Mtez
+        f -= self._KD @ zz.ravel()
         return G, f, (np.array((R0, R1)), Wa[:n, :2], Wa[n : 2 * n, :2])
 
     def _chain(self, z: np.ndarray, zd: np.ndarray, *, need_mass: bool = True) -> tuple:

@@ -79,6 +79,8 @@ class _Stepper:
     cur: dict
     allfree: bool
     eye: np.ndarray
+    F: np.ndarray
+    YS0inv: np.ndarray
 
 
 def _prepare(s: ArmSystem, h: float) -> _Stepper:
@@ -105,7 +107,8 @@ def _prepare(s: ArmSystem, h: float) -> _Stepper:
     Y = np.ascontiguousarray(s._Y[:, fr])
     Z = S0inv @ Y.T
     eye = np.eye(Y.shape[0])
-    return _Stepper(h, S0inv, Z, Y @ Z, Y, Mc, s.Fi[fr], cur, len(fr) == s.nz, eye)
+    F = np.ascontiguousarray(s.F[fr])
+    return _Stepper(h, S0inv, Z, Y @ Z, Y, Mc, s.Fi[fr], cur, len(fr) == s.nz, eye, F, Z.T)
 
 
 def _step(
@@ -121,9 +124,9 @@ def _step(
     q0 = x0[:nq]
     v0 = x0[nq : 2 * nq]
     i0 = x0[2 * nq :]
-    Fu = (s.F @ u)[fr] if s.F.shape[1] else 0.0
+    Fu = st.F @ u if st.F.shape[1] else 0.0
     v1 = v0 + dv_prev if dv_prev is not None else v0.copy()
-    Ginv = None
+    Sinv = None
     prev = None
     cur = st.cur
     Y = st.Y
@@ -147,18 +150,17 @@ def _step(
         dv1 = v1 - v0
         # residual M(q_m) (v1 - v0) - h f, with M = M_c + Y^T G Y never formed
         r = st.Mc @ dv1 + Y.T @ (G @ (Y @ dv1)) - h * fq
-        if Ginv is None:
-            # Newton matrix S_0 + Y^T G Y at the first iterate (modified Newton), solved
+        if Sinv is None:
+            # Newton matrix S_0 + Y^T G Y at the first iterate (modified Newton), inverted
             # by Woodbury: S^-1 = S_0^-1 - Z (I + G Y Z)^-1 G Y S_0^-1
             small = st.eye + G @ st.YZ
             if not np.isfinite(small).all():
                 return None
             try:
-                Ginv = np.linalg.solve(small, G)
+                Sinv = st.S0inv - st.Z @ np.linalg.solve(small, G @ st.YS0inv)
             except np.linalg.LinAlgError:
                 return None
-        x = st.S0inv @ r
-        dv = x - st.Z @ (Ginv @ (Y @ x))
+        dv = Sinv @ r
         v1 = v1 - dv
         # converged when the remaining error, estimated from the observed contraction
         # rho = |dv_k| / |dv_k-1| as rho/(1 - rho) |dv_k|, is below the tolerance
