@@ -84,6 +84,18 @@ class _Stepper:
 
 
 def _prepare(s: ArmSystem, h: float) -> _Stepper:
+    """The :class:`_Stepper` of ``s`` for step ``h`` (cached on ``s``: the emulated rig
+    integrates one sample at a time)."""
+    cache = s.__dict__.setdefault("_steppers", {})
+    st = cache.get(h)
+    if st is None:
+        if len(cache) > 8:
+            cache.clear()
+        st = cache[h] = _make_stepper(s, h)
+    return st
+
+
+def _make_stepper(s: ArmSystem, h: float) -> _Stepper:
     fr = s.free
     Mc = s._Mconst[np.ix_(fr, fr)]
     S0 = Mc + 0.5 * h * s.Dz[np.ix_(fr, fr)] + 0.25 * h * h * s.Kz[np.ix_(fr, fr)]
