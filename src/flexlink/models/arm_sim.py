@@ -36,6 +36,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy.linalg import lapack
 
 from .arm import ArmSystem
 
@@ -120,7 +121,8 @@ def _make_stepper(s: ArmSystem, h: float) -> _Stepper:
     Z = S0inv @ Y.T
     eye = np.eye(Y.shape[0])
     F = np.ascontiguousarray(s.F[fr])
-    return _Stepper(h, S0inv, Z, Y @ Z, Y, Mc, s.Fi[fr], cur, len(fr) == s.nz, eye, F, Z.T)
+    YS0inv = np.ascontiguousarray(Z.T)  # S_0 is symmetric
+    return _Stepper(h, S0inv, Z, Y @ Z, Y, Mc, s.Fi[fr], cur, len(fr) == s.nz, eye, F, YS0inv)
 
 
 def _step(
@@ -136,18 +138,22 @@ def _step(
     q0 = x0[:nq]
     v0 = x0[nq : 2 * nq]
     i0 = x0[2 * nq :]
-    Fu = st.F @ u if st.F.shape[1] else 0.0
-    v1 = v0 + dv_prev if dv_prev is not None else v0.copy()
+    hFu = h * (st.F @ u) if st.F.shape[1] else 0.0
+    # iterate on dv1 = v1 - v0: v_m = v0 + dv1/2, q_m = q0 + h/2 v0 + h/4 dv1
+    dv1 = dv_prev.copy() if dv_prev is not None else np.zeros(nq)
+    qh = q0 + 0.5 * h * v0
+    h4 = 0.25 * h
+    scale = tol * (1.0 + float(np.abs(v0).max()))
     Sinv = None
     prev = None
     cur = st.cur
-    Y = st.Y
+    Y, Mc = st.Y, st.Mc
     if not st.allfree:
         z = s.z_pose.copy()
         zd = np.zeros(s.nz)
     for _ in range(max_iter):
-        vm = 0.5 * (v0 + v1)
-        qm = q0 + 0.5 * h * vm
+        vm = v0 + 0.5 * dv1
+        qm = qh + h4 * dv1
         if st.allfree:
             G, f, _ = s._dyn(qm, vm)
         else:
@@ -155,25 +161,20 @@ def _step(
             zd[fr] = vm
             G, f, _ = s._dyn(z, zd)
             f = f[fr]
-        fq = f + Fu
+        # residual M(q_m) dv1 - h f, with M = M_c + Y^T G Y never formed
+        r = Mc @ dv1 + Y.T @ (G @ (Y @ dv1)) - h * f - hFu
         if s.ni:
             i1 = cur["a"] * i0 + cur["b"] * (u[cur["input"]] - cur["kmKg"] * vm[cur["col"]])
-            fq = fq + st.Fi @ (0.5 * (i0 + i1))
-        dv1 = v1 - v0
-        # residual M(q_m) (v1 - v0) - h f, with M = M_c + Y^T G Y never formed
-        r = st.Mc @ dv1 + Y.T @ (G @ (Y @ dv1)) - h * fq
+            r -= h * (st.Fi @ (0.5 * (i0 + i1)))
         if Sinv is None:
             # Newton matrix S_0 + Y^T G Y at the first iterate (modified Newton), inverted
             # by Woodbury: S^-1 = S_0^-1 - Z (I + G Y Z)^-1 G Y S_0^-1
-            small = st.eye + G @ st.YZ
-            if not np.isfinite(small).all():
+            _, _, W, info = lapack.dgesv(st.eye + G @ st.YZ, G @ st.YS0inv)
+            if info != 0:
                 return None
-            try:
-                Sinv = st.S0inv - st.Z @ np.linalg.solve(small, G @ st.YS0inv)
-            except np.linalg.LinAlgError:
-                return None
+            Sinv = st.S0inv - st.Z @ W
         dv = Sinv @ r
-        v1 = v1 - dv
+        dv1 -= dv
         # converged when the remaining error, estimated from the observed contraction
         # rho = |dv_k| / |dv_k-1| as rho/(1 - rho) |dv_k|, is below the tolerance
         ndv = float(np.abs(dv).max())
@@ -184,11 +185,11 @@ def _step(
             rho = ndv / prev
             err = ndv * rho / (1.0 - rho) if rho < 0.5 else ndv
         prev = ndv
-        if err <= tol * (1.0 + float(np.abs(v1).max())):
-            vm = 0.5 * (v0 + v1)
+        if err <= scale:
+            vm = v0 + 0.5 * dv1
             out = np.empty_like(x0)
             out[:nq] = q0 + h * vm
-            out[nq : 2 * nq] = v1
+            out[nq : 2 * nq] = v0 + dv1
             if s.ni:
                 V = u[cur["input"]]
                 out[2 * nq :] = cur["a"] * i0 + cur["b"] * (V - cur["kmKg"] * vm[cur["col"]])
