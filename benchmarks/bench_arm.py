@@ -271,6 +271,32 @@ def bench_exudyn(repeat: int, flexlink_cpu: float | None, flexlink_wall: float |
     return out
 
 
+def peer_row(repeat: int = 3) -> dict:
+    """The arm's row of a side-by-side peer table (issue 15, item 5): the De Luca 2 s case
+    in flexlink and in Exudyn, timed in this call, with the ratios (peer / flexlink);
+    ``{"skipped": reason}`` when Exudyn does not import."""
+    work = "De Luca arm, 2 s of torque pulses, 8 elements per link, h = 1 ms"
+    if importlib.util.find_spec("exudyn") is None:
+        return {"work": work, "peer": "Exudyn", "skipped": "exudyn is not installed"}
+    import exudyn
+
+    sim = bench_simulate(repeat, accuracy=False)
+    cfg = load_model("arm", {"params": "deluca", "N": 8}).cfg
+    runs = [run_exudyn(cfg) for _ in range(repeat)]
+    peer_wall = min(r["seconds"] for r in runs)
+    peer_cpu = min(r["cpu_seconds"] for r in runs)
+    return {
+        "work": work,
+        "peer": f"Exudyn {exudyn.__version__} (ANCF Cable2D)",
+        "flexlink_seconds": sim["seconds"],
+        "flexlink_cpu_seconds": sim["cpu_seconds"],
+        "peer_seconds": peer_wall,
+        "peer_cpu_seconds": peer_cpu,
+        "ratio_wall": peer_wall / sim["seconds"],
+        "ratio_cpu": peer_cpu / sim["cpu_seconds"],
+    }
+
+
 def _reference():
     spec = importlib.util.spec_from_file_location(
         "arm_ref", ROOT / "tests" / "test_arm_accuracy.py"
