@@ -36,6 +36,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy.linalg import lapack
 
 from .arm import ArmSystem
 
@@ -79,9 +80,23 @@ class _Stepper:
     cur: dict
     allfree: bool
     eye: np.ndarray
+    F: np.ndarray
+    YS0inv: np.ndarray
 
 
 def _prepare(s: ArmSystem, h: float) -> _Stepper:
+    """The :class:`_Stepper` of ``s`` for step ``h`` (cached on ``s``: the emulated rig
+    integrates one sample at a time)."""
+    cache = s.__dict__.setdefault("_steppers", {})
+    st = cache.get(h)
+    if st is None:
+        if len(cache) > 8:
+            cache.clear()
+        st = cache[h] = _make_stepper(s, h)
+    return st
+
+
+def _make_stepper(s: ArmSystem, h: float) -> _Stepper:
     fr = s.free
     Mc = s._Mconst[np.ix_(fr, fr)]
     S0 = Mc + 0.5 * h * s.Dz[np.ix_(fr, fr)] + 0.25 * h * h * s.Kz[np.ix_(fr, fr)]
@@ -105,7 +120,9 @@ def _prepare(s: ArmSystem, h: float) -> _Stepper:
     Y = np.ascontiguousarray(s._Y[:, fr])
     Z = S0inv @ Y.T
     eye = np.eye(Y.shape[0])
-    return _Stepper(h, S0inv, Z, Y @ Z, Y, Mc, s.Fi[fr], cur, len(fr) == s.nz, eye)
+    F = np.ascontiguousarray(s.F[fr])
+    YS0inv = np.ascontiguousarray(Z.T)  # S_0 is symmetric
+    return _Stepper(h, S0inv, Z, Y @ Z, Y, Mc, s.Fi[fr], cur, len(fr) == s.nz, eye, F, YS0inv)
 
 
 def _step(
@@ -121,18 +138,22 @@ def _step(
     q0 = x0[:nq]
     v0 = x0[nq : 2 * nq]
     i0 = x0[2 * nq :]
-    Fu = (s.F @ u)[fr] if s.F.shape[1] else 0.0
-    v1 = v0 + dv_prev if dv_prev is not None else v0.copy()
-    Ginv = None
+    hFu = h * (st.F @ u) if st.F.shape[1] else 0.0
+    # iterate on dv1 = v1 - v0: v_m = v0 + dv1/2, q_m = q0 + h/2 v0 + h/4 dv1
+    dv1 = dv_prev.copy() if dv_prev is not None else np.zeros(nq)
+    qh = q0 + 0.5 * h * v0
+    h4 = 0.25 * h
+    scale = tol * (1.0 + float(np.abs(v0).max()))
+    Sinv = None
     prev = None
     cur = st.cur
-    Y = st.Y
+    Y, Mc = st.Y, st.Mc
     if not st.allfree:
         z = s.z_pose.copy()
         zd = np.zeros(s.nz)
     for _ in range(max_iter):
-        vm = 0.5 * (v0 + v1)
-        qm = q0 + 0.5 * h * vm
+        vm = v0 + 0.5 * dv1
+        qm = qh + h4 * dv1
         if st.allfree:
             G, f, _ = s._dyn(qm, vm)
         else:
@@ -140,26 +161,20 @@ def _step(
             zd[fr] = vm
             G, f, _ = s._dyn(z, zd)
             f = f[fr]
-        fq = f + Fu
+        # residual M(q_m) dv1 - h f, with M = M_c + Y^T G Y never formed
+        r = Mc @ dv1 + Y.T @ (G @ (Y @ dv1)) - h * f - hFu
         if s.ni:
             i1 = cur["a"] * i0 + cur["b"] * (u[cur["input"]] - cur["kmKg"] * vm[cur["col"]])
-            fq = fq + st.Fi @ (0.5 * (i0 + i1))
-        dv1 = v1 - v0
-        # residual M(q_m) (v1 - v0) - h f, with M = M_c + Y^T G Y never formed
-        r = st.Mc @ dv1 + Y.T @ (G @ (Y @ dv1)) - h * fq
-        if Ginv is None:
-            # Newton matrix S_0 + Y^T G Y at the first iterate (modified Newton), solved
+            r -= h * (st.Fi @ (0.5 * (i0 + i1)))
+        if Sinv is None:
+            # Newton matrix S_0 + Y^T G Y at the first iterate (modified Newton), inverted
             # by Woodbury: S^-1 = S_0^-1 - Z (I + G Y Z)^-1 G Y S_0^-1
-            small = st.eye + G @ st.YZ
-            if not np.isfinite(small).all():
+            _, _, W, info = lapack.dgesv(st.eye + G @ st.YZ, G @ st.YS0inv)
+            if info != 0:
                 return None
-            try:
-                Ginv = np.linalg.solve(small, G)
-            except np.linalg.LinAlgError:
-                return None
-        x = st.S0inv @ r
-        dv = x - st.Z @ (Ginv @ (Y @ x))
-        v1 = v1 - dv
+            Sinv = st.S0inv - st.Z @ W
+        dv = Sinv @ r
+        dv1 -= dv
         # converged when the remaining error, estimated from the observed contraction
         # rho = |dv_k| / |dv_k-1| as rho/(1 - rho) |dv_k|, is below the tolerance
         ndv = float(np.abs(dv).max())
@@ -170,11 +185,11 @@ def _step(
             rho = ndv / prev
             err = ndv * rho / (1.0 - rho) if rho < 0.5 else ndv
         prev = ndv
-        if err <= tol * (1.0 + float(np.abs(v1).max())):
-            vm = 0.5 * (v0 + v1)
+        if err <= scale:
+            vm = v0 + 0.5 * dv1
             out = np.empty_like(x0)
             out[:nq] = q0 + h * vm
-            out[nq : 2 * nq] = v1
+            out[nq : 2 * nq] = v0 + dv1
             if s.ni:
                 V = u[cur["input"]]
                 out[2 * nq :] = cur["a"] * i0 + cur["b"] * (V - cur["kmKg"] * vm[cur["col"]])
