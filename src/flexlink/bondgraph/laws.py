@@ -241,8 +241,17 @@ class Storage(Law):
         self.description = description
 
     def linear(self, el: Any, ctx: Any) -> None:
-        Kmat = field_matrix(el, ctx.inv_cache)
         cols = [ctx.pidx[(el.name, p)] for p in el.ports]
+        if not self.capacitive and el.name in ctx.flow_coords:
+            # formal variables are the port flows (z = M phi): no inverse mass
+            for i, p in enumerate(el.ports):
+                b = el.bonds[p]
+                if ctx.sets(el.name, p):  # derivative: e = dz/dt
+                    ctx.H(E(b), ctx.col_d + cols[i], 1.0)
+                else:  # integral: f = s * phi
+                    ctx.H(F(b), cols[i], float(el.signs[p]))
+            return
+        Kmat = field_matrix(el, ctx.inv_cache)
         for i, p in enumerate(el.ports):
             b = el.bonds[p]
             sets = ctx.sets(el.name, p)
@@ -522,6 +531,43 @@ class Junction(Law):
         for p, b in rest:
             ctx.G(common(b), common(bs), 1.0)
             ctx.G(summed(bs), summed(b), -el.signs[p] / ss)
+
+    @staticmethod
+    def linear_all(junctions: list[Any], effort_by: np.ndarray, ctx: Any) -> None:
+        """:meth:`linear` of every junction at once, on arrays (the junction structure).
+
+        ``effort_by`` is the causality's per-bond setter (1: tail, 2: head). A junction
+        port's sign is -1 when the junction is the bond's tail.
+        """
+        if not junctions:
+            return
+        jid, bnd, sgn = [], [], []
+        for k, el in enumerate(junctions):
+            for p, b in el.bonds.items():
+                jid.append(k)
+                bnd.append(b)
+                sgn.append(el.signs[p])
+        jid_a = np.asarray(jid, dtype=np.int64)
+        b_a = np.asarray(bnd, dtype=np.int64)
+        s_a = np.asarray(sgn, dtype=float)
+        by = effort_by[b_a]
+        sets = ((by == 1) & (s_a < 0)) | ((by == 2) & (s_a > 0))
+        zero = np.array([el.kind == "0" for el in junctions])[jid_a]
+        strong = sets != zero  # the bond imposing the common variable (first one)
+        idx = np.nonzero(strong)[0]
+        owners, at = np.unique(jid_a[idx], return_index=True)  # first strong port of each
+        if len(owners) != len(junctions):  # pragma: no cover - causality guarantees one each
+            raise CausalityError("a junction has no bond imposing its common variable")
+        first = idx[at]
+        f = first[jid_a]
+        rest = np.arange(len(jid_a)) != f
+        b, bs = b_a[rest], b_a[f[rest]]
+        sb, ss, z = s_a[rest], s_a[f[rest]], zero[rest]
+        # 0: common effort, summed flow; 1: common flow, summed effort (E = 2b, F = 2b + 1)
+        common, csrc = 2 * b + (~z), 2 * bs + (~z)
+        summed, ssrc = 2 * bs + z, 2 * b + z
+        ctx.G_block(common, csrc, np.ones(len(b)))
+        ctx.G_block(summed, ssrc, -sb / ss)
 
     def symbolic(self, el: Any, ctx: Any) -> list[Any]:
         bs = list(el.bonds.items())
