@@ -283,6 +283,7 @@ def _design(
     rate_hz: float,
     seed: int,
     uncertain: Sequence[LinearModel] | None = None,
+    mpc_horizon: int = 50,
 ) -> tuple[Controller, dict[str, Any]]:
     vmax = specs.peak_voltage or 10.0
     amax = specs.max_deflection_deg or 10.0
@@ -321,7 +322,14 @@ def _design(
     if key == "mpc":
         from ..control.mpc import mpc
 
-        c = mpc(lin, vmax=vmax, alpha_max_deg=amax, rate_hz=rate_hz, target_deg=target_deg)
+        c = mpc(
+            lin,
+            horizon=mpc_horizon,
+            vmax=vmax,
+            alpha_max_deg=amax,
+            rate_hz=rate_hz,
+            target_deg=target_deg,
+        )
         return c, {"horizon": c.horizon}
     if key in ("hinf", "h2"):
         from ..control.hinf import h2, hinf
@@ -443,6 +451,7 @@ def bench_controllers(
     perturb: bool = True,
     rig: str | None = None,
     seed: int = 0,
+    mpc_horizon: int = 50,
 ) -> BenchResult:
     """Design and run every controller of :data:`BENCH_KINDS` (or ``include``) on ``model``.
 
@@ -463,6 +472,8 @@ def bench_controllers(
         Also run each controller on the emulated rig.
     seed : int
         Seed of the automatic designs and of the rig's noise.
+    mpc_horizon : int, default 50
+        Horizon of the MPC (samples).
 
     Returns
     -------
@@ -500,6 +511,7 @@ def bench_controllers(
                 rate_hz=rate_hz,
                 seed=seed,
                 uncertain=[p for _, p, _ in pert if p is not None] if pert else None,
+                mpc_horizon=mpc_horizon,
             )
         except DesignError as exc:
             skipped[key] = str(exc)

@@ -1060,6 +1060,8 @@ def sec_convergence(s: Study) -> None:
 #: the controllers of the report's (reduced) bench, its step horizon (s)
 BENCH_REPORT_KINDS: tuple[str, ...] = ("pd", "mpc", "smc")
 BENCH_REPORT_T_END = 1.0
+#: the MPC's horizon there (bench default 50: the same step to 1 ms, 3x the time)
+BENCH_REPORT_MPC_HORIZON = 20
 #: colours (report models) and variants of the bench figure's controllers
 _BENCH_STYLE = (("lumped", 0), ("beam", 1), ("assumed-modes", 2), ("thesis-rayleigh", 3),
                 ("other", 4), ("rig", 0), ("lumped", 2), ("beam", 3), ("other", 1))  # fmt: skip
@@ -1074,7 +1076,8 @@ def sec_bench(s: Study) -> None:
     from ..rig.bench import bench_controllers
 
     b = bench_controllers("lumped", include=list(BENCH_REPORT_KINDS), t_end=BENCH_REPORT_T_END,
-                          perturb=False, seed=s.config.seed)  # fmt: skip
+                          perturb=False, seed=s.config.seed,
+                          mpc_horizon=BENCH_REPORT_MPC_HORIZON)  # fmt: skip
     rows = []
     th_s, al_s, v_s = [], [], []
     for i, r in enumerate(b.rows):
@@ -1092,8 +1095,9 @@ def sec_bench(s: Study) -> None:
         v_s.append(Series(r.name, res.t, res.u[:, 0], model=model, variant=var))
     s.results["beyond"]["bench"] = {
         "model": "lumped", "target_deg": b.target_deg, "t_end": b.t_end,
-        "reduced": "nominal plant only; PD, MPC, SMC (make reproduce's time budget); the "
-                   "full bench: flexlink bench-controllers lumped --rig virtual",
+        "reduced": "nominal plant only; PD, MPC (horizon 20 instead of 50: the same "
+                   "settling time to 1 ms, a third of the time), SMC — make reproduce's time "
+                   "budget; the full bench: flexlink bench-controllers lumped --rig virtual",
         "rows": rows, "skipped": dict(b.skipped)}  # fmt: skip
     lt, la = _limit_marks()
     vmax, amax = TABLE_5_1["peak_voltage"], TABLE_5_1["max_deflection_deg"]
