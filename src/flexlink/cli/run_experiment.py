@@ -48,7 +48,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--vmax", type=float, default=None, help="voltage clamp (V, default 10)")
     p.add_argument("--imax", type=float, default=None,
-                   help="--model arm: current clamp of every joint (A, default 2; per joint "
+                   help="--model arm: current clamp of every joint (A, default 1: the 2dsfl profile's "
+                   "imax; per joint "
                    "--set u_max_k=A)")  # fmt: skip
     p.add_argument("--tip-trip-deg", type=float, default=30.0, help="tip trip (deg, default 30)")
     p.add_argument("--hub-limit-deg", type=float, default=180.0,
@@ -240,7 +241,8 @@ def _run_arm(args: argparse.Namespace) -> int:
 
     cfg = resolve_arm(arm_sets)
     rp = ArmRigParameters.from_overrides(cfg, rig_sets)
-    umax_default = {"current": 2.0, "torque": 10.0, "voltage": 10.0}
+    from ..rig.arm_rig import DEFAULT_U_MAX as umax_default
+
     drive = next((j.drive for j in cfg.joints if j.joint == "driven"), "current")
     lims = joint_limits(cfg.n_links, rig_sets,
                         u_max=args.imax if args.imax is not None else umax_default[drive],

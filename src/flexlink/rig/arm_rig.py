@@ -64,11 +64,15 @@ __all__ = [
     "run_arm_to_dir",
     "ARM_RATE_HZ",
     "ARM_LIMIT_FIELDS",
+    "DEFAULT_U_MAX",
     "joint_limits",
 ]
 
 #: the 2DSFL's sample rate (data README: dt = 0.002 s)
 ARM_RATE_HZ = 500.0
+
+#: the default command clamp per drive (A, N m, V); the current's is the 2dsfl profile's imax
+DEFAULT_U_MAX = {"current": 1.0, "torque": 10.0, "voltage": 10.0}
 
 #: per-joint rig parameters (``NAME`` sets every joint, ``NAME_k`` joint k) and their meaning
 ARM_RIG_FIELDS: dict[str, str] = {
@@ -214,7 +218,7 @@ def joint_limits(
     n: int,
     overrides: Mapping[str, Any] | None = None,
     *,
-    u_max: float = 2.0,
+    u_max: float = 1.0,
     tip_trip_deg: float = 30.0,
     hub_limit_deg: float = 180.0,
 ) -> list[JointLimits]:
@@ -316,7 +320,9 @@ class VirtualArmRig(MultiJointRig):
     paced : bool
         Wait for real time between samples.
     limits : sequence of JointLimits, optional
-        Per joint; default ``u_max`` 2 A (current drive), 10 V or 10 N m, tip trip 30°,
+        Per joint; default ``u_max`` :data:`DEFAULT_U_MAX` (1 A for a current drive: the
+        ``2dsfl`` import profile's ``imax``, itself an assumption above the log's largest
+        command, 0.77 A), tip trip 30°,
         hub range ±180°.
     watchdog_samples : int
     x0 : mapping, optional
@@ -353,7 +359,7 @@ class VirtualArmRig(MultiJointRig):
             drives.pop() if len(drives) == 1 else "current"
         ]
         if limits is None:
-            umax = {"current": 2.0, "torque": 10.0, "voltage": 10.0}[input_name]
+            umax = DEFAULT_U_MAX[input_name]
             limits = [JointLimits(u_max=umax) for _ in range(n)]
         p = self.params
         super().__init__(n, rate_hz=p.rate_hz, limits=limits, watchdog_samples=watchdog_samples,

@@ -426,12 +426,20 @@ def _replay_profile_nonlinear(
                     h_max=h_max or min(dt, 1e-3))  # fmt: skip
     if res.message is not None:
         raise ReplayDiverged(f"the nonlinear replay stopped: {res.message}")
-    Y = np.array([system.outputs(x) for x in res.x])
-    names = system.output_names()
+    # theta_k and alpha_k = w_tip_k / L_k are linear in the state: no per-sample kinematics
+    y_eq = dict(zip(system.output_names(), system.outputs(x_eq), strict=True))
+    free = list(system.free)
     out: dict[str, Any] = {"X": res.x - x_eq, "U": res.u}
     for j, k in enumerate(joints):
-        out[f"theta_{k}"] = Y[:, names.index(f"theta_{k}")]
-        out[f"alpha_{k}"] = Y[:, names.index(f"alpha_{k}")]
+        b = system.bodies[k - 1]
+        r_th = np.zeros(system.nx)
+        it = system.i_theta[k - 1]
+        if it in free:
+            r_th[free.index(it)] = 1.0
+        r_al = np.zeros(system.nx)
+        r_al[[free.index(i) for i in system.e_idx[k - 1]]] = np.asarray(b.cw, float) / b.L
+        out[f"theta_{k}"] = y_eq[f"theta_{k}"] + (res.x - x_eq) @ r_th
+        out[f"alpha_{k}"] = y_eq[f"alpha_{k}"] + (res.x - x_eq) @ r_al
         out[f"u_{k}"] = res.u[:, j]
     return out
 
