@@ -52,6 +52,9 @@ def test_cli_run_writes_per_joint_columns_at_500_hz(tmp_path, capsys):
     assert meta["input_kind"] == "current"
     # the arm moves towards its targets (both joints, opposite directions)
     assert log["theta_1"].iloc[-1] > math.radians(5) and log["theta_2"].iloc[-1] < math.radians(-2)
+    # compare cannot replay the full-state controller of an emulated-arm log: it says so
+    assert main(["compare", str(out), "arm", "--set", "params=2dsfl", "--closed-loop"]) == 2
+    assert "emulated arm" in capsys.readouterr().err
 
 
 def test_encoder_quantum_is_the_labs_count_step():

@@ -103,6 +103,13 @@ def compare_result(args: argparse.Namespace, lin: Any = None) -> tuple[dict, Any
         if not d:
             raise DesignError(f"{log.source}: the log records no controller (meta.json or "
                               "profile); give controller options")  # fmt: skip
+        if isinstance(d, dict) and (log.meta or {}).get("model") == "arm" and "stages" not in d:
+            raise DesignError(
+                f"{log.source}: a log of the emulated arm (run-experiment --model arm, "
+                f"controller {d.get('kind')!r} on the arm's full state): compare replays a "
+                "multi-joint log only with per-joint gains on [theta_k, alpha_k, rates] (the "
+                "2DSFL profile's); re-run the emulated rig instead"
+            )
         c = d if isinstance(d, dict) and "stages" in d else controller_from_dict(d, lin)
     kind = args.input_kind or log_input_kind(log)
     r = compare_log(log, lin, controller=c,

@@ -25,7 +25,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="run a controller or open-loop input on a rig, log every sample",
         description="Run on a rig (--rig virtual: the emulated rig). --set NAME=VALUE sets rig "
         "parameters; --model-set sets parameters of the design model. Writes DIR/log.csv "
-        "(row by row), DIR/meta.json and DIR/log.parquet.",
+        "(row by row), DIR/meta.json and DIR/log.parquet. --model arm: the emulated serial "
+        "arm (--set params=2dsfl: the 2-DOF Serial Flexible Link at 500 Hz), --set takes the "
+        "arm's and the rig's parameters (NAME_k per joint), joint targets --target "
+        "theta_k=ANGLE, --lqr or --pid; per-joint columns theta_k, alpha_k, current_k, ... "
+        "(docs/rig.md).",
     )
     add_rig_args(p)
     p.add_argument("--model", default="lumped", help="model the controller is designed on")
