@@ -24,7 +24,7 @@ SETS = {"params": "2dsfl", "N": 3}
 def _run(tmp_path, *extra, name="run"):
     out = tmp_path / name
     rc = main(["run-experiment", "--rig", "virtual", "--set", "params=2dsfl", "--set", "N=3",
-               "--model", "arm", "--lqr", "--R", "100", "--target", "theta_1=20deg",
+               "--model", "arm", "--lqr", "--target", "theta_1=20deg",
                "--target", "theta_2=-10deg", "--out", str(out), "--json", *extra])  # fmt: skip
     return rc, out
 
@@ -152,3 +152,20 @@ def test_bad_input_exits_2_naming_the_parameter(tmp_path, capsys, extra, word):
     assert rc == 2
     assert word in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_lqg_runs_on_the_readings(tmp_path, capsys):
+    """--lqg: the arm's Kalman filter (control/arm.py) takes the encoder and strain-gauge
+    readings themselves (quantised, noisy), not a reconstructed state."""
+    from flexlink.control.arm import ArmLQG
+
+    tg = {"theta_1": math.radians(20), "theta_2": math.radians(-10)}
+    rig = VirtualArmRig(SETS, seed=0)
+    c = ArmLQG(SETS, tg, dt=rig.dt)
+    d = ArmRigDriver(c, rig)
+    assert d.own_filter
+    ref = np.array([tg["theta_1"], tg["theta_2"]])
+    res = rig.run(d, 0.6, reference=lambda t: ref)
+    assert res.trip is None
+    assert res.columns["theta_1"][-1] > math.radians(10)
+    assert res.columns["theta_2"][-1] < math.radians(-4)

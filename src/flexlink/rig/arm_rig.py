@@ -471,8 +471,10 @@ class VirtualArmRig(MultiJointRig):
 
 
 class ArmRigDriver:
-    """Runs an arm controller (:class:`~flexlink.control.arm.ArmLQR`,
-    :class:`~flexlink.control.arm.ArmJointPD`: full-state inputs) on a multi-joint rig.
+    """Runs an arm controller on a multi-joint rig: the full-state ones
+    (:class:`~flexlink.control.arm.ArmLQR`, :class:`~flexlink.control.arm.ArmJointPD`, the
+    MPC) on the estimate below, the LQG (:class:`~flexlink.control.arm.ArmLQG`) on the
+    readings themselves (its Kalman filter is the estimator).
 
     Parameters
     ----------
@@ -511,6 +513,10 @@ class ArmRigDriver:
         self.n = rig.n_joints
         self.started = False
         self.diff.reset()
+        #: a controller with its own estimator fed by the encoders and strain gauges
+        #: (:class:`~flexlink.control.arm.ArmLQG`) gets the readings, not a state
+        self.own_filter = (estimator != "state" and hasattr(c, "update")
+                           and hasattr(c, "sensors"))  # fmt: skip
 
     def estimate(self, theta: np.ndarray, alpha: np.ndarray) -> np.ndarray:
         """The state the controller gets from this sample."""
@@ -520,11 +526,19 @@ class ArmRigDriver:
         return self.P @ z
 
     def __call__(self, t: float, theta: np.ndarray, alpha: np.ndarray, reading: Any) -> np.ndarray:
-        x = self.estimate(theta, alpha)  # the differentiator's first rate is 0
-        if not self.started:
-            self.c.reset(x, np.zeros(0))
-            self.started = True
-        u = np.asarray(self.c.step(t, x, np.zeros(0)), float).reshape(-1)
+        if self.own_filter:  # the LQG: its Kalman filter takes the sensor readings as they are
+            if not self.started:
+                self.c.reset(self.P @ np.r_[theta, alpha, np.zeros(2 * self.n)], np.zeros(0))
+                self.started = True
+            y = {**{f"theta_{k + 1}": theta[k] for k in range(self.n)},
+                 **{f"alpha_{k + 1}": alpha[k] for k in range(self.n)}}  # fmt: skip
+            u = np.asarray(self.c.update(np.array([y[nm] for nm in self.c.sensors])), float)
+        else:
+            x = self.estimate(theta, alpha)  # the differentiator's first rate is 0
+            if not self.started:
+                self.c.reset(x, np.zeros(0))
+                self.started = True
+            u = np.asarray(self.c.step(t, x, np.zeros(0)), float).reshape(-1)
         out = np.zeros(self.n)
         for j, k in enumerate(self.out_joint):
             out[k] = u[j]
