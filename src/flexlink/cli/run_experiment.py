@@ -257,10 +257,11 @@ def _run_arm(args: argparse.Namespace) -> int:
     with progress(args, "designing the controller"):
         c = _controller(design_sets, targets, kind, dt=rig.dt, **opts)
     driver = ArmRigDriver(c, rig, estimator=args.estimator, omega_c=args.omega_c)
+    estimator = "the LQG's Kalman filter on the readings" if driver.own_filter else args.estimator
     ref = np.array([targets.get(f"theta_{k}", cfg.joints[k - 1].q) for k in
                     range(1, cfg.n_links + 1)])  # fmt: skip
     meta = {"seed": args.seed, "experiment": "closed-loop", "model": "arm", "model_set":
-            args.model_set, "controller": c.to_dict(), "estimator": args.estimator,
+            args.model_set, "controller": c.to_dict(), "estimator": estimator,
             "omega_c": args.omega_c,
             "targets_deg": {k: float(np.rad2deg(v)) for k, v in sorted(targets.items())}}  # fmt: skip
     with progress(args, f"running {args.t_end:g} s on the emulated arm"):
@@ -294,7 +295,7 @@ def _run_arm(args: argparse.Namespace) -> int:
         print(f"TRIPPED: {res.trip}")
     print(f"rig                      virtual arm ({', '.join(f'{k}={v}' for k, v in arm_sets.items())}"
           f"), {rig.rate_hz:g} Hz, {rig.input_name}-commanded")  # fmt: skip
-    print(f"controller               {c.kind}, estimator {args.estimator}")
+    print(f"controller               {c.kind}, estimator {estimator}")
     for name, o in m["outputs"].items():
         print(f"{name} -> {o['target_deg']:g} deg: settling {o['settling_time']:.3f} s, "
               f"overshoot {o['overshoot_pct']:.1f} %, error {o['steady_state_error_pct']:.2f} %  "

@@ -1,14 +1,14 @@
 """Monte Carlo of the ``arm``'s joint-angle step on the *nonlinear* arm, and the per-joint
 metrics with Table 5.1 applied per joint and per link.
 
-One controller (:class:`~flexlink.control.arm.ArmLQR` or
-:class:`~flexlink.control.arm.ArmJointPD`) is designed on the nominal arm; each sample
+One controller (:class:`~flexlink.control.arm.ArmLQR`, :class:`~flexlink.control.arm.ArmLQG`,
+the MPC or :class:`~flexlink.control.arm.ArmJointPD`) is designed on the nominal arm; each sample
 draws the arm's physical parameters uniformly within ``±perturb`` of their nominal
 (resolved) values, link by link and joint by joint, and runs the closed loop on the
 perturbed nonlinear arm (:func:`flexlink.models.arm_sim.integrate`, the controller sampled
 every ``dt``) from the set's pose. There is no vectorised path: every sample is one
-nonlinear run (about 0.3 s of CPU per simulated second for the 2DSFL with 8 elements per
-link; ``N = 4`` halves it), so the arm's Monte Carlo is for tens to hundreds of samples.
+nonlinear run (docs/rig.md gives the measured cost), so the arm's Monte Carlo is for tens to
+hundreds of samples.
 
 :func:`arm_joint_metrics` is the per-joint table both this and ``run-experiment`` on the
 emulated arm print: ``outputs[theta_k]`` joint k's step metrics (link k's ``alpha_k`` as
@@ -165,8 +165,12 @@ def arm_monte_carlo(
     R: float | None = None,  # noqa: N803
     Kp: float | None = None,  # noqa: N803
     Kd: float | None = None,  # noqa: N803
+    **design: Any,
 ) -> dict[str, Any]:
     """``flexlink montecarlo arm --json``'s object (module docstring).
+
+    ``kind`` is ``lqr``, ``lqg``, ``mpc`` or ``pd`` (:func:`flexlink.control.arm.arm_design`'s),
+    ``design`` their further options (e.g. the LQG's noise levels).
 
     Keys: ``n``, per tracked joint ``outputs[theta_k][metric]`` the distribution
     (:func:`~flexlink.control.montecarlo.summarize`) and ``fraction_meeting_specs``;
@@ -184,7 +188,7 @@ def arm_monte_carlo(
     if not (n >= 1 and perturb >= 0):
         raise DesignError(f"n must be >= 1 and perturb >= 0, got n={n}, perturb={perturb}")
     specs = specs if specs is not None else Specs()
-    c = _controller(sets, targets, kind, dt=dt, R=R, Kp=Kp, Kd=Kd)
+    c = _controller(sets, targets, kind, dt=dt, R=R, Kp=Kp, Kd=Kd, **design)
     nominal = arm_nominal_parameters(sets, params)
     names = list(nominal)
     rng = np.random.default_rng(seed)
