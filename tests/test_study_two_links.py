@@ -116,7 +116,7 @@ def test_2dsfl_fits_are_what_compare_prints(section):
     r = section.results["two_links"]["rig_2dsfl"]
     path = str(resources.files("flexlink.rig").joinpath("data/2dsfl/lqr_full_10deg.mat"))
     cli = _cli_json(["compare", path, "arm", "--profile", "2dsfl", "--set", "params=2dsfl",
-                     "--closed-loop", "--json"])  # fmt: skip
+                     "--closed-loop", "--json", "--replay", "linear"])  # fmt: skip
     assert set(r["fit"]) == {"theta_1", "alpha_1", "theta_2", "alpha_2"}
     for k, v in cli["fit"].items():
         assert r["fit"][k] == pytest.approx(v, rel=1e-12)

@@ -448,9 +448,9 @@ class VirtualArmRig(MultiJointRig):
                 u[i] -= tc * math.tanh(self.x[nq + c] / self._v_eps[j]) / self._gain[j]
         tt = np.array([self.t, self.t + self.dt])
         res = integrate(s, tt, np.vstack([u, u]), self.x)
-        if res.message is not None:
-            self.message = res.message.replace("t = 0 s", f"t = {self.t:.6g} s")
-            raise RigError(f"the emulated arm blew up at t = {self.t:.6g} s: {res.message}")
+        if res.message is not None:  # the log keeps every row up to here; meta.json: crashed
+            self.message = res.message
+            raise RigError(f"the emulated arm: {res.message}")
         self.x = res.x[-1]
         self.t += self.dt
         return super().wait_next_sample(k) if self._paced else 0.0

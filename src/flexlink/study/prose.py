@@ -363,7 +363,9 @@ def two_links_notes(T: dict[str, Any]) -> dict[str, list[str]]:
         cp = r["coupling"]
         notes["rig"] = [
             "The replay runs on the arm linearised at the straight pose (exact ZOH on the "
-            f"log's 2 ms grid, {r['n_states']} states), as flexlink compare does; in the log "
+            f"log's 2 ms grid, {r['n_states']} states), as flexlink compare --replay linear "
+            "does (its default closes the gains around the nonlinear arm: θ₂ 89.4 % "
+            "instead of 87.7 %, docs/rig.md); in the log "
             f"|θ₁| ≤ {r['max_abs_deg']['theta_1']:.1f}° and |θ₂| ≤ "
             f"{r['max_abs_deg']['theta_2']:.1f}° (docs/arm.md compares the linearised with "
             "the nonlinear arm over the first 5 s: the fits agree within 1.8 points).",

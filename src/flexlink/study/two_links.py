@@ -14,7 +14,8 @@
    (:func:`flexlink.control.arm.arm_step`, exactly ``flexlink step arm --lqr|--pid``),
    a joint-angle step, Table 5.1 per joint and per link.
 4. **The real 2DSFL log** replayed closed loop with the lab's gains: exactly
-   ``flexlink compare LOG arm --profile 2dsfl --set params=2dsfl --closed-loop --json``.
+   ``flexlink compare LOG arm --profile 2dsfl --set params=2dsfl --closed-loop --json
+   --replay linear`` (the linearised arm; the CLI's default is the nonlinear one).
 5. An animation of the deflected arm under both controllers
    (:mod:`flexlink.study.animation`).
 
@@ -58,7 +59,7 @@ TARGETS_DEG: dict[str, float] = {"theta_1": 30.0, "theta_2": -20.0}
 LOG_2DSFL = "data/2dsfl/lqr_full_10deg.mat"
 COMPARE_COMMAND = (
     "flexlink compare src/flexlink/rig/data/2dsfl/lqr_full_10deg.mat arm --profile 2dsfl "
-    "--set params=2dsfl --closed-loop --json"
+    "--set params=2dsfl --closed-loop --json --replay linear"
 )
 #: joint kinds of the mode study (joint 1, joint 2)
 MODE_CASES: tuple[tuple[str, str], ...] = (
