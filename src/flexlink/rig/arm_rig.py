@@ -64,11 +64,15 @@ __all__ = [
     "run_arm_to_dir",
     "ARM_RATE_HZ",
     "ARM_LIMIT_FIELDS",
+    "DEFAULT_U_MAX",
     "joint_limits",
 ]
 
 #: the 2DSFL's sample rate (data README: dt = 0.002 s)
 ARM_RATE_HZ = 500.0
+
+#: the default command clamp per drive (A, N m, V); the current's is the 2dsfl profile's imax
+DEFAULT_U_MAX = {"current": 1.0, "torque": 10.0, "voltage": 10.0}
 
 #: per-joint rig parameters (``NAME`` sets every joint, ``NAME_k`` joint k) and their meaning
 ARM_RIG_FIELDS: dict[str, str] = {
@@ -214,7 +218,7 @@ def joint_limits(
     n: int,
     overrides: Mapping[str, Any] | None = None,
     *,
-    u_max: float = 2.0,
+    u_max: float = 1.0,
     tip_trip_deg: float = 30.0,
     hub_limit_deg: float = 180.0,
 ) -> list[JointLimits]:
@@ -316,7 +320,9 @@ class VirtualArmRig(MultiJointRig):
     paced : bool
         Wait for real time between samples.
     limits : sequence of JointLimits, optional
-        Per joint; default ``u_max`` 2 A (current drive), 10 V or 10 N m, tip trip 30°,
+        Per joint; default ``u_max`` :data:`DEFAULT_U_MAX` (1 A for a current drive: the
+        ``2dsfl`` import profile's ``imax``, itself an assumption above the log's largest
+        command, 0.77 A), tip trip 30°,
         hub range ±180°.
     watchdog_samples : int
     x0 : mapping, optional
@@ -353,7 +359,7 @@ class VirtualArmRig(MultiJointRig):
             drives.pop() if len(drives) == 1 else "current"
         ]
         if limits is None:
-            umax = {"current": 2.0, "torque": 10.0, "voltage": 10.0}[input_name]
+            umax = DEFAULT_U_MAX[input_name]
             limits = [JointLimits(u_max=umax) for _ in range(n)]
         p = self.params
         super().__init__(n, rate_hz=p.rate_hz, limits=limits, watchdog_samples=watchdog_samples,
@@ -442,9 +448,9 @@ class VirtualArmRig(MultiJointRig):
                 u[i] -= tc * math.tanh(self.x[nq + c] / self._v_eps[j]) / self._gain[j]
         tt = np.array([self.t, self.t + self.dt])
         res = integrate(s, tt, np.vstack([u, u]), self.x)
-        if res.message is not None:
-            self.message = res.message.replace("t = 0 s", f"t = {self.t:.6g} s")
-            raise RigError(f"the emulated arm blew up at t = {self.t:.6g} s: {res.message}")
+        if res.message is not None:  # the log keeps every row up to here; meta.json: crashed
+            self.message = res.message
+            raise RigError(f"the emulated arm: {res.message}")
         self.x = res.x[-1]
         self.t += self.dt
         return super().wait_next_sample(k) if self._paced else 0.0
@@ -465,8 +471,10 @@ class VirtualArmRig(MultiJointRig):
 
 
 class ArmRigDriver:
-    """Runs an arm controller (:class:`~flexlink.control.arm.ArmLQR`,
-    :class:`~flexlink.control.arm.ArmJointPD`: full-state inputs) on a multi-joint rig.
+    """Runs an arm controller on a multi-joint rig: the full-state ones
+    (:class:`~flexlink.control.arm.ArmLQR`, :class:`~flexlink.control.arm.ArmJointPD`, the
+    MPC) on the estimate below, the LQG (:class:`~flexlink.control.arm.ArmLQG`) on the
+    readings themselves (its Kalman filter is the estimator).
 
     Parameters
     ----------
@@ -505,6 +513,10 @@ class ArmRigDriver:
         self.n = rig.n_joints
         self.started = False
         self.diff.reset()
+        #: a controller with its own estimator fed by the encoders and strain gauges
+        #: (:class:`~flexlink.control.arm.ArmLQG`) gets the readings, not a state
+        self.own_filter = (estimator != "state" and hasattr(c, "update")
+                           and hasattr(c, "sensors"))  # fmt: skip
 
     def estimate(self, theta: np.ndarray, alpha: np.ndarray) -> np.ndarray:
         """The state the controller gets from this sample."""
@@ -514,11 +526,19 @@ class ArmRigDriver:
         return self.P @ z
 
     def __call__(self, t: float, theta: np.ndarray, alpha: np.ndarray, reading: Any) -> np.ndarray:
-        x = self.estimate(theta, alpha)  # the differentiator's first rate is 0
-        if not self.started:
-            self.c.reset(x, np.zeros(0))
-            self.started = True
-        u = np.asarray(self.c.step(t, x, np.zeros(0)), float).reshape(-1)
+        if self.own_filter:  # the LQG: its Kalman filter takes the sensor readings as they are
+            if not self.started:
+                self.c.reset(self.P @ np.r_[theta, alpha, np.zeros(2 * self.n)], np.zeros(0))
+                self.started = True
+            y = {**{f"theta_{k + 1}": theta[k] for k in range(self.n)},
+                 **{f"alpha_{k + 1}": alpha[k] for k in range(self.n)}}  # fmt: skip
+            u = np.asarray(self.c.update(np.array([y[nm] for nm in self.c.sensors])), float)
+        else:
+            x = self.estimate(theta, alpha)  # the differentiator's first rate is 0
+            if not self.started:
+                self.c.reset(x, np.zeros(0))
+                self.started = True
+            u = np.asarray(self.c.step(t, x, np.zeros(0)), float).reshape(-1)
         out = np.zeros(self.n)
         for j, k in enumerate(self.out_joint):
             out[k] = u[j]
