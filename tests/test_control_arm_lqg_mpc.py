@@ -115,3 +115,31 @@ def test_design_2dsfl_arm_does_not_crash(capsys):
     assert main(["design", "arm", "--set", "params=2dsfl", "--set", "joint_2=free", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert not d["controllability"]["controllable"] and d["controllability"]["rank"] == 67
+
+
+def test_bench_controllers_arm_json_shape(capsys):
+    argv = ["bench-controllers", "arm", "--set", "N=2", "--set", "zeta=0.02",
+            "--set", "J_stator_2=0.01", "--only", "lqr,mpc", "--t-end", "0.15", "--json"]  # fmt: skip
+    assert main(argv) == 0
+    b = json.loads(capsys.readouterr().out)
+    assert [r["name"] for r in b["controllers"]] == ["LQR", "MPC"]
+    assert b["perturbations"] == ["stiffness x 0.7", "stiffness x 1.3", "payload +25 g",
+                                  "payload +50 g"]  # fmt: skip
+    for r in b["controllers"]:
+        assert {"name", "kind", "metrics", "specs", "worst_case", "time_per_sample_s"} <= set(r)
+        for key in ("settling_time", "overshoot_pct", "steady_state_error_pct",
+                    "max_deflection_deg", "peak_input"):  # fmt: skip
+            assert {"value", "limit", "pass"} <= set(r["specs"][key])
+            worst, nominal = (
+                float(v) for v in (r["worst_case"][key]["value"], r["specs"][key]["value"])
+            )
+            assert worst >= abs(nominal) - 1e-12
+        assert set(r["joints"]) == {"theta_1", "theta_2"} and len(r["cases"]) == 4
+        # the worst joint's settling time is the larger of the two joints'
+        ts = [r["joints"][j]["settling_time"] for j in ("theta_1", "theta_2")]
+        assert float(r["metrics"]["settling_time"]) == pytest.approx(max(float(t) for t in ts))
+    mpc = b["controllers"][1]
+    assert mpc["specs"]["peak_input"]["value"] <= 1.0 + 1e-9  # MPC keeps |tau| <= 5 N m
+    assert mpc["clamped_samples"] == 0
+    assert main(["bench-controllers", "arm", "--rig", "virtual"]) == 2
+    assert "two-link rig" in capsys.readouterr().err

@@ -23,11 +23,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_set_arg(p)
     p.add_argument("--rig", choices=("virtual",), help="also run on the emulated rig")
     p.add_argument("--target-deg", type=float, default=80.0, help="step target (deg), default 80")
+    from .step import add_joint_target_arg
+
+    add_joint_target_arg(p)  # arm: joint targets (default theta_1=30deg, theta_2=-20deg)
     p.add_argument("--t-end", type=float, default=3.0, help="simulated time (s), default 3")
     p.add_argument(
         "--only",
         metavar="LIST",
-        help="comma-separated subset of lqr,place,pd,pd-alpha,pid,mpc,hinf,h2,smc",
+        help="comma-separated subset of lqr,place,pd,pd-alpha,pid,mpc,hinf,h2,smc (arm: "
+        "pd,lqr,lqg,mpc)",
     )
     p.add_argument("--no-perturb", action="store_true", help="skip the perturbed plants")
     p.add_argument(
@@ -53,6 +57,12 @@ def run(args: argparse.Namespace) -> int:
     from ..rig.bench import BENCH_KINDS, bench_controllers
     from ._control_args import specs_from_args
 
+    if args.model == "arm":
+        return _run_arm(args)
+    from .step import _split_targets
+
+    if _split_targets(args):
+        raise DesignError("--target theta_k=ANGLE is for the arm model; use --target-deg")
     if not (math.isfinite(args.target_deg) and args.target_deg != 0):
         raise DesignError("--target-deg must be finite and non-zero")
     if not (math.isfinite(args.t_end) and args.t_end > 0):
@@ -80,6 +90,51 @@ def run(args: argparse.Namespace) -> int:
         print_json(b.to_dict())
     else:
         print(b.to_text())
+    return 0
+
+
+def _run_arm(args: argparse.Namespace) -> int:
+    """``bench-controllers arm``: joint PD, LQR, LQG and MPC on the nonlinear arm."""
+    import math
+
+    from ..bondgraph.params import parse_assignments
+    from ..control.arm import parse_joint_targets
+    from ..control.arm_bench import ARM_BENCH_KINDS, bench_arm, bench_arm_text
+    from ..errors import DesignError
+    from ..models.registry import load_model
+    from ._control_args import specs_from_args
+    from .step import _split_targets
+
+    if args.rig is not None:
+        raise DesignError(
+            "--rig virtual is not available for the arm yet (no emulated two-link rig in "
+            "this build)"
+        )
+    if args.out:
+        raise DesignError("--out is not available for the arm bench yet; use --json")
+    if not (math.isfinite(args.t_end) and args.t_end > 0):
+        raise DesignError("--t-end must be > 0")
+    sets = parse_assignments(args.set)
+    targets = parse_joint_targets(_split_targets(args))
+    if not targets:
+        cfg = load_model("arm", sets).cfg
+        driven = [k for k, j in enumerate(cfg.joints, start=1) if j.joint == "driven"]
+        default = {1: math.radians(30.0), 2: math.radians(-20.0)}
+        targets = {f"theta_{k}": default[k] for k in driven if k in default}
+    include = None
+    if args.only:
+        include = [s.strip() for s in args.only.split(",") if s.strip()]
+        bad = [k for k in include if k not in ARM_BENCH_KINDS]
+        if bad:
+            raise DesignError(
+                f"--only: unknown controller(s) {bad}; known: {list(ARM_BENCH_KINDS)}"
+            )
+    b = bench_arm(sets, targets, specs=specs_from_args(args), t_end=args.t_end,
+                  include=include, perturb=not args.no_perturb)  # fmt: skip
+    if args.json:
+        print_json(b)
+    else:
+        print(bench_arm_text(b))
     return 0
 
 

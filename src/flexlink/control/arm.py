@@ -46,6 +46,7 @@ __all__ = [
     "parse_joint_targets",
     "arm_step",
     "arm_design",
+    "step_tables",
 ]
 
 
@@ -447,6 +448,12 @@ class ArmJointPD(Controller):
     joint's own inertia ``M_kk`` at the target pose: ``Kp = M_kk omega_c^2``,
     ``Kd = 1.4 M_kk omega_c``; ``omega_c`` defaults to 0.3 times the lowest natural
     frequency of the arm with its joints locked.
+
+    The joint rate is the encoder's backward difference through a first-order low-pass
+    filter at ``derivative_filter_hz`` (default 50 Hz, as the single link's PID): the
+    raw joint rate of the FE arm carries modes far above the Nyquist rate, which a
+    sampled derivative on it destabilises (the 2DSFL set blew up in 0.5 s).
+    ``derivative_filter_hz=None`` uses the simulated joint rate itself.
     """
 
     kind = "pd"
@@ -460,9 +467,13 @@ class ArmJointPD(Controller):
         Kp: Any = None,  # noqa: N803
         Kd: Any = None,  # noqa: N803
         dt: float = 1e-3,
+        derivative_filter_hz: float | None = 50.0,
     ):
         from ..models.registry import load_model
 
+        if derivative_filter_hz is not None and not derivative_filter_hz > 0:
+            raise DesignError(f"derivative_filter_hz must be > 0, got {derivative_filter_hz}")
+        self.derivative_filter_hz = derivative_filter_hz
         base, model = _target_model(sets, targets)
         s = model.system
         if omega_c is None:
@@ -500,17 +511,35 @@ class ArmJointPD(Controller):
         self.targets = dict(targets)
 
     def reset(self, y0: np.ndarray, r0: np.ndarray) -> None:  # noqa: D102
-        return None
+        self._prev: np.ndarray | None = None
+        self._rate = np.zeros(len(self.joint_cols))
 
     def step(self, t: float, y: np.ndarray, r: np.ndarray) -> np.ndarray:  # noqa: D102
         y = np.asarray(y, float)
         th = y[self.joint_cols]
-        thd = y[[self.nq + c for c in self.joint_cols]]
+        if self.derivative_filter_hz is None:
+            thd = y[[self.nq + c for c in self.joint_cols]]
+        else:
+            prev = getattr(self, "_prev", None)
+            raw = np.zeros_like(th) if prev is None else (th - prev) / self.dt
+            a = np.exp(-2 * np.pi * self.derivative_filter_hz * self.dt)
+            self._rate = a * getattr(self, "_rate", np.zeros_like(th)) + (1 - a) * raw
+            self._prev = th
+            thd = self._rate
         tau = self.Kp * (self.theta_star - th) - self.Kd * thd
         return self.u_star + tau / self.gain
 
+    def assumptions(self) -> dict[str, Any]:  # noqa: D102
+        f = self.derivative_filter_hz
+        return {
+            "feedback": "output",
+            "sensors": [f"theta_{int(nm.rpartition('_')[2])}" for nm in self.outputs],
+            "estimator": None if f is None else f"backward difference, low-pass {f:g} Hz",
+        }
+
     def to_dict(self) -> dict[str, Any]:  # noqa: D102
-        return {**super().to_dict(), "Kp": self.Kp.tolist(), "Kd": self.Kd.tolist()}
+        return {**super().to_dict(), "Kp": self.Kp.tolist(), "Kd": self.Kd.tolist(),
+                "derivative_filter_hz": self.derivative_filter_hz}  # fmt: skip
 
 
 @dataclass
@@ -549,16 +578,24 @@ class _Timed(Controller):
         return u
 
 
-def arm_closed_loop(controller: Controller, *, t_end: float, dt: float) -> ArmClosedLoop:
+def arm_closed_loop(
+    controller: Controller, *, t_end: float, dt: float, plant: Any = None
+) -> ArmClosedLoop:
     """Run ``controller`` on the nonlinear arm from the set's pose to its targets.
 
     The simulation step equals the controller's sample period ``dt``. Step metrics per
     tracked joint (``theta_k`` against its target, with link k's ``alpha_k`` and the
-    joint's input).
+    joint's input). ``plant`` (an ``arm`` model, e.g. with perturbed parameters) replaces
+    the design's own arm; it must have the same joints, states and inputs.
     """
     from ..models.arm_sim import integrate
 
-    s = controller.model.system
+    s = (controller.model if plant is None else plant).system
+    if plant is not None and (
+        list(s.state_names()) != list(controller.model.system.state_names())
+        or list(s.inputs) != list(controller.model.system.inputs)
+    ):
+        raise DesignError("the plant's states or inputs differ from the design's arm")
     t = np.arange(int(round(t_end / dt)) + 1) * dt
     timed = _Timed(controller)
     res = integrate(s, t, np.zeros((t.size, len(s.inputs))), s.initial_state(), controller=timed)
@@ -704,6 +741,51 @@ def arm_design(
     return d
 
 
+def step_tables(
+    c: Controller, run: ArmClosedLoop, specs: Any, *, input_limits: Any = None
+) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any], bool]:
+    """``(outputs, links, inputs, passed)`` of ``step arm --json`` for one run.
+
+    ``input_limits`` (one per input, in its unit) replaces the default limits (Table
+    5.1's ``peak_voltage`` for a voltage drive, the MPC's ``u_max``, else none).
+    """
+    targets = c.targets
+    s = c.model.system
+    outputs: dict[str, Any] = {}
+    passed = run.message is None
+    for name in sorted(run.metrics):
+        k = int(name.rpartition("_")[2])
+        jk = s.cfg.joints[k - 1]
+        md = run.metrics[name].to_dict()
+        sp = specs if jk.drive == "voltage" else specs.with_overrides(peak_voltage=None)
+        table = sp.check(md).to_dict()
+        passed = passed and table["passed"]
+        unit = _UNITS[jk.drive]
+        outputs[name] = {**md, "input_unit": unit, "target_deg": float(np.rad2deg(targets[name])),
+                         "specs": table}  # fmt: skip
+    links: dict[str, Any] = {}
+    lim_a = specs.max_deflection_deg
+    for k in range(1, s.n + 1):
+        a = run.outputs[f"alpha_{k}"]
+        peak = float(np.rad2deg(a[np.argmax(np.abs(a))])) if a.size else float("nan")
+        ok = None if lim_a is None else bool(abs(peak) <= lim_a)
+        passed = passed and ok is not False
+        links[f"alpha_{k}"] = {"max_deflection_deg": peak, "limit_deg": lim_a, "passed": ok}
+    inputs: dict[str, Any] = {}
+    for j, (nm, k) in enumerate(zip(s.inputs, s.input_joint, strict=True)):
+        drive = s.cfg.joints[k].drive
+        lim = specs.peak_voltage if drive == "voltage" else None
+        if getattr(c, "u_max", None) is not None:  # the MPC's hard limit
+            lim = float(c.u_max[j])
+        if input_limits is not None:
+            lim = float(input_limits[j])
+        peak = float(np.max(np.abs(run.u[:, j]))) if run.u.size else float("nan")
+        ok = None if lim is None else bool(peak <= lim)
+        passed = passed and ok is not False
+        inputs[nm] = {"peak": peak, "unit": _UNITS[drive], "limit": lim, "passed": ok}
+    return outputs, links, inputs, bool(passed)
+
+
 def arm_step(
     sets: Mapping[str, Any],
     targets: Mapping[str, float],
@@ -735,37 +817,7 @@ def arm_step(
     specs = specs if specs is not None else Specs()
     c = _controller(sets, targets, kind, dt=dt, R=R, Kp=Kp, Kd=Kd, **extra)
     run = arm_closed_loop(c, t_end=t_end, dt=dt)
-    s = c.model.system
-    outputs: dict[str, Any] = {}
-    passed = run.message is None
-    for name in sorted(run.metrics):
-        k = int(name.rpartition("_")[2])
-        jk = s.cfg.joints[k - 1]
-        md = run.metrics[name].to_dict()
-        sp = specs if jk.drive == "voltage" else specs.with_overrides(peak_voltage=None)
-        table = sp.check(md).to_dict()
-        passed = passed and table["passed"]
-        unit = _UNITS[jk.drive]
-        outputs[name] = {**md, "input_unit": unit, "target_deg": float(np.rad2deg(targets[name])),
-                         "specs": table}  # fmt: skip
-    links: dict[str, Any] = {}
-    lim_a = specs.max_deflection_deg
-    for k in range(1, s.n + 1):
-        a = run.outputs[f"alpha_{k}"]
-        peak = float(np.rad2deg(a[np.argmax(np.abs(a))])) if a.size else float("nan")
-        ok = None if lim_a is None else bool(abs(peak) <= lim_a)
-        passed = passed and ok is not False
-        links[f"alpha_{k}"] = {"max_deflection_deg": peak, "limit_deg": lim_a, "passed": ok}
-    inputs: dict[str, Any] = {}
-    for j, (nm, k) in enumerate(zip(s.inputs, s.input_joint, strict=True)):
-        drive = s.cfg.joints[k].drive
-        lim = specs.peak_voltage if drive == "voltage" else None
-        if getattr(c, "u_max", None) is not None:  # the MPC's hard limit
-            lim = float(c.u_max[j])
-        peak = float(np.max(np.abs(run.u[:, j]))) if run.u.size else float("nan")
-        ok = None if lim is None else bool(peak <= lim)
-        passed = passed and ok is not False
-        inputs[nm] = {"peak": peak, "unit": _UNITS[drive], "limit": lim, "passed": ok}
+    outputs, links, inputs, passed = step_tables(c, run, specs)
     out: dict[str, Any] = {
         "kind": c.kind,
         "model": "arm",
