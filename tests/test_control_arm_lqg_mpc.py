@@ -143,3 +143,18 @@ def test_bench_controllers_arm_json_shape(capsys):
     assert mpc["clamped_samples"] == 0
     assert main(["bench-controllers", "arm", "--rig", "virtual"]) == 2
     assert "two-link rig" in capsys.readouterr().err
+
+
+def test_full_linearisation_check_predicts_the_nonlinear_blow_up(capsys):
+    # De Luca's arm as published (undamped, no elbow stator inertia): the Kalman filter
+    # reads link 1's stiff tip rotation (~1e4 rad/s, far above Nyquist) through theta_2;
+    # the full-linearisation check flags the spillover, and the nonlinear loop blows up
+    tg = ["--target", "theta_1=30deg", "--target", "theta_2=-20deg"]
+    assert main(["design", "arm", "--lqg", "--json", *tg]) == 1
+    d = json.loads(capsys.readouterr().out)
+    assert d["stable"] is True and d["full_linearisation"]["stable"] is False
+    assert main(["step", "arm", "--lqg", "--t-end", "0.2", "--json", *tg]) == 1
+    assert "blew up" in json.loads(capsys.readouterr().out)["message"]
+    # the LQR on the same arm: stable on the full linearisation and on the nonlinear arm
+    assert main(["design", "arm", "--lqr", "--json", *tg]) == 0
+    assert json.loads(capsys.readouterr().out)["full_linearisation"]["stable"] is True

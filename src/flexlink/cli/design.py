@@ -214,18 +214,24 @@ def _run_arm(args: argparse.Namespace) -> int:
     if not kind:
         raise DesignError("give a controller for the arm: --lqg, --mpc, --lqr or --pid (joint PD)")
     d = arm_design(sets, targets, kind, **opts)
+    full = d.get("full_linearisation", {"stable": True})
+    rc = 0 if full["stable"] else 1  # the loop spills over into the truncated FE modes
     if args.json:
         print_json(d)
-        return 0
-    print(f"{d['kind']} for the arm, targets {d['targets_deg']} deg, inputs {d['inputs']}")
+        return rc
+    tg = {k: round(v, 6) for k, v in d["targets_deg"].items()}
+    print(f"{d['kind']} for the arm, targets {tg} deg, inputs {d['inputs']}")
     if "K" in d:
         print(f"K: {len(d['K'])} x {len(d['K'][0])} on {len(d['states'])} states; "
               f"discrete closed loop {'stable' if d['stable'] else 'UNSTABLE'}")  # fmt: skip
         ev = d["closed_loop_eigenvalues"][:6]
         print("slowest closed-loop poles: " + ", ".join(f"{a:.4g}{b:+.4g}j" for a, b in ev))
+        if not full["stable"]:
+            print(f"UNSTABLE on the full linearisation (max |z| {full['max_abs_z']:.6g}): "
+                  "spillover into the truncated FE modes")  # fmt: skip
     else:
         print(f"Kp {d['Kp']}, Kd {d['Kd']} (omega_c {d['omega_c']:.4g} rad/s)")
-    return 0
+    return rc
 
 
 def _print_text(d: dict) -> None:

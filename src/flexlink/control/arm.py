@@ -306,6 +306,22 @@ class ArmLQR(Controller):
     def step(self, t: float, y: np.ndarray, r: np.ndarray) -> np.ndarray:  # noqa: D102
         return self.u_star - self.K @ (np.asarray(y, float) - self.x_star)
 
+    def full_plant(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(Φ, Γ)``: the *full* linearisation (every FE mode) ZOH-discretised at ``dt``."""
+        from ..sim.linear import discretize
+
+        if getattr(self, "_full", None) is None:
+            Phi, G = discretize(np.asarray(self.lin.A, float), np.asarray(self.lin.B, float),
+                                self.dt)[:2]  # fmt: skip
+            self._full = (np.asarray(Phi), np.asarray(G))
+        return self._full
+
+    def full_loop_poles(self) -> np.ndarray:
+        """Discrete closed-loop poles on the full linearisation (truncated modes and the
+        control spillover into them included)."""
+        Phi, G = self.full_plant()
+        return np.linalg.eigvals(Phi - G @ self.K)
+
     def assumptions(self) -> dict[str, Any]:  # noqa: D102
         return {
             "feedback": "full state",
@@ -426,6 +442,22 @@ class ArmLQG(Controller):
 
     def step(self, t: float, y: np.ndarray, r: np.ndarray) -> np.ndarray:  # noqa: D102
         return self.update(self.measure(y))
+
+    def full_loop_poles(self) -> np.ndarray:
+        """Discrete poles of the LQG loop on the full linearisation: plant ``x`` (every FE
+        mode) and filter prediction ``ẑ⁻``, so observation and control spillover count."""
+        Phi, G = self.lqr.full_plant()
+        lin = self.lqr.lin
+        names = list(lin.outputs)
+        Cf = np.asarray(lin.C, float)[[names.index(nm) for nm in self.sensors]]
+        Kr, M, Cm = self.lqr.K_design, self.M, self.Cm
+        Pr, Gr = self.lqr.Phi, self.lqr.G
+        r = Pr.shape[0]
+        # ẑ⁺ = (I − M Cm) ẑ⁻ + M Cf x,  u = −Kr ẑ⁺
+        Zz, Zx = np.eye(r) - M @ Cm, M @ Cf
+        Acl = np.block([[Phi - G @ Kr @ Zx, -G @ Kr @ Zz],
+                        [(Pr - Gr @ Kr) @ Zx, (Pr - Gr @ Kr) @ Zz]])  # fmt: skip
+        return np.linalg.eigvals(Acl)
 
     def assumptions(self) -> dict[str, Any]:  # noqa: D102
         return {
@@ -703,9 +735,13 @@ def arm_design(
 ) -> dict[str, Any]:
     """The ``flexlink design arm --json`` object: gains, states, closed-loop poles.
 
-    For the LQR: the discrete closed-loop poles of the arm linearised at the target
-    pose (``closed_loop_poles_z``) and their continuous equivalents ``log(z)/dt``
-    (``closed_loop_eigenvalues``, ``[re, im]`` pairs); ``stable`` is ``max |z| < 1``.
+    For the LQR, LQG and MPC: the discrete closed-loop poles of the design model (the
+    arm linearised at the target pose, modally truncated; ``closed_loop_poles_z``) and
+    their continuous equivalents ``log(z)/dt`` (``closed_loop_eigenvalues``, ``[re, im]``
+    pairs); ``stable`` is ``max |z| < 1`` there. ``full_linearisation`` checks the loop
+    on the *full* linearisation, every FE mode and the spillover into the truncated ones
+    included (for the LQG the filter too): ``max_abs_z`` and ``stable`` (``max |z| < 1 +
+    1e-6``: undamped truncated modes stay on the unit circle).
     """
     c = _controller(sets, targets, kind, dt=dt, R=R, Kp=Kp, Kd=Kd, **extra)
     d: dict[str, Any] = {
@@ -725,6 +761,11 @@ def arm_design(
         d["closed_loop_poles_z"] = [[float(p.real), float(p.imag)] for p in z[order]]
         d["closed_loop_eigenvalues"] = [[float(p.real), float(p.imag)] for p in s[order]]
         d["stable"] = bool(np.max(np.abs(z)) < 1.0)
+        zf = np.abs(
+            c.full_loop_poles() if hasattr(c, "full_loop_poles") else c.lqr.full_loop_poles()
+        )
+        d["full_linearisation"] = {"max_abs_z": float(np.max(zf)),
+                                   "stable": bool(np.max(zf) < 1.0 + 1e-6)}  # fmt: skip
         d["design_model"] = c.assumptions()["design_model"]
         d["assumptions"] = c.assumptions()
         if isinstance(c, ArmLQG):
