@@ -171,6 +171,9 @@ def bench_arm(
             continue
         run = arm_closed_loop(c, t_end=t_end, dt=dt)
         nominal = {"label": "nominal", **_summary(c, run, specs)}
+        mpc_stats = None
+        if c.kind == "mpc":  # of the nominal run (the perturbed runs reset them)
+            mpc_stats = (c.solve_time_stats(), int(c.clamped_samples), int(c.softened_samples))
         cases = []
         for label, plant in plants:
             pr = arm_closed_loop(c, t_end=t_end, dt=dt, plant=plant)
@@ -198,10 +201,8 @@ def bench_arm(
                 for cc in cases
             ],  # fmt: skip
         }
-        if c.kind == "mpc":
-            row["solve_time_s"] = c.solve_time_stats()
-            row["clamped_samples"] = int(c.clamped_samples)
-            row["softened_samples"] = int(c.softened_samples)
+        if mpc_stats is not None:
+            row["solve_time_s"], row["clamped_samples"], row["softened_samples"] = mpc_stats
         rows.append(row)
     return {
         "controllers": rows,
