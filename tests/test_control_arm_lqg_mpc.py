@@ -141,8 +141,18 @@ def test_bench_controllers_arm_json_shape(capsys):
     mpc = b["controllers"][1]
     assert mpc["specs"]["peak_input"]["value"] <= 1.0 + 1e-9  # MPC keeps |tau| <= 5 N m
     assert mpc["clamped_samples"] == 0
-    assert main(["bench-controllers", "arm", "--rig", "virtual"]) == 2
-    assert "two-link rig" in capsys.readouterr().err
+
+
+def test_bench_controllers_arm_on_the_emulated_rig(capsys):
+    argv = ["bench-controllers", "arm", "--set", "params=2dsfl", "--set", "N=2", "--rig",
+            "virtual", "--only", "mpc", "--no-perturb", "--t-end", "0.1", "--json"]  # fmt: skip
+    assert main(argv) == 0
+    b = json.loads(capsys.readouterr().out)
+    rig = b["controllers"][0]["rig"]
+    assert b["rig"] == "virtual" and rig["rate_hz"] == 500.0 and rig["trip"] is None
+    # the MPC holds the 1 A limit on the rig too (the rig's own clamp is 2 A)
+    assert rig["specs"]["peak_input"]["value"] <= 1.0 + 1e-9 and rig["n_clamped"] == 0
+    assert set(rig["joints"]) == {"theta_1", "theta_2"}
 
 
 def test_full_linearisation_check_predicts_the_nonlinear_blow_up(capsys):

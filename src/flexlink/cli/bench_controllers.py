@@ -105,11 +105,6 @@ def _run_arm(args: argparse.Namespace) -> int:
     from ._control_args import specs_from_args
     from .step import _split_targets
 
-    if args.rig is not None:
-        raise DesignError(
-            "--rig virtual is not available for the arm yet (no emulated two-link rig in "
-            "this build)"
-        )
     if args.out:
         raise DesignError("--out is not available for the arm bench yet; use --json")
     if not (math.isfinite(args.t_end) and args.t_end > 0):
@@ -129,13 +124,63 @@ def _run_arm(args: argparse.Namespace) -> int:
             raise DesignError(
                 f"--only: unknown controller(s) {bad}; known: {list(ARM_BENCH_KINDS)}"
             )
-    b = bench_arm(sets, targets, specs=specs_from_args(args), t_end=args.t_end,
-                  include=include, perturb=not args.no_perturb)  # fmt: skip
+    specs = specs_from_args(args)
+    rig_run = None
+    if args.rig == "virtual":
+
+        def rig_run(key: str) -> dict:
+            return _arm_rig_run(sets, targets, key, specs, t_end=args.t_end, seed=args.seed)
+
+    b = bench_arm(sets, targets, specs=specs, t_end=args.t_end, include=include,
+                  perturb=not args.no_perturb, rig_run=rig_run)  # fmt: skip
     if args.json:
         print_json(b)
     else:
         print(bench_arm_text(b))
     return 0
+
+
+def _arm_rig_run(sets: dict, targets: dict, key: str, specs, *, t_end: float, seed: int) -> dict:
+    """Controller ``key`` designed at the rig's rate and run on the emulated two-link rig
+    (rig/arm_rig.py: encoders, noisy strain gauges, amplifier clamp, friction, delay; the
+    state reconstructed from theta_k, alpha_k and filtered rates)."""
+    import numpy as np
+
+    from ..control.arm import _controller, _input_scale
+    from ..control.arm_bench import flatten_tables
+    from ..control.montecarlo_arm import arm_joint_metrics
+    from ..errors import FlexlinkError
+    from ..rig.arm_rig import ArmRigDriver, VirtualArmRig, split_rig_overrides
+
+    arm_sets, _ = split_rig_overrides(sets)
+    rig = VirtualArmRig(arm_sets, seed=seed)
+    try:
+        c = _controller(arm_sets, targets, key, dt=rig.dt)
+    except FlexlinkError as exc:
+        return {"passed": False, "error": str(exc)}
+    cfg = rig.system.cfg
+    ref = np.array([targets.get(f"theta_{k}", cfg.joints[k - 1].q)
+                    for k in range(1, cfg.n_links + 1)])  # fmt: skip
+    try:
+        res = rig.run(ArmRigDriver(c, rig), t_end, reference=lambda t: ref)
+    except FlexlinkError as exc:  # the emulated arm blew up
+        return {"passed": False, "error": str(exc)}
+    cols = res.columns
+    n = cfg.n_links
+    th = {k: cols[f"theta_{k}"] for k in range(1, n + 1)}
+    al = {k: cols[f"alpha_{k}"] for k in range(1, n + 1)}
+    u = {k + 1: cols[f"{rig.input_name}_{k + 1}"] for k in rig.system.input_joint}
+    drives = {k: cfg.joints[k - 1].drive for k in range(1, n + 1)}
+    lims = {k + 1: _input_scale(cfg.joints[k]) for k in rig.system.input_joint}
+    m = arm_joint_metrics(cols["t"], th, al, u, targets, drives, specs, lims)
+    names = list(rig.system.inputs)
+    inputs = {names[j]: v for j, v in enumerate(m["inputs"].values())}
+    flat = flatten_tables(m["outputs"], m["links"], inputs, specs)
+    trip = None if res.trip is None else res.trip.to_dict()
+    return {"metrics": flat["metrics"], "specs": flat["specs"],
+            "passed": bool(flat["passed"] and trip is None), "joints": flat["joints"],
+            "trip": trip, "n_clamped": int(res.n_clamped), "rate_hz": rig.rate_hz,
+            "estimator": "theta_k, alpha_k measured; rates by filtered differentiators"}  # fmt: skip
 
 
 def _write_out(b, out: str) -> None:

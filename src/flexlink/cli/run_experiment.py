@@ -224,13 +224,13 @@ def _run_arm(args: argparse.Namespace) -> int:
             raise DesignError(f"--{o.replace('_', '-')} is not available for the arm: give "
                               "--lqr or --pid and --target theta_k=ANGLE")  # fmt: skip
     if args.estimator == "kalman":
-        raise DesignError("--estimator kalman: the arm's LQG is not available on the rig; use "
-                          "differentiator or state")  # fmt: skip
+        raise DesignError("--estimator kalman: for the arm give --lqg (one Kalman filter on "
+                          "theta_k and alpha_k); --estimator is differentiator or state")  # fmt: skip
     if args.vmax is not None:
         raise DesignError("--vmax: the emulated arm is current-commanded; use --imax")
     sets_all, targets, kind, opts = arm_args(args)
     if not kind:
-        raise DesignError("give a controller for the arm: --lqr or --pid (joint PD)")
+        raise DesignError("give a controller for the arm: --lqg, --mpc, --lqr or --pid (joint PD)")
     if not targets:
         raise DesignError("give the arm's joint targets: --target theta_1=30deg [...]")
     from ..bondgraph.params import parse_assignments

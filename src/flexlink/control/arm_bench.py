@@ -35,7 +35,7 @@ import numpy as np
 from ..errors import DesignError
 from .arm import _controller, _input_scale, arm_closed_loop, step_tables
 
-__all__ = ["ARM_BENCH_KINDS", "ARM_PERTURBATIONS", "bench_arm", "bench_arm_text"]
+__all__ = ["ARM_BENCH_KINDS", "ARM_PERTURBATIONS", "bench_arm", "bench_arm_text", "flatten_tables"]
 
 #: controller keys in bench order -> display name
 ARM_BENCH_KINDS: dict[str, str] = {"pd": "joint PD", "lqr": "LQR", "lqg": "LQG", "mpc": "MPC"}
@@ -76,13 +76,25 @@ def _perturbed_sets(sets: Mapping[str, Any]) -> list[tuple[str, dict[str, Any]]]
 
 def _summary(c: Any, run: Any, specs: Any) -> dict[str, Any]:
     """One run's per-joint tables and the worst-joint metrics and specs."""
-    from .specs import Specs
-
     s = c.model.system
     limits = getattr(c, "u_max", None)
     if limits is None:
         limits = [_input_scale(s.cfg.joints[k]) for k in s.input_joint]
-    outputs, links, inputs, passed = step_tables(c, run, specs, input_limits=limits)
+    outputs, links, inputs, _ = step_tables(c, run, specs, input_limits=limits)
+    return flatten_tables(outputs, links, inputs, specs, run.message)
+
+
+def flatten_tables(
+    outputs: Mapping[str, Any],
+    links: Mapping[str, Any],
+    inputs: Mapping[str, Any],
+    specs: Any,
+    message: str | None = None,
+) -> dict[str, Any]:
+    """The bench's flat ``metrics`` and ``specs`` (worst joint, worst link, the input
+    nearest its limit) from ``step arm``'s per-joint tables (``inputs`` with limits)."""
+    from .specs import Specs
+
     metrics: dict[str, Any] = {}
     for key in _WORST_KEYS:
         vals = [outputs[j][key] for j in outputs]
@@ -110,9 +122,9 @@ def _summary(c: Any, run: Any, specs: Any) -> dict[str, Any]:
         "input": names[j],
         "unit": inputs[names[j]]["unit"],
     }
-    ok = run.message is None and all(v["pass"] for v in spec_d.values())
-    return {"metrics": metrics, "specs": spec_d, "passed": bool(ok), "joints": outputs,
-            "links": links, "inputs": inputs, "message": run.message}  # fmt: skip
+    ok = message is None and all(v["pass"] for v in spec_d.values())
+    return {"metrics": metrics, "specs": spec_d, "passed": bool(ok), "joints": dict(outputs),
+            "links": dict(links), "inputs": dict(inputs), "message": message}  # fmt: skip
 
 
 def _worst(cases: list[dict[str, Any]]) -> dict[str, Any]:
@@ -141,13 +153,16 @@ def bench_arm(
     dt: float = 1e-3,
     include: Sequence[str] | None = None,
     perturb: bool = True,
+    rig_run: Any = None,
 ) -> dict[str, Any]:
     """Run the arm bench; return the ``bench-controllers arm --json`` object.
 
     ``{"controllers": [{"name", "kind", "metrics", "specs", "passed", "worst_case",
     "time_per_sample_s", "joints", "links", "inputs", "cases", "assumptions", ...}],
     "model": "arm", "targets_deg", "perturbations", "skipped", "rig"}``. A controller that
-    cannot be designed is listed in ``skipped`` with the reason.
+    cannot be designed is listed in ``skipped`` with the reason. ``rig_run(key)``, when
+    given, runs controller ``key`` on an emulated rig and returns its row's ``"rig"``
+    entry (the rig layer provides it: this layer does not import it).
     """
     from ..models.registry import load_model
     from .specs import Specs
@@ -203,6 +218,8 @@ def bench_arm(
         }
         if mpc_stats is not None:
             row["solve_time_s"], row["clamped_samples"], row["softened_samples"] = mpc_stats
+        if rig_run is not None:
+            row["rig"] = rig_run(key)
         rows.append(row)
     return {
         "controllers": rows,
@@ -213,7 +230,7 @@ def bench_arm(
         "spec_limits": specs.to_dict(),
         "perturbations": [p[0] for p in plants],
         "skipped": skipped,
-        "rig": None,
+        "rig": "virtual" if rig_run is not None else None,
     }
 
 
@@ -223,7 +240,8 @@ def bench_arm_text(b: Mapping[str, Any]) -> str:
              "peak_input"]  # fmt: skip
     short = ["Ts s", "OS %", "ess %", "|a| deg", "|u|/lim"]
     hdr = f"{'controller':<10}" + "".join(f"{h:>10}" for h in short)
-    lines = [hdr + f"{'pass':>6}{'worst':>7}{'t/sample':>11}"]
+    has_rig = any("rig" in r for r in b["controllers"])
+    lines = [hdr + f"{'pass':>6}{'worst':>7}{'t/sample':>11}" + ("   rig" if has_rig else "")]
     for r in b["controllers"]:
         cells = ""
         for n in names:
@@ -233,8 +251,11 @@ def bench_arm_text(b: Mapping[str, Any]) -> str:
                 continue
             cells += f"{abs(row['value']):>9.3g}{' ' if row['pass'] else '*'}"
         wc = "pass" if r["worst_case"].get("passed") else "FAIL"
-        lines.append(f"{r['name']:<10}{cells}{('yes' if r['passed'] else 'no'):>6}{wc:>7}"
-                     f"{1e6 * r['time_per_sample_s']:>9.0f}us")  # fmt: skip
+        line = (f"{r['name']:<10}{cells}{('yes' if r['passed'] else 'no'):>6}{wc:>7}"
+                f"{1e6 * r['time_per_sample_s']:>9.0f}us")  # fmt: skip
+        if "rig" in r:
+            line += "  " + ("pass" if r["rig"].get("passed") else "FAIL")
+        lines.append(line)
     lines.append(
         "* = spec not met (worst joint/link); worst = every spec met on every perturbed plant"
     )
