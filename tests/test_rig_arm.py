@@ -23,8 +23,9 @@ SETS = {"params": "2dsfl", "N": 3}
 
 def _run(tmp_path, *extra, name="run"):
     out = tmp_path / name
+    # the LQR's default (Bryson) weights: about 1 A for these steps, within the 2 A clamp
     rc = main(["run-experiment", "--rig", "virtual", "--set", "params=2dsfl", "--set", "N=3",
-               "--model", "arm", "--lqr", "--R", "100", "--target", "theta_1=20deg",
+               "--model", "arm", "--lqr", "--target", "theta_1=20deg",
                "--target", "theta_2=-10deg", "--out", str(out), "--json", *extra])  # fmt: skip
     return rc, out
 

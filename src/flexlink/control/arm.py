@@ -227,7 +227,7 @@ class ArmLQR(Controller):
     Q, R : array_like, optional
         Weights on the design state ``z`` (:class:`ArmReduction`) and the inputs;
         default :func:`arm_weights` (Bryson). ``R`` may be a number ``r``: then
-        ``R = r R_default``.
+        ``R = r I`` (``--R r``).
     dt : float, default 1e-3
         Sample period (s).
     omega_max : float, optional
@@ -270,8 +270,8 @@ class ArmLQR(Controller):
             Q = Qd
         if R is None:
             R = Rd
-        elif np.ndim(R) == 0:
-            R = float(R) * Rd
+        elif np.ndim(R) == 0:  # --R r: R = r I, as before the Bryson defaults
+            R = float(R) * np.eye(Rd.shape[0])
         Q, R = np.asarray(Q, float), np.asarray(R, float)
         if Q.shape != red.A.shape or R.shape != Rd.shape:
             raise DesignError(
@@ -878,7 +878,6 @@ def arm_step(
     if not isinstance(c, ArmJointPD):
         out["K"] = c.K.tolist()
         out["states"] = list(c.inputs)
-    out["time_per_sample_s"] = run.time_per_sample()  # median wall time of one sample
     if c.kind == "mpc":
         out["solve_time_s"] = c.solve_time_stats()
         out["clamped_samples"] = int(c.clamped_samples)

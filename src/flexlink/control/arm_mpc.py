@@ -61,7 +61,7 @@ class ArmMPC(Controller):
     alpha_max : float or None, default 10° (rad)
         Limit of every link's ``|alpha_k|`` (softened); ``None``: no deflection limit.
     R : float, optional
-        Input-weight factor (``R = r R_default``), as for the LQR.
+        Input weight ``R = r I``, as for the LQR (default Bryson's).
     dt : float, default 1e-3
         Sample period (s).
     soft_l1, soft_l2 : float
