@@ -23,9 +23,10 @@ module instead
    Dyn. 12(3), 1989). ``margin`` is the smallest over the eigenvalues and
    ``worst_eigenvalue`` where it occurs: the least controllable mode.
 
-On stiff FE models the margin of the highest modes is small (an input's share in
-a mode falls like ``1/omega`` in these coordinates: 1e-9 on the default ``arm``) while
-the staircase still finds full rank; the margin ranks the modes, the staircase decides.
+On stiff FE models the margin is small (1.1e-8 on the default ``arm``, at its rigid
+modes: the input columns ``M⁻¹G`` point mostly along the stiff FE directions, and an
+input's share in a flexible mode falls like ``1/omega`` in nodal coordinates) while the
+staircase still finds full rank; the margin ranks the modes, the staircase decides.
 
 Examples
 --------
