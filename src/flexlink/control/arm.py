@@ -878,6 +878,7 @@ def arm_step(
     if not isinstance(c, ArmJointPD):
         out["K"] = c.K.tolist()
         out["states"] = list(c.inputs)
+    out["time_per_sample_s"] = run.time_per_sample()  # median wall time of one sample
     if c.kind == "mpc":
         out["solve_time_s"] = c.solve_time_stats()
         out["clamped_samples"] = int(c.clamped_samples)
