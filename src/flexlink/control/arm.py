@@ -46,6 +46,7 @@ __all__ = [
     "parse_joint_targets",
     "arm_step",
     "arm_design",
+    "step_tables",
 ]
 
 
@@ -226,7 +227,7 @@ class ArmLQR(Controller):
     Q, R : array_like, optional
         Weights on the design state ``z`` (:class:`ArmReduction`) and the inputs;
         default :func:`arm_weights` (Bryson). ``R`` may be a number ``r``: then
-        ``R = r R_default``.
+        ``R = r I`` (``--R r``).
     dt : float, default 1e-3
         Sample period (s).
     omega_max : float, optional
@@ -269,8 +270,8 @@ class ArmLQR(Controller):
             Q = Qd
         if R is None:
             R = Rd
-        elif np.ndim(R) == 0:
-            R = float(R) * Rd
+        elif np.ndim(R) == 0:  # --R r: R = r I, as before the Bryson defaults
+            R = float(R) * np.eye(Rd.shape[0])
         Q, R = np.asarray(Q, float), np.asarray(R, float)
         if Q.shape != red.A.shape or R.shape != Rd.shape:
             raise DesignError(
@@ -304,6 +305,22 @@ class ArmLQR(Controller):
 
     def step(self, t: float, y: np.ndarray, r: np.ndarray) -> np.ndarray:  # noqa: D102
         return self.u_star - self.K @ (np.asarray(y, float) - self.x_star)
+
+    def full_plant(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(Φ, Γ)``: the *full* linearisation (every FE mode) ZOH-discretised at ``dt``."""
+        from ..sim.linear import discretize
+
+        if getattr(self, "_full", None) is None:
+            Phi, G = discretize(np.asarray(self.lin.A, float), np.asarray(self.lin.B, float),
+                                self.dt)[:2]  # fmt: skip
+            self._full = (np.asarray(Phi), np.asarray(G))
+        return self._full
+
+    def full_loop_poles(self) -> np.ndarray:
+        """Discrete closed-loop poles on the full linearisation (truncated modes and the
+        control spillover into them included)."""
+        Phi, G = self.full_plant()
+        return np.linalg.eigvals(Phi - G @ self.K)
 
     def assumptions(self) -> dict[str, Any]:  # noqa: D102
         return {
@@ -426,6 +443,22 @@ class ArmLQG(Controller):
     def step(self, t: float, y: np.ndarray, r: np.ndarray) -> np.ndarray:  # noqa: D102
         return self.update(self.measure(y))
 
+    def full_loop_poles(self) -> np.ndarray:
+        """Discrete poles of the LQG loop on the full linearisation: plant ``x`` (every FE
+        mode) and filter prediction ``ẑ⁻``, so observation and control spillover count."""
+        Phi, G = self.lqr.full_plant()
+        lin = self.lqr.lin
+        names = list(lin.outputs)
+        Cf = np.asarray(lin.C, float)[[names.index(nm) for nm in self.sensors]]
+        Kr, M, Cm = self.lqr.K_design, self.M, self.Cm
+        Pr, Gr = self.lqr.Phi, self.lqr.G
+        r = Pr.shape[0]
+        # ẑ⁺ = (I − M Cm) ẑ⁻ + M Cf x,  u = −Kr ẑ⁺
+        Zz, Zx = np.eye(r) - M @ Cm, M @ Cf
+        Acl = np.block([[Phi - G @ Kr @ Zx, -G @ Kr @ Zz],
+                        [(Pr - Gr @ Kr) @ Zx, (Pr - Gr @ Kr) @ Zz]])  # fmt: skip
+        return np.linalg.eigvals(Acl)
+
     def assumptions(self) -> dict[str, Any]:  # noqa: D102
         return {
             "feedback": "estimated state",
@@ -447,6 +480,12 @@ class ArmJointPD(Controller):
     joint's own inertia ``M_kk`` at the target pose: ``Kp = M_kk omega_c^2``,
     ``Kd = 1.4 M_kk omega_c``; ``omega_c`` defaults to 0.3 times the lowest natural
     frequency of the arm with its joints locked.
+
+    The joint rate is the encoder's backward difference through a first-order low-pass
+    filter at ``derivative_filter_hz`` (default 50 Hz, as the single link's PID): the
+    raw joint rate of the FE arm carries modes far above the Nyquist rate, which a
+    sampled derivative on it destabilises (the 2DSFL set blew up in 0.5 s).
+    ``derivative_filter_hz=None`` uses the simulated joint rate itself.
     """
 
     kind = "pd"
@@ -460,9 +499,13 @@ class ArmJointPD(Controller):
         Kp: Any = None,  # noqa: N803
         Kd: Any = None,  # noqa: N803
         dt: float = 1e-3,
+        derivative_filter_hz: float | None = 50.0,
     ):
         from ..models.registry import load_model
 
+        if derivative_filter_hz is not None and not derivative_filter_hz > 0:
+            raise DesignError(f"derivative_filter_hz must be > 0, got {derivative_filter_hz}")
+        self.derivative_filter_hz = derivative_filter_hz
         base, model = _target_model(sets, targets)
         s = model.system
         if omega_c is None:
@@ -500,17 +543,35 @@ class ArmJointPD(Controller):
         self.targets = dict(targets)
 
     def reset(self, y0: np.ndarray, r0: np.ndarray) -> None:  # noqa: D102
-        return None
+        self._prev: np.ndarray | None = None
+        self._rate = np.zeros(len(self.joint_cols))
 
     def step(self, t: float, y: np.ndarray, r: np.ndarray) -> np.ndarray:  # noqa: D102
         y = np.asarray(y, float)
         th = y[self.joint_cols]
-        thd = y[[self.nq + c for c in self.joint_cols]]
+        if self.derivative_filter_hz is None:
+            thd = y[[self.nq + c for c in self.joint_cols]]
+        else:
+            prev = getattr(self, "_prev", None)
+            raw = np.zeros_like(th) if prev is None else (th - prev) / self.dt
+            a = np.exp(-2 * np.pi * self.derivative_filter_hz * self.dt)
+            self._rate = a * getattr(self, "_rate", np.zeros_like(th)) + (1 - a) * raw
+            self._prev = th
+            thd = self._rate
         tau = self.Kp * (self.theta_star - th) - self.Kd * thd
         return self.u_star + tau / self.gain
 
+    def assumptions(self) -> dict[str, Any]:  # noqa: D102
+        f = self.derivative_filter_hz
+        return {
+            "feedback": "output",
+            "sensors": [f"theta_{int(nm.rpartition('_')[2])}" for nm in self.outputs],
+            "estimator": None if f is None else f"backward difference, low-pass {f:g} Hz",
+        }
+
     def to_dict(self) -> dict[str, Any]:  # noqa: D102
-        return {**super().to_dict(), "Kp": self.Kp.tolist(), "Kd": self.Kd.tolist()}
+        return {**super().to_dict(), "Kp": self.Kp.tolist(), "Kd": self.Kd.tolist(),
+                "derivative_filter_hz": self.derivative_filter_hz}  # fmt: skip
 
 
 @dataclass
@@ -551,16 +612,24 @@ class _Timed(Controller):
         return u
 
 
-def arm_closed_loop(controller: Controller, *, t_end: float, dt: float) -> ArmClosedLoop:
+def arm_closed_loop(
+    controller: Controller, *, t_end: float, dt: float, plant: Any = None
+) -> ArmClosedLoop:
     """Run ``controller`` on the nonlinear arm from the set's pose to its targets.
 
     The simulation step equals the controller's sample period ``dt``. Step metrics per
     tracked joint (``theta_k`` against its target, with link k's ``alpha_k`` and the
-    joint's input).
+    joint's input). ``plant`` (an ``arm`` model, e.g. with perturbed parameters) replaces
+    the design's own arm; it must have the same joints, states and inputs.
     """
     from ..models.arm_sim import integrate
 
-    s = controller.model.system
+    s = (controller.model if plant is None else plant).system
+    if plant is not None and (
+        list(s.state_names()) != list(controller.model.system.state_names())
+        or list(s.inputs) != list(controller.model.system.inputs)
+    ):
+        raise DesignError("the plant's states or inputs differ from the design's arm")
     t = np.arange(int(round(t_end / dt)) + 1) * dt
     timed = _Timed(controller)
     res = integrate(s, t, np.zeros((t.size, len(s.inputs))), s.initial_state(), controller=timed)
@@ -668,9 +737,13 @@ def arm_design(
 ) -> dict[str, Any]:
     """The ``flexlink design arm --json`` object: gains, states, closed-loop poles.
 
-    For the LQR: the discrete closed-loop poles of the arm linearised at the target
-    pose (``closed_loop_poles_z``) and their continuous equivalents ``log(z)/dt``
-    (``closed_loop_eigenvalues``, ``[re, im]`` pairs); ``stable`` is ``max |z| < 1``.
+    For the LQR, LQG and MPC: the discrete closed-loop poles of the design model (the
+    arm linearised at the target pose, modally truncated; ``closed_loop_poles_z``) and
+    their continuous equivalents ``log(z)/dt`` (``closed_loop_eigenvalues``, ``[re, im]``
+    pairs); ``stable`` is ``max |z| < 1`` there. ``full_linearisation`` checks the loop
+    on the *full* linearisation, every FE mode and the spillover into the truncated ones
+    included (for the LQG the filter too): ``max_abs_z`` and ``stable`` (``max |z| < 1 +
+    1e-6``: undamped truncated modes stay on the unit circle).
     """
     c = _controller(sets, targets, kind, dt=dt, R=R, Kp=Kp, Kd=Kd, **extra)
     d: dict[str, Any] = {
@@ -690,6 +763,11 @@ def arm_design(
         d["closed_loop_poles_z"] = [[float(p.real), float(p.imag)] for p in z[order]]
         d["closed_loop_eigenvalues"] = [[float(p.real), float(p.imag)] for p in s[order]]
         d["stable"] = bool(np.max(np.abs(z)) < 1.0)
+        zf = np.abs(
+            c.full_loop_poles() if hasattr(c, "full_loop_poles") else c.lqr.full_loop_poles()
+        )
+        d["full_linearisation"] = {"max_abs_z": float(np.max(zf)),
+                                   "stable": bool(np.max(zf) < 1.0 + 1e-6)}  # fmt: skip
         d["design_model"] = c.assumptions()["design_model"]
         d["assumptions"] = c.assumptions()
         if isinstance(c, ArmLQG):
@@ -704,6 +782,51 @@ def arm_design(
         d["omega_c"] = float(c.omega_c)
         d["joints"] = [f"theta_{int(nm.rpartition('_')[2])}" for nm in c.outputs]
     return d
+
+
+def step_tables(
+    c: Controller, run: ArmClosedLoop, specs: Any, *, input_limits: Any = None
+) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any], bool]:
+    """``(outputs, links, inputs, passed)`` of ``step arm --json`` for one run.
+
+    ``input_limits`` (one per input, in its unit) replaces the default limits (Table
+    5.1's ``peak_voltage`` for a voltage drive, the MPC's ``u_max``, else none).
+    """
+    targets = c.targets
+    s = c.model.system
+    outputs: dict[str, Any] = {}
+    passed = run.message is None
+    for name in sorted(run.metrics):
+        k = int(name.rpartition("_")[2])
+        jk = s.cfg.joints[k - 1]
+        md = run.metrics[name].to_dict()
+        sp = specs if jk.drive == "voltage" else specs.with_overrides(peak_voltage=None)
+        table = sp.check(md).to_dict()
+        passed = passed and table["passed"]
+        unit = _UNITS[jk.drive]
+        outputs[name] = {**md, "input_unit": unit, "target_deg": float(np.rad2deg(targets[name])),
+                         "specs": table}  # fmt: skip
+    links: dict[str, Any] = {}
+    lim_a = specs.max_deflection_deg
+    for k in range(1, s.n + 1):
+        a = run.outputs[f"alpha_{k}"]
+        peak = float(np.rad2deg(a[np.argmax(np.abs(a))])) if a.size else float("nan")
+        ok = None if lim_a is None else bool(abs(peak) <= lim_a)
+        passed = passed and ok is not False
+        links[f"alpha_{k}"] = {"max_deflection_deg": peak, "limit_deg": lim_a, "passed": ok}
+    inputs: dict[str, Any] = {}
+    for j, (nm, k) in enumerate(zip(s.inputs, s.input_joint, strict=True)):
+        drive = s.cfg.joints[k].drive
+        lim = specs.peak_voltage if drive == "voltage" else None
+        if getattr(c, "u_max", None) is not None:  # the MPC's hard limit
+            lim = float(c.u_max[j])
+        if input_limits is not None:
+            lim = float(input_limits[j])
+        peak = float(np.max(np.abs(run.u[:, j]))) if run.u.size else float("nan")
+        ok = None if lim is None else bool(peak <= lim)
+        passed = passed and ok is not False
+        inputs[nm] = {"peak": peak, "unit": _UNITS[drive], "limit": lim, "passed": ok}
+    return outputs, links, inputs, bool(passed)
 
 
 def arm_step(
@@ -737,37 +860,7 @@ def arm_step(
     specs = specs if specs is not None else Specs()
     c = _controller(sets, targets, kind, dt=dt, R=R, Kp=Kp, Kd=Kd, **extra)
     run = arm_closed_loop(c, t_end=t_end, dt=dt)
-    s = c.model.system
-    outputs: dict[str, Any] = {}
-    passed = run.message is None
-    for name in sorted(run.metrics):
-        k = int(name.rpartition("_")[2])
-        jk = s.cfg.joints[k - 1]
-        md = run.metrics[name].to_dict()
-        sp = specs if jk.drive == "voltage" else specs.with_overrides(peak_voltage=None)
-        table = sp.check(md).to_dict()
-        passed = passed and table["passed"]
-        unit = _UNITS[jk.drive]
-        outputs[name] = {**md, "input_unit": unit, "target_deg": float(np.rad2deg(targets[name])),
-                         "specs": table}  # fmt: skip
-    links: dict[str, Any] = {}
-    lim_a = specs.max_deflection_deg
-    for k in range(1, s.n + 1):
-        a = run.outputs[f"alpha_{k}"]
-        peak = float(np.rad2deg(a[np.argmax(np.abs(a))])) if a.size else float("nan")
-        ok = None if lim_a is None else bool(abs(peak) <= lim_a)
-        passed = passed and ok is not False
-        links[f"alpha_{k}"] = {"max_deflection_deg": peak, "limit_deg": lim_a, "passed": ok}
-    inputs: dict[str, Any] = {}
-    for j, (nm, k) in enumerate(zip(s.inputs, s.input_joint, strict=True)):
-        drive = s.cfg.joints[k].drive
-        lim = specs.peak_voltage if drive == "voltage" else None
-        if getattr(c, "u_max", None) is not None:  # the MPC's hard limit
-            lim = float(c.u_max[j])
-        peak = float(np.max(np.abs(run.u[:, j]))) if run.u.size else float("nan")
-        ok = None if lim is None else bool(peak <= lim)
-        passed = passed and ok is not False
-        inputs[nm] = {"peak": peak, "unit": _UNITS[drive], "limit": lim, "passed": ok}
+    outputs, links, inputs, passed = step_tables(c, run, specs)
     out: dict[str, Any] = {
         "kind": c.kind,
         "model": "arm",
