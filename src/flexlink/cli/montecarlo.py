@@ -70,6 +70,9 @@ def run(args: argparse.Namespace) -> int:
     )
 
     if args.model == "arm":
+        for opt in ("delay", "vmax", "sample_rate", "keep_traces"):
+            if getattr(args, opt) is not None:
+                raise DesignError(f"--{opt.replace('_', '-')} is not available for the arm")
         return _run_arm(args)
     if not has_controller(args):
         raise DesignError("give a controller: --lqr [--Q ...], --place=LIST, --auto or --design")
@@ -126,6 +129,9 @@ def run(args: argparse.Namespace) -> int:
                 f"{k:<24}"
                 + "".join(f"{s[q]:>10.4g}" for q in ("mean", "min", "p5", "p50", "p95", "max"))
             )
+        if d.get("n_unstable"):
+            print(f"unstable loops (NaN metrics, not meeting the specs): {d['n_unstable']} "
+                  f"of {res.n}")  # fmt: skip
         print(f"fraction meeting specs: {res.fraction_meeting_specs:.4f}")
     return 0
 

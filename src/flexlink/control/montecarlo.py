@@ -126,6 +126,8 @@ class MonteCarloResult:
     samples: np.ndarray = field(repr=False)
     metrics: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
     passed: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0, bool))
+    #: samples whose loop is unstable (NaN metrics; ``n_unstable`` in :meth:`to_dict`)
+    unstable: np.ndarray | None = field(repr=False, default=None)
     backend: str = "vectorized"
     #: the folder of the chunks' trajectories (``keep_traces``), else None
     traces: str | None = None
@@ -140,6 +142,8 @@ class MonteCarloResult:
         d["perturb"] = self.perturb
         d["seed"] = self.seed
         d["backend"] = self.backend
+        if self.unstable is not None:
+            d["n_unstable"] = int(np.sum(self.unstable))
         if self.traces is not None:
             d["traces"] = self.traces
         if self.resources:
@@ -157,8 +161,8 @@ def _run_chunk(
     specs: dict[str, Any],
     n_jobs: int = 1,
     traces: tuple[str, int, int] | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Metrics (k x len(SUMMARY_KEYS)) and pass flags for a block of samples; with
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Metrics (k x len(SUMMARY_KEYS)), pass and unstable flags for a block of samples; with
     ``traces = (folder, chunk index, first sample)`` its trajectories are written there."""
     from ..models.registry import load_model
     from .batch import stack_metrics
@@ -181,7 +185,7 @@ def _run_chunk(
     M = np.column_stack([d[k] for k in SUMMARY_KEYS])
     if traces is not None:
         _write_traces(traces, template, stack, ctrl, options, d["flag_unstable"], len(values))
-    return M, sp.passed_many({k: d[k] for k in SUMMARY_KEYS})
+    return M, sp.passed_many({k: d[k] for k in SUMMARY_KEYS}), np.asarray(d["flag_unstable"])
 
 
 def _write_traces(
@@ -235,7 +239,7 @@ def _run_dask(
     tail: tuple[Any, ...],
     traces: list[Any],
     on_chunk: Callable[[int, int], None] | None = None,
-) -> tuple[list[tuple[np.ndarray, np.ndarray]], dict[str, Any]]:
+) -> tuple[list[tuple[np.ndarray, ...]], dict[str, Any]]:
     """The chunks on a ``dask.distributed`` cluster (a local one without ``scheduler``),
     streamed: at most a few chunks per worker in flight, only their metrics come back,
     placed by chunk index (the numbers do not depend on the order of completion, the
@@ -411,6 +415,7 @@ def monte_carlo(
                                      (sim, sdict), traces, on_chunk)  # fmt: skip
     M = np.vstack([p[0] for p in parts])
     passed = np.concatenate([p[1] for p in parts])
+    unstable = np.concatenate([p[2] for p in parts])
     metrics = {k: M[:, j] for j, k in enumerate(SUMMARY_KEYS)}
     return MonteCarloResult(
         n=n,
@@ -422,6 +427,7 @@ def monte_carlo(
         samples=values,
         metrics=metrics,
         passed=passed,
+        unstable=unstable,
         backend=backend,
         traces=None if keep_traces is None else os.path.abspath(os.fspath(keep_traces)),
         resources=resources,
