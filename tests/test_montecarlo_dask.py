@@ -33,8 +33,8 @@ def _same(a, b):
 
 
 def test_killed_worker_is_survived_and_numbers_unchanged():
-    # two worker processes; once two chunks are back, the process of a worker that still
-    # has chunks in flight is killed (SIGKILL: no goodbye to the scheduler); the
+    # two worker processes; once two chunks are back (the others, four per worker, in
+    # flight), one worker process is killed (SIGKILL: no goodbye to the scheduler); the
     # scheduler reschedules its chunks, the nanny starts a new worker, the run finishes
     # with every sample's metrics equal to the in-process run's
     from flexlink.control.montecarlo import monte_carlo
@@ -42,18 +42,14 @@ def test_killed_worker_is_survived_and_numbers_unchanged():
     c = _design()
     kw = dict(n=600, perturb=0.3, seed=13)
     killed: list[int] = []
-    with (
-        distributed.LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
-        ) as cluster,
-        distributed.Client(cluster) as client,
-    ):
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
 
         def on_chunk(done: int, total: int) -> None:
             if done == 2 and not killed:
-                busy = [a for a, ts in client.processing().items() if ts]
-                pids = client.run(os.getpid, workers=busy[:1])
-                pid = next(iter(pids.values()))
+                nanny = next(iter(cluster.workers.values()))
+                pid = nanny.process.pid
                 os.kill(pid, signal.SIGKILL)
                 killed.append(pid)
 
