@@ -312,28 +312,20 @@ def _truncated_group(
     need = _horizon(settle, starts, T)
     done: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []
     todo = np.arange(n)
-    # loops whose only open question is a peak after the window (a response that
-    # approaches its final value from below): the rest of the first output is scanned
-    peak_tail = np.zeros(n, bool)
     for attempt in range(_ATTEMPTS):
         if todo.size == 0:
             break
         if attempt == _ATTEMPTS - 1:
             need[todo] = T  # still no proof: the whole horizon
         redo = []
-        subsets = [(scan, todo[peak_tail[todo] == scan]) for scan in (False, True)]
-        for scan, sub in subsets:
-            if sub.size == 0:
-                continue
-            order = sub[np.argsort(need[sub], kind="stable")]
-            for sel in _similar_windows(order, need[order]):
-                pre = None if prefix is None else prefix[sel]
-                ok, m = _window(Phi[sel], Gam[sel], Cs[sel], Ds[sel], amp[sel], t,
-                                int(need[sel].max()), bound[sel], y_inf[sel], starts,
-                                scan, ops[0][sel], ops[1][sel], ops[2][sel], need, peak_tail,
-                                sel, lift, pre)  # fmt: skip
-                done.append((sel[ok] + offset, {k: v[ok] for k, v in m.items()}))
-                redo.append(sel[~ok])
+        order = todo[np.argsort(need[todo], kind="stable")]
+        for sel in _similar_windows(order, need[order]):
+            pre = None if prefix is None else prefix[sel]
+            ok, m = _window(Phi[sel], Gam[sel], Cs[sel], Ds[sel], amp[sel], t,
+                            int(need[sel].max()), bound[sel], y_inf[sel], starts,
+                            ops[0][sel], ops[1][sel], ops[2][sel], need, sel, lift, pre)  # fmt: skip
+            done.append((sel[ok] + offset, {k: v[ok] for k, v in m.items()}))
+            redo.append(sel[~ok])
         todo = np.concatenate(redo) if redo else np.zeros(0, int)
     return done
 
@@ -341,17 +333,19 @@ def _truncated_group(
 def _window(
     Phi: np.ndarray, Gam: np.ndarray, Cs: np.ndarray, Ds: np.ndarray, amp: np.ndarray,
     t: np.ndarray, To: int, bound: np.ndarray, y_inf: np.ndarray, starts: np.ndarray,
-    scan: bool, P: np.ndarray, S: np.ndarray, xs: np.ndarray, need: np.ndarray,
-    peak_tail: np.ndarray, sel: np.ndarray, lift: int = 1, prefix: np.ndarray | None = None,
+    P: np.ndarray, S: np.ndarray, xs: np.ndarray, need: np.ndarray, sel: np.ndarray,
+    lift: int = 1, prefix: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:  # fmt: skip
     """Simulate and measure the first ``To`` samples of some loops; which are proved
-    (``need`` and ``peak_tail`` are updated for the others)."""
+    (``need`` is updated for the others). A loop whose only open question is a peak
+    after the window (a response that approaches its final value from below) has the
+    rest of its first output scanned for the overshoot alone."""
     from ..sim.batch import _run_chunk
 
     T = t.size
     K = 0 if prefix is None else prefix.shape[1]
     res = _run_chunk(Phi, Gam, Cs, Ds, amp, None, T - K, _BLOCK, T_out=To - K, ops=(P, S),
-                     tail_extremes=scan and To < T, states=xs, lift=lift)  # fmt: skip
+                     states=xs, lift=lift)  # fmt: skip
     Y, y_last = res[0], res[1]
     if prefix is not None:
         Y = np.concatenate([prefix, Y], axis=1)
@@ -362,20 +356,22 @@ def _window(
     if To >= T:
         return np.ones(len(Y), bool), m
     req_all, req_rest = _tail_horizon(Y, y_last, bound, y_inf, m, starts, T)
-    if scan:
-        # the overshoot with the scanned rest: S = (y - y0) sgn / |step| is monotone in
-        # y, so its maximum is that of y (or of -y), computed as step_metrics_batch does
-        hi, lo = res[2]
-        y0 = Y[:, 0, 0]
-        step = y_last[:, 0] - y0
+    ok = req_all <= To
+    pk = ~ok & (req_rest <= To)
+    if pk.any():
+        # the rest of the hub angle only (no window again): its extremes give the
+        # overshoot. S = (y - y0) sgn / |step| is monotone in y, so its maximum is that
+        # of y (or of -y), computed as step_metrics_batch does
+        hi, lo = _run_chunk(Phi[pk], Gam[pk], Cs[pk], Ds[pk], amp[pk], None, T - K, _BLOCK,
+                            T_out=To - K, ops=(P[pk], S[pk]), tail_extremes=True,
+                            states=xs[pk], lift=lift, window=False)[2]  # fmt: skip
+        y0 = Y[pk, 0, 0]
+        step = y_last[pk, 0] - y0
         fac = np.where(step >= 0, 1.0, -1.0) / np.where(step == 0, 1.0, np.abs(step))
         s_tail = np.where(fac > 0, (hi - y0) * fac, (lo - y0) * fac)
-        s_win = (m["peak_value"] - y0) * fac
-        m["overshoot_pct"] = 100.0 * np.maximum(np.maximum(s_win, s_tail) - 1.0, 0.0)
-        ok = req_rest <= To
-    else:
-        ok = req_all <= To
-        peak_tail[sel[~ok & (req_rest <= To)]] = True
+        s_win = (m["peak_value"][pk] - y0) * fac
+        m["overshoot_pct"][pk] = 100.0 * np.maximum(np.maximum(s_win, s_tail) - 1.0, 0.0)
+        ok |= pk
     grow = ~ok & (req_rest > To)
     need[sel[grow]] = np.maximum(req_rest[grow], To + 1)
     return ok, m

@@ -193,6 +193,7 @@ def _run_chunk(
     tail_extremes: bool = False,
     states: np.ndarray | None = None,
     lift: int = 1,
+    window: bool = True,
 ) -> Any:
     """Advance a chunk under a constant input; return Y of shape (Nc, T, p).
 
@@ -212,7 +213,8 @@ def _run_chunk(
     ``lift > 1``: a system lifted to a period of ``lift`` grid samples (a sampled
     controller, :func:`lifted_loop`): each step of ``Phi`` outputs ``lift`` grid samples
     (``C``, ``D`` hold ``lift`` blocks of ``p`` rows, sub-sample major); ``T``, ``T_out``
-    and the returned arrays are on the grid.
+    and the returned arrays are on the grid. ``window=False`` skips the outputs of the
+    first ``T_out`` samples (``Y`` is then empty; with ``tail_extremes``, only the rest).
     """
     Nc, n, _ = Phi.shape
     p = C.shape[1] // lift
@@ -226,7 +228,7 @@ def _run_chunk(
     Pb, Sb = P[:, b], S[:, b]
     x = np.zeros((Nc, n)) if x0 is None else np.array(x0, dtype=float)
     To = T if T_out is None else int(min(T_out, T))
-    Y = np.empty((Nc, To, p))
+    Y = np.empty((Nc, To if window else 0, p))
     y_last = None
     if tail_extremes:
         CP0 = np.ascontiguousarray(CP.reshape(Nc, B, p, n)[:, :, 0])
@@ -244,9 +246,9 @@ def _run_chunk(
             y0 = (CP0[:, j0:m] @ x[:, :, None])[:, :, 0] + CS0[:, j0:m]
             np.maximum(hi, y0.max(axis=1), out=hi)
             np.minimum(lo, y0.min(axis=1), out=lo)
-        if k0 < To or k0 + m >= T:
+        if (window and k0 < To) or k0 + m >= T:
             blk = (CP @ x[:, :, None]).reshape(Nc, B, p)
-            if k0 < To:
+            if window and k0 < To:
                 mo = min(m, To - k0)
                 Y[:, k0 : k0 + mo] = blk[:, :mo] + CS[:, :mo]
             if k0 + m >= T:
