@@ -283,6 +283,7 @@ def _truncated(
 def _truncated_group(
     Phi: np.ndarray, Gam: np.ndarray, Cs: np.ndarray, Ds: np.ndarray, o: StepOptions,
     offset: int, lift: int = 1, z0: np.ndarray | None = None, prefix: np.ndarray | None = None,
+    tail_ops: dict[str, np.ndarray] | None = None,
 ) -> list[tuple[np.ndarray, dict[str, np.ndarray]]]:  # fmt: skip
     """One group of loops: tail bounds, a horizon per loop, the windows simulated in
     blocks of similar length, longer windows where the bound is not yet conclusive.
@@ -297,7 +298,8 @@ def _truncated_group(
     K = 0 if prefix is None else prefix.shape[1]
     n = Phi.shape[0]
     amp = np.full(n, float(o.target))
-    tb = step_tail_bounds(Phi, Gam, Cs, Ds, amp, T - K, block=_BLOCK, x0=z0, lift=lift)
+    tb = step_tail_bounds(Phi, Gam, Cs, Ds, amp, T - K, block=_BLOCK, x0=z0, lift=lift,
+                          ops=tail_ops)  # fmt: skip
     bound, y_inf, starts = tb["bound"], tb["y_inf"], tb["starts"] + K
     ops = (tb["P"], tb["S"], tb["states"])
     if prefix is not None:
@@ -603,8 +605,9 @@ def _saturated_group(
             if new.sum() >= max(1, active.size // 2) or (new.any() and k % (16 * every) == 0):
                 rel = active[new]
                 pre = _gather(blocks, rel)
+                rel_ops = {key: v[rel] for key, v in ops.items()}
                 for sel, m in _truncated_group(M[rel], g[rel], H[rel], h[rel], o, 0, ratio,
-                                               z[new], pre):  # fmt: skip
+                                               z[new], pre, rel_ops):  # fmt: skip
                     done.append((rel[sel] + offset, m))
                 sl.keep(~new)
                 active = active[~new]

@@ -263,6 +263,7 @@ def _run_chunk(
 def step_tail_bounds(
     Phi: np.ndarray, Gam: np.ndarray, C: np.ndarray, D: np.ndarray, amp: np.ndarray,
     T: int, block: int = 64, x0: np.ndarray | None = None, lift: int = 1,
+    ops: dict[str, np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:  # fmt: skip
     """Rigorous bounds on the tail of each step response (stable ``Phi`` only).
 
@@ -277,7 +278,7 @@ def step_tail_bounds(
     ``x0`` starts the response from a state other than zero; ``lift`` is as in
     :func:`_run_chunk` (a system lifted to ``lift`` grid samples per step): the bounds are
     then on the grid (the largest over the sub-samples, plus the rounding difference of
-    their final values).
+    their final values). ``ops``: :func:`tail_operators` of these systems if already formed.
 
     Returns
     -------
@@ -291,7 +292,8 @@ def step_tail_bounds(
     """
     N, n, _ = Phi.shape
     b = _steps_per_block(block, T, lift)
-    ops = tail_operators(Phi, Gam, C, D, amp)
+    if ops is None:
+        ops = tail_operators(Phi, Gam, C, D, amp)
     P1, S1 = _block_operators(Phi, Gam[:, :, 0] * amp[:, None], b)
     Pb, Sb = P1[:, b], S1[:, b]
     starts = np.arange(0, T, b * lift)
