@@ -8,7 +8,12 @@ Run:  .venv/bin/python benchmarks/bench_sim.py [--n 10000] [--pc-sample 40] [--b
    `step_metrics_batch`, what `flexlink montecarlo` runs); against a loop of
    python-control `step_response` calls (a subsample timed and extrapolated).
 2. One closed-loop step (5 s, 1 ms) of `beam` N=50 (or a 200-state stand-in if that
-   model is unavailable), model building and LQR design excluded.
+   model is unavailable), model building and controller design excluded: the LQR
+   (Q = I, R = 1, what `flexlink step beam --set N=50 --lqr` designs) and a collocated PD,
+   each by the modal path (`propagation="auto"`, issue 15) and the direct ZOH recursion
+   (`propagation="direct"`), with the eigen-decomposition / discretisation cached
+   (a repeated step) and without; simulation plus `metrics_from_result`. The maximum
+   difference between the two paths is printed beside.
 """
 
 from __future__ import annotations
@@ -126,47 +131,62 @@ def big_model():
     return lin, "200-state stand-in"
 
 
+def _time_step(lin, K, x_ref, propagation: str, cached: bool, runs: int = 5):
+    from flexlink.sim import clear_cache
+    from flexlink.sim.modal import clear_modal_cache
+
+    opts = StepOptions(t_end=5.0)
+    simulate_closed_loop(lin, K, x_ref=x_ref, options=opts, propagation=propagation)  # warm-up
+    times, cpus = [], []
+    for _ in range(runs):
+        if not cached:
+            clear_cache()
+            clear_modal_cache()
+        c0, t0 = time.process_time(), time.perf_counter()
+        r = simulate_closed_loop(lin, K, x_ref=x_ref, options=opts, propagation=propagation)
+        metrics_from_result(r, target=np.deg2rad(80))
+        times.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return r, min(times), float(np.median(times)), min(cpus)
+
+
 def bench_big() -> None:
+    from flexlink.control.lqr import lqr
+
     lin, label = big_model()
     n = lin.n_states
     hub = lin.state_index("hub_angle") if "hub_angle" in lin.roles else 0
-    # collocated PD on the hub (u = kp (theta_ref - theta) - kd dtheta/dt, with
-    # dtheta/dt = A[hub, :] x): robustly stable on a stiff beam, unlike a naive LQR
     A = np.asarray(lin.A.toarray() if hasattr(lin.A, "toarray") else lin.A)
-    K = (10.0 * np.eye(n)[hub] + 0.5 * A[hub]).reshape(1, n)
-    ev = np.linalg.eigvals(A - np.asarray(lin.B) @ K)
-    print(f"  closed-loop max Re(eig) = {ev.real.max():.3g}, max |eig| = {abs(ev).max():.3g}")
+    # collocated PD on the hub (u = kp (theta_ref - theta) - kd dtheta/dt, with
+    # dtheta/dt = A[hub, :] x): robustly stable on a stiff beam
+    K_pd = (10.0 * np.eye(n)[hub] + 0.5 * A[hub]).reshape(1, n)
+    K_lqr = np.asarray(lqr(lin, np.eye(n), 1.0).K)
     x_ref = np.zeros(n)
     x_ref[hub] = np.deg2rad(80)
-    simulate_closed_loop(lin, K, x_ref=x_ref, options=StepOptions(t_end=0.01))  # warm-up
-    from flexlink.sim import clear_cache
-
-    rows = {}
-    for cached in (False, True):
-        times, cpus = [], []
-        for _ in range(5):
-            if not cached:
-                clear_cache()
-            c0, t0 = time.process_time(), time.perf_counter()
-            r = simulate_closed_loop(lin, K, x_ref=x_ref, options=StepOptions(t_end=5.0))
-            times.append(time.perf_counter() - t0)
-            cpus.append(time.process_time() - c0)
-        rows[cached] = (min(times), np.median(times), min(cpus))
-    metrics_from_result(r, target=np.deg2rad(80))
-    # the floor of any propagation that returns every state on the grid: one
-    # (T x n) @ (n x n) product (what a modal path pays to return to physical states)
-    Z = np.random.default_rng(0).standard_normal((5001, n))
-    M = np.random.default_rng(1).standard_normal((n, n))
-    c0 = time.process_time()
-    for _ in range(3):
-        Z @ M
-    floor = (time.process_time() - c0) / 3
-    print(f"One closed-loop step, {label} ({n} states), 5 s at 1 ms, exact ZOH:")
-    for cached, (best, med, cpu) in rows.items():
-        what = "discretisation cached" if cached else "incl. expm"
-        print(f"  {what}: best {best * 1e3:.1f} ms, median {med * 1e3:.1f} ms, "
-              f"best CPU {cpu * 1e3:.1f} ms")  # fmt: skip
-    print(f"  floor: one {5001}x{n} @ {n}x{n} product, CPU {floor * 1e3:.1f} ms")
+    print(f"One closed-loop step, {label} ({n} states), 5 s at 1 ms, + metrics:")
+    for name, K in (("LQR Q=I R=1", K_lqr), ("collocated PD", K_pd)):
+        ev = np.linalg.eigvals(A - np.asarray(lin.B) @ K)
+        print(
+            f"  {name}: closed-loop max Re(eig) = {ev.real.max():.3g}, max |eig| = {abs(ev).max():.3g}"
+        )
+        res = {}
+        for prop in ("auto", "direct"):
+            for cached in (True, False):
+                r, best, med, cpu = _time_step(lin, K, x_ref, prop, cached)
+                res[prop] = r
+                what = "cached" if cached else "cold (incl. eig / expm)"
+                path = r.meta.get("propagation")
+                print(f"    {prop:>6} -> {path:>6}, {what}: best {best * 1e3:.1f} ms, "
+                      f"median {med * 1e3:.1f} ms, best CPU {cpu * 1e3:.1f} ms")  # fmt: skip
+        a, d = res["auto"], res["direct"]
+        rel = max(
+            float(np.max(np.abs(a.y - d.y).max(axis=0) / np.abs(d.y).max(axis=0))),
+            float(np.max(np.abs(a.u - d.u)) / np.max(np.abs(d.u))),
+        )
+        cond = a.meta.get("modal_cond")
+        print(f"    modal vs direct: max error relative to each signal's peak {rel:.2g}; "
+              f"cond1(V) = {cond:.3g}" + (f"; fallback: {a.meta['modal_fallback']}"
+                                          if "modal_fallback" in a.meta else ""))  # fmt: skip
     print(f"  load average {os.getloadavg()[0]:.1f}")
 
 

@@ -62,8 +62,9 @@ from .linear import (
     propagate,
     time_grid,
 )
+from .modal import modal_form, modal_outputs
 from .options import StepOptions
-from .results import SimResult
+from .results import Deferred, SimResult
 from .signals import Signal, Step
 
 __all__ = [
@@ -765,6 +766,7 @@ def simulate_loop(
     options: StepOptions | None = None,
     x0: Any = None,
     interp: str = "zoh",
+    propagation: str = "auto",
 ) -> SimResult:
     """Simulate ``plant`` under ``controller`` on the grid ``0, dt, ..., t_end``.
 
@@ -787,6 +789,18 @@ def simulate_loop(
         Initial plant state (default zero; the controller starts at ``controller.x0``).
     interp : {"zoh", "foh"}, default "zoh"
         How the reference is interpolated between grid points in the exact linear path.
+    propagation : {"auto", "direct", "modal"}, default "auto"
+        How the exact linear path runs. ``"direct"``: the ZOH recursion
+        ``X[k+1] = Φ X[k] + G r[k]``, every state on the grid. ``"modal"`` (and
+        ``"auto"`` where it applies): with a reference that is constant on the grid
+        (a step at ``t = 0``, the default) and a diagonalisable closed loop, the
+        response is a sum of exponentials evaluated for all samples at once in modal
+        coordinates (:mod:`flexlink.sim.modal`), only the outputs, command and
+        controller states computed; ``result.x`` is computed when first read. The
+        eigenvector matrix must have ``cond₁(V) <= 1e6``; otherwise, or for another
+        reference, the direct path runs (``"modal"`` then raises). ``meta["propagation"]``
+        says which ran, ``meta["modal_cond"]`` the condition number and
+        ``meta["modal_fallback"]`` why the modal path was not taken.
 
     Returns
     -------
@@ -820,18 +834,32 @@ def simulate_loop(
         "loop": "closed",
         "references": list(c.references),
     }
+    if interp not in ("zoh", "foh"):
+        raise SimulationError(f"interp must be 'zoh' or 'foh', got {interp!r}")
+    if propagation not in ("auto", "direct", "modal"):
+        raise SimulationError(
+            f"propagation must be 'auto', 'direct' or 'modal', got {propagation!r}"
+        )
+    modal = None
     if exact:
         Acl, Bcl, Ccl, Dcl = closed_loop_matrices(plant, c)
         X0 = np.r_[x0v, c.x0]
+        if propagation != "direct":
+            modal = _modal_loop(Acl, Bcl, Ccl, Dcl, X0, R, t, n, m, meta, propagation)
+    if modal is not None:
+        X, Y, U, XC = modal
+        Ucmd = U
+        cnames = c.state_names
+        meta["method"] = "exact"
+    elif exact:
         if interp == "zoh":
             Phi, G0 = discretize(Acl, Bcl, dt)
             XX = propagate(Phi, R[:-1] @ G0.T, X0)
-        elif interp == "foh":
+        else:
             Phi, G0, G1 = discretize(Acl, Bcl, dt, method="foh")
             XX = propagate(Phi, R[:-1] @ G0.T + R[1:] @ G1.T, X0)
-        else:
-            raise SimulationError(f"interp must be 'zoh' or 'foh', got {interp!r}")
         YU = XX @ Ccl.T + R @ Dcl.T
+        meta["propagation"] = "direct"
         p = plant.n_outputs
         Y, U = YU[:, :p], YU[:, p:]
         X, XC = XX[:, :n], XX[:, n:]
@@ -861,6 +889,52 @@ def simulate_loop(
         roles=plant.roles,
         meta=meta,
     )
+
+
+def _modal_loop(
+    Acl: np.ndarray,
+    Bcl: np.ndarray,
+    Ccl: np.ndarray,
+    Dcl: np.ndarray,
+    X0: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    n: int,
+    m: int,
+    meta: dict[str, Any],
+    propagation: str,
+) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray] | None:
+    """The exact loop in modal coordinates, or ``None`` (with the reason in ``meta``)."""
+    reason = None
+    mf = None
+    if t.size < 2:
+        reason = "fewer than two samples"
+    elif not np.all(R == R[0]):
+        reason = "the reference is not constant on the grid (only a step at t = 0 is modal)"
+    else:
+        mf = modal_form(Acl)
+        meta["modal_cond"] = mf.cond
+        if not mf.usable:
+            reason = mf.reason
+    if reason is not None:
+        if propagation == "modal":
+            raise SimulationError(f"the modal path cannot be used: {reason}")
+        meta["modal_fallback"] = reason
+        return None
+    assert mf is not None
+    ntot = Acl.shape[0]
+    nc = ntot - n
+    rows = np.vstack([Ccl, np.eye(ntot)[n:]])  # [y; u; xc]
+    drows = np.vstack([Dcl, np.zeros((nc, Dcl.shape[1]))])
+    out = modal_outputs(mf, Bcl, rows, drows, X0, R[0], t)
+    r0 = R[0].copy()
+
+    def states() -> np.ndarray:
+        return modal_outputs(mf, Bcl, np.eye(ntot)[:n], np.zeros((n, r0.size)), X0, r0, t)
+
+    meta["propagation"] = "modal"
+    q = Ccl.shape[0]  # plant outputs, then plant inputs
+    return Deferred((t.size, n), states), out[:, : q - m], out[:, q - m : q], out[:, q:]
 
 
 def _stepped(
@@ -948,6 +1022,7 @@ def simulate_closed_loop(
     options: StepOptions | None = None,
     x0: Any = None,
     interp: str = "zoh",
+    propagation: str = "auto",
 ) -> SimResult:
     """Simulate the tracking loop ``u = K (x_ref - x̂) + N_ff r - K_i z`` (Figs. 5.10/5.12).
 
@@ -973,7 +1048,7 @@ def simulate_closed_loop(
         See :func:`state_feedback`.
     options : StepOptions, optional
         Horizon, grid, delay, saturation, sample rate (see :func:`simulate_loop`).
-    x0, interp
+    x0, interp, propagation
         See :func:`simulate_loop`.
 
     Returns
@@ -992,4 +1067,6 @@ def simulate_closed_loop(
         integral=integral,
         observer=observer,
     )
-    return simulate_loop(plant, ctrl, reference, options=options, x0=x0, interp=interp)
+    return simulate_loop(
+        plant, ctrl, reference, options=options, x0=x0, interp=interp, propagation=propagation
+    )

@@ -22,7 +22,31 @@ import numpy as np
 from .._io import atomic_write
 from ..errors import FlexlinkError, ShapeError
 
-__all__ = ["SimResult", "SignalNameError"]
+__all__ = ["SimResult", "SignalNameError", "Deferred"]
+
+
+class Deferred:
+    """A ``(T, n)`` array computed on first use.
+
+    A simulator that can produce the outputs without the states (the modal step path
+    of :func:`flexlink.sim.simulate_loop`) passes its states as ``Deferred`` to
+    :class:`SimResult`; ``result.x`` computes them the first time it is read.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> d = Deferred((2, 1), lambda: np.zeros((2, 1)))
+    >>> r = SimResult(t=[0.0, 1.0], x=d, y=np.zeros((2, 1)), u=np.zeros((2, 1)))
+    >>> r.x.shape
+    (2, 1)
+    """
+
+    def __init__(self, shape: tuple[int, int], compute: Any) -> None:
+        self.shape = (int(shape[0]), int(shape[1]))
+        self._compute = compute
+
+    def __call__(self) -> np.ndarray:
+        return np.asarray(self._compute(), dtype=float).reshape(self.shape)
 
 
 class SignalNameError(FlexlinkError, KeyError, ValueError):
@@ -76,19 +100,24 @@ class SimResult:
     def __post_init__(self) -> None:
         self.t = np.asarray(self.t, dtype=float).reshape(-1)
         T = self.t.size
-        self.x = np.asarray(self.x, dtype=float).reshape(T, -1)
+        xd = self.__dict__["_x"]
+        if isinstance(xd, Deferred):
+            if xd.shape[0] != T:
+                raise ShapeError(f"SimResult deferred states have {xd.shape[0]} rows; expected {T}")
+            n_x = xd.shape[1]
+        else:
+            self.x = np.asarray(xd, dtype=float).reshape(T, -1)
+            n_x = self.x.shape[1]
         self.y = np.asarray(self.y, dtype=float).reshape(T, -1)
         self.u = np.asarray(self.u, dtype=float).reshape(T, -1)
-        for label, arr, names in (
-            ("states", self.x, "states"),
-            ("outputs", self.y, "outputs"),
-            ("inputs", self.u, "inputs"),
+        for label, width, names in (
+            ("states", n_x, "states"),
+            ("outputs", self.y.shape[1], "outputs"),
+            ("inputs", self.u.shape[1], "inputs"),
         ):
-            nm = list(getattr(self, names)) or [f"{label[0]}{i}" for i in range(arr.shape[1])]
-            if len(nm) != arr.shape[1]:
-                raise ShapeError(
-                    f"SimResult {label} has {len(nm)} names for {arr.shape[1]} columns"
-                )
+            nm = list(getattr(self, names)) or [f"{label[0]}{i}" for i in range(width)]
+            if len(nm) != width:
+                raise ShapeError(f"SimResult {label} has {len(nm)} names for {width} columns")
             setattr(self, names, nm)
         extra = {}
         for k, v in self.extra.items():
@@ -101,6 +130,11 @@ class SimResult:
         self.extra = extra
         self.roles = dict(self.roles)
         self.meta = dict(self.meta)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state["_x"] = self.x  # a deferred array is computed before pickling
+        return state
 
     # -- accessors ---------------------------------------------------------------
     def _lookup(self, names: Sequence[str], arr: np.ndarray, name: str, kind: str) -> np.ndarray:
@@ -205,3 +239,21 @@ class SimResult:
             f"states={len(self.states)}, "
             f"outputs={self.outputs}, inputs={self.inputs})"
         )
+
+
+def _get_x(self: SimResult) -> np.ndarray:
+    v = self.__dict__["_x"]
+    if isinstance(v, Deferred):
+        v = v()
+        self.__dict__["_x"] = v
+    return v
+
+
+def _set_x(self: SimResult, value: Any) -> None:
+    self.__dict__["_x"] = value
+
+
+# ``x`` (a dataclass field) is stored behind a property so that it may be Deferred
+SimResult.x = property(
+    _get_x, _set_x, doc="Plant states, shape (T, n) (computed on first use if deferred)."
+)  # type: ignore[assignment]
