@@ -25,8 +25,9 @@ from flexlink.sim import (
     simulate_loop,
     state_feedback,
 )
+from flexlink.sim.linear import simulate
 from flexlink.sim.modal import modal_form, modal_outputs
-from flexlink.sim.signals import Ramp
+from flexlink.sim.signals import Pulse, Ramp, Step
 
 T_END = 2.0
 DT = 1e-3
@@ -136,7 +137,7 @@ def test_non_step_reference_falls_back(beam10):
     lin, K = beam10
     res = simulate_closed_loop(lin, K, reference=Ramp(0.5), options=StepOptions(t_end=0.2))
     assert res.meta["propagation"] == "direct"
-    assert "not constant" in res.meta["modal_fallback"]
+    assert "changes more than" in res.meta["modal_fallback"]
 
 
 def test_modal_outputs_integrator_and_near_integrator():
@@ -170,3 +171,26 @@ def test_bad_propagation_name(beam10):
     lin, K = beam10
     with pytest.raises(SimulationError, match="propagation"):
         simulate_closed_loop(lin, K, propagation="fast")
+
+
+def test_open_loop_pulse_equals_dlsim():
+    # the study's voltage pulse (a switch between grid points), lumped: A has an integrator
+    lin = load_model("lumped").linearize().dense()
+    res = simulate(lin, Pulse(5.0, 0.0, 0.1234), t_end=T_END)
+    assert res.meta["propagation"] == "modal" and res.meta["modal_switches"] == 1
+    direct = simulate(lin, Pulse(5.0, 0.0, 0.1234), t_end=T_END, propagation="direct")
+    Ad, Bd, Cd, Dd, _ = scipy.signal.cont2discrete((lin.A, lin.B, lin.C, lin.D), DT)
+    _, y, x = scipy.signal.dlsim((Ad, Bd, Cd, Dd, DT), direct.u, direct.t)
+    assert _rel(res.y, y) < 1e-9 and _rel(res.x, x) < 1e-9
+    assert _rel(res.y, direct.y) < 1e-9
+
+
+def test_delayed_step_reference(beam10):
+    # a step at t = 0.25 s and back to half at 1 s: two switches, superposed
+    lin, K = beam10
+    ref = lambda t: 0.8 * np.asarray(Step(1.0, 0.25)(t)) - 0.4 * np.asarray(Step(1.0, 1.0)(t))  # noqa: E731
+    opts = StepOptions(t_end=T_END)
+    fast = simulate_closed_loop(lin, K, reference=ref, options=opts)
+    direct = simulate_closed_loop(lin, K, reference=ref, options=opts, propagation="direct")
+    assert fast.meta["propagation"] == "modal" and fast.meta["modal_switches"] == 2
+    assert _rel(fast.y, direct.y) < 1e-9 and _rel(fast.u, direct.u) < 1e-9

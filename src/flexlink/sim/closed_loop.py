@@ -62,9 +62,9 @@ from .linear import (
     propagate,
     time_grid,
 )
-from .modal import modal_form, modal_outputs
+from .modal import modal_path
 from .options import StepOptions
-from .results import Deferred, SimResult
+from .results import SimResult
 from .signals import Signal, Step
 
 __all__ = [
@@ -845,7 +845,7 @@ def simulate_loop(
         Acl, Bcl, Ccl, Dcl = closed_loop_matrices(plant, c)
         X0 = np.r_[x0v, c.x0]
         if propagation != "direct":
-            modal = _modal_loop(Acl, Bcl, Ccl, Dcl, X0, R, t, n, m, meta, propagation)
+            modal = _modal_loop(Acl, Bcl, Ccl, Dcl, X0, R, t, n, m, meta, propagation, interp)
     if modal is not None:
         X, Y, U, XC = modal
         Ucmd = U
@@ -903,38 +903,18 @@ def _modal_loop(
     m: int,
     meta: dict[str, Any],
     propagation: str,
+    interp: str = "zoh",
 ) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray] | None:
     """The exact loop in modal coordinates, or ``None`` (with the reason in ``meta``)."""
-    reason = None
-    mf = None
-    if t.size < 2:
-        reason = "fewer than two samples"
-    elif not np.all(R == R[0]):
-        reason = "the reference is not constant on the grid (only a step at t = 0 is modal)"
-    else:
-        mf = modal_form(Acl)
-        meta["modal_cond"] = mf.cond
-        if not mf.usable:
-            reason = mf.reason
-    if reason is not None:
-        if propagation == "modal":
-            raise SimulationError(f"the modal path cannot be used: {reason}")
-        meta["modal_fallback"] = reason
-        return None
-    assert mf is not None
     ntot = Acl.shape[0]
-    nc = ntot - n
     rows = np.vstack([Ccl, np.eye(ntot)[n:]])  # [y; u; xc]
-    drows = np.vstack([Dcl, np.zeros((nc, Dcl.shape[1]))])
-    out = modal_outputs(mf, Bcl, rows, drows, X0, R[0], t)
-    r0 = R[0].copy()
-
-    def states() -> np.ndarray:
-        return modal_outputs(mf, Bcl, np.eye(ntot)[:n], np.zeros((n, r0.size)), X0, r0, t)
-
-    meta["propagation"] = "modal"
+    drows = np.vstack([Dcl, np.zeros((ntot - n, Dcl.shape[1]))])
+    got = modal_path(Acl, Bcl, rows, drows, X0, R, t, meta, propagation, interp)
+    if got is None:
+        return None
+    out, states = got
     q = Ccl.shape[0]  # plant outputs, then plant inputs
-    return Deferred((t.size, n), states), out[:, : q - m], out[:, q - m : q], out[:, q:]
+    return states(n), out[:, : q - m], out[:, q - m : q], out[:, q:]
 
 
 def _stepped(

@@ -304,6 +304,7 @@ def simulate(
     delay: float = 0.0,
     vmax: float | None = None,
     method: str = "zoh",
+    propagation: str = "auto",
 ) -> SimResult:
     """Open-loop simulation of a linear model on the grid ``0, dt, ..., t_end``.
 
@@ -328,6 +329,13 @@ def simulate(
     method : {"zoh", "foh", "ivp"}, default "zoh"
         Exact ZOH or FOH discretisation, or ``scipy.integrate.solve_ivp`` (for
         cross-checks; the input is then the ZOH-held grid values).
+    propagation : {"auto", "direct", "modal"}, default "auto"
+        For ``zoh`` (and ``foh`` with a constant input): ``"direct"`` runs the
+        recursion; ``"auto"`` uses the modal path of :mod:`flexlink.sim.modal` when the
+        applied input is piecewise constant on the grid with few changes (a step, a
+        pulse) and the model is diagonalisable with a well-conditioned eigenvector
+        matrix, the states then computed when ``result.x`` is first read;
+        ``"modal"`` insists (raises otherwise). ``meta["propagation"]`` says which ran.
 
     Returns
     -------
@@ -352,7 +360,21 @@ def simulate(
         U = np.clip(U, -float(vmax), float(vmax))
     A, B = as_dense(model.A), as_dense(model.B)
     C, D = as_dense(model.C), as_dense(model.D)
-    if method == "zoh":
+    if propagation not in ("auto", "direct", "modal"):
+        raise SimulationError(
+            f"propagation must be 'auto', 'direct' or 'modal', got {propagation!r}"
+        )
+    meta: dict[str, Any] = {"method": method, "dt": dt, "delay_samples": d, "vmax": vmax,
+                            "loop": "open"}  # fmt: skip
+    fast = None
+    if method in ("zoh", "foh") and propagation != "direct":
+        from .modal import modal_path
+
+        fast = modal_path(A, B, C, D, x0v, U, t, meta, propagation, method)
+    if fast is not None:
+        Y, states = fast
+        X = states(n)
+    elif method == "zoh":
         Phi, G0 = discretize(A, B, dt)
         X = propagate(Phi, U[:-1] @ G0.T, x0v)
     elif method == "foh":
@@ -372,7 +394,9 @@ def simulate(
         X = res.x
     else:
         raise SimulationError(f"simulation method must be 'zoh', 'foh' or 'ivp', got {method!r}")
-    Y = X @ C.T + U @ D.T
+    if fast is None:
+        Y = X @ C.T + U @ D.T
+        meta.setdefault("propagation", "ivp" if method == "ivp" else "direct")
     extra = {"u_cmd": Ucmd[:, 0]} if m == 1 else {}
     return SimResult(
         t=t,
@@ -384,7 +408,7 @@ def simulate(
         inputs=model.inputs,
         extra=extra,
         roles=model.roles,
-        meta={"method": method, "dt": dt, "delay_samples": d, "vmax": vmax, "loop": "open"},
+        meta=meta,
     )
 
 

@@ -47,9 +47,22 @@ from typing import Any
 
 import numpy as np
 
-from .linear import _key
+from .linear import SimulationError, _key
+from .results import Deferred
 
-__all__ = ["ModalForm", "modal_form", "modal_outputs", "is_uniform_grid"]
+__all__ = [
+    "ModalForm",
+    "modal_form",
+    "modal_outputs",
+    "modal_response",
+    "input_switches",
+    "is_uniform_grid",
+    "clear_modal_cache",
+    "modal_path",
+]
+
+#: at most this many changes of a piecewise-constant input are superposed
+MAX_SWITCHES = 32
 
 #: modes with |λ| t_end below this are summed by the series of (e^{λt} - 1)/λ
 SLOW = 1e-3
@@ -256,3 +269,127 @@ def modal_outputs(
         y += (Z @ c[:, slow].T).real
     y[0] = C @ np.asarray(x0, dtype=float) + D @ r  # t = 0 exactly
     return y
+
+
+def input_switches(U: np.ndarray, max_switches: int = MAX_SWITCHES) -> np.ndarray | None:
+    """Samples ``k >= 1`` where the grid input ``U`` (T, m) changes, or ``None`` if too many."""
+    U = np.asarray(U, dtype=float)
+    if U.shape[0] < 2:
+        return np.zeros(0, dtype=int)
+    k = np.nonzero(np.any(U[1:] != U[:-1], axis=1))[0] + 1
+    return None if k.size > max_switches else k
+
+
+def modal_response(
+    mf: ModalForm,
+    B: np.ndarray,
+    C: np.ndarray,
+    D: np.ndarray,
+    x0: np.ndarray,
+    U: np.ndarray,
+    t: np.ndarray,
+    switches: np.ndarray | None = None,
+) -> np.ndarray:
+    """``y = C x + D u`` for a grid input ``U`` held over each step (ZOH) that changes rarely.
+
+    The input is ``U[0]`` from ``t = 0`` plus a step ``U[k] - U[k-1]`` at each switch
+    ``k``; by superposition the response is :func:`modal_outputs` for ``U[0]`` and ``x0``
+    plus, per switch, the unit step responses of the input channels shifted by ``k``
+    samples (computed once per channel). Equal to the ZOH recursion on the grid.
+
+    Parameters
+    ----------
+    mf, B, C, D, x0, t
+        As for :func:`modal_outputs`.
+    U : ndarray, shape (T, m)
+        The input on the grid.
+    switches : ndarray of int, optional
+        :func:`input_switches` of ``U`` (computed if not given).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> A, B = np.array([[-2.0]]), np.array([[2.0]])
+    >>> t = np.arange(5) * 0.5
+    >>> U = np.array([[1.0], [1.0], [0.0], [0.0], [0.0]])  # a pulse of two samples
+    >>> y = modal_response(modal_form(A), B, np.eye(1), np.zeros((1, 1)), np.zeros(1), U, t)
+    >>> bool(np.allclose(y[:, 0], [0, 1 - np.exp(-1), 1 - np.exp(-2), (np.exp(2) - 1) * np.exp(-3),
+    ...                            (np.exp(2) - 1) * np.exp(-4)]))
+    True
+    """
+    U = np.asarray(U, dtype=float).reshape(len(t), -1)
+    if switches is None:
+        switches = input_switches(U, max_switches=len(t))
+    B = np.asarray(B, dtype=float)
+    D = np.asarray(D, dtype=float)
+    y = modal_outputs(mf, B, C, D, x0, U[0], t)
+    if switches is None or len(switches) == 0:
+        return y
+    T, m = U.shape
+    n = B.shape[0]
+    S = np.stack(
+        [
+            modal_outputs(mf, B[:, i : i + 1], C, D[:, i : i + 1], np.zeros(n), [1.0], t)
+            for i in range(m)
+        ],
+        axis=2,
+    )  # (T, q, m): unit step responses from rest
+    for k in switches:
+        y[k:] += S[: T - k] @ (U[k] - U[k - 1])
+    return y
+
+
+def modal_path(
+    A: np.ndarray,
+    B: np.ndarray,
+    C: np.ndarray,
+    D: np.ndarray,
+    x0: np.ndarray,
+    U: np.ndarray,
+    t: np.ndarray,
+    meta: dict[str, Any],
+    propagation: str = "auto",
+    interp: str = "zoh",
+) -> tuple[np.ndarray, Any] | None:
+    """The simulators' modal branch: outputs ``C x + D u`` and a maker of deferred states.
+
+    Returns ``None`` — with ``meta["modal_fallback"]`` saying why — when the modal path
+    does not apply: an input that changes more than :data:`MAX_SWITCHES` times on the
+    grid (or at all with ``interp="foh"``), fewer than two samples, or an unusable
+    :func:`modal_form` (``meta["modal_cond"]`` holds the condition number). With
+    ``propagation="modal"`` these raise :class:`SimulationError` instead. On success
+    ``meta["propagation"] = "modal"``; ``states(k)`` returns a
+    :class:`~flexlink.sim.results.Deferred` of the first ``k`` states.
+    """
+    reason = None
+    mf = None
+    sw = None
+    if t.size < 2:
+        reason = "fewer than two samples"
+    else:
+        sw = input_switches(U)
+        if sw is None:
+            reason = f"the input changes more than {MAX_SWITCHES} times on the grid"
+        elif sw.size and interp != "zoh":
+            reason = "a changing input with interp='foh' (the modal path holds the input)"
+        else:
+            mf = modal_form(A)
+            meta["modal_cond"] = mf.cond
+            if not mf.usable:
+                reason = mf.reason
+    if reason is not None:
+        if propagation == "modal":
+            raise SimulationError(f"the modal path cannot be used: {reason}")
+        meta["modal_fallback"] = reason
+        return None
+    assert mf is not None
+    out = modal_response(mf, B, C, D, x0, U, t, sw)
+    meta["propagation"] = "modal"
+    meta["modal_switches"] = int(sw.size) if sw is not None else 0
+
+    def states(k: int) -> Deferred:
+        eye = np.eye(A.shape[0])[:k]
+        zero = np.zeros((k, np.shape(U)[1]))
+        return Deferred((t.size, k), lambda: modal_response(mf, B, eye, zero, x0, U, t, sw))
+
+    return out, states
