@@ -11,6 +11,9 @@ with a check that both produced the same answer:
   (thesis Q = diag(150,1,1,3), R = 1) and of ``beam`` N = 50 (202 states, Q = I, R = 1),
   80° step, 5 s on the 1 ms grid, against ``simulate_closed_loop`` (which also builds the
   closed loop from K); and ``control.lqr`` against ``flexlink.control.lqr`` on both.
+- python-control, in bulk: ``bench_montecarlo.py``'s comparison (the ``flexlink
+  montecarlo lumped ... --json`` command from the shell, start-up included, against a
+  loop of ``step_response`` + ``step_info`` on the same perturbed loops).
 - scipy.signal: ``lsim`` (continuous model, step input held on the grid) and ``dlsim``
   (after ``cont2discrete``, included in its time) on the same closed loops and grid.
 - BondGraphTools 0.4.6 (optional): deriving the equations of the (I, C, R) chain of
@@ -162,6 +165,37 @@ def python_control_cases(quick: bool, repeat: int) -> list[dict]:
     return rows
 
 
+def _bench_module(name: str) -> Any:
+    """A sibling benchmark script imported as a module."""
+    sys.path.insert(0, HERE)
+    try:
+        return importlib.import_module(name)
+    finally:
+        sys.path.remove(HERE)
+
+
+def montecarlo_case(quick: bool) -> list[dict]:
+    """bench_montecarlo.py's comparison: the CLI from the shell vs a python-control loop."""
+    task = "Monte Carlo, lumped LQR ±30 %, 5 s at 1 ms"
+    try:
+        import control  # noqa: F401
+    except ImportError as exc:
+        return [skipped(task, "python-control", f"does not import: {exc}")]
+    mc = _bench_module("bench_montecarlo")
+    n, ref = (1000, 10) if quick else (10_000, 40)
+    wall, cpu, _ = mc.shell(n)
+    pw, pc = mc.python_control_loop(n, ref)
+    return [
+        row(
+            f"{task}, n = {n} (`flexlink montecarlo ... --json` from the shell)",
+            f"python-control step_response + step_info loop ({ref} timed, scaled to n)",
+            (None, wall, cpu),
+            (None, pw, pc),
+            "bench_montecarlo.py's comparison (metrics on both sides)",
+        )
+    ]
+
+
 # -- scipy.signal --------------------------------------------------------------------------
 def scipy_cases(quick: bool, repeat: int) -> list[dict]:
     import scipy.signal as ss
@@ -257,11 +291,7 @@ def bgt_state_matrix(model: Any) -> np.ndarray:
 
 
 def flex_chain(n: int) -> Any:
-    sys.path.insert(0, HERE)
-    try:
-        from bench_engine import icr_chain
-    finally:
-        sys.path.remove(HERE)
+    icr_chain = _bench_module("bench_engine").icr_chain
     from flexlink.bondgraph.causality import assign_causality
     from flexlink.bondgraph.equations import linearize_flat
 
@@ -315,13 +345,10 @@ def exudyn_cases() -> list[dict]:
     task = "arm, nonlinear flexible 2-link (bench_arm.py)"
     if importlib.util.find_spec("exudyn") is None:
         return [skipped(task, "Exudyn", "exudyn does not import (optional peer)")]
-    sys.path.insert(0, HERE)
     try:
-        bench_arm = importlib.import_module("bench_arm")
+        bench_arm = _bench_module("bench_arm")
     except Exception as exc:  # noqa: BLE001 - report, do not fail the whole table
         return [skipped(task, "Exudyn", f"benchmarks/bench_arm.py does not import: {exc}")]
-    finally:
-        sys.path.remove(HERE)
     fn = getattr(bench_arm, "bench_exudyn", None)
     if fn is None:
         return [skipped(task, "Exudyn", "bench_arm.py has no bench_exudyn() case yet")]
@@ -408,6 +435,7 @@ def main(argv: list[str] | None = None) -> int:
     rows: list[dict] = []
     for part in (
         lambda: python_control_cases(a.quick, repeat),
+        lambda: montecarlo_case(a.quick),
         lambda: scipy_cases(a.quick, repeat),
         lambda: bondgraphtools_cases(sizes, repeat),
         exudyn_cases,

@@ -264,8 +264,12 @@ def modal_outputs(
         y += _exp_sums(lf, c[:, fast] * a, dt, T)
         y -= (c[:, fast] @ (b[fast] / lf)).real
     if np.any(slow):
-        X = np.outer(t, lam_h[slow])  # (T, s), |X| < 1e-3
-        Z = np.exp(X) * z0[slow] + t[:, None] * _phi1(X) * b[slow]
+        ls = lam_h[slow]
+        if np.all(ls == 0):  # pure integrators: z0 + t b
+            Z = z0[slow] + t[:, None] * b[slow]
+        else:
+            X = np.outer(t, ls)  # (T, s), |X| < 1e-3
+            Z = np.exp(X) * z0[slow] + t[:, None] * _phi1(X) * b[slow]
         y += (Z @ c[:, slow].T).real
     y[0] = C @ np.asarray(x0, dtype=float) + D @ r  # t = 0 exactly
     return y
