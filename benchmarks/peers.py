@@ -442,10 +442,9 @@ def main(argv: list[str] | None = None) -> int:
     ):
         got = part()
         rows += got
-        if not a.json:
-            for r in got:
-                if "skipped" in r:
-                    print(f"  skipped {r['peer']}: {r['skipped']}", file=sys.stderr)
+        for r in got:  # progress on stderr (the BondGraphTools derivations take minutes)
+            what = f"skipped: {r['skipped']}" if "skipped" in r else f"ratio {r['ratio']:.1f}"
+            print(f"  {r['task']} / {r['peer']}: {what}", file=sys.stderr, flush=True)
     info = machine()
     info["command"] = "benchmarks/peers.py " + " ".join(argv if argv is not None else sys.argv[1:])
     info["total_s"] = round(time.perf_counter() - t0, 1)

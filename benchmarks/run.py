@@ -23,6 +23,7 @@ SCRIPTS = [
     "bench_app.py",
     "bench_cli.py",
     "bench_mpc.py",
+    "peers.py",
 ]
 
 
