@@ -1,6 +1,6 @@
 """flexlink side by side with the peers a user would pick instead (issue 15, item 5).
 
-Run:  .venv/bin/python benchmarks/peers.py [--quick] [--json] [--repeat N]
+Run:  .venv/bin/python benchmarks/peers.py [--quick] [--json] [--repeat N] [--only PARTS]
 
 One run times the same work in flexlink and in each peer and prints the ratio
 ``peer time / flexlink time`` (above 1: flexlink is faster), by wall and by CPU
@@ -128,6 +128,12 @@ def flex_step(lin: Any, K: np.ndarray) -> np.ndarray:
     return np.column_stack([r.y, r.u])
 
 
+def care_residual(A: np.ndarray, B: np.ndarray, Q: np.ndarray, S: np.ndarray) -> float:
+    """``‖Aᵀ S + S A − S B Bᵀ S + Q‖ / ‖Aᵀ S‖`` (max norms; R = 1)."""
+    r = A.T @ S + S @ A - S @ B @ B.T @ S + Q
+    return float(np.abs(r).max() / max(np.abs(A.T @ S).max(), 1e-300))
+
+
 # -- python-control ------------------------------------------------------------------------
 def python_control_cases(quick: bool, repeat: int) -> list[dict]:
     try:
@@ -144,9 +150,9 @@ def python_control_cases(quick: bool, repeat: int) -> list[dict]:
         p = best(lambda A=A, B=B, Q=Q: control.lqr(A, B, Q, 1.0), repeat)
         Kf, Kp = np.asarray(f[0].K), np.asarray(p[0][0])
         dK = float(np.max(np.abs(Kf - Kp)) / np.max(np.abs(Kp)))
-        rows.append(
-            row(f"LQR design, {name}", "python-control lqr", f, p, f"max |dK|/|K| {dK:.1e}")
-        )
+        res = [care_residual(A, B, Q, np.asarray(S)) for S in (f[0].P, p[0][1])]
+        check = f"max |dK|/|K| {dK:.1e}; CARE residuals {res[0]:.0e} / {res[1]:.0e}"
+        rows.append(row(f"LQR design, {name}", "python-control lqr", f, p, check))
         K = Kf
         Acl, Bcl, Ccl, Dcl = closed_loop(lin, K)
         sys_cl = control.ss(Acl, Bcl * TARGET, Ccl, Dcl * TARGET)
@@ -422,25 +428,40 @@ def table(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
+PARTS = ("control", "montecarlo", "scipy", "bondgraphtools", "exudyn")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="one repeat, no beam, chain N = 10 only")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--repeat", type=int, default=None, help="runs per timing (best kept)")
     ap.add_argument("--sizes", default=None, help="BondGraphTools chain sizes (default 10,20,50)")
+    ap.add_argument(
+        "--only",
+        default=None,
+        help=f"comma-separated subset of {','.join(PARTS)} (default all)",
+    )
     a = ap.parse_args(argv)
+    only = PARTS if a.only is None else [p.strip() for p in a.only.split(",")]
+    unknown = sorted(set(only) - set(PARTS))
+    if unknown:
+        ap.error(f"--only: unknown part(s) {unknown}; choose from {list(PARTS)}")
     repeat = a.repeat or (1 if a.quick else 3)
     sizes = [int(s) for s in (a.sizes or ("10" if a.quick else "10,20,50")).split(",")]
     t0 = time.perf_counter()
     rows: list[dict] = []
-    for part in (
-        lambda: python_control_cases(a.quick, repeat),
-        lambda: montecarlo_case(a.quick),
-        lambda: scipy_cases(a.quick, repeat),
-        lambda: bondgraphtools_cases(sizes, repeat),
-        exudyn_cases,
-    ):
-        got = part()
+    parts = {
+        "control": lambda: python_control_cases(a.quick, repeat),
+        "montecarlo": lambda: montecarlo_case(a.quick),
+        "scipy": lambda: scipy_cases(a.quick, repeat),
+        "bondgraphtools": lambda: bondgraphtools_cases(sizes, repeat),
+        "exudyn": exudyn_cases,
+    }
+    for name in PARTS:
+        if name not in only:
+            continue
+        got = parts[name]()
         rows += got
         for r in got:  # progress on stderr (the BondGraphTools derivations take minutes)
             what = f"skipped: {r['skipped']}" if "skipped" in r else f"ratio {r['ratio']:.1f}"
