@@ -792,10 +792,11 @@ def simulate_loop(
     propagation : {"auto", "direct", "modal"}, default "auto"
         How the exact linear path runs. ``"direct"``: the ZOH recursion
         ``X[k+1] = Φ X[k] + G r[k]``, every state on the grid. ``"modal"`` (and
-        ``"auto"`` where it applies): with a reference that is constant on the grid
-        (a step at ``t = 0``, the default) and a diagonalisable closed loop, the
-        response is a sum of exponentials evaluated for all samples at once in modal
-        coordinates (:mod:`flexlink.sim.modal`), only the outputs, command and
+        ``"auto"`` where it applies): with a reference that is piecewise constant on
+        the grid with at most 32 changes (a step at ``t = 0``, the default; a few
+        steps; no change at all with ``interp="foh"``) and a diagonalisable closed
+        loop, the response is a sum of exponentials evaluated for all samples at once
+        in modal coordinates (:mod:`flexlink.sim.modal`), only the outputs, command and
         controller states computed; ``result.x`` is computed when first read. The
         eigenvector matrix must have ``cond₁(V) <= 1e6``; otherwise, or for another
         reference, the direct path runs (``"modal"`` then raises). ``meta["propagation"]``

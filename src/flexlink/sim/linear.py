@@ -215,7 +215,9 @@ def propagate(
     ``Phi`` whose eigenvector matrix has condition number below ``max_cond``, it runs
     in modal coordinates (an element-wise complex update per step and one matrix
     product at the end); measured on a 202-state beam this is not faster than the
-    dense loop once the eigen-decomposition is paid for, hence off by default.
+    dense loop once the eigen-decomposition is paid for, hence off by default. The
+    fast path for steps and other rarely changing inputs is :mod:`flexlink.sim.modal`
+    (no recursion at all), which :func:`simulate` and ``simulate_loop`` use.
 
     Examples
     --------
