@@ -20,8 +20,9 @@ with a check that both produced the same answer:
   ``benchmarks/bench_engine.py`` for N = 10, 20, 50 stages (build + constitutive
   relations; flexlink: build, flatten, causality, A, B, C, D), after checking that
   both give the same eigenvalues.
-- Exudyn (optional): the arm case written in ``benchmarks/bench_arm.py`` (issue 10),
-  reported as that script returns it.
+- Exudyn 1.13 (optional): the arm — De Luca's two-link arm, 2 s of torque pulses, 8
+  elements per link — in flexlink's nonlinear simulator and in Exudyn's ANCF cables,
+  as ``benchmarks/bench_arm.py``'s ``peer_row`` times them (issue 10).
 
 flexlink's times are first calls: its discretisation and eigen-decomposition caches
 are cleared before every run (a repeated step with the same matrices is faster still;
@@ -347,37 +348,33 @@ def bondgraphtools_cases(sizes: list[int], repeat: int) -> list[dict]:
 
 
 # -- Exudyn (the arm) ----------------------------------------------------------------------
-def exudyn_cases() -> list[dict]:
-    task = "arm, nonlinear flexible 2-link (bench_arm.py)"
+def exudyn_cases(repeat: int = 3) -> list[dict]:
+    """The arm case of ``bench_arm.py`` (issue 10): its ``peer_row``, timed in this run."""
+    task = "arm, De Luca 2 s of torque pulses, 8 elements per link, h = 1 ms"
     if importlib.util.find_spec("exudyn") is None:
         return [skipped(task, "Exudyn", "exudyn does not import (optional peer)")]
     try:
         bench_arm = _bench_module("bench_arm")
     except Exception as exc:  # noqa: BLE001 - report, do not fail the whole table
         return [skipped(task, "Exudyn", f"benchmarks/bench_arm.py does not import: {exc}")]
-    fn = getattr(bench_arm, "bench_exudyn", None)
+    fn = getattr(bench_arm, "peer_row", None)
     if fn is None:
-        return [skipped(task, "Exudyn", "bench_arm.py has no bench_exudyn() case yet")]
+        return [skipped(task, "Exudyn", "bench_arm.py has no peer_row() for the Exudyn case yet")]
     try:
-        res = fn()
+        res = fn(repeat)
     except Exception as exc:  # noqa: BLE001
-        return [skipped(task, "Exudyn", f"bench_arm.bench_exudyn() failed: {exc}")]
-    if not isinstance(res, dict) or res.get("skipped"):
-        why = res.get("skipped") if isinstance(res, dict) else repr(res)
-        return [skipped(task, "Exudyn", f"bench_arm.py: {why}")]
-    return [_exudyn_row(task, res)]
-
-
-def _exudyn_row(task: str, res: dict) -> dict:
-    """The arm case as bench_arm reports it: flexlink and Exudyn times if it gives both."""
-    fk = next((k for k in ("flexlink_s", "flexlink_wall_s") if k in res), None)
-    pk = next((k for k in ("exudyn_s", "exudyn_wall_s", "peer_s", "wall_s") if k in res), None)
-    if fk is None or pk is None:
-        return {"task": task, "peer": "Exudyn", "skipped": f"bench_arm.py returned {res}"}
-    fw, pw = float(res[fk]), float(res[pk])
-    fc = float(res.get("flexlink_cpu_s", fw))
-    pc = float(res.get("exudyn_cpu_s", res.get("peer_cpu_s", pw)))
-    return row(task, "Exudyn", (None, fw, fc), (None, pw, pc), str(res.get("check", "")), raw=res)
+        return [skipped(task, "Exudyn", f"bench_arm.peer_row() failed: {exc}")]
+    if res.get("skipped"):
+        return [skipped(task, res.get("peer", "Exudyn"), f"bench_arm.py: {res['skipped']}")]
+    return [
+        row(
+            f"arm: {res.get('work', task)} (nonlinear)",
+            res.get("peer", "Exudyn"),
+            (None, res["flexlink_seconds"], res["flexlink_cpu_seconds"]),
+            (None, res["peer_seconds"], res["peer_cpu_seconds"]),
+            "timing only; the two models' agreement: bench_arm.py (docs/arm.md)",
+        )
+    ]
 
 
 # -- output --------------------------------------------------------------------------------
@@ -456,7 +453,7 @@ def main(argv: list[str] | None = None) -> int:
         "montecarlo": lambda: montecarlo_case(a.quick),
         "scipy": lambda: scipy_cases(a.quick, repeat),
         "bondgraphtools": lambda: bondgraphtools_cases(sizes, repeat),
-        "exudyn": exudyn_cases,
+        "exudyn": lambda: exudyn_cases(repeat),
     }
     for name in PARTS:
         if name not in only:

@@ -25,7 +25,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="run a controller or open-loop input on a rig, log every sample",
         description="Run on a rig (--rig virtual: the emulated rig). --set NAME=VALUE sets rig "
         "parameters; --model-set sets parameters of the design model. Writes DIR/log.csv "
-        "(row by row), DIR/meta.json and DIR/log.parquet.",
+        "(row by row), DIR/meta.json and DIR/log.parquet. --model arm: the emulated serial "
+        "arm (--set params=2dsfl: the 2-DOF Serial Flexible Link at 500 Hz), --set takes the "
+        "arm's and the rig's parameters (NAME_k per joint), joint targets --target "
+        "theta_k=ANGLE, --lqr or --pid; per-joint columns theta_k, alpha_k, current_k, ... "
+        "(docs/rig.md).",
     )
     add_rig_args(p)
     p.add_argument("--model", default="lumped", help="model the controller is designed on")
@@ -48,7 +52,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--vmax", type=float, default=None, help="voltage clamp (V, default 10)")
     p.add_argument("--imax", type=float, default=None,
-                   help="--model arm: current clamp of every joint (A, default 2; per joint "
+                   help="--model arm: current clamp of every joint (A, default 1: the 2dsfl profile's "
+                   "imax; per joint "
                    "--set u_max_k=A)")  # fmt: skip
     p.add_argument("--tip-trip-deg", type=float, default=30.0, help="tip trip (deg, default 30)")
     p.add_argument("--hub-limit-deg", type=float, default=180.0,
@@ -224,13 +229,13 @@ def _run_arm(args: argparse.Namespace) -> int:
             raise DesignError(f"--{o.replace('_', '-')} is not available for the arm: give "
                               "--lqr or --pid and --target theta_k=ANGLE")  # fmt: skip
     if args.estimator == "kalman":
-        raise DesignError("--estimator kalman: the arm's LQG is not available on the rig; use "
-                          "differentiator or state")  # fmt: skip
+        raise DesignError("--estimator kalman: for the arm give --lqg (one Kalman filter on "
+                          "theta_k and alpha_k); --estimator is differentiator or state")  # fmt: skip
     if args.vmax is not None:
         raise DesignError("--vmax: the emulated arm is current-commanded; use --imax")
     sets_all, targets, kind, opts = arm_args(args)
     if not kind:
-        raise DesignError("give a controller for the arm: --lqr or --pid (joint PD)")
+        raise DesignError("give a controller for the arm: --lqg, --mpc, --lqr or --pid (joint PD)")
     if not targets:
         raise DesignError("give the arm's joint targets: --target theta_1=30deg [...]")
     from ..bondgraph.params import parse_assignments
@@ -240,7 +245,8 @@ def _run_arm(args: argparse.Namespace) -> int:
 
     cfg = resolve_arm(arm_sets)
     rp = ArmRigParameters.from_overrides(cfg, rig_sets)
-    umax_default = {"current": 2.0, "torque": 10.0, "voltage": 10.0}
+    from ..rig.arm_rig import DEFAULT_U_MAX as umax_default
+
     drive = next((j.drive for j in cfg.joints if j.joint == "driven"), "current")
     lims = joint_limits(cfg.n_links, rig_sets,
                         u_max=args.imax if args.imax is not None else umax_default[drive],
@@ -251,10 +257,11 @@ def _run_arm(args: argparse.Namespace) -> int:
     with progress(args, "designing the controller"):
         c = _controller(design_sets, targets, kind, dt=rig.dt, **opts)
     driver = ArmRigDriver(c, rig, estimator=args.estimator, omega_c=args.omega_c)
+    estimator = "the LQG's Kalman filter on the readings" if driver.own_filter else args.estimator
     ref = np.array([targets.get(f"theta_{k}", cfg.joints[k - 1].q) for k in
                     range(1, cfg.n_links + 1)])  # fmt: skip
     meta = {"seed": args.seed, "experiment": "closed-loop", "model": "arm", "model_set":
-            args.model_set, "controller": c.to_dict(), "estimator": args.estimator,
+            args.model_set, "controller": c.to_dict(), "estimator": estimator,
             "omega_c": args.omega_c,
             "targets_deg": {k: float(np.rad2deg(v)) for k, v in sorted(targets.items())}}  # fmt: skip
     with progress(args, f"running {args.t_end:g} s on the emulated arm"):
@@ -288,7 +295,7 @@ def _run_arm(args: argparse.Namespace) -> int:
         print(f"TRIPPED: {res.trip}")
     print(f"rig                      virtual arm ({', '.join(f'{k}={v}' for k, v in arm_sets.items())}"
           f"), {rig.rate_hz:g} Hz, {rig.input_name}-commanded")  # fmt: skip
-    print(f"controller               {c.kind}, estimator {args.estimator}")
+    print(f"controller               {c.kind}, estimator {estimator}")
     for name, o in m["outputs"].items():
         print(f"{name} -> {o['target_deg']:g} deg: settling {o['settling_time']:.3f} s, "
               f"overshoot {o['overshoot_pct']:.1f} %, error {o['steady_state_error_pct']:.2f} %  "

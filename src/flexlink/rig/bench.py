@@ -275,7 +275,15 @@ class BenchResult:
 
 # -- designs --------------------------------------------------------------------------------
 def _design(
-    key: str, lin: LinearModel, specs: Specs, *, target_deg: float, rate_hz: float, seed: int
+    key: str,
+    lin: LinearModel,
+    specs: Specs,
+    *,
+    target_deg: float,
+    rate_hz: float,
+    seed: int,
+    uncertain: Sequence[LinearModel] | None = None,
+    mpc_horizon: int = 50,
 ) -> tuple[Controller, dict[str, Any]]:
     vmax = specs.peak_voltage or 10.0
     amax = specs.max_deflection_deg or 10.0
@@ -314,7 +322,14 @@ def _design(
     if key == "mpc":
         from ..control.mpc import mpc
 
-        c = mpc(lin, vmax=vmax, alpha_max_deg=amax, rate_hz=rate_hz, target_deg=target_deg)
+        c = mpc(
+            lin,
+            horizon=mpc_horizon,
+            vmax=vmax,
+            alpha_max_deg=amax,
+            rate_hz=rate_hz,
+            target_deg=target_deg,
+        )
         return c, {"horizon": c.horizon}
     if key in ("hinf", "h2"):
         from ..control.hinf import h2, hinf
@@ -331,8 +346,15 @@ def _design(
     if key == "smc":
         from ..control.smc import sliding_mode
 
-        c = sliding_mode(lin, rate_hz=rate_hz, target_deg=target_deg, vmax=vmax)
-        return c, {"eta": c.eta, "phi": c.phi}
+        # the reaching gain is chosen against the bench's own perturbed plants
+        c = sliding_mode(
+            lin,
+            rate_hz=rate_hz,
+            target_deg=target_deg,
+            vmax=vmax,
+            uncertain="default" if uncertain is None else list(uncertain),
+        )
+        return c, {"eta": c.eta, "phi": c.phi, "q": c.q, "gain_design": c.design}
     raise DesignError(f"unknown bench controller {key!r}; known: {list(BENCH_KINDS)}")
 
 
@@ -429,6 +451,7 @@ def bench_controllers(
     perturb: bool = True,
     rig: str | None = None,
     seed: int = 0,
+    mpc_horizon: int = 50,
 ) -> BenchResult:
     """Design and run every controller of :data:`BENCH_KINDS` (or ``include``) on ``model``.
 
@@ -449,6 +472,8 @@ def bench_controllers(
         Also run each controller on the emulated rig.
     seed : int
         Seed of the automatic designs and of the rig's noise.
+    mpc_horizon : int, default 50
+        Horizon of the MPC (samples).
 
     Returns
     -------
@@ -478,7 +503,16 @@ def bench_controllers(
     skipped: dict[str, str] = {}
     for key in keys:
         try:
-            c, info = _design(key, lin, specs, target_deg=target_deg, rate_hz=rate_hz, seed=seed)
+            c, info = _design(
+                key,
+                lin,
+                specs,
+                target_deg=target_deg,
+                rate_hz=rate_hz,
+                seed=seed,
+                uncertain=[p for _, p, _ in pert if p is not None] if pert else None,
+                mpc_horizon=mpc_horizon,
+            )
         except DesignError as exc:
             skipped[key] = str(exc)
             continue

@@ -314,6 +314,27 @@ def _matrix_html(M: list[list[float]], T: list[list[float]]) -> str:
     return "".join(h)
 
 
+def _bench_html(bench: dict[str, Any] | None) -> str:
+    """The controllers-on-one-bench table (``results["beyond"]["bench"]``)."""
+    if not bench:
+        return ""
+    rows = bench["rows"]
+    return (
+        "<h3>Controllers on one bench (lumped)</h3><p>The same 80° step, each controller "
+        f"designed by its own method and run at 1 kHz for {bench['t_end']:g} s. Reduced "
+        f"bench: {_esc(bench['reduced'])}.</p>"
+        + _metrics_table(
+            [(r["name"] + f" ({r['kind']})", r["metrics"]) for r in rows],
+            passed=[r["passed"] for r in rows],
+        )  # fmt: skip
+        + "<p class='small'>RMS voltage: "
+        + ", ".join(f"{_esc(r['name'])} {_fmt(r['rms_voltage'])} V" for r in rows)
+        + ". The computation time per sample is machine-dependent and so not in these "
+        "(deterministic) results: <code>flexlink bench-controllers lumped</code> prints it, "
+        "<code>benchmarks/bench_mpc.py</code> measures the MPC's.</p>"
+    )
+
+
 def render_html(study: Any, svgs: dict[str, str], findings: list[str]) -> str:
     """One self-contained HTML page: inline CSS, inline SVG figures and the inline
     zoom-and-hover script; no remote resources, readable with scripts off."""
@@ -502,6 +523,7 @@ def render_html(study: Any, svgs: dict[str, str], findings: list[str]) -> str:
             "transfer, because the Rayleigh model's ground stiffness does the positioning.</p>"
         )
     a(fig("fig_rayleigh_rig"))
+    a(_bench_html(b.get("bench")) + fig("fig_bench"))
     a("<h2 id='convergence'>7. Convergence in the number of elements (future work item 1)</h2>")
     conv = b.get("convergence")
     if conv:

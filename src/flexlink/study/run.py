@@ -1057,6 +1057,70 @@ def sec_convergence(s: Study) -> None:
     s.figure("fig_convergence", prose.caption("fig_convergence"), panels)
 
 
+#: the controllers of the report's (reduced) bench, its step horizon (s)
+BENCH_REPORT_KINDS: tuple[str, ...] = ("pd", "mpc", "smc")
+BENCH_REPORT_T_END = 1.0
+#: the MPC's horizon there (bench default 50: the same step to 1 ms, 3x the time)
+BENCH_REPORT_MPC_HORIZON = 20
+#: colours (report models) and variants of the bench figure's controllers
+_BENCH_STYLE = (("lumped", 0), ("beam", 1), ("assumed-modes", 2), ("thesis-rayleigh", 3),
+                ("other", 4), ("rig", 0), ("lumped", 2), ("beam", 3), ("other", 1))  # fmt: skip
+
+
+def sec_bench(s: Study) -> None:
+    """Controllers on one bench (issue 12): a reduced ``bench-controllers lumped`` — the
+    PD, MPC and sliding mode on the nominal plant, 1.0 s — for ``make reproduce``'s time
+    budget; the full bench (nine controllers, five perturbed plants, the emulated rig) is
+    ``flexlink bench-controllers lumped --rig virtual``. One figure overlays the
+    controllers' θ, α and V with the Table 5.1 limits (the edges of the allowed bands)."""
+    from ..rig.bench import bench_controllers
+
+    b = bench_controllers("lumped", include=list(BENCH_REPORT_KINDS), t_end=BENCH_REPORT_T_END,
+                          perturb=False, seed=s.config.seed,
+                          mpc_horizon=BENCH_REPORT_MPC_HORIZON)  # fmt: skip
+    rows = []
+    th_s, al_s, v_s = [], [], []
+    for i, r in enumerate(b.rows):
+        m = {k: r.metrics.get(k) for k in KEEP}
+        m["flags"] = list(r.metrics.get("flags", []))
+        rows.append({"name": r.name, "kind": r.kind, "metrics": m, "passed": r.specs.passed,
+                     "rms_voltage": r.rms_voltage,
+                     "assumptions": r.controller.assumptions()})  # fmt: skip
+        model, var = _BENCH_STYLE[i % len(_BENCH_STYLE)]
+        res = r.result
+        th_s.append(Series(r.name, res.t, np.rad2deg(res.output("theta")), model=model,
+                           variant=var))  # fmt: skip
+        al_s.append(Series(r.name, res.t, np.rad2deg(res.output("alpha")), model=model,
+                           variant=var))  # fmt: skip
+        v_s.append(Series(r.name, res.t, res.u[:, 0], model=model, variant=var))
+    s.results["beyond"]["bench"] = {
+        "model": "lumped", "target_deg": b.target_deg, "t_end": b.t_end,
+        "reduced": "nominal plant only; PD, MPC (horizon 20 instead of 50: the same "
+                   "settling time to 1 ms, a third of the time), SMC — make reproduce's time "
+                   "budget; the full bench: flexlink bench-controllers lumped --rig virtual",
+        "rows": rows, "skipped": dict(b.skipped)}  # fmt: skip
+    lt, la = _limit_marks()
+    vmax, amax = TABLE_5_1["peak_voltage"], TABLE_5_1["max_deflection_deg"]
+    ts, t_end = TABLE_5_1["settling_time"], b.t_end
+    band = "Table 5.1: allowed"
+    s.figure("fig_bench", "Controllers on one bench (lumped, 80° step, nominal plant): hub "
+             "angle, tip deflection and voltage of each controller at 1 kHz. Green bands: "
+             "where Table 5.1 allows the curve (θ within the 2 % settling band after the "
+             "settling-time limit, |α| and |V| within their limits); red dashed: the "
+             "overshoot and settling-time limits.",
+             [Panel(th_s, "hub angle θ (deg)", title="(a) hub angle",
+                    marks=[Mark("band", band, y=0.98 * TARGET_DEG, y2=1.02 * TARGET_DEG,
+                                x=ts, x2=t_end),
+                           Mark("guide", "80° target", y=TARGET_DEG), *lt]),
+              Panel(al_s, "tip deflection α (deg)", title="(b) tip deflection",
+                    marks=[Mark("band", band, y=-amax, y2=amax), *la]),
+              Panel(v_s, "voltage V (V)", title="(c) applied voltage",
+                    marks=[Mark("band", band, y=-vmax, y2=vmax),
+                           Mark("limit", "Table 5.1 limit", y=vmax),
+                           Mark("limit", "Table 5.1 limit", y=-vmax)])],
+             ncols=3)  # fmt: skip
+
+
 #: the sections in run order (names shown by the progress display)
 SECTIONS: tuple[str, ...] = (
     "models and Appendix III",
@@ -1065,6 +1129,7 @@ SECTIONS: tuple[str, ...] = (
     "Chapter 5: control",
     "beyond: design, shaping, LQG, robustness",
     "beyond: convergence in N",
+    "beyond: controllers on one bench",
     "two links: the serial arm",
 )
 
@@ -1096,6 +1161,7 @@ def run_study(config: StudyConfig | None = None, *,
     designs = section(sec_ch5, inputs)
     section(sec_beyond, designs)
     section(sec_convergence)
+    section(sec_bench)
     section(sec_two_links)
     if progress is not None:
         progress("done", n, n)
