@@ -24,6 +24,7 @@ SCRIPTS = [
     "bench_cli.py",
     "bench_mpc.py",
     "bench_arm_control.py",
+    "peers.py",
 ]
 
 

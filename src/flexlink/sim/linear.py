@@ -165,14 +165,14 @@ def discretize(A: Any, B: Any, dt: float, *, method: str = "zoh") -> tuple[np.nd
         M = np.zeros((n + m, n + m))
         M[:n, :n] = A * dt
         M[:n, n:] = B * dt
-        E = scipy.linalg.expm(M)
+        E = _expm_balanced(M)
         out: tuple[np.ndarray, ...] = (E[:n, :n].copy(), E[:n, n:].copy())
     else:
         M = np.zeros((n + 2 * m, n + 2 * m))
         M[:n, :n] = A * dt
         M[:n, n : n + m] = B * dt
         M[n : n + m, n + m :] = np.eye(m)
-        E = scipy.linalg.expm(M)
+        E = _expm_balanced(M)
         Phi, E12, E13 = E[:n, :n], E[:n, n : n + m], E[:n, n + m :]
         out = (Phi.copy(), (E12 - E13).copy(), E13.copy())
     for a in out:
@@ -182,6 +182,20 @@ def discretize(A: Any, B: Any, dt: float, *, method: str = "zoh") -> tuple[np.nd
         if len(_CACHE) > _CACHE_SIZE:
             _CACHE.popitem(last=False)
     return out
+
+
+def _expm_balanced(M: np.ndarray) -> np.ndarray:
+    """``expm(M)`` of the diagonally balanced matrix, scaled back (exact powers of two).
+
+    Badly scaled models (``beam`` N = 50 has ``‖A‖₁ ≈ 1e10``, 3.7e6 once balanced)
+    otherwise lose a digit or more in the scaling and squaring: measured on that
+    closed loop, the steady state of the ZOH recursion is 7× closer to a 40-digit
+    solve with balancing than without.
+    """
+    if M.shape[0] < 3:
+        return scipy.linalg.expm(M)
+    Mb, (s, _) = scipy.linalg.matrix_balance(M, permute=False, separate=True)
+    return scipy.linalg.expm(Mb) * s[:, None] / s[None, :]
 
 
 # -- the recurrence x[k+1] = Phi x[k] + w[k] --------------------------------------------------
@@ -201,7 +215,9 @@ def propagate(
     ``Phi`` whose eigenvector matrix has condition number below ``max_cond``, it runs
     in modal coordinates (an element-wise complex update per step and one matrix
     product at the end); measured on a 202-state beam this is not faster than the
-    dense loop once the eigen-decomposition is paid for, hence off by default.
+    dense loop once the eigen-decomposition is paid for, hence off by default. The
+    fast path for steps and other rarely changing inputs is :mod:`flexlink.sim.modal`
+    (no recursion at all), which :func:`simulate` and ``simulate_loop`` use.
 
     Examples
     --------
@@ -290,6 +306,7 @@ def simulate(
     delay: float = 0.0,
     vmax: float | None = None,
     method: str = "zoh",
+    propagation: str = "auto",
 ) -> SimResult:
     """Open-loop simulation of a linear model on the grid ``0, dt, ..., t_end``.
 
@@ -314,6 +331,13 @@ def simulate(
     method : {"zoh", "foh", "ivp"}, default "zoh"
         Exact ZOH or FOH discretisation, or ``scipy.integrate.solve_ivp`` (for
         cross-checks; the input is then the ZOH-held grid values).
+    propagation : {"auto", "direct", "modal"}, default "auto"
+        For ``zoh`` (and ``foh`` with a constant input): ``"direct"`` runs the
+        recursion; ``"auto"`` uses the modal path of :mod:`flexlink.sim.modal` when the
+        applied input is piecewise constant on the grid with few changes (a step, a
+        pulse) and the model is diagonalisable with a well-conditioned eigenvector
+        matrix, the states then computed when ``result.x`` is first read;
+        ``"modal"`` insists (raises otherwise). ``meta["propagation"]`` says which ran.
 
     Returns
     -------
@@ -338,7 +362,21 @@ def simulate(
         U = np.clip(U, -float(vmax), float(vmax))
     A, B = as_dense(model.A), as_dense(model.B)
     C, D = as_dense(model.C), as_dense(model.D)
-    if method == "zoh":
+    if propagation not in ("auto", "direct", "modal"):
+        raise SimulationError(
+            f"propagation must be 'auto', 'direct' or 'modal', got {propagation!r}"
+        )
+    meta: dict[str, Any] = {"method": method, "dt": dt, "delay_samples": d, "vmax": vmax,
+                            "loop": "open"}  # fmt: skip
+    fast = None
+    if method in ("zoh", "foh") and propagation != "direct":
+        from .modal import modal_path
+
+        fast = modal_path(A, B, C, D, x0v, U, t, meta, propagation, method)
+    if fast is not None:
+        Y, states = fast
+        X = states(n)
+    elif method == "zoh":
         Phi, G0 = discretize(A, B, dt)
         X = propagate(Phi, U[:-1] @ G0.T, x0v)
     elif method == "foh":
@@ -358,7 +396,9 @@ def simulate(
         X = res.x
     else:
         raise SimulationError(f"simulation method must be 'zoh', 'foh' or 'ivp', got {method!r}")
-    Y = X @ C.T + U @ D.T
+    if fast is None:
+        Y = X @ C.T + U @ D.T
+        meta.setdefault("propagation", "ivp" if method == "ivp" else "direct")
     extra = {"u_cmd": Ucmd[:, 0]} if m == 1 else {}
     return SimResult(
         t=t,
@@ -370,7 +410,7 @@ def simulate(
         inputs=model.inputs,
         extra=extra,
         roles=model.roles,
-        meta={"method": method, "dt": dt, "delay_samples": d, "vmax": vmax, "loop": "open"},
+        meta=meta,
     )
 
 
