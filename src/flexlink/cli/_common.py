@@ -273,7 +273,8 @@ def spec_text(spec_table: Any) -> str:
         value = f"{fmt_number(r.get('value'))} {unit}".strip()
         limit = f"{fmt_number(r.get('limit'))} {unit}".strip()
         margin = r.get("margin")
-        mtext = "n/a" if margin is None else f"{100 * float(margin):.1f}%"
+        pct = None if margin is None else 100 * float(margin)
+        mtext = "n/a" if pct is None else (f"{pct:.1f}%" if abs(pct) < 1e4 else f"{pct:.3g}%")
         result = "pass" if r.get("passed") else "FAIL"
         out.append(f"{name:<24} {value:>12} {limit:>12} {mtext:>9}  {result}")
     out.append(f"{'all specs':<24} {'PASS' if spec_table.passed else 'FAIL':>12}")

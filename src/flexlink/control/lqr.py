@@ -337,7 +337,14 @@ def _care(
 
 
 def _stabilising(E: np.ndarray, fn: str, *, discrete: bool) -> None:
-    bad = (np.abs(E) >= 1.0) if discrete else (E.real >= 0.0)
+    # A real part within roundoff of the boundary (1e3 eps |lambda|: e.g. +9e-12 on a
+    # 1.18e6 rad/s beam mode) is numerical noise, not an instability; an eigenvalue within
+    # roundoff of 0 (an uncontrolled integrator) stays a failure.
+    eps = 1e3 * np.finfo(float).eps
+    if discrete:
+        bad = np.abs(E) >= 1.0 + eps
+    else:
+        bad = (E.real >= eps * np.abs(E)) | (np.abs(E) <= eps * np.max(np.abs(E), initial=1.0))
     if E.size and (not np.all(np.isfinite(E)) or np.any(bad)):
         raise DesignError(
             f"{fn}: no stabilising Riccati solution (closed-loop eigenvalue "
