@@ -249,7 +249,8 @@ def _run_arm(args: argparse.Namespace) -> int:
     for name, a in out["links"].items():
         print(f"{name}: max {a['max_deflection_deg']:+.2f} deg (limit {a['limit_deg']})")
     for name, u in out["inputs"].items():
-        print(f"{name}: peak {u['peak']:.4g} {u['unit']} (limit {u['limit']})")
+        lim = "no limit given" if u["limit"] is None else f"limit {u['limit']}"
+        print(f"{name}: peak {u['peak']:.4g} {u['unit']} ({lim})")
     if out["message"]:
         print(out["message"])
     return rc
