@@ -18,6 +18,7 @@ Examples
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 from collections.abc import Callable, Mapping, Sequence
@@ -278,7 +279,7 @@ def _run_dask(
             futs[f] = i
             return f
 
-        ac = as_completed([submit(i, c) for i, c in _take(pending, window)])
+        ac = as_completed([submit(i, c) for i, c in itertools.islice(pending, window)])
         done = 0
         for f in ac:
             parts[futs.pop(f)] = f.result()
@@ -286,7 +287,7 @@ def _run_dask(
             done += 1
             if on_chunk is not None:
                 on_chunk(done, len(chunks))
-            for i, c in _take(pending, 1):
+            for i, c in itertools.islice(pending, 1):
                 ac.add(submit(i, c))
         try:
             rss = client.run(_peak_rss_mib)
@@ -308,16 +309,6 @@ def _peak_rss_mib() -> float:
 
     r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return r / (2**20 if sys.platform == "darwin" else 2**10)
-
-
-def _take(it: Any, k: int) -> list[Any]:
-    out = []
-    for _ in range(k):
-        try:
-            out.append(next(it))
-        except StopIteration:
-            break
-    return out
 
 
 def monte_carlo(

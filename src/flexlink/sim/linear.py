@@ -199,25 +199,13 @@ def _expm_balanced(M: np.ndarray) -> np.ndarray:
 
 
 # -- the recurrence x[k+1] = Phi x[k] + w[k] --------------------------------------------------
-def propagate(
-    Phi: np.ndarray,
-    W: np.ndarray,
-    x0: np.ndarray,
-    *,
-    modal_min_states: int | None = None,
-    max_cond: float = 1e8,
-) -> np.ndarray:
+def propagate(Phi: np.ndarray, W: np.ndarray, x0: np.ndarray) -> np.ndarray:
     """Iterate ``x[k+1] = Phi x[k] + W[k]`` from ``x[0] = x0``; return ``X`` of shape (T, n).
 
     ``W`` has shape (T-1, n) (the input terms of each step, already multiplied by the
-    input matrices). By default the recurrence runs as dense matrix-vector products.
-    With ``modal_min_states`` set, for ``n >= modal_min_states`` and a diagonalisable
-    ``Phi`` whose eigenvector matrix has condition number below ``max_cond``, it runs
-    in modal coordinates (an element-wise complex update per step and one matrix
-    product at the end); measured on a 202-state beam this is not faster than the
-    dense loop once the eigen-decomposition is paid for, hence off by default. The
-    fast path for steps and other rarely changing inputs is :mod:`flexlink.sim.modal`
-    (no recursion at all), which :func:`simulate` and ``simulate_loop`` use.
+    input matrices); the recurrence runs as dense matrix-vector products. The fast path
+    for steps and other rarely changing inputs is :mod:`flexlink.sim.modal` (no recursion
+    at all), which :func:`simulate` and ``simulate_loop`` use.
 
     Examples
     --------
@@ -228,20 +216,6 @@ def propagate(
     T = W.shape[0] + 1
     X = np.empty((T, n))
     X[0] = x0
-    if modal_min_states is not None and n >= modal_min_states:
-        mu, V = np.linalg.eig(Phi)
-        c = np.linalg.cond(V)
-        if np.isfinite(c) and c < max_cond:
-            Vinv = np.linalg.inv(V)
-            Z = W @ Vinv.T  # (T-1, n) complex
-            xi = np.empty((T, n), dtype=complex)
-            xi[0] = Vinv @ x0
-            z = xi[0]
-            for k in range(T - 1):
-                z = mu * z + Z[k]
-                xi[k + 1] = z
-            X[:] = (xi @ V.T).real
-            return X
     x = np.array(x0, dtype=float)
     for k in range(T - 1):
         x = Phi @ x + W[k]
