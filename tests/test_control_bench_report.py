@@ -17,11 +17,17 @@ def test_bench_section_table_and_figure():
     (fig,) = [f for f in s.figures if f.fid == "fig_bench"]
     assert [p.ylabel for p in fig.panels] == [
         "hub angle θ (deg)",
+        "hub angle θ (deg)",  # (b): the settling, magnified
         "tip deflection α (deg)",
         "voltage V (V)",
     ]
     assert all(len(p.series) == len(b["rows"]) for p in fig.panels)
-    limits = [m.y for m in fig.panels[2].marks if m.kind == "limit"]
+    limits = [m.y for m in fig.panels[3].marks if m.kind == "limit"]
     assert sorted(limits) == [-10.0, 10.0]
     bands = [(m.y, m.y2) for p in fig.panels for m in p.marks if m.kind == "band"]
-    assert bands[1:] == [(-10.0, 10.0), (-10.0, 10.0)] and bands[0] == (78.4, 81.6)
+    assert bands[2:] == [(-10.0, 10.0), (-10.0, 10.0)]
+    assert bands[0] == bands[1] == (78.4, 81.6)  # Table 5.1: 2 % of 80°
+    # the settling band starts at Table 5.1's 1 s and is visible: the run goes past it
+    (settle,) = [m for m in fig.panels[1].marks if m.kind == "band"]
+    assert settle.x == 1.0 and settle.x2 > settle.x
+    assert min(fig.panels[1].series[0].x) >= fig.panels[1].xlim[0]

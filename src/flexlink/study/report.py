@@ -230,7 +230,8 @@ def _figure_html(fid: str, caption: str, svg: str, interactive: bool) -> str:
     zoom = " data-zoom='1'" if interactive else ""
     return (
         f"<figure class='fl-figure' id='{fid}'{zoom}>{svg}"
-        f"<figcaption>{_esc(caption)}. Data and files: {links}.</figcaption></figure>"
+        f"<figcaption>{_esc(caption.rstrip().rstrip('.'))}. Data and files: {links}."
+        "</figcaption></figure>"
     )
 
 

@@ -1057,9 +1057,12 @@ def sec_convergence(s: Study) -> None:
     s.figure("fig_convergence", prose.caption("fig_convergence"), panels)
 
 
-#: the controllers of the report's (reduced) bench, its step horizon (s)
+#: the controllers of the report's (reduced) bench, its step horizon (s): half a second
+#: past Table 5.1's 1 s settling limit, so that the figure shows the settling band
 BENCH_REPORT_KINDS: tuple[str, ...] = ("pd", "mpc", "smc")
-BENCH_REPORT_T_END = 1.0
+BENCH_REPORT_T_END = 1.5
+#: the bench figure's magnified θ panel starts here (s)
+BENCH_ZOOM_FROM = 0.6
 #: the MPC's horizon there (bench default 50: the same step to 1 ms, 3x the time)
 BENCH_REPORT_MPC_HORIZON = 20
 #: colours (report models) and variants of the bench figure's controllers
@@ -1069,7 +1072,7 @@ _BENCH_STYLE = (("lumped", 0), ("beam", 1), ("assumed-modes", 2), ("thesis-rayle
 
 def sec_bench(s: Study) -> None:
     """Controllers on one bench (issue 12): a reduced ``bench-controllers lumped`` — the
-    PD, MPC and sliding mode on the nominal plant, 1.0 s — for ``make reproduce``'s time
+    PD, MPC and sliding mode on the nominal plant, 1.5 s — for ``make reproduce``'s time
     budget; the full bench (nine controllers, five perturbed plants, the emulated rig) is
     ``flexlink bench-controllers lumped --rig virtual``. One figure overlays the
     controllers' θ, α and V with the Table 5.1 limits (the edges of the allowed bands)."""
@@ -1079,7 +1082,7 @@ def sec_bench(s: Study) -> None:
                           perturb=False, seed=s.config.seed,
                           mpc_horizon=BENCH_REPORT_MPC_HORIZON)  # fmt: skip
     rows = []
-    th_s, al_s, v_s = [], [], []
+    th_s, al_s, v_s, zoom_s = [], [], [], []
     for i, r in enumerate(b.rows):
         m = {k: r.metrics.get(k) for k in KEEP}
         m["flags"] = list(r.metrics.get("flags", []))
@@ -1093,6 +1096,9 @@ def sec_bench(s: Study) -> None:
         al_s.append(Series(r.name, res.t, np.rad2deg(res.output("alpha")), model=model,
                            variant=var))  # fmt: skip
         v_s.append(Series(r.name, res.t, res.u[:, 0], model=model, variant=var))
+        late = res.t >= BENCH_ZOOM_FROM  # the settling, magnified
+        zoom_s.append(Series(r.name, res.t[late], np.rad2deg(res.output("theta"))[late],
+                             model=model, variant=var))  # fmt: skip
     s.results["beyond"]["bench"] = {
         "model": "lumped", "target_deg": b.target_deg, "t_end": b.t_end,
         "reduced": "nominal plant only; PD, MPC (horizon 20 instead of 50: the same "
@@ -1107,18 +1113,23 @@ def sec_bench(s: Study) -> None:
              "angle, tip deflection and voltage of each controller at 1 kHz. Green bands: "
              "where Table 5.1 allows the curve (θ within the 2 % settling band after the "
              "settling-time limit, |α| and |V| within their limits); red dashed: the "
-             "overshoot and settling-time limits.",
+             f"overshoot and settling-time limits. (b) magnifies (a) from {BENCH_ZOOM_FROM:g} s.",
              [Panel(th_s, "hub angle θ (deg)", title="(a) hub angle",
                     marks=[Mark("band", band, y=0.98 * TARGET_DEG, y2=1.02 * TARGET_DEG,
                                 x=ts, x2=t_end),
                            Mark("guide", "80° target", y=TARGET_DEG), *lt]),
-              Panel(al_s, "tip deflection α (deg)", title="(b) tip deflection",
+              Panel(zoom_s, "hub angle θ (deg)", title="(b) settling into the 2 % band",
+                    marks=[Mark("band", band, y=0.98 * TARGET_DEG, y2=1.02 * TARGET_DEG,
+                                x=ts, x2=t_end),
+                           Mark("guide", "80° target", y=TARGET_DEG), *lt],
+                    xlim=(BENCH_ZOOM_FROM, t_end)),
+              Panel(al_s, "tip deflection α (deg)", title="(c) tip deflection",
                     marks=[Mark("band", band, y=-amax, y2=amax), *la]),
-              Panel(v_s, "voltage V (V)", title="(c) applied voltage",
+              Panel(v_s, "voltage V (V)", title="(d) applied voltage",
                     marks=[Mark("band", band, y=-vmax, y2=vmax),
                            Mark("limit", "Table 5.1 limit", y=vmax),
                            Mark("limit", "Table 5.1 limit", y=-vmax)])],
-             ncols=3)  # fmt: skip
+             ncols=2)  # fmt: skip
 
 
 #: the sections in run order (names shown by the progress display)
