@@ -143,6 +143,39 @@ def test_bench_controllers_arm_json_shape(capsys):
     assert mpc["clamped_samples"] == 0
 
 
+def test_bench_controllers_arm_out_writes_the_table_and_figure(tmp_path, capsys):
+    out = tmp_path / "bench"
+    argv = ["bench-controllers", "arm", "--set", "N=2", "--set", "zeta=0.02",
+            "--set", "J_stator_2=0.01", "--only", "pd,lqr", "--t-end", "0.15",
+            "--target", "theta_1=30deg", "--target", "theta_2=-20deg"]  # fmt: skip
+    assert main([*argv, "--out", str(out), "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert sorted(p.name for p in out.iterdir()) == [
+        "bench.csv", "bench.json", "bench.png", "bench.txt"]  # fmt: skip
+    written = json.loads((out / "bench.json").read_text())
+    assert written == printed and "run" not in written["controllers"][0]
+    # the starting pose: De Luca's arm starts straight (both joints at 0)
+    assert written["initial_deg"] == {"theta_1": 0.0, "theta_2": 0.0}
+    import pandas as pd
+
+    df = pd.read_csv(out / "bench.csv")
+    # one row per controller and plant: nominal + the four perturbed plants
+    assert list(df["name"]) == ["joint PD"] * 5 + ["LQR"] * 5
+    assert list(df["case"][:5]) == ["nominal", *written["perturbations"]]
+    lqr = written["controllers"][1]
+    row = df[(df["name"] == "LQR") & (df["case"] == "payload +50 g")].iloc[0]
+    case = lqr["cases"][3]
+    assert case["label"] == "payload +50 g"
+    assert row["settling_time"] == pytest.approx(float(case["specs"]["settling_time"]["value"]))
+    assert (out / "bench.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "bench.txt").read_text().startswith("controller")
+    # --out naming a file: exit 2 before the bench runs, the file untouched
+    f = tmp_path / "afile"
+    f.write_text("keep")
+    assert main([*argv, "--out", str(f)]) == 2
+    assert "not a directory" in capsys.readouterr().err and f.read_text() == "keep"
+
+
 def test_bench_controllers_arm_on_the_emulated_rig(capsys):
     argv = ["bench-controllers", "arm", "--set", "params=2dsfl", "--set", "N=2", "--rig",
             "virtual", "--only", "mpc", "--no-perturb", "--t-end", "0.1", "--json"]  # fmt: skip

@@ -85,7 +85,10 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
     )
     if args.out:
-        _write_out(b, args.out)
+        from ..rig.bench import plot_bench
+
+        _write_out(args.out, b.to_dict(), b.to_csv_rows(), b.to_text(),
+                   lambda path: plot_bench(b, path))  # fmt: skip
     if args.json:
         print_json(b.to_dict())
     else:
@@ -99,14 +102,20 @@ def _run_arm(args: argparse.Namespace) -> int:
 
     from ..bondgraph.params import parse_assignments
     from ..control.arm import parse_joint_targets
-    from ..control.arm_bench import ARM_BENCH_KINDS, bench_arm, bench_arm_text
+    from ..control.arm_bench import (
+        ARM_BENCH_KINDS,
+        bench_arm,
+        bench_arm_csv_rows,
+        bench_arm_text,
+        pop_runs,
+    )
     from ..errors import DesignError
     from ..models.registry import load_model
     from ._control_args import specs_from_args
     from .step import _split_targets
 
     if args.out:
-        raise DesignError("--out is not available for the arm bench yet; use --json")
+        _check_out_dir(args.out)  # before the (long) bench
     if not (math.isfinite(args.t_end) and args.t_end > 0):
         raise DesignError("--t-end must be > 0")
     sets = parse_assignments(args.set)
@@ -132,7 +141,14 @@ def _run_arm(args: argparse.Namespace) -> int:
             return _arm_rig_run(sets, targets, key, specs, t_end=args.t_end, seed=args.seed)
 
     b = bench_arm(sets, targets, specs=specs, t_end=args.t_end, include=include,
-                  perturb=not args.no_perturb, rig_run=rig_run)  # fmt: skip
+                  perturb=not args.no_perturb, rig_run=rig_run,
+                  keep_runs=bool(args.out))  # fmt: skip
+    runs = pop_runs(b)
+    if args.out:
+        from ..rig.bench import plot_arm_bench
+
+        _write_out(args.out, b, bench_arm_csv_rows(b), bench_arm_text(b),
+                   lambda path: plot_arm_bench(b, runs, path))  # fmt: skip
     if args.json:
         print_json(b)
     else:
@@ -183,23 +199,30 @@ def _arm_rig_run(sets: dict, targets: dict, key: str, specs, *, t_end: float, se
             "estimator": "theta_k, alpha_k measured; rates by filtered differentiators"}  # fmt: skip
 
 
-def _write_out(b, out: str) -> None:
-    """Write the table (JSON, CSV, text) and the figure into ``out`` (atomically, per file)."""
-    import json
+def _check_out_dir(out: str) -> None:
     import os
-
-    import pandas as pd
-
-    from .._io import atomic_write, to_jsonable
-    from ..rig.bench import plot_bench
 
     if os.path.exists(out) and not os.path.isdir(out):
         from ..errors import FlexlinkError
 
         raise FlexlinkError(f"--out {out!r} exists and is not a directory")
+
+
+def _write_out(out: str, d: dict, csv_rows: list, text: str, plot) -> None:
+    """Write the bench ``d`` (bench.json), ``csv_rows`` (bench.csv), ``text`` (bench.txt)
+    and ``plot(path)``'s figure (bench.png) into ``out``, atomically per file."""
+    import json
+    import os
+
+    import matplotlib.pyplot as plt
+    import pandas as pd
+
+    from .._io import atomic_write, to_jsonable
+
+    _check_out_dir(out)
     os.makedirs(out, exist_ok=True)
-    text = json.dumps(to_jsonable(b.to_dict()), indent=1, allow_nan=False)
-    df = pd.DataFrame(b.to_csv_rows())
+    js = json.dumps(to_jsonable(d), indent=1, allow_nan=False)
+    df = pd.DataFrame(csv_rows)
 
     def write_text(s: str):
         def w(tmp: str) -> None:
@@ -208,10 +231,7 @@ def _write_out(b, out: str) -> None:
 
         return w
 
-    atomic_write(os.path.join(out, "bench.json"), write_text(text), suffix=".json")
+    atomic_write(os.path.join(out, "bench.json"), write_text(js), suffix=".json")
     atomic_write(os.path.join(out, "bench.csv"), lambda p: df.to_csv(p, index=False), suffix=".csv")
-    atomic_write(os.path.join(out, "bench.txt"), write_text(b.to_text() + "\n"), suffix=".txt")
-    import matplotlib.pyplot as plt
-
-    fig = plot_bench(b, os.path.join(out, "bench.png"))
-    plt.close(fig)
+    atomic_write(os.path.join(out, "bench.txt"), write_text(text + "\n"), suffix=".txt")
+    plt.close(plot(os.path.join(out, "bench.png")))

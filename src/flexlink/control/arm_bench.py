@@ -35,7 +35,15 @@ import numpy as np
 from ..errors import DesignError
 from .arm import _controller, _input_scale, arm_closed_loop, step_tables
 
-__all__ = ["ARM_BENCH_KINDS", "ARM_PERTURBATIONS", "bench_arm", "bench_arm_text", "flatten_tables"]
+__all__ = [
+    "ARM_BENCH_KINDS",
+    "ARM_PERTURBATIONS",
+    "bench_arm",
+    "bench_arm_csv_rows",
+    "bench_arm_text",
+    "flatten_tables",
+    "pop_runs",
+]
 
 #: controller keys in bench order -> display name
 ARM_BENCH_KINDS: dict[str, str] = {"pd": "joint PD", "lqr": "LQR", "lqg": "LQG", "mpc": "MPC"}
@@ -154,15 +162,18 @@ def bench_arm(
     include: Sequence[str] | None = None,
     perturb: bool = True,
     rig_run: Any = None,
+    keep_runs: bool = False,
 ) -> dict[str, Any]:
     """Run the arm bench; return the ``bench-controllers arm --json`` object.
 
     ``{"controllers": [{"name", "kind", "metrics", "specs", "passed", "worst_case",
     "time_per_sample_s", "joints", "links", "inputs", "cases", "assumptions", ...}],
-    "model": "arm", "targets_deg", "perturbations", "skipped", "rig"}``. A controller that
-    cannot be designed is listed in ``skipped`` with the reason. ``rig_run(key)``, when
-    given, runs controller ``key`` on an emulated rig and returns its row's ``"rig"``
-    entry (the rig layer provides it: this layer does not import it).
+    "model": "arm", "targets_deg", "initial_deg", "perturbations", "skipped", "rig"}``. A
+    controller that cannot be designed is listed in ``skipped`` with the reason.
+    ``rig_run(key)``, when given, runs controller ``key`` on an emulated rig and returns
+    its row's ``"rig"`` entry (the rig layer provides it: this layer does not import it).
+    ``keep_runs`` adds each row's nominal :class:`~flexlink.control.arm.ArmClosedLoop`
+    as ``"run"`` (time series, not JSON: :func:`pop_runs` takes them out for a figure).
     """
     from ..models.registry import load_model
     from .specs import Specs
@@ -220,11 +231,14 @@ def bench_arm(
             row["solve_time_s"], row["clamped_samples"], row["softened_samples"] = mpc_stats
         if rig_run is not None:
             row["rig"] = rig_run(key)
+        if keep_runs:
+            row["run"] = run
         rows.append(row)
     return {
         "controllers": rows,
         "model": "arm",
         "targets_deg": {k: float(np.rad2deg(v)) for k, v in sorted(targets.items())},
+        "initial_deg": _initial_deg(sets, targets),
         "t_end": float(t_end),
         "dt": float(dt),
         "spec_limits": specs.to_dict(),
@@ -232,6 +246,39 @@ def bench_arm(
         "skipped": skipped,
         "rig": "virtual" if rig_run is not None else None,
     }
+
+
+def _initial_deg(sets: Mapping[str, Any], targets: Mapping[str, float]) -> dict[str, float]:
+    """The tracked joints' starting angles (deg): the set's pose."""
+    from ..models.registry import load_model
+
+    joints = load_model("arm", dict(sets)).cfg.joints
+    return {k: float(np.rad2deg(joints[int(k.rpartition("_")[2]) - 1].q)) for k in sorted(targets)}
+
+
+def pop_runs(b: dict[str, Any]) -> dict[str, Any]:
+    """Take the ``"run"`` of every row out of a :func:`bench_arm` object made with
+    ``keep_runs=True``: ``{controller name: ArmClosedLoop}`` (``b`` is JSON again)."""
+    return {r["name"]: r.pop("run") for r in b["controllers"] if "run" in r}
+
+
+def bench_arm_csv_rows(b: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """``bench.csv`` of the arm bench: one row per controller and plant (``case``:
+    ``nominal`` or a perturbation), each spec's value, pass and margin."""
+    out = []
+    for r in b["controllers"]:
+        for case in [{"label": "nominal", **r}, *r["cases"]]:
+            d: dict[str, Any] = {"name": r["name"], "kind": r["kind"], "case": case["label"],
+                                 "passed": case["passed"]}  # fmt: skip
+            for n, row in case["specs"].items():
+                d[n] = row["value"]
+                d[f"{n}_pass"] = row["pass"]
+                d[f"{n}_margin"] = row["margin"]
+            d["time_per_sample_s"] = r["time_per_sample_s"]
+            if case["label"] == "nominal" and "rig" in r:
+                d["rig_pass"] = r["rig"].get("passed")
+            out.append(d)
+    return out
 
 
 def bench_arm_text(b: Mapping[str, Any]) -> str:

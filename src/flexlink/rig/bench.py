@@ -44,6 +44,7 @@ __all__ = [
     "BenchResult",
     "bench_controllers",
     "plot_bench",
+    "plot_arm_bench",
     "BENCH_KINDS",
     "state_feedback_controller",
     "KalmanWrapped",
@@ -629,6 +630,87 @@ def plot_bench(bench: BenchResult, path: str | None = None, *, fig: Any = None) 
     for x in ax:
         x.grid(True, lw=0.4)
     ax[0].set_title(f"{bench.model}: {tg:g}° step, every controller at its rate")
+    fig.tight_layout()
+    if path is not None:
+        from .._io import atomic_write
+
+        atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110), suffix=".png")
+    return fig
+
+
+def plot_arm_bench(
+    bench: Mapping[str, Any], runs: Mapping[str, Any], path: str | None = None
+) -> Any:
+    """The arm bench's figure: every controller's nominal joint angles ``theta_k``, link
+    errors (``theta_k`` minus its target, in % of the step, where the ±2 % settling band
+    after the settling-time limit is visible), link deflections ``alpha_k`` and inputs
+    (as a fraction of each input's limit), with the spec bands (settling band,
+    ``±max_deflection_deg``, ``±1`` of the input limit) and the overshoot limits.
+
+    ``bench`` is a :func:`~flexlink.control.arm_bench.bench_arm` object, ``runs`` its
+    :func:`~flexlink.control.arm_bench.pop_runs`. Returns the matplotlib figure (also
+    written to ``path`` as PNG when given). Colour: the controller; line style: the joint.
+    """
+    import matplotlib
+
+    if path is not None:
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lim = bench["spec_limits"]
+    te = bench["t_end"]
+    fig, ax = plt.subplots(4, 1, figsize=(8, 10.5), sharex=True)
+    band = dict(color="tab:green", alpha=0.12, lw=0)
+    styles = ("-", "--", ":", "-.")
+    targets = dict(sorted(bench["targets_deg"].items()))
+    steps = {k: v - bench["initial_deg"][k] for k, v in targets.items()}
+    for j, (name, tg) in enumerate(targets.items()):  # (a): the angles, with the overshoot
+        if lim.get("overshoot_pct"):
+            ax[0].axhline(tg + steps[name] * lim["overshoot_pct"] / 100, color="tab:red",
+                          ls=":", lw=0.8, label="overshoot limit" if j == 0 else None)  # fmt: skip
+    # (b): the error as a percentage of each step, where the 2 % band is visible
+    if lim.get("settling_time"):
+        ax[1].fill_between([lim["settling_time"], te], -2.0, 2.0, label="settling band", **band)
+    if lim.get("overshoot_pct"):
+        ax[1].axhline(lim["overshoot_pct"], color="tab:red", ls=":", lw=0.8,
+                      label="overshoot limit")  # fmt: skip
+    ax[1].set_ylim(-10.0, 10.0)
+    if lim.get("max_deflection_deg"):
+        a = lim["max_deflection_deg"]
+        ax[2].fill_between([0, te], -a, a, label="|α| limit", **band)
+    ax[3].fill_between([0, te], -1.0, 1.0, label="input limit", **band)
+    for i, r in enumerate(bench["controllers"]):
+        run = runs.get(r["name"])
+        if run is None:
+            continue
+        color = f"C{i}"
+        for nm, y in sorted(run.outputs.items()):
+            kind, _, k = nm.partition("_")
+            if kind not in ("theta", "alpha") or not k.isdigit():
+                continue
+            ls = styles[(int(k) - 1) % len(styles)]
+            if kind == "alpha":
+                ax[2].plot(run.t, np.degrees(y), color=color, ls=ls, lw=1.0)
+                continue
+            ax[0].plot(run.t, np.degrees(y), color=color, ls=ls, lw=1.0,
+                       label=f"{r['name']} {nm}")  # fmt: skip
+            if nm in steps and steps[nm] != 0:
+                e = 100.0 * (np.degrees(y) - targets[nm]) / steps[nm]
+                ax[1].plot(run.t, e, color=color, ls=ls, lw=1.0)
+        for jj, (nm, row) in enumerate(r["inputs"].items()):
+            ax[3].plot(run.t, run.u[:, jj] / row["limit"], color=color,
+                       ls=styles[jj % len(styles)], lw=0.9,
+                       label=f"{r['name']} {nm} / {row['limit']:g} {row['unit']}")  # fmt: skip
+    ax[0].set_ylabel("joint angle θ_k (deg)")
+    ax[1].set_ylabel("(θ_k − target) / step (%)")
+    ax[2].set_ylabel("link deflection α_k (deg)")
+    ax[3].set_ylabel("input / its limit")
+    ax[3].set_xlabel("time (s)")
+    for x in ax:
+        x.grid(True, lw=0.4)
+        x.legend(fontsize=6.5, ncol=3, loc="best")
+    what = ", ".join(f"{k} {bench['initial_deg'][k]:g}° → {v:g}°" for k, v in targets.items())
+    ax[0].set_title(f"arm: {what}, nonlinear arm, every controller at {1 / bench['dt']:g} Hz")
     fig.tight_layout()
     if path is not None:
         from .._io import atomic_write
