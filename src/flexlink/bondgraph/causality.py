@@ -121,62 +121,169 @@ def assign_causality(g: FlatGraph) -> Causality:
         return _assign(g)
 
 
-def _assign(g: FlatGraph) -> Causality:
-    nb = len(g.bonds)
-    cause = bytearray(nb)  # _FREE / _TAIL / _HEAD per bond (a bytearray: fast to index)
-    els = g.elements
-    bonds = g.bonds
-    tails = [bd.tail for bd in bonds]
-    kinds = {n: el.kind for n, el in els.items()}
-    # only junctions, two-ports and sources constrain causality: only they are queued
-    tail_el = [t[0] if kinds[t[0]] in _CONSTRAINED else None for t in tails]
-    head_el = [bd.head[0] if kinds[bd.head[0]] in _CONSTRAINED else None for bd in bonds]
-    # per element: (port, bond, whether the element is the bond's tail), in bond order
-    ends = {
-        n: [(p, b, tails[b] == (n, p)) for p, b in el.bonds.items()]
-        for n, el in els.items()
-        if el.kind in _CONSTRAINED
-    }
-    log: list[int] = []
-    queue: list[str] = []
+class _Scap:
+    """The state of one SCAP run: per-bond causality, the queue and the undo log.
 
-    def is_setter(b: int, elem: str, port: str) -> bool | None:
-        c = cause[b]
+    Only junctions, two-ports and sources constrain causality, so only they are
+    queued and checked. A junction end is stored as ``(bond, special)``: ``special``
+    is the causality value with which the bond imposes the junction's common
+    variable (the flow of a 1-junction, the effort of a 0-junction), so checking a
+    junction is counting, per end, a free bond or that value.
+    """
+
+    def __init__(self, g: FlatGraph, names: list[str], kinds: list[str]):
+        els = g.elements
+        bonds = g.bonds
+        self.g = g
+        self.cause = bytearray(len(bonds))  # _FREE / _TAIL / _HEAD per bond
+        self.tails = tails = [bd.tail for bd in bonds]
+        self.constrained = [n for n, k in zip(names, kinds, strict=True) if k in _CONSTRAINED]
+        constrained = set(self.constrained)
+        self.tail_el = [t[0] if t[0] in constrained else None for t in tails]
+        self.head_el = [bd.head[0] if bd.head[0] in constrained else None for bd in bonds]
+        # junctions: (1-junction?, [(bond, special)]) in bond order
+        self.junctions: dict[str, tuple[bool, list[tuple[int, int]]]] = {}
+        for n in self.constrained:
+            el = els[n]
+            if el.kind == "1":
+                self.junctions[n] = (
+                    True,
+                    [(b, _TAIL if tails[b] == (n, p) else _HEAD) for p, b in el.bonds.items()],
+                )
+            elif el.kind == "0":
+                self.junctions[n] = (
+                    False,
+                    [(b, _HEAD if tails[b] == (n, p) else _TAIL) for p, b in el.bonds.items()],
+                )
+        self.log: list[int] = []
+        self.queue: list[str] = []
+
+    # -- assigning -------------------------------------------------------------
+    def is_setter(self, b: int, elem: str, port: str) -> bool | None:
+        c = self.cause[b]
         if c == _FREE:
             return None
-        if tails[b] == (elem, port):
+        if self.tails[b] == (elem, port):
             return c == _TAIL
         return c == _HEAD
 
-    def assign_end(b: int, at_tail: bool, elem: str, sets: bool) -> None:
+    def set(self, b: int, want: int) -> None:
+        """Give the free bond ``b`` the causality ``want``; queue its constrained ends."""
+        self.cause[b] = want
+        self.log.append(b)
+        t, h = self.tail_el[b], self.head_el[b]
+        if t is not None:
+            self.queue.append(t)
+        if h is not None:
+            self.queue.append(h)
+
+    def assign_end(self, b: int, at_tail: bool, elem: str, sets: bool) -> None:
         want = _TAIL if (at_tail == sets) else _HEAD
-        c = cause[b]
+        c = self.cause[b]
         if c != _FREE:
             if c != want:
-                raise _Conflict(_explain(b, elem, sets))
+                raise _Conflict(self.explain(b, elem, sets))
             return
-        cause[b] = want
-        log.append(b)
-        t, h = tail_el[b], head_el[b]
-        if t is not None:
-            queue.append(t)
-        if h is not None:
-            queue.append(h)
+        self.set(b, want)
 
-    def assign(b: int, elem: str, port: str, sets: bool) -> None:
-        assign_end(b, tails[b] == (elem, port), elem, sets)
+    def assign(self, b: int, elem: str, port: str, sets: bool) -> None:
+        self.assign_end(b, self.tails[b] == (elem, port), elem, sets)
 
-    def _explain(b: int, elem: str, sets: bool) -> str:
-        bond = bonds[b]
+    def run(self) -> None:
+        queue, check = self.queue, self.check
+        while queue:
+            check(queue.pop())
+
+    def attempt(self, b: int, elem: str, port: str, sets: bool) -> bool:
+        """Assign and propagate; on a conflict undo everything and return False."""
+        log = self.log
+        mark = len(log)
+        try:
+            self.assign(b, elem, port, sets)
+            self.run()
+            return True
+        except _Conflict:
+            cause = self.cause
+            for bb in log[mark:]:
+                cause[bb] = _FREE
+            del log[mark:]
+            self.queue.clear()
+            return False
+
+    # -- checking --------------------------------------------------------------
+    def check(self, elem: str) -> None:
+        j = self.junctions.get(elem)
+        if j is None:
+            self.check_other(elem)
+            return
+        one, ends = j
+        cause = self.cause
+        n_special = n_free = 0
+        for b, sp in ends:
+            c = cause[b]
+            if c == _FREE:
+                n_free += 1
+            elif c == sp:
+                n_special += 1
+        if n_special == 1:
+            if n_free:  # every other bond takes the junction's common variable
+                for b, sp in ends:
+                    if cause[b] == _FREE:
+                        self.set(b, _TAIL + _HEAD - sp)
+            return
+        if n_special == 0:
+            if n_free == 1:  # the last free bond must impose it
+                for b, sp in ends:
+                    if cause[b] == _FREE:
+                        self.set(b, sp)
+                        return
+            if n_free:
+                return
+            k = "1" if one else "0"
+            what = "effort" if k == "0" else "flow"
+            names = ", ".join(repr(self.others(elem, b)) for b, _ in ends)
+            raise _Conflict(f"{k}-junction {elem!r}: nothing imposes the {what} ({names})")
+        k = "1" if one else "0"
+        names = ", ".join(repr(self.others(elem, b)) for b, sp in ends if cause[b] == sp)
+        what = "impose the effort" if k == "0" else "impose the flow"
+        raise _Conflict(f"{k}-junction {elem!r}: {names} all {what}")
+
+    def check_other(self, elem: str) -> None:
+        """Check a two-port or a source."""
+        el = self.g.elements[elem]
+        k = el.kind
+        if k in ("TF", "MTF", "GY", "MGY"):
+            p1, p2 = el.ports[0], el.ports[1]
+            b1, b2 = el.bonds[p1], el.bonds[p2]
+            s1, s2 = self.is_setter(b1, elem, p1), self.is_setter(b2, elem, p2)
+            same = k in ("GY", "MGY")
+            if s1 is not None and s2 is None:
+                self.assign(b2, elem, p2, s1 if same else not s1)
+            elif s2 is not None and s1 is None:
+                self.assign(b1, elem, p1, s2 if same else not s2)
+            elif s1 is not None and s2 is not None and ((s1 == s2) != same):
+                raise _Conflict(f"{k} {elem!r}: causality of its two ports is inconsistent")
+        elif k in ("Se", "MSe", "Sf", "MSf"):
+            p, b = next(iter(el.bonds.items()))
+            self.assign_end(b, self.tails[b] == (elem, p), elem, k in ("Se", "MSe"))
+
+    # -- messages --------------------------------------------------------------
+    def others(self, elem: str, b: int) -> str:
+        bond = self.g.bonds[b]
+        return _label(self.g, b, "h") if bond.tail[0] == elem else _label(self.g, b, "t")
+
+    def explain(self, b: int, elem: str, sets: bool) -> str:
+        els = self.g.elements
+        bond = self.g.bonds[b]
         other = bond.head[0] if bond.tail[0] == elem else bond.tail[0]
         for j in (other, elem):
             jk = els[j].kind
             if jk in ("0", "1"):
                 # who imposes the junction's common variable
                 imposers = [
-                    others(j, bb)
+                    self.others(j, bb)
                     for pp, bb in els[j].bonds.items()
-                    if is_setter(bb, j, pp) is (jk == "1")
+                    if self.is_setter(bb, j, pp) is (jk == "1")
                 ]
                 who = sorted(set(imposers + [elem if j != elem else other]))
                 what = "effort" if jk == "0" else "flow"
@@ -185,116 +292,66 @@ def _assign(g: FlatGraph) -> Causality:
                 )
         return (
             f"{elem!r} cannot {'impose' if sets else 'accept'} the effort on bond "
-            f"{_label(g, b, 't')} -> {_label(g, b, 'h')}: {other!r} already decides it"
+            f"{_label(self.g, b, 't')} -> {_label(self.g, b, 'h')}: {other!r} already decides it"
         )
 
-    def others(elem: str, b: int) -> str:
-        bond = bonds[b]
-        return _label(g, b, "h") if bond.tail[0] == elem else _label(g, b, "t")
+    def junctions_settled(self) -> bool:
+        """Whether every junction has exactly one bond imposing its common variable.
 
-    def check(elem: str) -> None:
-        k = kinds[elem]
-        if k == "0" or k == "1":
-            one = k == "1"
-            n_special = n_free = 0
-            for _p, b, at in ends[elem]:
-                c = cause[b]
-                if c == _FREE:
-                    n_free += 1
-                elif ((c == _TAIL) == at) is one:
-                    n_special += 1
-            if n_special == 1 and not n_free:
-                return  # settled (most calls): nothing to assign, nothing to report
-            special = []
-            free = []
-            for end in ends[elem]:
-                c = cause[end[1]]
-                if c == _FREE:
-                    free.append(end)
-                elif ((c == _TAIL) if end[2] else (c == _HEAD)) is one:
-                    special.append(end)
-            # 0: junction must NOT set effort on exactly one bond; 1: must set on exactly one
-            if len(special) > 1:
-                names = ", ".join(repr(others(elem, b)) for _, b, _ in special)
-                what = "impose the effort" if k == "0" else "impose the flow"
-                raise _Conflict(f"{k}-junction {elem!r}: {names} all {what}")
-            if len(special) == 1:
-                for _p, b, at in free:
-                    assign_end(b, at, elem, not one)
-            elif len(free) == 1:
-                _p, b, at = free[0]
-                assign_end(b, at, elem, one)
-            elif not free:
-                what = "effort" if k == "0" else "flow"
-                names = ", ".join(repr(others(elem, b)) for _, b, _ in ends[elem])
-                raise _Conflict(f"{k}-junction {elem!r}: nothing imposes the {what} ({names})")
-        elif k in ("TF", "MTF", "GY", "MGY"):
-            el = els[elem]
-            (p1, b1), (p2, b2) = (
-                (el.ports[0], el.bonds[el.ports[0]]),
-                (
-                    el.ports[1],
-                    el.bonds[el.ports[1]],
-                ),
-            )
-            s1, s2 = is_setter(b1, elem, p1), is_setter(b2, elem, p2)
-            same = k in ("GY", "MGY")
-            if s1 is not None and s2 is None:
-                assign(b2, elem, p2, s1 if same else not s1)
-            elif s2 is not None and s1 is None:
-                assign(b1, elem, p1, s2 if same else not s2)
-            elif s1 is not None and s2 is not None and ((s1 == s2) != same):
-                raise _Conflict(f"{k} {elem!r}: causality of its two ports is inconsistent")
-        elif k in ("Se", "MSe"):
-            p, b, at = ends[elem][0]
-            assign_end(b, at, elem, True)
-        elif k in ("Sf", "MSf"):
-            p, b, at = ends[elem][0]
-            assign_end(b, at, elem, False)
-
-    def run() -> None:
-        while queue:
-            check(queue.pop())
-
-    def attempt(b: int, elem: str, port: str, sets: bool) -> bool:
-        mark = len(log)
-        try:
-            assign(b, elem, port, sets)
-            run()
+        Counted on arrays over the bonds' ends. A junction bonded to itself (one port,
+        both ends) is left to the element-by-element check (returns False).
+        """
+        if not self.junctions:
             return True
-        except _Conflict:
-            for bb in log[mark:]:
-                cause[bb] = _FREE
-            del log[mark:]
-            queue.clear()
+        jid = {n: k for k, n in enumerate(self.junctions)}
+        one = np.array([j[0] for j in self.junctions.values()])
+        tj = np.array([-1 if t is None else jid.get(t, -1) for t in self.tail_el], dtype=np.int64)
+        hj = np.array([-1 if h is None else jid.get(h, -1) for h in self.head_el], dtype=np.int64)
+        if np.any((tj >= 0) & (tj == hj)):
             return False
+        cause = np.frombuffer(self.cause, dtype=np.uint8)
+        count = np.zeros(len(one), dtype=np.int64)
+        for ends, at_tail in ((tj, True), (hj, False)):
+            on = ends >= 0
+            j, c = ends[on], cause[on]
+            # a bond imposes a 1-junction's flow when the junction sets its effort
+            special = np.where(one[j] == at_tail, _TAIL, _HEAD)
+            count += np.bincount(j, weights=c == special, minlength=len(one)).astype(np.int64)
+        return bool(np.all(count == 1) and not np.any(cause == _FREE))
 
-    names = g.names
-    # 1. sources
-    for name in names:
-        if els[name].kind in ("Se", "Sf", "MSe", "MSf"):
-            queue.append(name)
-            try:
-                run()
-            except _Conflict as exc:
-                raise CausalityError(f"causal conflict: {exc.message}") from exc
-    # junction/TF/GY propagation of anything already forced
+
+def _raise_conflicts(scap: _Scap, elems: list[str]) -> None:
+    """Propagate from ``elems``; a conflict is a :class:`CausalityError`."""
     try:
-        queue.extend(n for n in names if els[n].kind in ("0", "1", "TF", "GY", "MTF", "MGY"))
-        run()
+        scap.queue.extend(elems)
+        scap.run()
     except _Conflict as exc:
         raise CausalityError(f"causal conflict: {exc.message}") from exc
+
+
+def _assign(g: FlatGraph) -> Causality:
+    names = g.names
+    els = g.elements
+    kinds = [els[n].kind for n in names]
+    scap = _Scap(g, names, kinds)
+    cause = scap.cause
+    # 1. sources, one by one; then junction/TF/GY propagation of anything already forced
+    for name, k in zip(names, kinds, strict=True):
+        if k in ("Se", "Sf", "MSe", "MSf"):
+            _raise_conflicts(scap, [name])
+    _raise_conflicts(
+        scap, [n for n in scap.constrained if els[n].kind in ("0", "1", "TF", "GY", "MTF", "MGY")]
+    )
     # 2. storage, preferred integral causality
-    for name in names:
+    storage = [(n, k) for n, k in zip(names, kinds, strict=True) if k in ("C", "I", "CF", "IF")]
+    for name, k in storage:
         el = els[name]
-        if el.kind not in ("C", "I", "CF", "IF"):
-            continue
-        integral_sets = el.kind in ("C", "CF")  # C sets effort; I sets flow
+        integral_sets = k in ("C", "CF")  # C sets effort; I sets flow
         for port in el.ports:
             b = el.bonds[port]
             if cause[b] != _FREE:
                 continue
-            if not attempt(b, name, port, integral_sets) and not attempt(
+            if not scap.attempt(b, name, port, integral_sets) and not scap.attempt(
                 b, name, port, not integral_sets
             ):
                 raise CausalityError(
@@ -302,45 +359,45 @@ def _assign(g: FlatGraph) -> Causality:
                 )
     # 3. resistors: ports whose law cannot be inverted (zero resistance) first, since
     # they need resistance causality; then the others in name order
-    r_ports = []
-    for name in names:
-        el = els[name]
-        if el.kind not in ("R", "RF"):
-            continue
-        for i, port in enumerate(el.ports):
-            r_ports.append((0 if _zero_resistance(el, i) else 1, len(r_ports), name, port))
-    r_ports.sort()
-    for _, _, name, port in r_ports:
+    zero_r, other_r = [], []
+    for name, k in zip(names, kinds, strict=True):
+        if k == "R" or k == "RF":
+            el = els[name]
+            for i, port in enumerate(el.ports):
+                (zero_r if _zero_resistance(el, i) else other_r).append((name, port))
+    for name, port in zero_r + other_r:
         b = els[name].bonds[port]
         if cause[b] != _FREE:
             continue
-        if not attempt(b, name, port, True) and not attempt(b, name, port, False):
+        if not scap.attempt(b, name, port, True) and not scap.attempt(b, name, port, False):
             raise CausalityError(f"causal conflict at resistor port {name}:{port}")
     # 4. anything left (junction structure loops)
-    for b in range(nb):
-        if cause[b] != _FREE:
-            continue
-        el, port = bonds[b].tail
-        if not attempt(b, el, port, True) and not attempt(b, el, port, False):
+    b = cause.find(_FREE)
+    while b >= 0:
+        el, port = g.bonds[b].tail
+        if not scap.attempt(b, el, port, True) and not scap.attempt(b, el, port, False):
             raise CausalityError(
                 f"causal conflict on bond {_label(g, b, 't')} -> {_label(g, b, 'h')}"
             )
-    # final consistency check of every constrained element
-    try:
-        for name in names:
-            if kinds[name] in _CONSTRAINED:
-                check(name)
-    except _Conflict as exc:
-        raise CausalityError(f"causal conflict: {exc.message}") from exc
+        b = cause.find(_FREE, b + 1)
+    # final consistency check of every constrained element (the junctions at once:
+    # element by element, in name order, only to name a conflict)
+    if scap.junctions_settled():
+        _raise_conflicts(scap, [n for n in reversed(scap.constrained) if n not in scap.junctions])
+    else:
+        for name in scap.constrained:
+            _raise_conflicts(scap, [name])
+    return _result(g, storage, cause)
 
+
+def _result(g: FlatGraph, storage: list[tuple[str, str]], cause: bytearray) -> Causality:
     result = Causality(g, np.frombuffer(bytes(cause), dtype=np.int8).copy())
-    for name in names:
+    integral, derivative = result.integral, result.derivative
+    els = g.elements
+    for name, k in storage:
         el = els[name]
-        if el.kind not in ("C", "I", "CF", "IF"):
-            continue
         for port in el.ports:
             # the element is the bond's tail when its port's sign is -1
             sets = cause[el.bonds[port]] == (_TAIL if el.signs[port] < 0 else _HEAD)
-            integral = sets if el.kind in ("C", "CF") else not sets
-            (result.integral if integral else result.derivative).append((name, port))
+            (integral if sets == (k in ("C", "CF")) else derivative).append((name, port))
     return result

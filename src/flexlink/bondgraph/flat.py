@@ -45,7 +45,7 @@ __all__ = [
 ]
 
 
-@dataclass
+@dataclass(slots=True)
 class Bond:
     """A bond from ``tail`` (element, port) to ``head``: power flows tail -> head."""
 
@@ -54,7 +54,7 @@ class Bond:
     head: tuple[str, str]
 
 
-@dataclass
+@dataclass(slots=True)
 class FlatElement:
     """An element of the flattened graph with resolved parameter values."""
 
@@ -90,9 +90,18 @@ class FlatGraph:
         """Element names in natural order (``beam.9`` before ``beam.10``), computed once."""
         cached = self.__dict__.get("_names")
         if cached is None or len(cached) != len(self.elements):
-            cached = sorted(self.elements, key=natural_key)
+            keys = self.__dict__.get("_name_keys")
+            if keys is None or len(keys) != len(self.elements):
+                cached = sorted(self.elements, key=natural_key)
+            else:
+                cached = sorted(self.elements, key=keys.__getitem__)
             self.__dict__["_names"] = cached
         return list(cached)
+
+    def set_name_keys(self, keys: dict[str, str]) -> None:
+        """Give the :func:`natural_key` of every element name (the builder composes them
+        from its capsules' names instead of parsing each flat name)."""
+        self.__dict__["_name_keys"] = keys
 
     @property
     def state_dependent(self) -> bool:
@@ -100,7 +109,7 @@ class FlatGraph:
         if self.output_exprs or self.declared_inputs:
             return True
         return any(
-            getattr(v, "state_dependent", False)
+            type(v) is not float and getattr(v, "state_dependent", False)
             for el in self.elements.values()
             for v in el.params.values()
         )
@@ -118,6 +127,13 @@ def no_gc() -> Iterator[None]:
     100,000-stage chain's build about 2.5 times slower. The collector's previous
     state is restored on exit (nesting is safe).
 
+    On exit the objects made meanwhile are moved straight to the oldest generation
+    (``gc.freeze()`` then ``gc.unfreeze()``, which also resets the young generation's
+    count): otherwise the first allocation after ``gc.enable()`` would start a
+    young-generation collection walking every one of them (about 1 s after the
+    build of a 100,000-stage chain). Nothing is kept alive: the objects are
+    collected by the next full collection as usual.
+
     Examples
     --------
     >>> with no_gc():
@@ -132,17 +148,34 @@ def no_gc() -> Iterator[None]:
         yield
     finally:
         if was:
+            gc.freeze()
+            gc.unfreeze()
             gc.enable()
 
 
-_DIGITS = re.compile(r"(\d+)")
+_DIGITS = re.compile(r"\d+")
 
 
-def natural_key(name: str) -> tuple:
-    """Sort key comparing digit runs numerically (``beam.9`` before ``beam.10``)."""
-    parts: list = _DIGITS.split(name)  # digit runs at the odd positions
-    parts[1::2] = map(int, parts[1::2])
-    return tuple(parts)
+def _digit_run(m: re.Match) -> str:
+    digits = m.group().lstrip("0") or "0"
+    return "\x00" + chr(len(digits)) + digits
+
+
+def natural_key(name: str) -> str:
+    """Sort key comparing digit runs numerically (``beam.9`` before ``beam.10``).
+
+    A string whose plain order is that order: each digit run becomes ``NUL``, its
+    length (without leading zeros) as one character, and its digits, so that a run
+    sorts before any other character and a shorter number before a longer one. It
+    orders like the tuple of text and integer parts for every name without a
+    ``NUL`` character, and is compared about twice as fast.
+
+    Examples
+    --------
+    >>> sorted(["b10", "b9", "a", "b9x", "b09"], key=natural_key)
+    ['a', 'b9', 'b09', 'b9x', 'b10']
+    """
+    return _DIGITS.sub(_digit_run, name)
 
 
 def is_number(v: Any) -> bool:
@@ -199,103 +232,117 @@ def connect(
     outputs: dict,
     symbolic: bool,
 ) -> FlatGraph:
+    """The :class:`FlatGraph` of ``elements`` joined by ``bonds_raw``, every connection checked.
+
+    ``bonds_raw`` holds ``((tail element, port or None), (head element, port or None),
+    owner)``; a junction gets one new port (``#index``) per bond.
+    """
     bonds: list[Bond] = []
     detectors: dict[str, str] = {}
-    used: dict[tuple[str, str], int] = {}
-
-    def port_of(elem: str, port: str | None, raw: tuple) -> tuple[str, str] | None:
-        el = elements.get(elem)
-        if el is not None:  # the common cases, checked without building messages
-            if port is None and len(el.ports) == 1 and el.kind not in ("0", "1"):
-                port = el.ports[0]
-            if port is not None and port in el.ports and (elem, port) not in used:
-                return elem, port
-        if el is not None and el.kind in ("0", "1") and (port is None or port == ""):
-            return None  # a new junction port
-        (te, tp), (he, hp) = raw
-        bond_txt = f"{te}{':' + tp if tp else ''} -> {he}{':' + hp if hp else ''}"
-        if elem not in elements:
-            raise ConnectionError_(f"bond {bond_txt}: unknown element {elem!r}")
-        el = elements[elem]
-        if el.kind in ("0", "1"):
-            if port is not None and port != "":
-                raise ConnectionError_(
-                    f"bond {bond_txt}: junction {elem!r} has no named ports (got {port!r})"
-                )
-            return None  # a new junction port
-        if port is None:
-            free = [p for p in el.ports if (elem, p) not in used]
-            if len(el.ports) == 1:
-                port = el.ports[0]
-            elif not free:
-                raise ConnectionError_(f"bond {bond_txt}: every port of {elem!r} is already bonded")
-            else:
-                raise ConnectionError_(
-                    f"bond {bond_txt}: element {elem!r} ({el.kind}) has several ports "
-                    f"({', '.join(el.ports)}): name one as '{elem}:PORT'"
-                )
-        if port not in el.ports:
-            raise ConnectionError_(
-                f"bond {bond_txt}: element {elem!r} ({el.kind}) has no port {port!r}; "
-                f"ports: {', '.join(p or '(single)' for p in el.ports)}"
-            )
-        if (elem, port) in used:
-            where = f"{elem}:{port}" if port else elem
-            raise ConnectionError_(f"port {where!r} is bonded twice (bond {bond_txt})")
-        return elem, port
-
     dets = {n for n, el in elements.items() if el.kind in ("De", "Df")}
-    for (te, tp), (he, hp), _owner in bonds_raw:
-        raw = ((te, tp), (he, hp))
-        # detectors attach to junctions without power
-        for det, other in ((te, he), (he, te)) if (te in dets or he in dets) else ():
-            txt = f"{te}{':' + tp if tp else ''} -> {he}{':' + hp if hp else ''}"
-            if det in elements and elements[det].kind in ("De", "Df"):
-                if other not in elements:
-                    raise ConnectionError_(f"bond {txt}: unknown element {other!r}")
-                okind = elements[other].kind
-                want = "0" if elements[det].kind == "De" else "1"
-                if okind != want:
-                    raise ConnectionError_(
-                        f"detector {det!r} ({elements[det].kind}) must be bonded to a "
-                        f"{want}-junction, not to {other!r} ({okind})"
-                    )
-                if det in detectors:
-                    raise ConnectionError_(f"detector {det!r} is bonded twice (bond {txt})")
-                detectors[det] = other
-                break
-        else:
-            idx = len(bonds)
-            t = port_of(te, tp, raw)
-            h = port_of(he, hp, raw)
-            if t is None:
-                t = (te, f"#{idx}")
-            if h is None:
-                h = (he, f"#{idx}")
-            used[t] = idx
-            used[h] = idx
-            bonds.append(Bond(idx, t, h))
-            elements[t[0]].bonds[t[1]] = idx
-            elements[t[0]].signs[t[1]] = -1
-            elements[h[0]].bonds[h[1]] = idx
-            elements[h[0]].signs[h[1]] = +1
-    for el in elements.values():
-        if el.kind in ("De", "Df"):
-            if el.name not in detectors:
-                raise ConnectionError_(f"detector {el.name!r} is not bonded to a junction")
+    junction = ("0", "1")
+    for raw_t, raw_h, _owner in bonds_raw:
+        te, tp = raw_t
+        he, hp = raw_h
+        if dets and (te in dets or he in dets) and _detector_bond(elements, detectors, raw_t, raw_h):
             continue
-        if el.kind in ("0", "1"):
+        idx = len(bonds)
+        ends = []
+        for elem, port in raw_t, raw_h:
+            el = elements.get(elem)
+            if el is not None:  # the common cases, checked without building messages
+                if el.kind in junction:
+                    if port is None or port == "":
+                        ends.append((el, f"#{idx}"))  # a new junction port
+                        continue
+                elif port is None and len(el.ports) == 1:
+                    port = el.ports[0]
+                if port is not None and port in el.ports and port not in el.bonds:
+                    ends.append((el, port))
+                    continue
+            _bad_end(elements, elem, port, raw_t, raw_h)
+        (tel, tport), (hel, hport) = ends
+        bonds.append(Bond(idx, (te, tport), (he, hport)))
+        tel.bonds[tport] = idx
+        tel.signs[tport] = -1
+        hel.bonds[hport] = idx
+        hel.signs[hport] = +1
+    for el in elements.values():
+        if el.kind in junction:
             if not el.bonds:
                 raise ConnectionError_(f"junction {el.name!r} has no bonds (dangling)")
-            continue
-        missing = [p for p in el.ports if p not in el.bonds]
-        if missing:
+        elif el.kind in ("De", "Df"):
+            if el.name not in detectors:
+                raise ConnectionError_(f"detector {el.name!r} is not bonded to a junction")
+        elif len(el.bonds) != len(el.ports):
+            missing = [p for p in el.ports if p not in el.bonds]
             where = ", ".join(f"{el.name}:{p}" if p else el.name for p in missing)
             raise ConnectionError_(f"dangling port(s) {where} ({el.kind} is not bonded)")
     for oname, (el, _var) in outputs.items():
         if el not in elements:
             raise ModelError(f"output {oname!r} refers to unknown element {el!r}")
     return FlatGraph(name, elements, bonds, detectors, outputs, symbolic)
+
+
+def _bond_text(raw_t: tuple, raw_h: tuple) -> str:
+    (te, tp), (he, hp) = raw_t, raw_h
+    return f"{te}{':' + tp if tp else ''} -> {he}{':' + hp if hp else ''}"
+
+
+def _detector_bond(
+    elements: dict[str, FlatElement], detectors: dict[str, str], raw_t: tuple, raw_h: tuple
+) -> bool:
+    """Attach a detector at one end of a bond to the junction at the other (no power).
+
+    Returns False when neither end is a detector (an ordinary bond).
+    """
+    te, he = raw_t[0], raw_h[0]
+    for det, other in ((te, he), (he, te)):
+        if det in elements and elements[det].kind in ("De", "Df"):
+            txt = _bond_text(raw_t, raw_h)
+            if other not in elements:
+                raise ConnectionError_(f"bond {txt}: unknown element {other!r}")
+            okind = elements[other].kind
+            want = "0" if elements[det].kind == "De" else "1"
+            if okind != want:
+                raise ConnectionError_(
+                    f"detector {det!r} ({elements[det].kind}) must be bonded to a "
+                    f"{want}-junction, not to {other!r} ({okind})"
+                )
+            if det in detectors:
+                raise ConnectionError_(f"detector {det!r} is bonded twice (bond {txt})")
+            detectors[det] = other
+            return True
+    return False
+
+
+def _bad_end(
+    elements: dict[str, FlatElement], elem: str, port: str | None, raw_t: tuple, raw_h: tuple
+) -> None:
+    """Raise the :class:`~flexlink.errors.ConnectionError_` of a bond end that does not fit."""
+    bond_txt = _bond_text(raw_t, raw_h)
+    if elem not in elements:
+        raise ConnectionError_(f"bond {bond_txt}: unknown element {elem!r}")
+    el = elements[elem]
+    if el.kind in ("0", "1"):
+        raise ConnectionError_(
+            f"bond {bond_txt}: junction {elem!r} has no named ports (got {port!r})"
+        )
+    if port is None:
+        free = [p for p in el.ports if p not in el.bonds]
+        if not free:
+            raise ConnectionError_(f"bond {bond_txt}: every port of {elem!r} is already bonded")
+        raise ConnectionError_(
+            f"bond {bond_txt}: element {elem!r} ({el.kind}) has several ports "
+            f"({', '.join(el.ports)}): name one as '{elem}:PORT'"
+        )
+    if port not in el.ports:
+        raise ConnectionError_(
+            f"bond {bond_txt}: element {elem!r} ({el.kind}) has no port {port!r}; "
+            f"ports: {', '.join(p or '(single)' for p in el.ports)}"
+        )
+    where = f"{elem}:{port}" if port else elem
+    raise ConnectionError_(f"port {where!r} is bonded twice (bond {bond_txt})")
 
 
 def merge_groups(

@@ -31,6 +31,7 @@ A series RLC circuit driven by a voltage input:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -41,7 +42,15 @@ from ..errors import ConnectionError_, ModelError, ParameterError
 from .causality import Causality, assign_causality
 from .elements import FIELDS, KINDS, Input
 from .equations import element_diagnostics, linearize
-from .flat import FlatElement, FlatGraph, connect, is_number, no_gc, resolve_value
+from .flat import (
+    FlatElement,
+    FlatGraph,
+    connect,
+    is_number,
+    natural_key,
+    no_gc,
+    resolve_value,
+)
 from .signals import StateFunction
 from .symbolic import symbolic_equations
 
@@ -466,18 +475,37 @@ class BondGraph(_Container):
         elements: dict[str, FlatElement] = {}
         bonds_raw: list[tuple[tuple[str, str | None], tuple[str, str | None], str]] = []
         outputs: dict[str, tuple[str, str]] = {}
+        keys: dict[str, str] = {}  # element -> natural_key(element), built piecewise
         self._all_gains: dict[str, float] = {}  # output gains, capsule outputs prefixed
         self._param_memo: dict[Any, list[dict[str, Any]]] = {}
+        self._bond_memo: dict[int, list] = {}
+        self._key_memo: dict[int, list[str]] = {}
+        self._signal_elements: list[FlatElement] = []
         try:
-            self._flatten_into(self, "", scope, elements, bonds_raw, outputs, symbolic, depth=0)
+            self._flatten_into(
+                self, "", "", scope, elements, keys, bonds_raw, outputs, symbolic, depth=0
+            )
+            signal_elements = self._signal_elements
         finally:
-            self._param_memo = {}
+            self._param_memo, self._bond_memo, self._key_memo = {}, {}, {}
+            self._signal_elements = []
         flat = connect(self.name, elements, bonds_raw, outputs, symbolic)
-        self._flatten_signals(flat, scope, symbolic)
+        flat.set_name_keys(keys)
+        self._flatten_signals(flat, scope, symbolic, signal_elements)
         return flat
 
-    def _flatten_signals(self, flat: FlatGraph, scope: dict[str, Any], symbolic: bool) -> None:
-        """State symbols, inputs, initial values, gains and output expressions of ``flat``."""
+    def _flatten_signals(
+        self,
+        flat: FlatGraph,
+        scope: dict[str, Any],
+        symbolic: bool,
+        signal_elements: list[FlatElement],
+    ) -> None:
+        """State symbols, inputs, initial values, gains and output expressions of ``flat``.
+
+        ``signal_elements`` are the elements with a parameter that may be a state
+        function (the others hold only numbers and input markers).
+        """
         states: dict[str, tuple[str, str]] = {}
         for sym, (el, port) in self._states.items():
             if el not in flat.elements or flat.elements[el].kind not in ("C", "I", "CF", "IF"):
@@ -505,7 +533,7 @@ class BondGraph(_Container):
                     where=f"output {name!r}",
                 )
         flat.output_exprs = exprs
-        for el in flat.elements.values():
+        for el in signal_elements:
             for v in el.params.values():
                 if isinstance(v, StateFunction):
                     unknown = [n for n in v.states if n not in states]
@@ -518,23 +546,72 @@ class BondGraph(_Container):
         self,
         cont: _Container,
         prefix: str,
+        kprefix: str,
         scope: dict[str, Any],
         elements: dict[str, FlatElement],
+        keys: dict[str, str],
         bonds_raw: list,
         outputs: dict,
         symbolic: bool,
         depth: int,
     ) -> None:
+        """Expand ``cont`` with names ``prefix + name`` (natural sort keys ``kprefix + ...``)."""
         if depth > 50:
             raise ModelError(
                 f"capsules nested more than 50 deep at {prefix!r} (recursive capsule?)"
             )
+        self._flatten_elements(cont, prefix, kprefix, scope, elements, keys, symbolic, depth)
+        for iname, inst in cont._instances.items():
+            cap = inst.capsule
+            sub: dict[str, Any] = dict(scope)
+            for k, v in cap.params.items():
+                val = inst.params.get(k, v)
+                if type(val) is float and math.isfinite(val):  # the common case, no message
+                    sub[k] = val
+                    continue
+                src_scope = scope if k in inst.params else sub
+                sub[k] = resolve_value(
+                    val, src_scope, f"capsule {prefix + iname!r} parameter {k!r}", symbolic
+                )
+            self._flatten_into(
+                cap,
+                prefix + iname + ".",
+                kprefix + natural_key(iname) + ".",
+                sub,
+                elements,
+                keys,
+                bonds_raw,
+                outputs,
+                symbolic,
+                depth + 1,
+            )
+        self._flatten_bonds(cont, prefix, bonds_raw)
+        for oname, (el, var) in cont._outputs.items():
+            outputs[prefix + oname] = (prefix + el, var)
+        for oname, gain in cont._gains.items():
+            self._all_gains[prefix + oname] = gain
+
+    def _flatten_elements(
+        self,
+        cont: _Container,
+        prefix: str,
+        kprefix: str,
+        scope: dict[str, Any],
+        elements: dict[str, FlatElement],
+        keys: dict[str, str],
+        symbolic: bool,
+        depth: int,
+    ) -> None:
+        """The flat elements of ``cont`` itself, with resolved parameter values."""
         # the resolved values of a capsule's elements depend only on the capsule and its
         # scope: copies in a chain with the same scope resolve them once
         memo_key = self._memo_key(cont, scope, symbolic, depth)
         memo = self._param_memo.get(memo_key) if memo_key is not None else None
+        local_keys = self._key_memo.get(id(cont))
+        if local_keys is None:
+            local_keys = self._key_memo[id(cont)] = [natural_key(n) for n in cont._elements]
         resolved = []
-        for name, ed in cont._elements.items():
+        for (name, ed), lkey in zip(cont._elements.items(), local_keys, strict=True):
             full = prefix + name
             if memo is not None:
                 params = dict(memo[len(resolved)])
@@ -546,29 +623,34 @@ class BondGraph(_Container):
             resolved.append(params)
             if full in elements:
                 raise ModelError(f"duplicate element name {full!r} after expanding capsules")
-            elements[full] = FlatElement(full, ed.kind, params, list(ed.port_names))
+            el = elements[full] = FlatElement(full, ed.kind, params, list(ed.port_names))
+            keys[full] = kprefix + lkey
+            if memo is None and not _plain_values(params):
+                self._signal_elements.append(el)
         if memo is None and memo_key is not None and all(map(_plain_values, resolved)):
             self._param_memo[memo_key] = [dict(p) for p in resolved]
-        for iname, inst in cont._instances.items():
-            cap = inst.capsule
-            sub: dict[str, Any] = dict(scope)
-            for k, v in cap.params.items():
-                val = inst.params.get(k, v)
-                src_scope = scope if k in inst.params else sub
-                sub[k] = resolve_value(
-                    val, src_scope, f"capsule {prefix + iname!r} parameter {k!r}", symbolic
+
+    def _flatten_bonds(self, cont: _Container, prefix: str, bonds_raw: list) -> None:
+        """The bonds of ``cont`` between flat element ports.
+
+        A capsule's bond ends resolve to the same names under every prefix: they are
+        resolved (and checked, with messages naming the instance) for its first copy.
+        """
+        rel = self._bond_memo.get(id(cont))
+        if rel is None:
+            rel = []
+            n = len(prefix)
+            for a, b in cont._bonds:
+                (ta, pa), (tb, pb) = (
+                    self._resolve_end(cont, prefix, a),
+                    self._resolve_end(cont, prefix, b),
                 )
-            self._flatten_into(
-                cap, prefix + iname + ".", sub, elements, bonds_raw, outputs, symbolic, depth + 1
-            )
-        for a, b in cont._bonds:
-            bonds_raw.append(
-                (self._resolve_end(cont, prefix, a), self._resolve_end(cont, prefix, b), cont.name)
-            )
-        for oname, (el, var) in cont._outputs.items():
-            outputs[prefix + oname] = (prefix + el, var)
-        for oname, gain in cont._gains.items():
-            self._all_gains[prefix + oname] = gain
+                rel.append((ta[n:], pa, tb[n:], pb))
+            self._bond_memo[id(cont)] = rel
+        owner = cont.name
+        bonds_raw.extend(
+            [((prefix + ta, pa), (prefix + tb, pb), owner) for ta, pa, tb, pb in rel]
+        )
 
     def _memo_key(self, cont: Any, scope: dict[str, Any], symbolic: bool, depth: int) -> Any:
         """The key under which ``cont``'s resolved element values are memoised, or None."""
