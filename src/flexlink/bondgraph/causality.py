@@ -227,9 +227,16 @@ class _Scap:
                 n_special += 1
         if n_special == 1:
             if n_free:  # every other bond takes the junction's common variable
+                log, queue, tail_el, head_el = self.log, self.queue, self.tail_el, self.head_el
                 for b, sp in ends:
-                    if cause[b] == _FREE:
-                        self.set(b, _TAIL + _HEAD - sp)
+                    if cause[b] == _FREE:  # self.set(b, _TAIL + _HEAD - sp), inlined
+                        cause[b] = _TAIL + _HEAD - sp
+                        log.append(b)
+                        t, h = tail_el[b], head_el[b]
+                        if t is not None:
+                            queue.append(t)
+                        if h is not None:
+                            queue.append(h)
             return
         if n_special == 0:
             if n_free == 1:  # the last free bond must impose it
@@ -247,6 +254,12 @@ class _Scap:
         names = ", ".join(repr(self.others(elem, b)) for b, sp in ends if cause[b] == sp)
         what = "impose the effort" if k == "0" else "impose the flow"
         raise _Conflict(f"{k}-junction {elem!r}: {names} all {what}")
+
+    def may_act(self, elem: str) -> bool:
+        """Whether checking ``elem`` before any of its bonds is assigned could do anything
+        (a junction with one bond only: that bond imposes its variable)."""
+        j = self.junctions.get(elem)
+        return j is not None and len(j[1]) == 1
 
     def check_other(self, elem: str) -> None:
         """Check a two-port or a source."""
@@ -332,18 +345,24 @@ def _raise_conflicts(scap: _Scap, elems: list[str]) -> None:
 def _assign(g: FlatGraph) -> Causality:
     names = g.names
     els = g.elements
+    sources, storage, resistors, others = [], [], [], []
+    lists = {"Se": sources, "Sf": sources, "MSe": sources, "MSf": sources, "R": resistors}
+    lists.update({"RF": resistors, "C": storage, "I": storage, "CF": storage, "IF": storage})
+    lists.update({k: others for k in ("0", "1", "TF", "GY", "MTF", "MGY")})
     kinds = [els[n].kind for n in names]
+    for n, k in zip(names, kinds, strict=True):
+        lst = lists.get(k)
+        if lst is not None:
+            lst.append((n, k))
     scap = _Scap(g, names, kinds)
     cause = scap.cause
-    # 1. sources, one by one; then junction/TF/GY propagation of anything already forced
-    for name, k in zip(names, kinds, strict=True):
-        if k in ("Se", "Sf", "MSe", "MSf"):
-            _raise_conflicts(scap, [name])
-    _raise_conflicts(
-        scap, [n for n in scap.constrained if els[n].kind in ("0", "1", "TF", "GY", "MTF", "MGY")]
-    )
+    # 1. sources, one by one; then junction/TF/GY propagation of anything already
+    # forced (an element none of whose bonds is assigned has nothing to propagate)
+    for name, _k in sources:
+        _raise_conflicts(scap, [name])
+    touched = {scap.tail_el[b] for b in scap.log} | {scap.head_el[b] for b in scap.log}
+    _raise_conflicts(scap, [n for n, _k in others if n in touched or scap.may_act(n)])
     # 2. storage, preferred integral causality
-    storage = [(n, k) for n, k in zip(names, kinds, strict=True) if k in ("C", "I", "CF", "IF")]
     for name, k in storage:
         el = els[name]
         integral_sets = k in ("C", "CF")  # C sets effort; I sets flow
@@ -360,11 +379,10 @@ def _assign(g: FlatGraph) -> Causality:
     # 3. resistors: ports whose law cannot be inverted (zero resistance) first, since
     # they need resistance causality; then the others in name order
     zero_r, other_r = [], []
-    for name, k in zip(names, kinds, strict=True):
-        if k == "R" or k == "RF":
-            el = els[name]
-            for i, port in enumerate(el.ports):
-                (zero_r if _zero_resistance(el, i) else other_r).append((name, port))
+    for name, _k in resistors:
+        el = els[name]
+        for i, port in enumerate(el.ports):
+            (zero_r if _zero_resistance(el, i) else other_r).append((name, port))
     for name, port in zero_r + other_r:
         b = els[name].bonds[port]
         if cause[b] != _FREE:
