@@ -42,6 +42,7 @@ from .laws import (
     Junction,
     field_matrix,
     is_zero_source,
+    linear_one_ports,
     source_value,
     state_name,
 )
@@ -97,6 +98,7 @@ class _LinearContext:
             return by[el.bonds[port]] == (1 if el.signs[port] < 0 else 2)
 
         self.sets = sets
+        self.effort_by = caus.effort_by
         self.flow_coords = flow_coords
         self.pidx = pidx
         self._input_cols = input_cols
@@ -109,6 +111,7 @@ class _LinearContext:
         self.hc: list[int] = []
         self.hv: list[float] = []
         self.g_blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self.h_blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self.time_varying: list[str] = []
 
     def input_column(self, source: str) -> int | None:
@@ -125,6 +128,11 @@ class _LinearContext:
             r, c = np.broadcast_arrays(rows, cols)
             keep = vals != 0.0
             self.g_blocks.append((r[keep], c[keep], vals[keep]))
+
+    def H_block(self, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray) -> None:  # noqa: N802
+        if vals.size:
+            keep = vals != 0.0
+            self.h_blocks.append((rows[keep], cols[keep], vals[keep]))
 
     def H(self, row: int, col: int, val: float) -> None:  # noqa: N802
         if val != 0.0:
@@ -151,9 +159,12 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
     ports: list[tuple[str, str]] = []
     for n in names:
         el = els[n]
-        if el.kind in ("C", "I", "CF", "IF"):
-            ports.extend((n, p) for p in el.ports)
-    pidx = {p: i for i, p in enumerate(ports)}
+        if el.kind in STORAGE:
+            if len(el.ports) == 1:
+                ports.append((n, el.ports[0]))
+            else:
+                ports.extend((n, p) for p in el.ports)
+    pidx = dict(zip(ports, range(len(ports)), strict=True))
     s = len(ports)
     # a source of constant value 0 is a constraint (a clamp, a free end), not an input
     input_sources = [n for n in names if els[n].kind in SOURCES and not is_zero_source(els[n])]
@@ -173,27 +184,9 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
     ctx = _LinearContext(
         caus, pidx, {n: col_u + i for i, n in enumerate(input_sources)}, col_d, flow_coords
     )
-    junctions = []
-    for n in names:
-        el = els[n]
-        if el.kind in ("0", "1"):
-            junctions.append(el)
-        else:
-            LAWS[el.kind].linear(el, ctx)
-    Junction.linear_all(junctions, caus.effort_by, ctx)
-    gr, gc, gv, g_blocks = ctx.gr, ctx.gc, ctx.gv, ctx.g_blocks
-    hr, hc, hv = ctx.hr, ctx.hc, ctx.hv
-
-    if g_blocks:
-        gr_a = np.concatenate([np.asarray(gr, dtype=np.int64)] + [b[0] for b in g_blocks])
-        gc_a = np.concatenate([np.asarray(gc, dtype=np.int64)] + [b[1] for b in g_blocks])
-        gv_a = np.concatenate([np.asarray(gv, dtype=float)] + [b[2] for b in g_blocks])
-    else:
-        gr_a, gc_a, gv_a = gr, gc, gv
-    Gm = sp.csr_matrix((gv_a, (gr_a, gc_a)), shape=(nv, nv))
-    Gm.sum_duplicates()
-    Hm = sp.csr_matrix((hv, (hr, hc)), shape=(nv, ncol))
-    Hm.sum_duplicates()
+    _write_laws(flat, ctx)
+    Gm = _triplets(ctx.gr, ctx.gc, ctx.gv, ctx.g_blocks, (nv, nv))
+    Hm = _triplets(ctx.hr, ctx.hc, ctx.hv, ctx.h_blocks, (nv, ncol))
     loops = _algebraic_loops(Gm, flat, caus)
     if not loops:
         Z = _neumann(Gm, Hm)
@@ -226,6 +219,48 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
         _energy_map(els, pidx, s, flow_coords),
         flow_coords,
     )
+
+
+def _write_laws(flat: FlatGraph, ctx: _LinearContext) -> None:
+    """Every element's causal relations into ``ctx``: junctions and plain C, I and R
+    one-ports on arrays, the others one by one (in name order)."""
+    els = flat.elements
+    junctions, one_ports, others = [], [], []
+    flow_coords = ctx.flow_coords
+    for n in flat.names:
+        el = els[n]
+        k = el.kind
+        if k == "0" or k == "1":
+            junctions.append(el)
+            continue
+        key = _ONE_PORT_PARAM.get(k)
+        if key is not None:
+            p = el.params
+            if k == "C" and "K" in p:
+                key = "K"
+            if type(p.get(key)) is float and n not in flow_coords:
+                one_ports.append(el)
+                continue
+        others.append(el)
+    if not linear_one_ports(one_ports, ctx):  # one of them is faulty: report the first
+        others = [els[n] for n in flat.names if els[n].kind not in ("0", "1")]
+    for el in others:
+        LAWS[el.kind].linear(el, ctx)
+    Junction.linear_all(junctions, ctx.effort_by, ctx)
+
+
+_ONE_PORT_PARAM = {"C": "C", "I": "I", "R": "R"}
+
+
+def _triplets(rows: list, cols: list, vals: list, blocks: list, shape: tuple) -> sp.csr_matrix:
+    """A CSR matrix (duplicates summed) of scalar triplets and blocks of them."""
+    if blocks:
+        rows = np.concatenate([np.asarray(rows, dtype=np.int64)] + [b[0] for b in blocks])
+        cols = np.concatenate([np.asarray(cols, dtype=np.int64)] + [b[1] for b in blocks])
+        vals = np.concatenate([np.asarray(vals, dtype=float)] + [b[2] for b in blocks])
+    out = sp.csr_matrix((vals, (rows, cols)), shape=shape)
+    out.sum_duplicates()
+    return out
 
 
 def _flow_coordinate_elements(flat: FlatGraph, caus: Causality) -> frozenset[str]:
@@ -462,10 +497,10 @@ class _Reduction:
     @classmethod
     def of(cls, asm: Assembly) -> _Reduction:
         pidx = asm.port_index
-        integ = sorted(asm.causality.integral, key=lambda p: pidx[p])
-        dep = sorted(asm.causality.derivative, key=lambda p: pidx[p])
-        ii = np.array([pidx[p] for p in integ], dtype=int)
-        di = np.array([pidx[p] for p in dep], dtype=int)
+        integ = sorted(asm.causality.integral, key=pidx.__getitem__)
+        dep = sorted(asm.causality.derivative, key=pidx.__getitem__)
+        ii = np.fromiter(map(pidx.__getitem__, integ), int, len(integ))
+        di = np.fromiter(map(pidx.__getitem__, dep), int, len(dep))
         return cls(integ, dep, ii, di)
 
     def to_x(self, rows_int: Any) -> sp.spmatrix | np.ndarray:
@@ -494,19 +529,14 @@ def _rate_selection(els: Mapping[str, Any], ports: list[tuple[str, str]], n_var:
     port) -- integral ports; ``co=True``: its received co-energy variable (effort
     of a C port, flow of an I port) -- derivative ports.
     """
-    rows, cols, vals = [], [], []
-    for r, (name, port) in enumerate(ports):
-        el = els[name]
-        b = el.bonds[port]
-        capacitive = el.kind in ("C", "CF")
-        rows.append(r)
-        if capacitive != co:  # C rate: its flow; I co-energy: its flow (signed)
-            cols.append(2 * b + 1)
-            vals.append(float(el.signs[port]))
-        else:
-            cols.append(2 * b)
-            vals.append(1.0)
-    return sp.csr_matrix((vals, (rows, cols)), shape=(len(ports), n_var))
+    n = len(ports)
+    b = np.fromiter((els[name].bonds[port] for name, port in ports), np.int64, n)
+    sg = np.fromiter((els[name].signs[port] for name, port in ports), float, n)
+    cap = np.fromiter((els[name].kind in ("C", "CF") for name, _ in ports), bool, n)
+    flow = cap != co  # C rate: its flow; I co-energy: its flow (signed)
+    cols = np.where(flow, 2 * b + 1, 2 * b)
+    vals = np.where(flow, sg, 1.0)
+    return sp.csr_matrix((vals, (np.arange(n), cols)), shape=(n, n_var))
 
 
 def _integral_rates(asm: Assembly, red: _Reduction) -> sp.csc_matrix:
@@ -641,11 +671,12 @@ def _merge(flat: FlatGraph, red: _Reduction) -> None:
     group_of, reps, usign = merge_groups(flat, red.integ)
     nw = len(reps)
     red.group_of, red.reps = group_of, reps
-    red.U = sp.csr_matrix(
-        ([usign[a] for a in range(ni)], (list(range(ni)), [group_of[a] for a in range(ni)])),
-        shape=(ni, nw),
+    sign = np.fromiter(map(usign.__getitem__, range(ni)), float, ni)
+    group = np.fromiter(map(group_of.__getitem__, range(ni)), np.int64, ni)
+    red.U = sp.csr_matrix((sign, (np.arange(ni), group)), shape=(ni, nw))
+    red.Rsel = sp.csr_matrix(
+        (np.ones(nw), (np.arange(nw), np.asarray(reps, dtype=np.int64))), shape=(nw, ni)
     )
-    red.Rsel = sp.csr_matrix(([1.0] * nw, (list(range(nw)), reps)), shape=(nw, ni))
 
 
 def _state_matrices(
@@ -693,14 +724,13 @@ def _state_names(
         return state_name(el.kind, p[0], p[1], len(el.ports) == 1)
 
     members_of: dict[int, list[tuple[str, str]]] = {}
-    for x in range(len(red.integ)):
-        if red.reps[red.group_of[x]] != x:
-            members_of.setdefault(red.group_of[x], []).append(red.integ[x])
-    names, merged = [], {}
-    for g, a in enumerate(red.reps):
-        names.append(nm(red.integ[a]))
-        if members_of.get(g):
-            merged[names[-1]] = [nm(q) for q in members_of[g]]
+    if len(red.reps) != len(red.integ):  # some ports merged
+        for x in range(len(red.integ)):
+            if red.reps[red.group_of[x]] != x:
+                members_of.setdefault(red.group_of[x], []).append(red.integ[x])
+    integ = red.integ
+    names = [nm(integ[a]) for a in red.reps]
+    merged = {names[g]: [nm(q) for q in members] for g, members in sorted(members_of.items())}
     return names, merged, [nm(q) for q in red.dep]
 
 

@@ -244,7 +244,11 @@ def connect(
     for raw_t, raw_h, _owner in bonds_raw:
         te, tp = raw_t
         he, hp = raw_h
-        if dets and (te in dets or he in dets) and _detector_bond(elements, detectors, raw_t, raw_h):
+        if (
+            dets
+            and (te in dets or he in dets)
+            and _detector_bond(elements, detectors, raw_t, raw_h)
+        ):
             continue
         idx = len(bonds)
         ends = []
@@ -357,25 +361,39 @@ def merge_groups(
     sign relating each port's state to its representative's.
     """
     els = flat.elements
+    bonds = flat.bonds
+    # the junction (or other element) at the far end of each port's bond
+    candidates = []  # ports on a 1-junction (C) or a 0-junction (I): merge candidates
+    for a, (name, port) in enumerate(integ):
+        el = els[name]
+        b = bonds[el.bonds[port]]
+        other = b.head[0] if b.tail[0] == name else b.tail[0]
+        okind = els[other].kind
+        if (okind == "1" and el.kind in ("C", "CF")) or (okind == "0" and el.kind in ("I", "IF")):
+            candidates.append((a, other))
+    n = len(integ)
+    if not candidates:  # nothing to merge: one group per port
+        return (
+            dict(zip(range(n), range(n), strict=True)),
+            list(range(n)),
+            dict.fromkeys(range(n), 1.0),
+        )
     jroot = junction_classes(flat)
+    key_of = {
+        a: ("C" if els[integ[a][0]].kind in ("C", "CF") else "I", jroot[other])
+        for a, other in candidates
+    }
     group_of: dict[int, int] = {}
     reps: list[int] = []
     usign: dict[int, float] = {}
     key_to_group: dict[tuple[str, str], int] = {}
     for a, p in enumerate(integ):
-        el = els[p[0]]
-        b = flat.bonds[el.bonds[p[1]]]
-        other = flat.other_end(b, p[0])[0]
-        okind = els[other].kind
-        key = None
-        if el.kind in ("C", "CF") and okind == "1":
-            key = ("C", jroot[other])
-        elif el.kind in ("I", "IF") and okind == "0":
-            key = ("I", jroot[other])
+        key = key_of.get(a)
         if key is not None and key in key_to_group:
             g = key_to_group[key]
             group_of[a] = g
             r = reps[g]
+            el = els[p[0]]
             if el.kind in ("C", "CF"):
                 sr = els[integ[r][0]].signs[integ[r][1]]
                 usign[a] = float(el.signs[p[1]] * sr)

@@ -648,9 +648,7 @@ class BondGraph(_Container):
                 rel.append((ta[n:], pa, tb[n:], pb))
             self._bond_memo[id(cont)] = rel
         owner = cont.name
-        bonds_raw.extend(
-            [((prefix + ta, pa), (prefix + tb, pb), owner) for ta, pa, tb, pb in rel]
-        )
+        bonds_raw.extend([((prefix + ta, pa), (prefix + tb, pb), owner) for ta, pa, tb, pb in rel])
 
     def _memo_key(self, cont: Any, scope: dict[str, Any], symbolic: bool, depth: int) -> Any:
         """The key under which ``cont``'s resolved element values are memoised, or None."""

@@ -31,6 +31,7 @@ True
 from __future__ import annotations
 
 from collections.abc import Callable
+from itertools import chain
 from typing import Any
 
 import numpy as np
@@ -47,6 +48,7 @@ __all__ = [
     "source_value",
     "modulus_value",
     "apply_law",
+    "linear_one_ports",
     "STORAGE",
     "SOURCES",
 ]
@@ -511,6 +513,58 @@ class TwoPort(Law):
             d(F(b1), [E(b2)], lambda env, t, z, u, v=2 * b2, c=s1: c * env[v] / m(t, z, u))
 
 
+def linear_one_ports(elements: list[Any], ctx: Any) -> bool:
+    """:meth:`Law.linear` of many C, I and R one-ports at once, on arrays.
+
+    Only elements whose parameter (``K``, ``C``, ``I`` or ``R``) is a float, and no
+    inertia in flow coordinates. Returns False, emitting nothing, when one of them
+    would raise (a zero capacity or inertia, a zero resistance in conductance
+    causality): the caller then writes the elements one by one, so that the first
+    faulty element in name order is the one reported.
+    """
+    if not elements:
+        return True
+    kind = np.array([el.kind for el in elements])
+    port = [el.ports[0] for el in elements]
+    b = np.fromiter((el.bonds[p] for el, p in zip(elements, port, strict=True)), np.int64)
+    sg = np.fromiter((el.signs[p] for el, p in zip(elements, port, strict=True)), float)
+    val = np.fromiter(
+        (
+            el.params["R" if k == "R" else "I" if k == "I" else "K" if "K" in el.params else "C"]
+            for el, k in zip(elements, kind.tolist(), strict=True)
+        ),
+        float,
+    )
+    by = np.asarray(ctx.effort_by)[b]
+    sets = np.where(sg < 0, by == 1, by == 2)  # the element is the bond's tail when sg < 0
+    is_c, is_i, is_r = kind == "C", kind == "I", kind == "R"
+    stiff = is_c & np.fromiter(("K" in el.params for el in elements), bool, len(elements))
+    if np.any((is_c & ~stiff | is_i) & (val == 0.0)) or np.any(is_r & ~sets & (val == 0.0)):
+        return False
+    store = ~is_r
+    col = np.zeros(len(elements), dtype=np.int64)
+    col[store] = [
+        ctx.pidx[(el.name, p)]
+        for el, p, st in zip(elements, port, store.tolist(), strict=True)
+        if st
+    ]
+    with np.errstate(divide="ignore"):
+        coef = np.where(stiff | is_r, val, 1.0 / val)  # K, 1/C, 1/I or R
+    E, F = 2 * b, 2 * b + 1
+    # C integral: e = K z; C derivative: phi = dz/dt; I integral: f = s z / I; I
+    # derivative: e = dz/dt
+    ci, cd, ii, idv = is_c & sets, is_c & ~sets, is_i & ~sets, is_i & sets
+    ctx.H_block(E[ci], col[ci], coef[ci])
+    ctx.H_block(F[cd], ctx.col_d + col[cd], sg[cd])
+    ctx.H_block(F[ii], col[ii], sg[ii] * coef[ii])
+    ctx.H_block(E[idv], ctx.col_d + col[idv], np.ones(int(idv.sum())))
+    # R: e = R phi (resistance causality) or phi = e / R (conductance)
+    rs, rc = is_r & sets, is_r & ~sets
+    ctx.G_block(E[rs], F[rs], coef[rs] * sg[rs])
+    ctx.G_block(F[rc], E[rc], sg[rc] / np.where(rc, coef, 1.0)[rc])
+    return True
+
+
 class Junction(Law):
     """0 (common effort, ``sum s_i f_i = 0``) and 1 (common flow, ``sum s_i e_i = 0``)."""
 
@@ -541,15 +595,11 @@ class Junction(Law):
         """
         if not junctions:
             return
-        jid, bnd, sgn = [], [], []
-        for k, el in enumerate(junctions):
-            for p, b in el.bonds.items():
-                jid.append(k)
-                bnd.append(b)
-                sgn.append(el.signs[p])
-        jid_a = np.asarray(jid, dtype=np.int64)
-        b_a = np.asarray(bnd, dtype=np.int64)
-        s_a = np.asarray(sgn, dtype=float)
+        # an element's bonds and signs share their keys, in the same order
+        deg = np.fromiter((len(el.bonds) for el in junctions), np.int64, len(junctions))
+        jid_a = np.repeat(np.arange(len(junctions), dtype=np.int64), deg)
+        b_a = np.fromiter(chain.from_iterable(el.bonds.values() for el in junctions), np.int64)
+        s_a = np.fromiter(chain.from_iterable(el.signs.values() for el in junctions), float)
         by = effort_by[b_a]
         sets = ((by == 1) & (s_a < 0)) | ((by == 2) & (s_a > 0))
         zero = np.array([el.kind == "0" for el in junctions])[jid_a]
