@@ -24,7 +24,7 @@ import re
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -241,6 +241,7 @@ def connect(
     detectors: dict[str, str] = {}
     dets = {n for n, el in elements.items() if el.kind in ("De", "Df")}
     junction = ("0", "1")
+    get = elements.get
     for raw_t, raw_h, _owner in bonds_raw:
         te, tp = raw_t
         he, hp = raw_h
@@ -251,26 +252,32 @@ def connect(
         ):
             continue
         idx = len(bonds)
-        ends = []
-        for elem, port in raw_t, raw_h:
-            el = elements.get(elem)
-            if el is not None:  # the common cases, checked without building messages
-                if el.kind in junction:
-                    if port is None or port == "":
-                        ends.append((el, f"#{idx}"))  # a new junction port
-                        continue
-                elif port is None and len(el.ports) == 1:
-                    port = el.ports[0]
-                if port is not None and port in el.ports and port not in el.bonds:
-                    ends.append((el, port))
-                    continue
-            _bad_end(elements, elem, port, raw_t, raw_h)
-        (tel, tport), (hel, hport) = ends
-        bonds.append(Bond(idx, (te, tport), (he, hport)))
-        tel.bonds[tport] = idx
-        tel.signs[tport] = -1
-        hel.bonds[hport] = idx
-        hel.signs[hport] = +1
+        # the common cases (a junction's new port, a free named or single port) are
+        # checked without building messages; _bad_end explains the others
+        tel, hel = get(te), get(he)
+        if tel is None:
+            _bad_end(elements, te, tp, raw_t, raw_h)
+        if tel.kind in junction and (tp is None or tp == ""):
+            tp = f"#{idx}"
+        else:
+            if tp is None and len(tel.ports) == 1 and tel.kind not in junction:
+                tp = tel.ports[0]
+            if tp is None or tp not in tel.ports or tp in tel.bonds:
+                _bad_end(elements, te, tp, raw_t, raw_h)
+        if hel is None:
+            _bad_end(elements, he, hp, raw_t, raw_h)
+        if hel.kind in junction and (hp is None or hp == ""):
+            hp = f"#{idx}"
+        else:
+            if hp is None and len(hel.ports) == 1 and hel.kind not in junction:
+                hp = hel.ports[0]
+            if hp is None or hp not in hel.ports or hp in hel.bonds:
+                _bad_end(elements, he, hp, raw_t, raw_h)
+        bonds.append(Bond(idx, (te, tp), (he, hp)))
+        tel.bonds[tp] = idx
+        tel.signs[tp] = -1
+        hel.bonds[hp] = idx
+        hel.signs[hp] = +1
     for el in elements.values():
         if el.kind in junction:
             if not el.bonds:
@@ -322,7 +329,7 @@ def _detector_bond(
 
 def _bad_end(
     elements: dict[str, FlatElement], elem: str, port: str | None, raw_t: tuple, raw_h: tuple
-) -> None:
+) -> NoReturn:
     """Raise the :class:`~flexlink.errors.ConnectionError_` of a bond end that does not fit."""
     bond_txt = _bond_text(raw_t, raw_h)
     if elem not in elements:

@@ -479,7 +479,8 @@ class BondGraph(_Container):
         self._all_gains: dict[str, float] = {}  # output gains, capsule outputs prefixed
         self._param_memo: dict[Any, list[dict[str, Any]]] = {}
         self._bond_memo: dict[int, list] = {}
-        self._key_memo: dict[int, list[str]] = {}
+        self._key_memo: dict[int, list] = {}
+        self._port_memo: dict[tuple[int, str], tuple[str, str | None]] = {}
         self._signal_elements: list[FlatElement] = []
         try:
             self._flatten_into(
@@ -488,6 +489,7 @@ class BondGraph(_Container):
             signal_elements = self._signal_elements
         finally:
             self._param_memo, self._bond_memo, self._key_memo = {}, {}, {}
+            self._port_memo = {}
             self._signal_elements = []
         flat = connect(self.name, elements, bonds_raw, outputs, symbolic)
         flat.set_name_keys(keys)
@@ -607,27 +609,34 @@ class BondGraph(_Container):
         # scope: copies in a chain with the same scope resolve them once
         memo_key = self._memo_key(cont, scope, symbolic, depth)
         memo = self._param_memo.get(memo_key) if memo_key is not None else None
-        local_keys = self._key_memo.get(id(cont))
-        if local_keys is None:
-            local_keys = self._key_memo[id(cont)] = [natural_key(n) for n in cont._elements]
+        tmpl = self._key_memo.get(id(cont))
+        if tmpl is None:  # name, definition, natural key of each element of cont
+            tmpl = self._key_memo[id(cont)] = [
+                (name, ed, natural_key(name)) for name, ed in cont._elements.items()
+            ]
+        if memo is not None:  # a copy of a capsule already expanded in the same scope
+            for (name, ed, lkey), params in zip(tmpl, memo, strict=True):
+                full = prefix + name
+                if full in elements:
+                    raise ModelError(f"duplicate element name {full!r} after expanding capsules")
+                elements[full] = FlatElement(full, ed.kind, dict(params), list(ed.port_names))
+                keys[full] = kprefix + lkey
+            return
         resolved = []
-        for (name, ed), lkey in zip(cont._elements.items(), local_keys, strict=True):
+        for name, ed, lkey in tmpl:
             full = prefix + name
-            if memo is not None:
-                params = dict(memo[len(resolved)])
-            else:
-                params = {
-                    k: self._element_value(ed.kind, k, v, scope, full, symbolic)
-                    for k, v in ed.params.items()
-                }
+            params = {
+                k: self._element_value(ed.kind, k, v, scope, full, symbolic)
+                for k, v in ed.params.items()
+            }
             resolved.append(params)
             if full in elements:
                 raise ModelError(f"duplicate element name {full!r} after expanding capsules")
             el = elements[full] = FlatElement(full, ed.kind, params, list(ed.port_names))
             keys[full] = kprefix + lkey
-            if memo is None and not _plain_values(params):
+            if not _plain_values(params):
                 self._signal_elements.append(el)
-        if memo is None and memo_key is not None and all(map(_plain_values, resolved)):
+        if memo_key is not None and all(map(_plain_values, resolved)):
             self._param_memo[memo_key] = [dict(p) for p in resolved]
 
     def _flatten_bonds(self, cont: _Container, prefix: str, bonds_raw: list) -> None:
@@ -687,6 +696,10 @@ class BondGraph(_Container):
         name, port = _split_ref(ref)
         if name in cont._instances:
             cap = cont._instances[name].capsule
+            memo = getattr(self, "_port_memo", None)
+            hit = memo.get((id(cap), port)) if memo is not None else None
+            if hit is not None:  # the port resolved before (in another copy)
+                return prefix + name + "." + hit[0], hit[1]
             if port is None:
                 raise ConnectionError_(
                     f"bond to capsule instance {prefix + name!r} must name a port "
@@ -701,7 +714,11 @@ class BondGraph(_Container):
                 raise ConnectionError_(
                     f"capsule {cap.name!r}: port {port!r} is not exposed to an internal element"
                 )
-            return self._resolve_end(cap, prefix + name + ".", cap._exposed[port])
+            inner = prefix + name + "."
+            end = self._resolve_end(cap, inner, cap._exposed[port])
+            if memo is not None:
+                memo[(id(cap), port)] = (end[0][len(inner) :], end[1])
+            return end
         return prefix + name, port
 
     # -- equations --------------------------------------------------------------
