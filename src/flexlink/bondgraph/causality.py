@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import CausalityError
-from .flat import FlatGraph, no_gc
+from .flat import FlatElement, FlatGraph, no_gc
 
 __all__ = ["Causality", "assign_causality"]
 
@@ -125,38 +125,46 @@ class _Scap:
     """The state of one SCAP run: per-bond causality, the queue and the undo log.
 
     Only junctions, two-ports and sources constrain causality, so only they are
-    queued and checked. A junction end is stored as ``(bond, special)``: ``special``
-    is the causality value with which the bond imposes the junction's common
-    variable (the flow of a 1-junction, the effort of a 0-junction), so checking a
-    junction is counting, per end, a free bond or that value.
+    queued and checked, by their index in name order. A junction end is stored as
+    ``(bond, special)``: ``special`` is the causality value with which the bond
+    imposes the junction's common variable (the flow of a 1-junction, the effort of
+    a 0-junction), so checking a junction is counting, per end, a free bond or that
+    value.
     """
 
-    def __init__(self, g: FlatGraph, names: list[str], kinds: list[str]):
-        els = g.elements
+    def __init__(self, g: FlatGraph, ordered: list[FlatElement]):
         bonds = g.bonds
+        nb = len(bonds)
         self.g = g
-        self.cause = bytearray(len(bonds))  # _FREE / _TAIL / _HEAD per bond
+        self.cause = bytearray(nb)  # _FREE / _TAIL / _HEAD per bond
         self.tails = tails = [bd.tail for bd in bonds]
-        self.constrained = [n for n, k in zip(names, kinds, strict=True) if k in _CONSTRAINED]
-        constrained = set(self.constrained)
-        self.tail_el = [t[0] if t[0] in constrained else None for t in tails]
-        self.head_el = [bd.head[0] if bd.head[0] in constrained else None for bd in bonds]
-        # junctions: (1-junction?, [(bond, special)]) in bond order
-        self.junctions: dict[str, tuple[bool, list[tuple[int, int]]]] = {}
-        for n in self.constrained:
-            el = els[n]
-            if el.kind == "1":
-                self.junctions[n] = (
-                    True,
-                    [(b, _TAIL if tails[b] == (n, p) else _HEAD) for p, b in el.bonds.items()],
-                )
-            elif el.kind == "0":
-                self.junctions[n] = (
-                    False,
-                    [(b, _HEAD if tails[b] == (n, p) else _TAIL) for p, b in el.bonds.items()],
-                )
+        self.cons = cons = [el for el in ordered if el.kind in _CONSTRAINED]
+        self.names = [el.name for el in cons]
+        # the constrained element at each bond's tail and head (-1: none)
+        self.tail_c = tail_c = [-1] * nb
+        self.head_c = head_c = [-1] * nb
+        # per constrained element: its junction ends [(bond, special)] in bond order
+        # (None for a two-port or a source)
+        self.jends: list[list[tuple[int, int]] | None] = [None] * len(cons)
+        self.jone: list[bool] = [False] * len(cons)
+        for i, el in enumerate(cons):
+            n = el.name
+            for p, b in el.bonds.items():
+                if tails[b] == (n, p):
+                    tail_c[b] = i
+                else:
+                    head_c[b] = i
+            if el.kind == "1" or el.kind == "0":
+                one = self.jone[i] = el.kind == "1"
+                at, away = (_TAIL, _HEAD) if one else (_HEAD, _TAIL)
+                self.jends[i] = [
+                    (b, at if tails[b] == (n, p) else away) for p, b in el.bonds.items()
+                ]
+        for b, bd in enumerate(bonds):  # an element bonded to itself is at both ends
+            if bd.tail[0] == bd.head[0] and tail_c[b] >= 0:
+                head_c[b] = tail_c[b]
         self.log: list[int] = []
-        self.queue: list[str] = []
+        self.queue: list[int] = []
 
     # -- assigning -------------------------------------------------------------
     def is_setter(self, b: int, elem: str, port: str) -> bool | None:
@@ -171,10 +179,10 @@ class _Scap:
         """Give the free bond ``b`` the causality ``want``; queue its constrained ends."""
         self.cause[b] = want
         self.log.append(b)
-        t, h = self.tail_el[b], self.head_el[b]
-        if t is not None:
+        t, h = self.tail_c[b], self.head_c[b]
+        if t >= 0:
             self.queue.append(t)
-        if h is not None:
+        if h >= 0:
             self.queue.append(h)
 
     def assign_end(self, b: int, at_tail: bool, elem: str, sets: bool) -> None:
@@ -211,12 +219,12 @@ class _Scap:
             return False
 
     # -- checking --------------------------------------------------------------
-    def check(self, elem: str) -> None:
-        j = self.junctions.get(elem)
-        if j is None:
-            self.check_other(elem)
+    def check(self, i: int) -> None:
+        """Check constrained element ``i``: propagate what it forces, or raise a conflict."""
+        ends = self.jends[i]
+        if ends is None:
+            self.check_other(i)
             return
-        one, ends = j
         cause = self.cause
         n_special = n_free = 0
         for b, sp in ends:
@@ -227,15 +235,15 @@ class _Scap:
                 n_special += 1
         if n_special == 1:
             if n_free:  # every other bond takes the junction's common variable
-                log, queue, tail_el, head_el = self.log, self.queue, self.tail_el, self.head_el
+                log, queue, tail_c, head_c = self.log, self.queue, self.tail_c, self.head_c
                 for b, sp in ends:
                     if cause[b] == _FREE:  # self.set(b, _TAIL + _HEAD - sp), inlined
                         cause[b] = _TAIL + _HEAD - sp
                         log.append(b)
-                        t, h = tail_el[b], head_el[b]
-                        if t is not None:
+                        t, h = tail_c[b], head_c[b]
+                        if t >= 0:
                             queue.append(t)
-                        if h is not None:
+                        if h >= 0:
                             queue.append(h)
             return
         if n_special == 0:
@@ -246,24 +254,29 @@ class _Scap:
                         return
             if n_free:
                 return
-            k = "1" if one else "0"
+        self.junction_conflict(i, n_special)
+
+    def junction_conflict(self, i: int, n_special: int) -> None:
+        elem, ends, cause = self.names[i], self.jends[i] or [], self.cause
+        k = "1" if self.jone[i] else "0"
+        if n_special == 0:
             what = "effort" if k == "0" else "flow"
             names = ", ".join(repr(self.others(elem, b)) for b, _ in ends)
             raise _Conflict(f"{k}-junction {elem!r}: nothing imposes the {what} ({names})")
-        k = "1" if one else "0"
         names = ", ".join(repr(self.others(elem, b)) for b, sp in ends if cause[b] == sp)
         what = "impose the effort" if k == "0" else "impose the flow"
         raise _Conflict(f"{k}-junction {elem!r}: {names} all {what}")
 
-    def may_act(self, elem: str) -> bool:
-        """Whether checking ``elem`` before any of its bonds is assigned could do anything
+    def may_act(self, i: int) -> bool:
+        """Whether checking ``i`` before any of its bonds is assigned could do anything
         (a junction with one bond only: that bond imposes its variable)."""
-        j = self.junctions.get(elem)
-        return j is not None and len(j[1]) == 1
+        ends = self.jends[i]
+        return ends is not None and len(ends) == 1
 
-    def check_other(self, elem: str) -> None:
+    def check_other(self, i: int) -> None:
         """Check a two-port or a source."""
-        el = self.g.elements[elem]
+        el = self.cons[i]
+        elem = el.name
         k = el.kind
         if k in ("TF", "MTF", "GY", "MGY"):
             p1, p2 = el.ports[0], el.ports[1]
@@ -314,27 +327,29 @@ class _Scap:
         Counted on arrays over the bonds' ends. A junction bonded to itself (one port,
         both ends) is left to the element-by-element check (returns False).
         """
-        if not self.junctions:
+        nc = len(self.cons)
+        if nc == 0:
             return True
-        jid = {n: k for k, n in enumerate(self.junctions)}
-        one = np.array([j[0] for j in self.junctions.values()])
-        tj = np.array([-1 if t is None else jid.get(t, -1) for t in self.tail_el], dtype=np.int64)
-        hj = np.array([-1 if h is None else jid.get(h, -1) for h in self.head_el], dtype=np.int64)
-        if np.any((tj >= 0) & (tj == hj)):
+        is_j = np.array([e is not None for e in self.jends] + [False])  # [-1]: no element
+        one = np.array(self.jone + [False])
+        tc = np.asarray(self.tail_c, dtype=np.int64)
+        hc = np.asarray(self.head_c, dtype=np.int64)
+        if np.any((tc >= 0) & (tc == hc)):
             return False
         cause = np.frombuffer(self.cause, dtype=np.uint8)
-        count = np.zeros(len(one), dtype=np.int64)
-        for ends, at_tail in ((tj, True), (hj, False)):
-            on = ends >= 0
+        count = np.zeros(nc + 1, dtype=np.int64)
+        for ends, at_tail in ((tc, True), (hc, False)):
+            on = is_j[ends]
             j, c = ends[on], cause[on]
             # a bond imposes a 1-junction's flow when the junction sets its effort
             special = np.where(one[j] == at_tail, _TAIL, _HEAD)
-            count += np.bincount(j, weights=c == special, minlength=len(one)).astype(np.int64)
-        return bool(np.all(count == 1) and not np.any(cause == _FREE))
+            count += np.bincount(j, weights=c == special, minlength=nc + 1).astype(np.int64)
+        return bool(np.all(count[:nc][is_j[:nc]] == 1) and not np.any(cause == _FREE))
 
 
-def _raise_conflicts(scap: _Scap, elems: list[str]) -> None:
-    """Propagate from ``elems``; a conflict is a :class:`CausalityError`."""
+def _raise_conflicts(scap: _Scap, elems: list[int]) -> None:
+    """Propagate from the constrained elements ``elems``; a conflict is a
+    :class:`CausalityError`."""
     try:
         scap.queue.extend(elems)
         scap.run()
@@ -343,29 +358,29 @@ def _raise_conflicts(scap: _Scap, elems: list[str]) -> None:
 
 
 def _assign(g: FlatGraph) -> Causality:
-    names = g.names
+    ordered = g.in_order()
     els = g.elements
-    sources, storage, resistors, others = [], [], [], []
-    lists = {"Se": sources, "Sf": sources, "MSe": sources, "MSf": sources, "R": resistors}
-    lists.update({"RF": resistors, "C": storage, "I": storage, "CF": storage, "IF": storage})
-    lists.update({k: others for k in ("0", "1", "TF", "GY", "MTF", "MGY")})
-    kinds = [els[n].kind for n in names]
-    for n, k in zip(names, kinds, strict=True):
-        lst = lists.get(k)
-        if lst is not None:
-            lst.append((n, k))
-    scap = _Scap(g, names, kinds)
+    scap = _Scap(g, ordered)
     cause = scap.cause
+    storage = [el for el in ordered if el.kind in ("C", "I", "CF", "IF")]
     # 1. sources, one by one; then junction/TF/GY propagation of anything already
     # forced (an element none of whose bonds is assigned has nothing to propagate)
-    for name, _k in sources:
-        _raise_conflicts(scap, [name])
-    touched = {scap.tail_el[b] for b in scap.log} | {scap.head_el[b] for b in scap.log}
-    _raise_conflicts(scap, [n for n, _k in others if n in touched or scap.may_act(n)])
+    for i, el in enumerate(scap.cons):
+        if el.kind in ("Se", "Sf", "MSe", "MSf"):
+            _raise_conflicts(scap, [i])
+    touched = {scap.tail_c[b] for b in scap.log} | {scap.head_c[b] for b in scap.log}
+    _raise_conflicts(
+        scap,
+        [
+            i
+            for i, el in enumerate(scap.cons)
+            if el.kind in ("0", "1", "TF", "GY", "MTF", "MGY") and (i in touched or scap.may_act(i))
+        ],
+    )
     # 2. storage, preferred integral causality
-    for name, k in storage:
-        el = els[name]
-        integral_sets = k in ("C", "CF")  # C sets effort; I sets flow
+    for el in storage:
+        name = el.name
+        integral_sets = el.kind in ("C", "CF")  # C sets effort; I sets flow
         for port in el.ports:
             b = el.bonds[port]
             if cause[b] != _FREE:
@@ -379,10 +394,10 @@ def _assign(g: FlatGraph) -> Causality:
     # 3. resistors: ports whose law cannot be inverted (zero resistance) first, since
     # they need resistance causality; then the others in name order
     zero_r, other_r = [], []
-    for name, _k in resistors:
-        el = els[name]
-        for i, port in enumerate(el.ports):
-            (zero_r if _zero_resistance(el, i) else other_r).append((name, port))
+    for el in ordered:
+        if el.kind == "R" or el.kind == "RF":
+            for i, port in enumerate(el.ports):
+                (zero_r if _zero_resistance(el, i) else other_r).append((el.name, port))
     for name, port in zero_r + other_r:
         b = els[name].bonds[port]
         if cause[b] != _FREE:
@@ -392,30 +407,30 @@ def _assign(g: FlatGraph) -> Causality:
     # 4. anything left (junction structure loops)
     b = cause.find(_FREE)
     while b >= 0:
-        el, port = g.bonds[b].tail
-        if not scap.attempt(b, el, port, True) and not scap.attempt(b, el, port, False):
+        elem, port = g.bonds[b].tail
+        if not scap.attempt(b, elem, port, True) and not scap.attempt(b, elem, port, False):
             raise CausalityError(
                 f"causal conflict on bond {_label(g, b, 't')} -> {_label(g, b, 'h')}"
             )
         b = cause.find(_FREE, b + 1)
     # final consistency check of every constrained element (the junctions at once:
     # element by element, in name order, only to name a conflict)
+    nc = len(scap.cons)
     if scap.junctions_settled():
-        _raise_conflicts(scap, [n for n in reversed(scap.constrained) if n not in scap.junctions])
+        _raise_conflicts(scap, [i for i in reversed(range(nc)) if scap.jends[i] is None])
     else:
-        for name in scap.constrained:
-            _raise_conflicts(scap, [name])
+        for i in range(nc):
+            _raise_conflicts(scap, [i])
     return _result(g, storage, cause)
 
 
-def _result(g: FlatGraph, storage: list[tuple[str, str]], cause: bytearray) -> Causality:
+def _result(g: FlatGraph, storage: list[FlatElement], cause: bytearray) -> Causality:
     result = Causality(g, np.frombuffer(bytes(cause), dtype=np.int8).copy())
     integral, derivative = result.integral, result.derivative
-    els = g.elements
-    for name, k in storage:
-        el = els[name]
+    for el in storage:
+        capacitive = el.kind in ("C", "CF")
         for port in el.ports:
             # the element is the bond's tail when its port's sign is -1
             sets = cause[el.bonds[port]] == (_TAIL if el.signs[port] < 0 else _HEAD)
-            (integral if sets == (k in ("C", "CF")) else derivative).append((name, port))
+            (integral if sets == capacitive else derivative).append((el.name, port))
     return result

@@ -76,6 +76,7 @@ class Assembly:
     # identity except on inertias in flow coordinates (blocks of their mass matrices)
     T: Any = None
     flow_coords: frozenset[str] = frozenset()
+    port_elements: list[Any] = field(default_factory=list)  # the element of each port
 
 
 class _LinearContext:
@@ -155,19 +156,21 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
     bonds = flat.bonds
     nb = len(bonds)
     nv = 2 * nb
-    names = flat.names
+    ordered = flat.in_order()
     ports: list[tuple[str, str]] = []
-    for n in names:
-        el = els[n]
+    port_elements = []
+    for el in ordered:
         if el.kind in STORAGE:
             if len(el.ports) == 1:
-                ports.append((n, el.ports[0]))
+                ports.append((el.name, el.ports[0]))
+                port_elements.append(el)
             else:
-                ports.extend((n, p) for p in el.ports)
+                ports.extend((el.name, p) for p in el.ports)
+                port_elements.extend([el] * len(el.ports))
     pidx = dict(zip(ports, range(len(ports)), strict=True))
     s = len(ports)
     # a source of constant value 0 is a constraint (a clamp, a free end), not an input
-    input_sources = [n for n in names if els[n].kind in SOURCES and not is_zero_source(els[n])]
+    input_sources = [el.name for el in ordered if el.kind in SOURCES and not is_zero_source(el)]
     inputs = []
     for n in input_sources:
         v = els[n].params.get("effort", els[n].params.get("flow"))
@@ -218,17 +221,17 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
         ctx.time_varying,
         _energy_map(els, pidx, s, flow_coords),
         flow_coords,
+        port_elements,
     )
 
 
 def _write_laws(flat: FlatGraph, ctx: _LinearContext) -> None:
     """Every element's causal relations into ``ctx``: junctions and plain C, I and R
     one-ports on arrays, the others one by one (in name order)."""
-    els = flat.elements
     junctions, one_ports, others = [], [], []
     flow_coords = ctx.flow_coords
-    for n in flat.names:
-        el = els[n]
+    ordered = flat.in_order()
+    for el in ordered:
         k = el.kind
         if k == "0" or k == "1":
             junctions.append(el)
@@ -238,12 +241,12 @@ def _write_laws(flat: FlatGraph, ctx: _LinearContext) -> None:
             p = el.params
             if k == "C" and "K" in p:
                 key = "K"
-            if type(p.get(key)) is float and n not in flow_coords:
+            if type(p.get(key)) is float and el.name not in flow_coords:
                 one_ports.append(el)
                 continue
         others.append(el)
     if not linear_one_ports(one_ports, ctx):  # one of them is faulty: report the first
-        others = [els[n] for n in flat.names if els[n].kind not in ("0", "1")]
+        others = [el for el in ordered if el.kind not in ("0", "1")]
     for el in others:
         LAWS[el.kind].linear(el, ctx)
     Junction.linear_all(junctions, ctx.effort_by, ctx)
@@ -441,7 +444,7 @@ def _linearize_linear(
     _eliminate_dependent(asm, red)
     _merge(flat, red)
     A, B, keep = _state_matrices(red, P, asm.n_z, asm.n_u)
-    names, merged, absorbed = _state_names(flat, red)
+    names, merged, absorbed = _state_names(asm, red)
     C, D, out_names = _outputs(asm, red, A, B, outputs, keep)
     A, B, C, names, constant = _drop_constant_states(A, B, C, names, keep)
     if len(names) <= 400 or not sp.issparse(A):  # small models dense
@@ -522,21 +525,24 @@ class _Reduction:
         return self.to_x(sp.csr_matrix(rows_dep) @ self.Qd)
 
 
-def _rate_selection(els: Mapping[str, Any], ports: list[tuple[str, str]], n_var: int, co: bool):
-    """Rows selecting, per storage port, the variable it receives (signed).
+def _rate_selection(asm: Assembly, idx: np.ndarray, co: bool) -> sp.csr_matrix:
+    """Rows selecting, per storage port ``idx`` (formal-state indices), the variable it
+    receives (signed).
 
     ``co=False``: the rate of its energy variable (flow of a C port, effort of an I
     port) -- integral ports; ``co=True``: its received co-energy variable (effort
     of a C port, flow of an I port) -- derivative ports.
     """
-    n = len(ports)
-    b = np.fromiter((els[name].bonds[port] for name, port in ports), np.int64, n)
-    sg = np.fromiter((els[name].signs[port] for name, port in ports), float, n)
-    cap = np.fromiter((els[name].kind in ("C", "CF") for name, _ in ports), bool, n)
+    n = len(idx)
+    pel, ports = asm.port_elements, asm.ports
+    sel = [(pel[i], ports[i][1]) for i in idx.tolist()]
+    b = np.fromiter((el.bonds[port] for el, port in sel), np.int64, n)
+    sg = np.fromiter((el.signs[port] for el, port in sel), float, n)
+    cap = np.fromiter((el.kind in ("C", "CF") for el, _ in sel), bool, n)
     flow = cap != co  # C rate: its flow; I co-energy: its flow (signed)
     cols = np.where(flow, 2 * b + 1, 2 * b)
     vals = np.where(flow, sg, 1.0)
-    return sp.csr_matrix((vals, (np.arange(n), cols)), shape=(n, n_var))
+    return sp.csr_matrix((vals, (np.arange(n), cols)), shape=(n, asm.Z.shape[0]))
 
 
 def _integral_rates(asm: Assembly, red: _Reduction) -> sp.csc_matrix:
@@ -544,7 +550,7 @@ def _integral_rates(asm: Assembly, red: _Reduction) -> sp.csc_matrix:
     s, m = asm.n_z, asm.n_u
     if not red.integ:
         return sp.csc_matrix((0, 2 * s + m))
-    sel = _rate_selection(asm.flat.elements, red.integ, asm.Z.shape[0], co=False)
+    sel = _rate_selection(asm, red.ii, co=False)
     return (sel @ asm.Z).tocsc()
 
 
@@ -563,7 +569,7 @@ def _eliminate_dependent(asm: Assembly, red: _Reduction) -> None:
     els = asm.flat.elements
     pidx = asm.port_index
     dep, nd = red.dep, len(red.dep)
-    sel = _rate_selection(els, dep, asm.Z.shape[0], co=True)
+    sel = _rate_selection(asm, red.di, co=True)
     law_r, law_c, law_v = [], [], []
     fm_cache: dict[str, np.ndarray] = {}
     inv_cache: dict = {}
@@ -714,13 +720,13 @@ def _state_matrices(
 
 
 def _state_names(
-    flat: FlatGraph, red: _Reduction
+    asm: Assembly, red: _Reduction
 ) -> tuple[list[str], dict[str, list[str]], list[str]]:
     """State names (the representative port of each group), merged and absorbed ports."""
-    els = flat.elements
+    pel, pidx = asm.port_elements, asm.port_index
 
     def nm(p: tuple[str, str]) -> str:
-        el = els[p[0]]
+        el = pel[pidx[p]]
         return state_name(el.kind, p[0], p[1], len(el.ports) == 1)
 
     members_of: dict[int, list[tuple[str, str]]] = {}
@@ -728,8 +734,11 @@ def _state_names(
         for x in range(len(red.integ)):
             if red.reps[red.group_of[x]] != x:
                 members_of.setdefault(red.group_of[x], []).append(red.integ[x])
-    integ = red.integ
-    names = [nm(integ[a]) for a in red.reps]
+    integ, ii = red.integ, red.ii.tolist()
+    names = []
+    for a in red.reps:
+        el, (name, port) = pel[ii[a]], integ[a]
+        names.append(state_name(el.kind, name, port, len(el.ports) == 1))
     merged = {names[g]: [nm(q) for q in members] for g, members in sorted(members_of.items())}
     return names, merged, [nm(q) for q in red.dep]
 

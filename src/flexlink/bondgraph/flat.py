@@ -88,19 +88,28 @@ class FlatGraph:
     @property
     def names(self) -> list[str]:
         """Element names in natural order (``beam.9`` before ``beam.10``), computed once."""
-        cached = self.__dict__.get("_names")
+        return [el.name for el in self.in_order()]
+
+    def in_order(self) -> list[FlatElement]:
+        """The elements in the natural order of their names, computed once (a copy).
+
+        Iterating these beats looking each name up: in a graph of 500,000 elements the
+        lookups miss the cache about ten times slower than the iteration.
+        """
+        cached = self.__dict__.get("_in_order")
         if cached is None or len(cached) != len(self.elements):
+            elements = list(self.elements.values())
             keys = self.__dict__.get("_name_keys")
-            if keys is None or len(keys) != len(self.elements):
-                cached = sorted(self.elements, key=natural_key)
-            else:
-                cached = sorted(self.elements, key=keys.__getitem__)
-            self.__dict__["_names"] = cached
+            if keys is None or len(keys) != len(elements):
+                keys = [natural_key(el.name) for el in elements]
+            order = sorted(range(len(elements)), key=keys.__getitem__)
+            cached = self.__dict__["_in_order"] = [elements[i] for i in order]
         return list(cached)
 
-    def set_name_keys(self, keys: dict[str, str]) -> None:
-        """Give the :func:`natural_key` of every element name (the builder composes them
-        from its capsules' names instead of parsing each flat name)."""
+    def set_name_keys(self, keys: list[str]) -> None:
+        """Give the :func:`natural_key` of every element name, in the order of
+        :attr:`elements` (the builder composes them from its capsules' names instead of
+        parsing each flat name)."""
         self.__dict__["_name_keys"] = keys
 
     @property

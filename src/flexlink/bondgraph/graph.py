@@ -475,7 +475,7 @@ class BondGraph(_Container):
         elements: dict[str, FlatElement] = {}
         bonds_raw: list[tuple[tuple[str, str | None], tuple[str, str | None], str]] = []
         outputs: dict[str, tuple[str, str]] = {}
-        keys: dict[str, str] = {}  # element -> natural_key(element), built piecewise
+        keys: list[str] = []  # natural_key of each element, built piecewise
         self._all_gains: dict[str, float] = {}  # output gains, capsule outputs prefixed
         self._param_memo: dict[Any, list[dict[str, Any]]] = {}
         self._bond_memo: dict[int, list] = {}
@@ -551,7 +551,7 @@ class BondGraph(_Container):
         kprefix: str,
         scope: dict[str, Any],
         elements: dict[str, FlatElement],
-        keys: dict[str, str],
+        keys: list[str],
         bonds_raw: list,
         outputs: dict,
         symbolic: bool,
@@ -600,7 +600,7 @@ class BondGraph(_Container):
         kprefix: str,
         scope: dict[str, Any],
         elements: dict[str, FlatElement],
-        keys: dict[str, str],
+        keys: list[str],
         symbolic: bool,
         depth: int,
     ) -> None:
@@ -620,7 +620,7 @@ class BondGraph(_Container):
                 if full in elements:
                     raise ModelError(f"duplicate element name {full!r} after expanding capsules")
                 elements[full] = FlatElement(full, ed.kind, dict(params), list(ed.port_names))
-                keys[full] = kprefix + lkey
+                keys.append(kprefix + lkey)
             return
         resolved = []
         for name, ed, lkey in tmpl:
@@ -633,7 +633,7 @@ class BondGraph(_Container):
             if full in elements:
                 raise ModelError(f"duplicate element name {full!r} after expanding capsules")
             el = elements[full] = FlatElement(full, ed.kind, params, list(ed.port_names))
-            keys[full] = kprefix + lkey
+            keys.append(kprefix + lkey)
             if not _plain_values(params):
                 self._signal_elements.append(el)
         if memo_key is not None and all(map(_plain_values, resolved)):
