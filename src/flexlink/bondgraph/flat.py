@@ -244,14 +244,14 @@ def connect(
     """The :class:`FlatGraph` of ``elements`` joined by ``bonds_raw``, every connection checked.
 
     ``bonds_raw`` holds ``((tail element, port or None), (head element, port or None),
-    owner)``; a junction gets one new port (``#index``) per bond.
+    owner, tail FlatElement or None, head FlatElement or None)`` (the elements as
+    looked up in ``elements``); a junction gets one new port (``#index``) per bond.
     """
     bonds: list[Bond] = []
     detectors: dict[str, str] = {}
     dets = {n for n, el in elements.items() if el.kind in ("De", "Df")}
     junction = ("0", "1")
-    get = elements.get
-    for raw_t, raw_h, _owner in bonds_raw:
+    for raw_t, raw_h, _owner, tel, hel in bonds_raw:
         te, tp = raw_t
         he, hp = raw_h
         if (
@@ -263,7 +263,6 @@ def connect(
         idx = len(bonds)
         # the common cases (a junction's new port, a free named or single port) are
         # checked without building messages; _bad_end explains the others
-        tel, hel = get(te), get(he)
         if tel is None:
             _bad_end(elements, te, tp, raw_t, raw_h)
         if tel.kind in junction and (tp is None or tp == ""):

@@ -473,7 +473,7 @@ class BondGraph(_Container):
             for k, v in self._params.items():
                 scope[k] = resolve_value(v, scope, f"parameter {k!r}", symbolic=False)
         elements: dict[str, FlatElement] = {}
-        bonds_raw: list[tuple[tuple[str, str | None], tuple[str, str | None], str]] = []
+        bonds_raw: list[tuple] = []  # (tail, head, owner, tail element, head element)
         outputs: dict[str, tuple[str, str]] = {}
         keys: list[str] = []  # natural_key of each element, built piecewise
         self._all_gains: dict[str, float] = {}  # output gains, capsule outputs prefixed
@@ -587,7 +587,7 @@ class BondGraph(_Container):
                 symbolic,
                 depth + 1,
             )
-        self._flatten_bonds(cont, prefix, bonds_raw)
+        self._flatten_bonds(cont, prefix, elements, bonds_raw)
         for oname, (el, var) in cont._outputs.items():
             outputs[prefix + oname] = (prefix + el, var)
         for oname, gain in cont._gains.items():
@@ -639,11 +639,16 @@ class BondGraph(_Container):
         if memo_key is not None and all(map(_plain_values, resolved)):
             self._param_memo[memo_key] = [dict(p) for p in resolved]
 
-    def _flatten_bonds(self, cont: _Container, prefix: str, bonds_raw: list) -> None:
-        """The bonds of ``cont`` between flat element ports.
+    def _flatten_bonds(
+        self, cont: _Container, prefix: str, elements: dict[str, FlatElement], bonds_raw: list
+    ) -> None:
+        """The bonds of ``cont`` between flat element ports, with the end elements.
 
         A capsule's bond ends resolve to the same names under every prefix: they are
         resolved (and checked, with messages naming the instance) for its first copy.
+        The end elements are looked up here, just after they were made, while the
+        lookups still hit the cache (:func:`~flexlink.bondgraph.flat.connect` would
+        look 500,000 names up cold in a large chain).
         """
         rel = self._bond_memo.get(id(cont))
         if rel is None:
@@ -657,7 +662,10 @@ class BondGraph(_Container):
                 rel.append((ta[n:], pa, tb[n:], pb))
             self._bond_memo[id(cont)] = rel
         owner = cont.name
-        bonds_raw.extend([((prefix + ta, pa), (prefix + tb, pb), owner) for ta, pa, tb, pb in rel])
+        get = elements.get
+        for ta, pa, tb, pb in rel:
+            t, h = prefix + ta, prefix + tb
+            bonds_raw.append(((t, pa), (h, pb), owner, get(t), get(h)))
 
     def _memo_key(self, cont: Any, scope: dict[str, Any], symbolic: bool, depth: int) -> Any:
         """The key under which ``cont``'s resolved element values are memoised, or None."""
