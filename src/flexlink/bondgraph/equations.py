@@ -228,9 +228,11 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
 def _write_laws(flat: FlatGraph, ctx: _LinearContext) -> None:
     """Every element's causal relations into ``ctx``: junctions and plain C, I and R
     one-ports on arrays, the others one by one (in name order)."""
-    junctions, one_ports, others = [], [], []
+    junctions, others = [], []
+    one_ports: dict[tuple[str, str], tuple[list, list[int]]] = {}
     flow_coords = ctx.flow_coords
     ordered = flat.in_order()
+    col = 0  # the formal-state column of each storage element's first port
     for el in ordered:
         k = el.kind
         if k == "0" or k == "1":
@@ -242,9 +244,17 @@ def _write_laws(flat: FlatGraph, ctx: _LinearContext) -> None:
             if k == "C" and "K" in p:
                 key = "K"
             if type(p.get(key)) is float and el.name not in flow_coords:
-                one_ports.append(el)
+                group = one_ports.get((k, key))
+                if group is None:
+                    group = one_ports[k, key] = ([], [])
+                group[0].append(el)
+                group[1].append(col)
+                if k != "R":
+                    col += 1
                 continue
         others.append(el)
+        if k in STORAGE:
+            col += len(el.ports)
     if not linear_one_ports(one_ports, ctx):  # one of them is faulty: report the first
         others = [el for el in ordered if el.kind not in ("0", "1")]
     for el in others:
@@ -496,15 +506,15 @@ class _Reduction:
     U: Any = None  # y_int = U w (signed selection)
     Rsel: Any = None  # w = Rsel y_int (representatives)
     winv: _BlockInverse | None = None  # right multiplication by W^-1 (x = W w)
+    port_elements: list[Any] = field(default_factory=list)  # the element of each integ port
 
     @classmethod
     def of(cls, asm: Assembly) -> _Reduction:
         pidx = asm.port_index
-        integ = sorted(asm.causality.integral, key=pidx.__getitem__)
-        dep = sorted(asm.causality.derivative, key=pidx.__getitem__)
-        ii = np.fromiter(map(pidx.__getitem__, integ), int, len(integ))
-        di = np.fromiter(map(pidx.__getitem__, dep), int, len(dep))
-        return cls(integ, dep, ii, di)
+        integ, ii = _in_port_order(asm.causality.integral, pidx)
+        dep, di = _in_port_order(asm.causality.derivative, pidx)
+        pel = asm.port_elements
+        return cls(integ, dep, ii, di, port_elements=[pel[i] for i in ii.tolist()])
 
     def to_x(self, rows_int: Any) -> sp.spmatrix | np.ndarray:
         """Rows over y_int -> rows over x (y_int = U W^-1 x)."""
@@ -523,6 +533,17 @@ class _Reduction:
     def zdep_to_x(self, rows_dep: Any) -> sp.spmatrix | np.ndarray:
         """Rows over the energy variables z_dep -> rows over x."""
         return self.to_x(sp.csr_matrix(rows_dep) @ self.Qd)
+
+
+def _in_port_order(
+    ports: list[tuple[str, str]], pidx: dict[tuple[str, str], int]
+) -> tuple[list[tuple[str, str]], np.ndarray]:
+    """``ports`` sorted by formal-state index, and their indices."""
+    idx = np.fromiter(map(pidx.__getitem__, ports), int, len(ports))
+    if np.all(idx[1:] > idx[:-1]):  # already in order (the causality lists them so)
+        return list(ports), idx
+    order = np.argsort(idx, kind="stable")
+    return [ports[i] for i in order], idx[order]
 
 
 def _rate_selection(asm: Assembly, idx: np.ndarray, co: bool) -> sp.csr_matrix:
@@ -674,7 +695,8 @@ def _check_eliminable(Phi: sp.csc_matrix, dep: list[tuple[str, str]], s: int, m:
 def _merge(flat: FlatGraph, red: _Reduction) -> None:
     """Group the integral ports that integrate the same variable (one state each)."""
     ni = len(red.integ)
-    group_of, reps, usign = merge_groups(flat, red.integ)
+    pel = red.port_elements
+    group_of, reps, usign = merge_groups(flat, red.integ, pel)
     nw = len(reps)
     red.group_of, red.reps = group_of, reps
     sign = np.fromiter(map(usign.__getitem__, range(ni)), float, ni)
@@ -761,8 +783,8 @@ def _outputs(
     spec: dict[str, tuple[str, str]] = {d: (d, "") for d in sorted(flat.detectors, key=natural_key)}
     spec.update(flat.outputs)
     spec.update(dict(outputs or {}))
-    integ_idx = {p: i for i, p in enumerate(red.integ)}
-    dep_idx = {p: i for i, p in enumerate(red.dep)}
+    integ_idx: dict[tuple[str, str], int] = {}  # made for the first state output
+    dep_idx: dict[tuple[str, str], int] = {}
     rows_C, rows_D, names = [], [], []
     for oname, (elname, var) in spec.items():
         if var in ("q", "p", "state") or var.startswith(("q[", "p[")):
@@ -771,6 +793,9 @@ def _outputs(
                 raise ModelError(f"output {oname!r}: {elname!r} is not a storage element")
             port = var[var.index("[") + 1 : -1] if "[" in var else el.ports[0]
             p = (elname, port)
+            if not integ_idx and not dep_idx:
+                integ_idx = {q: i for i, q in enumerate(red.integ)}
+                dep_idx = {q: i for i, q in enumerate(red.dep)}
             if p in integ_idx:
                 row = red.zint_to_x(
                     sp.csr_matrix(([1.0], ([0], [integ_idx[p]])), shape=(1, len(red.integ)))

@@ -365,7 +365,7 @@ def _bad_end(
 
 
 def merge_groups(
-    flat: FlatGraph, integ: list[tuple[str, str]]
+    flat: FlatGraph, integ: list[tuple[str, str]], elements: list[FlatElement] | None = None
 ) -> tuple[dict[int, int], list[int], dict[int, float]]:
     """Group integral storage ports that integrate the same variable.
 
@@ -373,19 +373,28 @@ def merge_groups(
     effort) are merged; directly bonded junctions of the same kind act as one
     junction (common flow across 1-1 bonds, common effort across 0-0 bonds).
     Returns the group of each port, the representative port of each group and the
-    sign relating each port's state to its representative's.
+    sign relating each port's state to its representative's. ``elements``, when
+    given, are the ports' elements (saves looking each name up).
     """
     els = flat.elements
     bonds = flat.bonds
-    # the junction (or other element) at the far end of each port's bond
+    if elements is None:
+        elements = [els[name] for name, _ in integ]
+    # the kind of junction on each bond, if any: a storage port's bond has at most
+    # one, at its far end
+    on_junction = bytearray(len(bonds))
+    for el in els.values():
+        if el.kind == "1" or el.kind == "0":
+            mark = 1 if el.kind == "1" else 2
+            for b in el.bonds.values():
+                on_junction[b] = mark
     candidates = []  # ports on a 1-junction (C) or a 0-junction (I): merge candidates
-    for a, (name, port) in enumerate(integ):
-        el = els[name]
-        b = bonds[el.bonds[port]]
-        other = b.head[0] if b.tail[0] == name else b.tail[0]
-        okind = els[other].kind
-        if (okind == "1" and el.kind in ("C", "CF")) or (okind == "0" and el.kind in ("I", "IF")):
-            candidates.append((a, other))
+    for a, ((name, port), el) in enumerate(zip(integ, elements, strict=True)):
+        b = el.bonds[port]
+        j = on_junction[b]
+        if (j == 1 and el.kind in ("C", "CF")) or (j == 2 and el.kind in ("I", "IF")):
+            bond = bonds[b]
+            candidates.append((a, bond.head[0] if bond.tail[0] == name else bond.tail[0]))
     n = len(integ)
     if not candidates:  # nothing to merge: one group per port
         return (

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from itertools import chain
+from operator import attrgetter, itemgetter
 from typing import Any
 
 import numpy as np
@@ -513,55 +514,41 @@ class TwoPort(Law):
             d(F(b1), [E(b2)], lambda env, t, z, u, v=2 * b2, c=s1: c * env[v] / m(t, z, u))
 
 
-def linear_one_ports(elements: list[Any], ctx: Any) -> bool:
+def linear_one_ports(groups: dict[tuple[str, str], tuple[list[Any], list[int]]], ctx: Any) -> bool:
     """:meth:`Law.linear` of many C, I and R one-ports at once, on arrays.
 
-    Only elements whose parameter (``K``, ``C``, ``I`` or ``R``) is a float, and no
-    inertia in flow coordinates. Returns False, emitting nothing, when one of them
-    would raise (a zero capacity or inertia, a zero resistance in conductance
-    causality): the caller then writes the elements one by one, so that the first
-    faulty element in name order is the one reported.
+    ``groups`` maps (kind, parameter) -- ``("C", "K")``, ``("C", "C")``, ``("I", "I")``
+    or ``("R", "R")`` -- to the elements whose parameter is a float (no inertia in flow
+    coordinates) and their formal-state columns (unused for R). Returns False,
+    emitting nothing, when one of them would raise (a zero capacity or inertia, a zero
+    resistance in conductance causality): the caller then writes the elements one by
+    one, so that the first faulty element in name order is the one reported.
     """
-    if not elements:
-        return True
-    kind = np.array([el.kind for el in elements])
-    port = [el.ports[0] for el in elements]
-    b = np.fromiter((el.bonds[p] for el, p in zip(elements, port, strict=True)), np.int64)
-    sg = np.fromiter((el.signs[p] for el, p in zip(elements, port, strict=True)), float)
-    val = np.fromiter(
-        (
-            el.params["R" if k == "R" else "I" if k == "I" else "K" if "K" in el.params else "C"]
-            for el, k in zip(elements, kind.tolist(), strict=True)
-        ),
-        float,
-    )
-    by = np.asarray(ctx.effort_by)[b]
-    sets = np.where(sg < 0, by == 1, by == 2)  # the element is the bond's tail when sg < 0
-    is_c, is_i, is_r = kind == "C", kind == "I", kind == "R"
-    stiff = is_c & np.fromiter(("K" in el.params for el in elements), bool, len(elements))
-    if np.any((is_c & ~stiff | is_i) & (val == 0.0)) or np.any(is_r & ~sets & (val == 0.0)):
-        return False
-    store = ~is_r
-    col = np.zeros(len(elements), dtype=np.int64)
-    col[store] = [
-        ctx.pidx[(el.name, p)]
-        for el, p, st in zip(elements, port, store.tolist(), strict=True)
-        if st
-    ]
-    with np.errstate(divide="ignore"):
-        coef = np.where(stiff | is_r, val, 1.0 / val)  # K, 1/C, 1/I or R
-    E, F = 2 * b, 2 * b + 1
-    # C integral: e = K z; C derivative: phi = dz/dt; I integral: f = s z / I; I
-    # derivative: e = dz/dt
-    ci, cd, ii, idv = is_c & sets, is_c & ~sets, is_i & ~sets, is_i & sets
-    ctx.H_block(E[ci], col[ci], coef[ci])
-    ctx.H_block(F[cd], ctx.col_d + col[cd], sg[cd])
-    ctx.H_block(F[ii], col[ii], sg[ii] * coef[ii])
-    ctx.H_block(E[idv], ctx.col_d + col[idv], np.ones(int(idv.sum())))
-    # R: e = R phi (resistance causality) or phi = e / R (conductance)
-    rs, rc = is_r & sets, is_r & ~sets
-    ctx.G_block(E[rs], F[rs], coef[rs] * sg[rs])
-    ctx.G_block(F[rc], E[rc], sg[rc] / np.where(rc, coef, 1.0)[rc])
+    arrays = {}
+    for (kind, key), (elements, cols) in groups.items():
+        n = len(elements)
+        # a one-port's only port is "" (see KINDS)
+        b = np.fromiter(map(itemgetter(""), map(attrgetter("bonds"), elements)), np.int64, n)
+        sg = np.fromiter(map(itemgetter(""), map(attrgetter("signs"), elements)), float, n)
+        val = np.fromiter(map(itemgetter(key), map(attrgetter("params"), elements)), float, n)
+        by = ctx.effort_by[b]
+        sets = np.where(sg < 0, by == 1, by == 2)  # the element is the bond's tail when sg < 0
+        if key in ("C", "I") and np.any(val == 0.0) or kind == "R" and np.any(~sets & (val == 0.0)):
+            return False
+        arrays[kind, key] = (b, sg, val, sets, np.asarray(cols, dtype=np.int64))
+    for (kind, key), (b, sg, val, sets, col) in arrays.items():
+        E, F = 2 * b, 2 * b + 1
+        if kind == "C":  # integral: e = K z (K = 1 / C); derivative: phi = dz/dt
+            coef = val if key == "K" else 1.0 / val
+            ctx.H_block(E[sets], col[sets], coef[sets])
+            ctx.H_block(F[~sets], ctx.col_d + col[~sets], sg[~sets])
+        elif kind == "I":  # integral: f = s z / I; derivative: e = dz/dt
+            coef = 1.0 / val
+            ctx.H_block(F[~sets], col[~sets], sg[~sets] * coef[~sets])
+            ctx.H_block(E[sets], ctx.col_d + col[sets], np.ones(int(sets.sum())))
+        else:  # R: e = R phi (resistance causality) or phi = e / R (conductance)
+            ctx.G_block(E[sets], F[sets], val[sets] * sg[sets])
+            ctx.G_block(F[~sets], E[~sets], sg[~sets] / val[~sets])
     return True
 
 
