@@ -42,6 +42,7 @@ from .laws import (
     Junction,
     field_matrix,
     is_zero_source,
+    linear_one_ports,
     source_value,
     state_name,
 )
@@ -75,6 +76,7 @@ class Assembly:
     # identity except on inertias in flow coordinates (blocks of their mass matrices)
     T: Any = None
     flow_coords: frozenset[str] = frozenset()
+    port_elements: list[Any] = field(default_factory=list)  # the element of each port
 
 
 class _LinearContext:
@@ -97,6 +99,7 @@ class _LinearContext:
             return by[el.bonds[port]] == (1 if el.signs[port] < 0 else 2)
 
         self.sets = sets
+        self.effort_by = caus.effort_by
         self.flow_coords = flow_coords
         self.pidx = pidx
         self._input_cols = input_cols
@@ -109,6 +112,7 @@ class _LinearContext:
         self.hc: list[int] = []
         self.hv: list[float] = []
         self.g_blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self.h_blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self.time_varying: list[str] = []
 
     def input_column(self, source: str) -> int | None:
@@ -125,6 +129,11 @@ class _LinearContext:
             r, c = np.broadcast_arrays(rows, cols)
             keep = vals != 0.0
             self.g_blocks.append((r[keep], c[keep], vals[keep]))
+
+    def H_block(self, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray) -> None:  # noqa: N802
+        if vals.size:
+            keep = vals != 0.0
+            self.h_blocks.append((rows[keep], cols[keep], vals[keep]))
 
     def H(self, row: int, col: int, val: float) -> None:  # noqa: N802
         if val != 0.0:
@@ -147,16 +156,21 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
     bonds = flat.bonds
     nb = len(bonds)
     nv = 2 * nb
-    names = flat.names
+    ordered = flat.in_order()
     ports: list[tuple[str, str]] = []
-    for n in names:
-        el = els[n]
-        if el.kind in ("C", "I", "CF", "IF"):
-            ports.extend((n, p) for p in el.ports)
-    pidx = {p: i for i, p in enumerate(ports)}
+    port_elements = []
+    for el in ordered:
+        if el.kind in STORAGE:
+            if len(el.ports) == 1:
+                ports.append((el.name, el.ports[0]))
+                port_elements.append(el)
+            else:
+                ports.extend((el.name, p) for p in el.ports)
+                port_elements.extend([el] * len(el.ports))
+    pidx = dict(zip(ports, range(len(ports)), strict=True))
     s = len(ports)
     # a source of constant value 0 is a constraint (a clamp, a free end), not an input
-    input_sources = [n for n in names if els[n].kind in SOURCES and not is_zero_source(els[n])]
+    input_sources = [el.name for el in ordered if el.kind in SOURCES and not is_zero_source(el)]
     inputs = []
     for n in input_sources:
         v = els[n].params.get("effort", els[n].params.get("flow"))
@@ -173,27 +187,9 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
     ctx = _LinearContext(
         caus, pidx, {n: col_u + i for i, n in enumerate(input_sources)}, col_d, flow_coords
     )
-    junctions = []
-    for n in names:
-        el = els[n]
-        if el.kind in ("0", "1"):
-            junctions.append(el)
-        else:
-            LAWS[el.kind].linear(el, ctx)
-    Junction.linear_all(junctions, caus.effort_by, ctx)
-    gr, gc, gv, g_blocks = ctx.gr, ctx.gc, ctx.gv, ctx.g_blocks
-    hr, hc, hv = ctx.hr, ctx.hc, ctx.hv
-
-    if g_blocks:
-        gr_a = np.concatenate([np.asarray(gr, dtype=np.int64)] + [b[0] for b in g_blocks])
-        gc_a = np.concatenate([np.asarray(gc, dtype=np.int64)] + [b[1] for b in g_blocks])
-        gv_a = np.concatenate([np.asarray(gv, dtype=float)] + [b[2] for b in g_blocks])
-    else:
-        gr_a, gc_a, gv_a = gr, gc, gv
-    Gm = sp.csr_matrix((gv_a, (gr_a, gc_a)), shape=(nv, nv))
-    Gm.sum_duplicates()
-    Hm = sp.csr_matrix((hv, (hr, hc)), shape=(nv, ncol))
-    Hm.sum_duplicates()
+    _write_laws(flat, ctx)
+    Gm = _triplets(ctx.gr, ctx.gc, ctx.gv, ctx.g_blocks, (nv, nv))
+    Hm = _triplets(ctx.hr, ctx.hc, ctx.hv, ctx.h_blocks, (nv, ncol))
     loops = _algebraic_loops(Gm, flat, caus)
     if not loops:
         Z = _neumann(Gm, Hm)
@@ -225,7 +221,59 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
         ctx.time_varying,
         _energy_map(els, pidx, s, flow_coords),
         flow_coords,
+        port_elements,
     )
+
+
+def _write_laws(flat: FlatGraph, ctx: _LinearContext) -> None:
+    """Every element's causal relations into ``ctx``: junctions and plain C, I and R
+    one-ports on arrays, the others one by one (in name order)."""
+    junctions, others = [], []
+    one_ports: dict[tuple[str, str], tuple[list, list[int]]] = {}
+    flow_coords = ctx.flow_coords
+    ordered = flat.in_order()
+    col = 0  # the formal-state column of each storage element's first port
+    for el in ordered:
+        k = el.kind
+        if k == "0" or k == "1":
+            junctions.append(el)
+            continue
+        key = _ONE_PORT_PARAM.get(k)
+        if key is not None:
+            p = el.params
+            if k == "C" and "K" in p:
+                key = "K"
+            if type(p.get(key)) is float and el.name not in flow_coords:
+                group = one_ports.get((k, key))
+                if group is None:
+                    group = one_ports[k, key] = ([], [])
+                group[0].append(el)
+                group[1].append(col)
+                if k != "R":
+                    col += 1
+                continue
+        others.append(el)
+        if k in STORAGE:
+            col += len(el.ports)
+    if not linear_one_ports(one_ports, ctx):  # one of them is faulty: report the first
+        others = [el for el in ordered if el.kind not in ("0", "1")]
+    for el in others:
+        LAWS[el.kind].linear(el, ctx)
+    Junction.linear_all(junctions, ctx.effort_by, ctx)
+
+
+_ONE_PORT_PARAM = {"C": "C", "I": "I", "R": "R"}
+
+
+def _triplets(rows: list, cols: list, vals: list, blocks: list, shape: tuple) -> sp.csr_matrix:
+    """A CSR matrix (duplicates summed) of scalar triplets and blocks of them."""
+    if blocks:
+        rows = np.concatenate([np.asarray(rows, dtype=np.int64)] + [b[0] for b in blocks])
+        cols = np.concatenate([np.asarray(cols, dtype=np.int64)] + [b[1] for b in blocks])
+        vals = np.concatenate([np.asarray(vals, dtype=float)] + [b[2] for b in blocks])
+    out = sp.csr_matrix((vals, (rows, cols)), shape=shape)
+    out.sum_duplicates()
+    return out
 
 
 def _flow_coordinate_elements(flat: FlatGraph, caus: Causality) -> frozenset[str]:
@@ -406,7 +454,7 @@ def _linearize_linear(
     _eliminate_dependent(asm, red)
     _merge(flat, red)
     A, B, keep = _state_matrices(red, P, asm.n_z, asm.n_u)
-    names, merged, absorbed = _state_names(flat, red)
+    names, merged, absorbed = _state_names(asm, red)
     C, D, out_names = _outputs(asm, red, A, B, outputs, keep)
     A, B, C, names, constant = _drop_constant_states(A, B, C, names, keep)
     if len(names) <= 400 or not sp.issparse(A):  # small models dense
@@ -458,15 +506,15 @@ class _Reduction:
     U: Any = None  # y_int = U w (signed selection)
     Rsel: Any = None  # w = Rsel y_int (representatives)
     winv: _BlockInverse | None = None  # right multiplication by W^-1 (x = W w)
+    port_elements: list[Any] = field(default_factory=list)  # the element of each integ port
 
     @classmethod
     def of(cls, asm: Assembly) -> _Reduction:
         pidx = asm.port_index
-        integ = sorted(asm.causality.integral, key=lambda p: pidx[p])
-        dep = sorted(asm.causality.derivative, key=lambda p: pidx[p])
-        ii = np.array([pidx[p] for p in integ], dtype=int)
-        di = np.array([pidx[p] for p in dep], dtype=int)
-        return cls(integ, dep, ii, di)
+        integ, ii = _in_port_order(asm.causality.integral, pidx)
+        dep, di = _in_port_order(asm.causality.derivative, pidx)
+        pel = asm.port_elements
+        return cls(integ, dep, ii, di, port_elements=[pel[i] for i in ii.tolist()])
 
     def to_x(self, rows_int: Any) -> sp.spmatrix | np.ndarray:
         """Rows over y_int -> rows over x (y_int = U W^-1 x)."""
@@ -487,26 +535,35 @@ class _Reduction:
         return self.to_x(sp.csr_matrix(rows_dep) @ self.Qd)
 
 
-def _rate_selection(els: Mapping[str, Any], ports: list[tuple[str, str]], n_var: int, co: bool):
-    """Rows selecting, per storage port, the variable it receives (signed).
+def _in_port_order(
+    ports: list[tuple[str, str]], pidx: dict[tuple[str, str], int]
+) -> tuple[list[tuple[str, str]], np.ndarray]:
+    """``ports`` sorted by formal-state index, and their indices."""
+    idx = np.fromiter(map(pidx.__getitem__, ports), int, len(ports))
+    if np.all(idx[1:] > idx[:-1]):  # already in order (the causality lists them so)
+        return list(ports), idx
+    order = np.argsort(idx, kind="stable")
+    return [ports[i] for i in order], idx[order]
+
+
+def _rate_selection(asm: Assembly, idx: np.ndarray, co: bool) -> sp.csr_matrix:
+    """Rows selecting, per storage port ``idx`` (formal-state indices), the variable it
+    receives (signed).
 
     ``co=False``: the rate of its energy variable (flow of a C port, effort of an I
     port) -- integral ports; ``co=True``: its received co-energy variable (effort
     of a C port, flow of an I port) -- derivative ports.
     """
-    rows, cols, vals = [], [], []
-    for r, (name, port) in enumerate(ports):
-        el = els[name]
-        b = el.bonds[port]
-        capacitive = el.kind in ("C", "CF")
-        rows.append(r)
-        if capacitive != co:  # C rate: its flow; I co-energy: its flow (signed)
-            cols.append(2 * b + 1)
-            vals.append(float(el.signs[port]))
-        else:
-            cols.append(2 * b)
-            vals.append(1.0)
-    return sp.csr_matrix((vals, (rows, cols)), shape=(len(ports), n_var))
+    n = len(idx)
+    pel, ports = asm.port_elements, asm.ports
+    sel = [(pel[i], ports[i][1]) for i in idx.tolist()]
+    b = np.fromiter((el.bonds[port] for el, port in sel), np.int64, n)
+    sg = np.fromiter((el.signs[port] for el, port in sel), float, n)
+    cap = np.fromiter((el.kind in ("C", "CF") for el, _ in sel), bool, n)
+    flow = cap != co  # C rate: its flow; I co-energy: its flow (signed)
+    cols = np.where(flow, 2 * b + 1, 2 * b)
+    vals = np.where(flow, sg, 1.0)
+    return sp.csr_matrix((vals, (np.arange(n), cols)), shape=(n, asm.Z.shape[0]))
 
 
 def _integral_rates(asm: Assembly, red: _Reduction) -> sp.csc_matrix:
@@ -514,7 +571,7 @@ def _integral_rates(asm: Assembly, red: _Reduction) -> sp.csc_matrix:
     s, m = asm.n_z, asm.n_u
     if not red.integ:
         return sp.csc_matrix((0, 2 * s + m))
-    sel = _rate_selection(asm.flat.elements, red.integ, asm.Z.shape[0], co=False)
+    sel = _rate_selection(asm, red.ii, co=False)
     return (sel @ asm.Z).tocsc()
 
 
@@ -533,7 +590,7 @@ def _eliminate_dependent(asm: Assembly, red: _Reduction) -> None:
     els = asm.flat.elements
     pidx = asm.port_index
     dep, nd = red.dep, len(red.dep)
-    sel = _rate_selection(els, dep, asm.Z.shape[0], co=True)
+    sel = _rate_selection(asm, red.di, co=True)
     law_r, law_c, law_v = [], [], []
     fm_cache: dict[str, np.ndarray] = {}
     inv_cache: dict = {}
@@ -638,14 +695,16 @@ def _check_eliminable(Phi: sp.csc_matrix, dep: list[tuple[str, str]], s: int, m:
 def _merge(flat: FlatGraph, red: _Reduction) -> None:
     """Group the integral ports that integrate the same variable (one state each)."""
     ni = len(red.integ)
-    group_of, reps, usign = merge_groups(flat, red.integ)
+    pel = red.port_elements
+    group_of, reps, usign = merge_groups(flat, red.integ, pel)
     nw = len(reps)
     red.group_of, red.reps = group_of, reps
-    red.U = sp.csr_matrix(
-        ([usign[a] for a in range(ni)], (list(range(ni)), [group_of[a] for a in range(ni)])),
-        shape=(ni, nw),
+    sign = np.fromiter(map(usign.__getitem__, range(ni)), float, ni)
+    group = np.fromiter(map(group_of.__getitem__, range(ni)), np.int64, ni)
+    red.U = sp.csr_matrix((sign, (np.arange(ni), group)), shape=(ni, nw))
+    red.Rsel = sp.csr_matrix(
+        (np.ones(nw), (np.arange(nw), np.asarray(reps, dtype=np.int64))), shape=(nw, ni)
     )
-    red.Rsel = sp.csr_matrix(([1.0] * nw, (list(range(nw)), reps)), shape=(nw, ni))
 
 
 def _state_matrices(
@@ -683,24 +742,26 @@ def _state_matrices(
 
 
 def _state_names(
-    flat: FlatGraph, red: _Reduction
+    asm: Assembly, red: _Reduction
 ) -> tuple[list[str], dict[str, list[str]], list[str]]:
     """State names (the representative port of each group), merged and absorbed ports."""
-    els = flat.elements
+    pel, pidx = asm.port_elements, asm.port_index
 
     def nm(p: tuple[str, str]) -> str:
-        el = els[p[0]]
+        el = pel[pidx[p]]
         return state_name(el.kind, p[0], p[1], len(el.ports) == 1)
 
     members_of: dict[int, list[tuple[str, str]]] = {}
-    for x in range(len(red.integ)):
-        if red.reps[red.group_of[x]] != x:
-            members_of.setdefault(red.group_of[x], []).append(red.integ[x])
-    names, merged = [], {}
-    for g, a in enumerate(red.reps):
-        names.append(nm(red.integ[a]))
-        if members_of.get(g):
-            merged[names[-1]] = [nm(q) for q in members_of[g]]
+    if len(red.reps) != len(red.integ):  # some ports merged
+        for x in range(len(red.integ)):
+            if red.reps[red.group_of[x]] != x:
+                members_of.setdefault(red.group_of[x], []).append(red.integ[x])
+    integ, ii = red.integ, red.ii.tolist()
+    names = []
+    for a in red.reps:
+        el, (name, port) = pel[ii[a]], integ[a]
+        names.append(state_name(el.kind, name, port, len(el.ports) == 1))
+    merged = {names[g]: [nm(q) for q in members] for g, members in sorted(members_of.items())}
     return names, merged, [nm(q) for q in red.dep]
 
 
@@ -722,8 +783,8 @@ def _outputs(
     spec: dict[str, tuple[str, str]] = {d: (d, "") for d in sorted(flat.detectors, key=natural_key)}
     spec.update(flat.outputs)
     spec.update(dict(outputs or {}))
-    integ_idx = {p: i for i, p in enumerate(red.integ)}
-    dep_idx = {p: i for i, p in enumerate(red.dep)}
+    integ_idx: dict[tuple[str, str], int] = {}  # made for the first state output
+    dep_idx: dict[tuple[str, str], int] = {}
     rows_C, rows_D, names = [], [], []
     for oname, (elname, var) in spec.items():
         if var in ("q", "p", "state") or var.startswith(("q[", "p[")):
@@ -732,6 +793,9 @@ def _outputs(
                 raise ModelError(f"output {oname!r}: {elname!r} is not a storage element")
             port = var[var.index("[") + 1 : -1] if "[" in var else el.ports[0]
             p = (elname, port)
+            if not integ_idx and not dep_idx:
+                integ_idx = {q: i for i, q in enumerate(red.integ)}
+                dep_idx = {q: i for i, q in enumerate(red.dep)}
             if p in integ_idx:
                 row = red.zint_to_x(
                     sp.csr_matrix(([1.0], ([0], [integ_idx[p]])), shape=(1, len(red.integ)))

@@ -31,6 +31,7 @@ A series RLC circuit driven by a voltage input:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -41,7 +42,15 @@ from ..errors import ConnectionError_, ModelError, ParameterError
 from .causality import Causality, assign_causality
 from .elements import FIELDS, KINDS, Input
 from .equations import element_diagnostics, linearize
-from .flat import FlatElement, FlatGraph, connect, is_number, no_gc, resolve_value
+from .flat import (
+    FlatElement,
+    FlatGraph,
+    connect,
+    is_number,
+    natural_key,
+    no_gc,
+    resolve_value,
+)
 from .signals import StateFunction
 from .symbolic import symbolic_equations
 
@@ -464,20 +473,41 @@ class BondGraph(_Container):
             for k, v in self._params.items():
                 scope[k] = resolve_value(v, scope, f"parameter {k!r}", symbolic=False)
         elements: dict[str, FlatElement] = {}
-        bonds_raw: list[tuple[tuple[str, str | None], tuple[str, str | None], str]] = []
+        bonds_raw: list[tuple] = []  # (tail, head, owner, tail element, head element)
         outputs: dict[str, tuple[str, str]] = {}
+        keys: list[str] = []  # natural_key of each element, built piecewise
         self._all_gains: dict[str, float] = {}  # output gains, capsule outputs prefixed
         self._param_memo: dict[Any, list[dict[str, Any]]] = {}
+        self._bond_memo: dict[int, list] = {}
+        self._key_memo: dict[int, list] = {}
+        self._port_memo: dict[tuple[int, str], tuple[str, str | None]] = {}
+        self._signal_elements: list[FlatElement] = []
         try:
-            self._flatten_into(self, "", scope, elements, bonds_raw, outputs, symbolic, depth=0)
+            self._flatten_into(
+                self, "", "", scope, elements, keys, bonds_raw, outputs, symbolic, depth=0
+            )
+            signal_elements = self._signal_elements
         finally:
-            self._param_memo = {}
+            self._param_memo, self._bond_memo, self._key_memo = {}, {}, {}
+            self._port_memo = {}
+            self._signal_elements = []
         flat = connect(self.name, elements, bonds_raw, outputs, symbolic)
-        self._flatten_signals(flat, scope, symbolic)
+        flat.set_name_keys(keys)
+        self._flatten_signals(flat, scope, symbolic, signal_elements)
         return flat
 
-    def _flatten_signals(self, flat: FlatGraph, scope: dict[str, Any], symbolic: bool) -> None:
-        """State symbols, inputs, initial values, gains and output expressions of ``flat``."""
+    def _flatten_signals(
+        self,
+        flat: FlatGraph,
+        scope: dict[str, Any],
+        symbolic: bool,
+        signal_elements: list[FlatElement],
+    ) -> None:
+        """State symbols, inputs, initial values, gains and output expressions of ``flat``.
+
+        ``signal_elements`` are the elements with a parameter that may be a state
+        function (the others hold only numbers and input markers).
+        """
         states: dict[str, tuple[str, str]] = {}
         for sym, (el, port) in self._states.items():
             if el not in flat.elements or flat.elements[el].kind not in ("C", "I", "CF", "IF"):
@@ -505,7 +535,7 @@ class BondGraph(_Container):
                     where=f"output {name!r}",
                 )
         flat.output_exprs = exprs
-        for el in flat.elements.values():
+        for el in signal_elements:
             for v in el.params.values():
                 if isinstance(v, StateFunction):
                     unknown = [n for n in v.states if n not in states]
@@ -518,57 +548,124 @@ class BondGraph(_Container):
         self,
         cont: _Container,
         prefix: str,
+        kprefix: str,
         scope: dict[str, Any],
         elements: dict[str, FlatElement],
+        keys: list[str],
         bonds_raw: list,
         outputs: dict,
         symbolic: bool,
         depth: int,
     ) -> None:
+        """Expand ``cont`` with names ``prefix + name`` (natural sort keys ``kprefix + ...``)."""
         if depth > 50:
             raise ModelError(
                 f"capsules nested more than 50 deep at {prefix!r} (recursive capsule?)"
             )
-        # the resolved values of a capsule's elements depend only on the capsule and its
-        # scope: copies in a chain with the same scope resolve them once
-        memo_key = self._memo_key(cont, scope, symbolic, depth)
-        memo = self._param_memo.get(memo_key) if memo_key is not None else None
-        resolved = []
-        for name, ed in cont._elements.items():
-            full = prefix + name
-            if memo is not None:
-                params = dict(memo[len(resolved)])
-            else:
-                params = {
-                    k: self._element_value(ed.kind, k, v, scope, full, symbolic)
-                    for k, v in ed.params.items()
-                }
-            resolved.append(params)
-            if full in elements:
-                raise ModelError(f"duplicate element name {full!r} after expanding capsules")
-            elements[full] = FlatElement(full, ed.kind, params, list(ed.port_names))
-        if memo is None and memo_key is not None and all(map(_plain_values, resolved)):
-            self._param_memo[memo_key] = [dict(p) for p in resolved]
+        self._flatten_elements(cont, prefix, kprefix, scope, elements, keys, symbolic, depth)
         for iname, inst in cont._instances.items():
             cap = inst.capsule
             sub: dict[str, Any] = dict(scope)
             for k, v in cap.params.items():
                 val = inst.params.get(k, v)
+                if type(val) is float and math.isfinite(val):  # the common case, no message
+                    sub[k] = val
+                    continue
                 src_scope = scope if k in inst.params else sub
                 sub[k] = resolve_value(
                     val, src_scope, f"capsule {prefix + iname!r} parameter {k!r}", symbolic
                 )
             self._flatten_into(
-                cap, prefix + iname + ".", sub, elements, bonds_raw, outputs, symbolic, depth + 1
+                cap,
+                prefix + iname + ".",
+                kprefix + natural_key(iname) + ".",
+                sub,
+                elements,
+                keys,
+                bonds_raw,
+                outputs,
+                symbolic,
+                depth + 1,
             )
-        for a, b in cont._bonds:
-            bonds_raw.append(
-                (self._resolve_end(cont, prefix, a), self._resolve_end(cont, prefix, b), cont.name)
-            )
+        self._flatten_bonds(cont, prefix, elements, bonds_raw)
         for oname, (el, var) in cont._outputs.items():
             outputs[prefix + oname] = (prefix + el, var)
         for oname, gain in cont._gains.items():
             self._all_gains[prefix + oname] = gain
+
+    def _flatten_elements(
+        self,
+        cont: _Container,
+        prefix: str,
+        kprefix: str,
+        scope: dict[str, Any],
+        elements: dict[str, FlatElement],
+        keys: list[str],
+        symbolic: bool,
+        depth: int,
+    ) -> None:
+        """The flat elements of ``cont`` itself, with resolved parameter values."""
+        # the resolved values of a capsule's elements depend only on the capsule and its
+        # scope: copies in a chain with the same scope resolve them once
+        memo_key = self._memo_key(cont, scope, symbolic, depth)
+        memo = self._param_memo.get(memo_key) if memo_key is not None else None
+        tmpl = self._key_memo.get(id(cont))
+        if tmpl is None:  # name, definition, natural key of each element of cont
+            tmpl = self._key_memo[id(cont)] = [
+                (name, ed, natural_key(name)) for name, ed in cont._elements.items()
+            ]
+        if memo is not None:  # a copy of a capsule already expanded in the same scope
+            for (name, ed, lkey), params in zip(tmpl, memo, strict=True):
+                full = prefix + name
+                if full in elements:
+                    raise ModelError(f"duplicate element name {full!r} after expanding capsules")
+                elements[full] = FlatElement(full, ed.kind, dict(params), list(ed.port_names))
+                keys.append(kprefix + lkey)
+            return
+        resolved = []
+        for name, ed, lkey in tmpl:
+            full = prefix + name
+            params = {
+                k: self._element_value(ed.kind, k, v, scope, full, symbolic)
+                for k, v in ed.params.items()
+            }
+            resolved.append(params)
+            if full in elements:
+                raise ModelError(f"duplicate element name {full!r} after expanding capsules")
+            el = elements[full] = FlatElement(full, ed.kind, params, list(ed.port_names))
+            keys.append(kprefix + lkey)
+            if not _plain_values(params):
+                self._signal_elements.append(el)
+        if memo_key is not None and all(map(_plain_values, resolved)):
+            self._param_memo[memo_key] = [dict(p) for p in resolved]
+
+    def _flatten_bonds(
+        self, cont: _Container, prefix: str, elements: dict[str, FlatElement], bonds_raw: list
+    ) -> None:
+        """The bonds of ``cont`` between flat element ports, with the end elements.
+
+        A capsule's bond ends resolve to the same names under every prefix: they are
+        resolved (and checked, with messages naming the instance) for its first copy.
+        The end elements are looked up here, just after they were made, while the
+        lookups still hit the cache (:func:`~flexlink.bondgraph.flat.connect` would
+        look 500,000 names up cold in a large chain).
+        """
+        rel = self._bond_memo.get(id(cont))
+        if rel is None:
+            rel = []
+            n = len(prefix)
+            for a, b in cont._bonds:
+                (ta, pa), (tb, pb) = (
+                    self._resolve_end(cont, prefix, a),
+                    self._resolve_end(cont, prefix, b),
+                )
+                rel.append((ta[n:], pa, tb[n:], pb))
+            self._bond_memo[id(cont)] = rel
+        owner = cont.name
+        get = elements.get
+        for ta, pa, tb, pb in rel:
+            t, h = prefix + ta, prefix + tb
+            bonds_raw.append(((t, pa), (h, pb), owner, get(t), get(h)))
 
     def _memo_key(self, cont: Any, scope: dict[str, Any], symbolic: bool, depth: int) -> Any:
         """The key under which ``cont``'s resolved element values are memoised, or None."""
@@ -607,6 +704,10 @@ class BondGraph(_Container):
         name, port = _split_ref(ref)
         if name in cont._instances:
             cap = cont._instances[name].capsule
+            memo = getattr(self, "_port_memo", None)
+            hit = memo.get((id(cap), port)) if memo is not None else None
+            if hit is not None:  # the port resolved before (in another copy)
+                return prefix + name + "." + hit[0], hit[1]
             if port is None:
                 raise ConnectionError_(
                     f"bond to capsule instance {prefix + name!r} must name a port "
@@ -621,7 +722,11 @@ class BondGraph(_Container):
                 raise ConnectionError_(
                     f"capsule {cap.name!r}: port {port!r} is not exposed to an internal element"
                 )
-            return self._resolve_end(cap, prefix + name + ".", cap._exposed[port])
+            inner = prefix + name + "."
+            end = self._resolve_end(cap, inner, cap._exposed[port])
+            if memo is not None:
+                memo[(id(cap), port)] = (end[0][len(inner) :], end[1])
+            return end
         return prefix + name, port
 
     # -- equations --------------------------------------------------------------

@@ -31,6 +31,8 @@ True
 from __future__ import annotations
 
 from collections.abc import Callable
+from itertools import chain
+from operator import attrgetter, itemgetter
 from typing import Any
 
 import numpy as np
@@ -47,6 +49,7 @@ __all__ = [
     "source_value",
     "modulus_value",
     "apply_law",
+    "linear_one_ports",
     "STORAGE",
     "SOURCES",
 ]
@@ -511,6 +514,44 @@ class TwoPort(Law):
             d(F(b1), [E(b2)], lambda env, t, z, u, v=2 * b2, c=s1: c * env[v] / m(t, z, u))
 
 
+def linear_one_ports(groups: dict[tuple[str, str], tuple[list[Any], list[int]]], ctx: Any) -> bool:
+    """:meth:`Law.linear` of many C, I and R one-ports at once, on arrays.
+
+    ``groups`` maps (kind, parameter) -- ``("C", "K")``, ``("C", "C")``, ``("I", "I")``
+    or ``("R", "R")`` -- to the elements whose parameter is a float (no inertia in flow
+    coordinates) and their formal-state columns (unused for R). Returns False,
+    emitting nothing, when one of them would raise (a zero capacity or inertia, a zero
+    resistance in conductance causality): the caller then writes the elements one by
+    one, so that the first faulty element in name order is the one reported.
+    """
+    arrays = {}
+    for (kind, key), (elements, cols) in groups.items():
+        n = len(elements)
+        # a one-port's only port is "" (see KINDS)
+        b = np.fromiter(map(itemgetter(""), map(attrgetter("bonds"), elements)), np.int64, n)
+        sg = np.fromiter(map(itemgetter(""), map(attrgetter("signs"), elements)), float, n)
+        val = np.fromiter(map(itemgetter(key), map(attrgetter("params"), elements)), float, n)
+        by = ctx.effort_by[b]
+        sets = np.where(sg < 0, by == 1, by == 2)  # the element is the bond's tail when sg < 0
+        if key in ("C", "I") and np.any(val == 0.0) or kind == "R" and np.any(~sets & (val == 0.0)):
+            return False
+        arrays[kind, key] = (b, sg, val, sets, np.asarray(cols, dtype=np.int64))
+    for (kind, key), (b, sg, val, sets, col) in arrays.items():
+        E, F = 2 * b, 2 * b + 1
+        if kind == "C":  # integral: e = K z (K = 1 / C); derivative: phi = dz/dt
+            coef = val if key == "K" else 1.0 / val
+            ctx.H_block(E[sets], col[sets], coef[sets])
+            ctx.H_block(F[~sets], ctx.col_d + col[~sets], sg[~sets])
+        elif kind == "I":  # integral: f = s z / I; derivative: e = dz/dt
+            coef = 1.0 / val
+            ctx.H_block(F[~sets], col[~sets], sg[~sets] * coef[~sets])
+            ctx.H_block(E[sets], ctx.col_d + col[sets], np.ones(int(sets.sum())))
+        else:  # R: e = R phi (resistance causality) or phi = e / R (conductance)
+            ctx.G_block(E[sets], F[sets], val[sets] * sg[sets])
+            ctx.G_block(F[~sets], E[~sets], sg[~sets] / val[~sets])
+    return True
+
+
 class Junction(Law):
     """0 (common effort, ``sum s_i f_i = 0``) and 1 (common flow, ``sum s_i e_i = 0``)."""
 
@@ -541,15 +582,11 @@ class Junction(Law):
         """
         if not junctions:
             return
-        jid, bnd, sgn = [], [], []
-        for k, el in enumerate(junctions):
-            for p, b in el.bonds.items():
-                jid.append(k)
-                bnd.append(b)
-                sgn.append(el.signs[p])
-        jid_a = np.asarray(jid, dtype=np.int64)
-        b_a = np.asarray(bnd, dtype=np.int64)
-        s_a = np.asarray(sgn, dtype=float)
+        # an element's bonds and signs share their keys, in the same order
+        deg = np.fromiter((len(el.bonds) for el in junctions), np.int64, len(junctions))
+        jid_a = np.repeat(np.arange(len(junctions), dtype=np.int64), deg)
+        b_a = np.fromiter(chain.from_iterable(el.bonds.values() for el in junctions), np.int64)
+        s_a = np.fromiter(chain.from_iterable(el.signs.values() for el in junctions), float)
         by = effort_by[b_a]
         sets = ((by == 1) & (s_a < 0)) | ((by == 2) & (s_a > 0))
         zero = np.array([el.kind == "0" for el in junctions])[jid_a]
