@@ -276,8 +276,67 @@ def _energy_map(
     return T
 
 
+#: a row of ``G`` with more entries than this is *wide* (the outputs of a dense multiport
+#: field, e.g. the beam's modal damping): :func:`_neumann` takes such rows out of the
+#: path enumeration and crosses them once, as one block
+_WIDE_ROW = 64
+
+
 def _neumann(Gm: sp.csr_matrix, Hm: sp.csr_matrix) -> sp.csr_matrix:
     """``Z = (I - G)^-1 H = sum_k G^k H`` for a nilpotent ``G`` (no algebraic loop).
+
+    Rows of ``G`` with more than ``_WIDE_ROW`` entries (a dense field's outputs ``E``) are
+    split off, ``G = G_s + S_E G_E``: with ``N = (I - G_s)^-1`` (paths avoiding the wide
+    rows), ``Z = N H + N S_E W`` where ``W = G_E Z`` solves ``W = G_E N H + Psi W``,
+    ``Psi = G_E N S_E`` (the paths from ``E`` back to ``E``; nilpotent, zero for a
+    dense field, so ``W = G_E N H``). Each sum is a finite sum of path products (exact,
+    as before); the dense block is multiplied once instead of once per path length.
+
+    Examples
+    --------
+    >>> G = sp.csr_matrix(np.array([[0.0, 0.0], [2.0, 0.0]]))
+    >>> _neumann(G, sp.csr_matrix(np.eye(2))).toarray().tolist()
+    [[1.0, 0.0], [2.0, 1.0]]
+    """
+    counts = np.diff(Gm.indptr)
+    wide = np.flatnonzero(counts > _WIDE_ROW)
+    if wide.size == 0:
+        return _path_sum(Gm, Hm)
+    nv, ncol = Hm.shape
+    ne = wide.size
+    Gs, GE = _split_rows(Gm, wide)
+    SE = sp.csr_matrix((np.ones(ne), (wide, np.arange(ne))), shape=(nv, ne))
+    NHS = _path_sum(Gs, sp.hstack([Hm, SE], format="csr"))  # [N H | N S_E]
+    WP = (GE @ NHS).tocsr()  # [W0 | Psi]
+    WP.eliminate_zeros()
+    if WP.nnz and WP.indices.max() >= ncol:  # a path from E back to E
+        W = _path_sum(WP[:, ncol:].tocsr(), WP[:, :ncol].tocsr())
+    else:
+        W = sp.csr_matrix((WP.data, WP.indices, WP.indptr), shape=(ne, ncol))
+    # Z = N H + N S_E W in one product (big arrays are costly to allocate: touch them once)
+    Z = NHS @ sp.vstack([sp.identity(ncol, format="csr"), W], format="csr")
+    Z.eliminate_zeros()
+    return Z
+
+
+def _split_rows(Gm: sp.csr_matrix, rows: np.ndarray) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+    """``(G_s, G_E)``: ``G`` with the rows ``rows`` emptied, and those rows alone."""
+    nv = Gm.shape[0]
+    counts = np.diff(Gm.indptr)
+    chosen = np.zeros(nv, dtype=bool)
+    chosen[rows] = True
+    sel = np.repeat(chosen, counts)
+    rest_ptr = np.zeros(nv + 1, dtype=np.int64)
+    np.cumsum(np.where(chosen, 0, counts), out=rest_ptr[1:])
+    rows_ptr = np.zeros(rows.size + 1, dtype=np.int64)
+    np.cumsum(counts[rows], out=rows_ptr[1:])
+    Gs = sp.csr_matrix((Gm.data[~sel], Gm.indices[~sel], rest_ptr), shape=Gm.shape)
+    GE = sp.csr_matrix((Gm.data[sel], Gm.indices[sel], rows_ptr), shape=(rows.size, nv))
+    return Gs, GE
+
+
+def _path_sum(Gm: sp.csr_matrix, Hm: sp.csr_matrix) -> sp.csr_matrix:
+    """``sum_k G^k H`` for a nilpotent ``G``, term by term.
 
     The terms ``G^k H`` (the paths of length ``k``) are collected and summed once at
     the end, so the cost is the number of their entries, not (path length) x nnz(Z).

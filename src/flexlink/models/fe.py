@@ -383,25 +383,68 @@ class MassSolver:
             self.banded = False
             self.Ud = sla.cholesky(np.asarray(M, float), lower=False)
 
-    def _tb(self, B: np.ndarray, trans: str) -> np.ndarray:
+    def _tb(self, B: np.ndarray, trans: str, overwrite: bool) -> np.ndarray:
         if not self.banded:
-            return sla.solve_triangular(self.Ud, B, trans=trans, check_finite=False)
-        x, info = sla.lapack.dtbtrs(self.U, np.asfortranarray(B), uplo="U", trans=trans)
+            return sla.solve_triangular(
+                self.Ud, B, trans=trans, overwrite_b=overwrite, check_finite=False
+            )
+        x, info = sla.lapack.dtbtrs(
+            self.U, np.asfortranarray(B), uplo="U", trans=trans, overwrite_b=int(overwrite)
+        )
         if info != 0:  # pragma: no cover - M is positive definite by construction
             raise ParameterError(f"mass matrix is singular (LAPACK dtbtrs info={info})")
         return x
 
-    def solve_UT(self, B: np.ndarray) -> np.ndarray:  # noqa: N802
-        """``U^-T B``."""
-        return self._tb(B, "T")
+    def solve_UT(self, B: np.ndarray, overwrite: bool = False) -> np.ndarray:  # noqa: N802
+        """``U^-T B`` (``overwrite``: in the storage of a Fortran-ordered ``B``)."""
+        return self._tb(B, "T", overwrite)
 
-    def solve_U(self, B: np.ndarray) -> np.ndarray:  # noqa: N802
-        """``U^-1 B``."""
-        return self._tb(B, "N")
+    def solve_U(self, B: np.ndarray, overwrite: bool = False) -> np.ndarray:  # noqa: N802
+        """``U^-1 B`` (``overwrite``: in the storage of a Fortran-ordered ``B``)."""
+        return self._tb(B, "N", overwrite)
 
     def solve(self, B: np.ndarray) -> np.ndarray:
         """``M^-1 B``."""
-        return self.solve_U(self.solve_UT(B))
+        return self.solve_U(self.solve_UT(B), overwrite=True)
+
+    def times_UT(self, X: np.ndarray, block: int = 256) -> np.ndarray:  # noqa: N802
+        """``U^T X``, in the storage of ``X`` (a float array of ``n`` rows).
+
+        Banded: row blocks from the bottom up, each from the rows above it, which are
+        not yet overwritten (``(U^T)[j, j - k] = U[j - k, j] = ab[u - k, j]``).
+        """
+        if not self.banded:
+            X[...] = self.Ud.T @ X
+            return X
+        u, ab = self.u, self.U
+        for j1 in range(self.n, 0, -block):
+            j0 = max(j1 - block, 0)
+            new = ab[u, j0:j1, None] * X[j0:j1]
+            for k in range(1, u + 1):
+                lo = max(j0, k)
+                new[lo - j0 :] += ab[u - k, lo:j1, None] * X[lo - k : j1 - k]
+            X[j0:j1] = new
+        return X
+
+
+def _flexible_modes(C: np.ndarray, n_rigid: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(omega, Q)`` of the symmetric ``C = U^-T K U^-1`` (overwritten; lower triangle read).
+
+    ``C = Q diag(omega^2) Q^T``; the ``n_rigid`` lowest (rigid-body) modes get ``omega = 0``.
+    One LAPACK ``dsyevd`` in place (the mass-normalised modes are ``Phi = U^-1 Q``).
+    """
+    lam, Q = sla.eigh(C, lower=True, overwrite_a=True, check_finite=False, driver="evd")
+    omega = np.sqrt(np.clip(lam, 0.0, None))
+    omega[:n_rigid] = 0.0
+    return omega, Q
+
+
+def _symmetric_C(solver: MassSolver, UTK: np.ndarray) -> np.ndarray:
+    """``C = U^-T K U^-1`` from ``UTK = U^-T K`` (Fortran order, for :func:`_flexible_modes`).
+
+    ``C^T = U^-T (U^-T K)^T``: one triangular solve on the transpose of ``UTK``.
+    """
+    return solver.solve_UT(np.asfortranarray(UTK.T), overwrite=True)
 
 
 def modal_damping_term(
@@ -410,37 +453,28 @@ def modal_damping_term(
     """``M^-1 D`` for modal damping ``D = M Phi diag(2 zeta omega) Phi^T M``.
 
     ``Phi`` are the mass-normalised modes of ``(M, K)``; the ``n_rigid`` lowest (rigid-body)
-    modes get no damping, so a rigid rotation is not resisted. Since ``Phi^T M Phi = I``,
-    ``M^-1 D = 2 zeta (M^-1 K)^(1/2)`` over the flexible modes. It is computed with the
-    symmetric ``C = U^-T K U^-1`` (``M = U^T U``; ``UTK = U^-T K`` is given), whose
-    eigenvectors ``Q`` give ``(M^-1 K)^(1/2) = U^-1 Q diag(omega) Q^T U``: one standard
-    symmetric eigen-decomposition instead of scipy's slower generalised one.
+    modes get no damping, so a rigid rotation is not resisted. With ``M = U^T U`` and the
+    symmetric ``C = U^-T K U^-1 = Q diag(omega^2) Q^T`` (``UTK = U^-T K`` is given), the
+    modes are ``Phi = U^-1 Q`` and ``M Phi = U^T Q``, so ``M^-1 D = (Phi diag(2 zeta omega))
+    (U^T Q)^T``: one standard symmetric eigen-decomposition (instead of scipy's slower
+    generalised one) and one matrix product.
     """
-    C = solver.solve_UT(UTK.T).T
-    C = 0.5 * (C + C.T)
-    lam, Q = np.linalg.eigh(C)
-    omega = np.sqrt(np.clip(lam, 0.0, None))
-    omega[:n_rigid] = 0.0
-    half = (Q * (2.0 * zeta * omega)) @ Q.T
-    return solver.solve_U(_right_mul_U(solver, half))
-
-
-def _right_mul_U(solver: MassSolver, X: np.ndarray) -> np.ndarray:  # noqa: N802
-    """``X U`` = ``(U^T X^T)^T``."""
-    if not solver.banded:
-        return X @ solver.Ud
-    n, u = solver.n, solver.u
-    XT = X.T
-    out = np.zeros_like(XT)
-    for k in range(u + 1):  # (U^T)[j + k, j] = U[j, j + k] = ab[u - k, j + k]
-        out[k:] += solver.U[u - k, k:, None] * XT[: n - k]
-    return out.T
+    omega, Q = _flexible_modes(_symmetric_C(solver, UTK), n_rigid)
+    MPhi = solver.times_UT(Q.copy(order="F"))
+    Phi = solver.solve_U(Q, overwrite=True)
+    Phi *= 2.0 * zeta * omega
+    return Phi @ MPhi.T
 
 
 def modal_damping_matrix(M: Any, K: Any, zeta: float, n_rigid: int) -> np.ndarray:
     """The modal damping matrix ``D = M Phi diag(2 zeta omega) Phi^T M`` (dense, symmetric).
 
     ``Phi`` are the mass-normalised modes of ``(M, K)``; the ``n_rigid`` lowest get none.
+    With ``M = U^T U`` (banded Cholesky when ``M`` is sparse), ``C = U^-T K U^-1 = Q
+    diag(omega^2) Q^T`` and ``M Phi = U^T Q``: ``D = Y Y^T`` with ``Y = U^T Q diag(2 zeta
+    omega)^(1/2)``, one symmetric rank-n update (BLAS ``dsyrk``, half a matrix product).
+    The banded steps work in place, so the dense ``n x n`` arrays are few (they cost more
+    to allocate than the banded arithmetic on them).
 
     Examples
     --------
@@ -449,7 +483,23 @@ def modal_damping_matrix(M: Any, K: Any, zeta: float, n_rigid: int) -> np.ndarra
     [[0.0, 0.0], [0.0, 0.4]]
     """
     solver = MassSolver(M)
-    Kd = K.toarray() if sp.issparse(K) else np.asarray(K, float)
-    MinvD = modal_damping_term(solver, solver.solve_UT(Kd), zeta, n_rigid)
-    D = M @ MinvD if sp.issparse(M) else np.asarray(M, float) @ MinvD  # banded M: O(n^2)
-    return 0.5 * (D + D.T)
+    Kd = K.toarray() if sp.issparse(K) else np.array(K, dtype=float)
+    # K is symmetric: the C-ordered Kd read in Fortran order is K itself
+    UTK = solver.solve_UT(Kd.T, overwrite=True)
+    omega, Q = _flexible_modes(_symmetric_C(solver, UTK), n_rigid)
+    del UTK, Kd
+    Q *= np.sqrt(2.0 * zeta * omega)
+    Y = solver.times_UT(Q)
+    D = sla.blas.dsyrk(1.0, Y, lower=0)
+    return _fill_lower(D)
+
+
+def _fill_lower(D: np.ndarray, block: int = 256) -> np.ndarray:
+    """Copy the upper triangle of the square ``D`` into its lower one, in place."""
+    n = D.shape[0]
+    for j0 in range(0, n, block):
+        j1 = min(j0 + block, n)
+        blk = D[j0:j1, j0:j1]
+        blk[np.tril_indices(j1 - j0, -1)] = blk.T[np.tril_indices(j1 - j0, -1)]
+        D[j1:, j0:j1] = D[j0:j1, j1:].T
+    return D
