@@ -109,10 +109,11 @@ def test_bondgraph_beam_every_flexible_mode_has_the_modal_damping_ratio(hub):
     lin = m.linearize()
     ev = np.linalg.eigvals(as_dense(lin.A))
     big = np.abs(ev) > 1.0
-    # the free hub's rigid mode: a double zero (a Jordan pair, so the eigensolver's noise
-    # is ~ sqrt(eps |A|) ~ 1e-3 here), undamped
+    # the free hub's rigid mode: a double zero, a Jordan pair, so the eigensolver splits it
+    # into +-sqrt(eps |A|) ~ 1e-3 (real or imaginary); their sum, minus the rigid mode's
+    # damping rate, is well conditioned: undamped (zeta omega_1 would be ~0.6 1/s)
     assert np.sum(~big) == (0 if hub == "clamped" else 2)
-    assert np.abs(ev[~big].real).max(initial=0.0) < 1e-8
+    assert abs(ev[~big].sum()) < 1e-8
     ratio = -ev[big].real / np.abs(ev[big])
     assert np.allclose(ratio, 0.02, rtol=1e-6)
     if hub == "clamped":

@@ -304,23 +304,26 @@ def _neumann(Gm: sp.csr_matrix, Hm: sp.csr_matrix) -> sp.csr_matrix:
         return _path_sum(Gm, Hm)
     nv, ncol = Hm.shape
     ne = wide.size
-    Gs, GE = _split_rows(Gm, wide)
+    Gs, B = _split_rows(Gm, wide, ncol)
     SE = sp.csr_matrix((np.ones(ne), (wide, np.arange(ne))), shape=(nv, ne))
     NHS = _path_sum(Gs, sp.hstack([Hm, SE], format="csr"))  # [N H | N S_E]
-    WP = (GE @ NHS).tocsr()  # [W0 | Psi]
-    WP.eliminate_zeros()
-    if WP.nnz and WP.indices.max() >= ncol:  # a path from E back to E
-        W = _path_sum(WP[:, ncol:].tocsr(), WP[:, :ncol].tocsr())
-    else:
-        W = sp.csr_matrix((WP.data, WP.indices, WP.indptr), shape=(ne, ncol))
-    # Z = N H + N S_E W in one product (big arrays are costly to allocate: touch them once)
-    Z = NHS @ sp.vstack([sp.identity(ncol, format="csr"), W], format="csr")
+    eye = sp.identity(ncol, format="csr")
+    # X = [I; W0] with W0 = G_E N H, and Psi = G_E N S_E, from B = diag(I, G_E)
+    X = (B @ sp.vstack([eye, NHS[:, :ncol]], format="csr")).tocsr()
+    Psi = (B @ sp.vstack([sp.csr_matrix((ncol, ne)), NHS[:, ncol:]], format="csr")).tocsr()
+    Psi.eliminate_zeros()
+    if Psi.nnz:  # paths from the wide rows back to them: W = (I - Psi)^-1 W0
+        W = _path_sum(Psi[ncol:].tocsr(), X[ncol:].tocsr())
+        X = sp.vstack([eye, W], format="csr")
+    Z = NHS @ X  # Z = N H + N S_E W in one product (each big array touched once)
     Z.eliminate_zeros()
     return Z
 
 
-def _split_rows(Gm: sp.csr_matrix, rows: np.ndarray) -> tuple[sp.csr_matrix, sp.csr_matrix]:
-    """``(G_s, G_E)``: ``G`` with the rows ``rows`` emptied, and those rows alone."""
+def _split_rows(
+    Gm: sp.csr_matrix, rows: np.ndarray, ncol: int
+) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+    """``G_s`` (``G`` with the rows ``rows`` emptied) and ``B = diag(I_ncol, G[rows])``."""
     nv = Gm.shape[0]
     counts = np.diff(Gm.indptr)
     chosen = np.zeros(nv, dtype=bool)
@@ -328,11 +331,21 @@ def _split_rows(Gm: sp.csr_matrix, rows: np.ndarray) -> tuple[sp.csr_matrix, sp.
     sel = np.repeat(chosen, counts)
     rest_ptr = np.zeros(nv + 1, dtype=np.int64)
     np.cumsum(np.where(chosen, 0, counts), out=rest_ptr[1:])
-    rows_ptr = np.zeros(rows.size + 1, dtype=np.int64)
-    np.cumsum(counts[rows], out=rows_ptr[1:])
     Gs = sp.csr_matrix((Gm.data[~sel], Gm.indices[~sel], rest_ptr), shape=Gm.shape)
-    GE = sp.csr_matrix((Gm.data[sel], Gm.indices[sel], rows_ptr), shape=(rows.size, nv))
-    return Gs, GE
+    m = int(counts[rows].sum())
+    ptr = np.empty(ncol + rows.size + 1, dtype=np.int64)
+    ptr[: ncol + 1] = np.arange(ncol + 1)
+    np.cumsum(counts[rows], out=ptr[ncol + 1 :])
+    ptr[ncol + 1 :] += ncol
+    idx = np.empty(ncol + m, dtype=np.int64 if nv + ncol > 2**31 - 1 else np.int32)
+    idx[:ncol] = np.arange(ncol)
+    np.compress(sel, Gm.indices, out=idx[ncol:])
+    idx[ncol:] += ncol
+    data = np.empty(ncol + m)
+    data[:ncol] = 1.0
+    np.compress(sel, Gm.data, out=data[ncol:])
+    B = sp.csr_matrix((data, idx, ptr), shape=(ncol + rows.size, ncol + nv))
+    return Gs, B
 
 
 def _path_sum(Gm: sp.csr_matrix, Hm: sp.csr_matrix) -> sp.csr_matrix:

@@ -407,6 +407,24 @@ class MassSolver:
         """``M^-1 B``."""
         return self.solve_U(self.solve_UT(B), overwrite=True)
 
+    def solve_UT_rows(self, B: np.ndarray) -> np.ndarray:  # noqa: N802
+        """``U^-T B`` in the storage of a C-ordered ``B``, row after row.
+
+        LAPACK's banded solve wants columns contiguous; this forward substitution
+        ``x_i = (b_i - sum_k U[i - k, i] x_(i - k)) / U[i, i]`` works on contiguous rows
+        (for ``B = X^T`` of a Fortran-ordered ``X``: no transposed copy).
+        """
+        if not self.banded:
+            B[...] = sla.solve_triangular(self.Ud, B, trans="T", check_finite=False)
+            return B
+        u, ab = self.u, self.U
+        for i in range(self.n):
+            row = B[i]
+            for k in range(1, min(u, i) + 1):
+                row -= ab[u - k, i] * B[i - k]
+            row /= ab[u, i]
+        return B
+
     def times_UT(self, X: np.ndarray, block: int = 256) -> np.ndarray:  # noqa: N802
         """``U^T X``, in the storage of ``X`` (a float array of ``n`` rows).
 
@@ -439,11 +457,15 @@ def _flexible_modes(C: np.ndarray, n_rigid: int) -> tuple[np.ndarray, np.ndarray
     return omega, Q
 
 
-def _symmetric_C(solver: MassSolver, UTK: np.ndarray) -> np.ndarray:
+def _symmetric_C(solver: MassSolver, UTK: np.ndarray, overwrite: bool = False) -> np.ndarray:  # noqa: N802
     """``C = U^-T K U^-1`` from ``UTK = U^-T K`` (Fortran order, for :func:`_flexible_modes`).
 
-    ``C^T = U^-T (U^-T K)^T``: one triangular solve on the transpose of ``UTK``.
+    ``C^T = U^-T (U^-T K)^T``: one triangular solve on the transpose of ``UTK``;
+    ``overwrite``: in the storage of the Fortran-ordered ``UTK`` (row by row on its
+    C-ordered transpose).
     """
+    if overwrite and UTK.flags.f_contiguous:
+        return solver.solve_UT_rows(UTK.T).T
     return solver.solve_UT(np.asfortranarray(UTK.T), overwrite=True)
 
 
@@ -486,8 +508,7 @@ def modal_damping_matrix(M: Any, K: Any, zeta: float, n_rigid: int) -> np.ndarra
     Kd = K.toarray() if sp.issparse(K) else np.array(K, dtype=float)
     # K is symmetric: the C-ordered Kd read in Fortran order is K itself
     UTK = solver.solve_UT(Kd.T, overwrite=True)
-    omega, Q = _flexible_modes(_symmetric_C(solver, UTK), n_rigid)
-    del UTK, Kd
+    omega, Q = _flexible_modes(_symmetric_C(solver, UTK, overwrite=True), n_rigid)
     Q *= np.sqrt(2.0 * zeta * omega)
     Y = solver.times_UT(Q)
     D = sla.blas.dsyrk(1.0, Y, lower=0)
