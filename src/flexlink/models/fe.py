@@ -466,7 +466,7 @@ def _symmetric_C(solver: MassSolver, UTK: np.ndarray, overwrite: bool = False) -
     """
     if overwrite and UTK.flags.f_contiguous:
         return solver.solve_UT_rows(UTK.T).T
-    return solver.solve_UT(np.asfortranarray(UTK.T), overwrite=True)
+    return solver.solve_UT(np.array(UTK.T, order="F"), overwrite=True)  # a copy: UTK kept
 
 
 def modal_damping_term(
