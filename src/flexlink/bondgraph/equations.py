@@ -324,8 +324,80 @@ def _energy_map(
     return T
 
 
+#: a row of ``G`` with more entries than this is *wide* (the outputs of a dense multiport
+#: field, e.g. the beam's modal damping): :func:`_neumann` takes such rows out of the
+#: path enumeration and crosses them once, as one block
+_WIDE_ROW = 64
+
+
 def _neumann(Gm: sp.csr_matrix, Hm: sp.csr_matrix) -> sp.csr_matrix:
     """``Z = (I - G)^-1 H = sum_k G^k H`` for a nilpotent ``G`` (no algebraic loop).
+
+    Rows of ``G`` with more than ``_WIDE_ROW`` entries (a dense field's outputs ``E``) are
+    split off, ``G = G_s + S_E G_E``: with ``N = (I - G_s)^-1`` (paths avoiding the wide
+    rows), ``Z = N H + N S_E W`` where ``W = G_E Z`` solves ``W = G_E N H + Psi W``,
+    ``Psi = G_E N S_E`` (the paths from ``E`` back to ``E``; nilpotent, zero for a
+    dense field, so ``W = G_E N H``). Each sum is a finite sum of path products (exact,
+    as before); the dense block is multiplied once instead of once per path length.
+
+    Examples
+    --------
+    >>> G = sp.csr_matrix(np.array([[0.0, 0.0], [2.0, 0.0]]))
+    >>> _neumann(G, sp.csr_matrix(np.eye(2))).toarray().tolist()
+    [[1.0, 0.0], [2.0, 1.0]]
+    """
+    counts = np.diff(Gm.indptr)
+    wide = np.flatnonzero(counts > _WIDE_ROW)
+    if wide.size == 0:
+        return _path_sum(Gm, Hm)
+    nv, ncol = Hm.shape
+    ne = wide.size
+    Gs, B = _split_rows(Gm, wide, ncol)
+    SE = sp.csr_matrix((np.ones(ne), (wide, np.arange(ne))), shape=(nv, ne))
+    NHS = _path_sum(Gs, sp.hstack([Hm, SE], format="csr"))  # [N H | N S_E]
+    eye = sp.identity(ncol, format="csr")
+    # X = [I; W0] with W0 = G_E N H, and Psi = G_E N S_E, from B = diag(I, G_E)
+    X = (B @ sp.vstack([eye, NHS[:, :ncol]], format="csr")).tocsr()
+    Psi = (B @ sp.vstack([sp.csr_matrix((ncol, ne)), NHS[:, ncol:]], format="csr")).tocsr()
+    Psi.eliminate_zeros()
+    if Psi.nnz:  # paths from the wide rows back to them: W = (I - Psi)^-1 W0
+        W = _path_sum(Psi[ncol:].tocsr(), X[ncol:].tocsr())
+        X = sp.vstack([eye, W], format="csr")
+    Z = NHS @ X  # Z = N H + N S_E W in one product (each big array touched once)
+    Z.eliminate_zeros()
+    return Z
+
+
+def _split_rows(
+    Gm: sp.csr_matrix, rows: np.ndarray, ncol: int
+) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+    """``G_s`` (``G`` with the rows ``rows`` emptied) and ``B = diag(I_ncol, G[rows])``."""
+    nv = Gm.shape[0]
+    counts = np.diff(Gm.indptr)
+    chosen = np.zeros(nv, dtype=bool)
+    chosen[rows] = True
+    sel = np.repeat(chosen, counts)
+    rest_ptr = np.zeros(nv + 1, dtype=np.int64)
+    np.cumsum(np.where(chosen, 0, counts), out=rest_ptr[1:])
+    Gs = sp.csr_matrix((Gm.data[~sel], Gm.indices[~sel], rest_ptr), shape=Gm.shape)
+    m = int(counts[rows].sum())
+    ptr = np.empty(ncol + rows.size + 1, dtype=np.int64)
+    ptr[: ncol + 1] = np.arange(ncol + 1)
+    np.cumsum(counts[rows], out=ptr[ncol + 1 :])
+    ptr[ncol + 1 :] += ncol
+    idx = np.empty(ncol + m, dtype=np.int64 if nv + ncol > 2**31 - 1 else np.int32)
+    idx[:ncol] = np.arange(ncol)
+    np.compress(sel, Gm.indices, out=idx[ncol:])
+    idx[ncol:] += ncol
+    data = np.empty(ncol + m)
+    data[:ncol] = 1.0
+    np.compress(sel, Gm.data, out=data[ncol:])
+    B = sp.csr_matrix((data, idx, ptr), shape=(ncol + rows.size, ncol + nv))
+    return Gs, B
+
+
+def _path_sum(Gm: sp.csr_matrix, Hm: sp.csr_matrix) -> sp.csr_matrix:
+    """``sum_k G^k H`` for a nilpotent ``G``, term by term.
 
     The terms ``G^k H`` (the paths of length ``k``) are collected and summed once at
     the end, so the cost is the number of their entries, not (path length) x nnz(Z).
