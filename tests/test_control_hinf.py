@@ -42,11 +42,21 @@ def test_closed_loop_norm_below_gamma(design):
     assert np.max(np.linalg.eigvals(np.asarray(CL.A)).real) < 0
     w = np.logspace(-4, 10, 3000)
     peak = _peak_gain(CL, w)
-    # measured on lumped: peak 1.06465 at 0.0019 rad/s vs gamma 1.06443, within hinfsyn's
-    # gamma-iteration tolerance (SLICOT SB10AD); python-control's norm() (AB13DD) returns
-    # 5.14 on this loop (a -5.6e8 rad/s controller pole), hence the independent sweep
-    assert peak <= design.gamma * (1 + 1e-3)
-    assert peak > 0.5 * design.gamma  # the sweep sees the peak region (not a vacuous bound)
+    # the controller is synthesised for the bound gamma (1 % above the optimum): the
+    # closed loop's H-inf norm is below it by theory; a sweep can only underestimate it.
+    # Measured on lumped: peak 1.07493 vs gamma 1.07508 (optimum 1.06443)
+    assert peak <= design.gamma * (1 + 1e-9)
+    assert peak > 0.98 * design.gamma  # the sweep sees the peak region (not a vacuous bound)
+    assert design.gamma == pytest.approx(1.01 * design.info["gamma_optimal"], rel=1e-12)
+
+
+def test_hinf_controller_is_well_conditioned(design):
+    # at the optimum, SB10AD's controller has a pole near -5e8 rad/s and, with some
+    # rounding (an AMD EPYC here), an unstable weighted loop; 1 % above it, every
+    # controller pole is slower than the 1 kHz Nyquist frequency (nothing to residualize)
+    poles = np.linalg.eigvals(np.asarray(design.K_full.A))
+    assert np.all(poles.real < 0) and np.max(np.abs(poles)) < np.pi * 1000.0
+    assert design.info["residualized_fast_modes"] == 0
 
 
 def test_balanced_truncation_within_error_bound(lin):

@@ -139,8 +139,9 @@ class HinfDesign:
     K_full : control.StateSpace
         The controller as synthesised.
     gamma : float
-        Achieved H∞ norm (H∞) or H2 norm (H2) of the weighted closed loop of the full
-        controller.
+        H∞: the bound the controller was synthesised for, ``1 %`` above the optimal
+        ``info["gamma_optimal"]`` (the weighted closed loop's H∞ norm is below it); H2:
+        the H2 norm of the weighted closed loop of the full controller.
     P : control.StateSpace
         The generalized plant.
     weights : dict
@@ -212,9 +213,16 @@ def _design(
         raise DesignError(f"{kind} supports single-input plants")
     w = (weights or HinfWeights()).resolved(settling_time, vmax, math.radians(alpha_max_deg))
     P = generalized_plant(plant, w, h2=(kind == "h2"))
+    info: dict[str, Any] = {}
     try:
         if kind == "hinf":
-            K, _CL, gam, _rcond = control.hinfsyn(P, 2, 1)
+            _K, _CL, gam_opt, _rcond = control.hinfsyn(P, 2, 1)
+            # the controller at the optimum is ill-conditioned (a pole near -5e8 rad/s and,
+            # depending on the machine's rounding, an unstable closed loop): the controller
+            # of a bound HINF_SUBOPTIMAL above it instead (SB10AD, no gamma iteration)
+            gam = (1.0 + HINF_SUBOPTIMAL) * float(gam_opt)
+            K = _hinf_controller(P, gam)
+            info["gamma_optimal"] = float(gam_opt)
         else:
             K = control.h2syn(P, 2, 1)
             gam = float("nan")
@@ -222,6 +230,12 @@ def _design(
         raise DesignError(f"{kind} synthesis failed for these weights: {exc}") from exc
     K_full = K
     CLf = P.lft(K_full)
+    worst = float(np.max(np.linalg.eigvals(np.asarray(CLf.A, float)).real))
+    if not worst < 0:
+        raise DesignError(
+            f"{kind} synthesis returned a controller whose weighted closed loop is unstable "
+            f"(an eigenvalue with real part {worst:.3g} rad/s); change the weights"
+        )
     if kind == "h2":
         gam = float(control.norm(CLf, p=2))
     K, n_fast = _residualize_fast(K_full, math.pi * rate_hz)
@@ -261,8 +275,23 @@ def _design(
         P=P,
         weights=w,
         kind=kind,
-        info={"residualized_fast_modes": n_fast},
+        info={**info, "residualized_fast_modes": n_fast},
     )
+
+
+#: the H∞ controller is synthesised for the bound ``(1 + HINF_SUBOPTIMAL) γ_opt``
+HINF_SUBOPTIMAL = 0.01
+
+
+def _hinf_controller(P: Any, gamma: float) -> Any:
+    """The central H∞ controller of ``P`` (2 measurements, 1 control) for the bound
+    ``gamma`` (SLICOT SB10AD with ``job = 4``: no gamma iteration)."""
+    import control
+    from slycot import sb10ad
+
+    A, B, C, D = (np.asarray(M, float) for M in (P.A, P.B, P.C, P.D))
+    out = sb10ad(A.shape[0], B.shape[1], C.shape[0], 1, 2, gamma, A, B, C, D, job=4)
+    return control.ss(out[1], out[2], out[3], out[4])
 
 
 def _residualize_fast(K: Any, w_max: float) -> tuple[Any, int]:
