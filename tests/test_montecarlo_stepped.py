@@ -112,3 +112,22 @@ def test_unstable_stepped_loops_are_flagged(opts, ratio, d, lumped_ref):
     assert np.array_equal(flagged, rho >= 1)
     assert res.distribution["rise_time"]["n_nonfinite"] == int(np.sum(rho >= 1))
     _check_equal(res, plants, c, opts)
+
+
+@pytest.mark.parametrize("wait", [16, 128], ids=["release-often", "release-default"])
+def test_saturated_release_batches_equal_one_at_a_time(wait, lumped_ref, monkeypatch):
+    # the saturated start is stepped in groups (two threads), the loops proved linear
+    # released together at different samples (a short wait: many releases, stragglers
+    # alone); every release must give the numbers of the one-at-a-time stepped loop
+    from flexlink.control import batch as cbatch
+
+    monkeypatch.setattr(cbatch, "_SAT_GROUP", 7)
+    monkeypatch.setattr(cbatch, "_SAT_WAIT", wait)
+    lin = lumped_ref.dense()
+    c = StateFeedback(lqr(lin, Q="diag(150,1,1,3)", R=10.0).K, lin.states, "theta")
+    opts = StepOptions.from_deg(80.0, t_end=2.0, vmax=5.0)
+    n = 24
+    res = monte_carlo("lumped", c, n=n, perturb=0.3, seed=3, options=opts, n_jobs=2)
+    assert np.all(np.isfinite(res.metrics["settling_time"]))
+    assert np.all(res.metrics["peak_voltage"] == opts.vmax)
+    _check_equal(res, _plants(n, 3), c, opts)

@@ -142,3 +142,37 @@ def test_monte_carlo_stepped_summary_equals_one_at_a_time(lumped_ref):
         d = m.to_dict()
         for k in SUMMARY_KEYS:
             assert np.isclose(res.metrics[k][i], d[k], rtol=1e-9, atol=1e-9), (k, i)
+
+
+@pytest.mark.parametrize("T, To", [(1000, 1000), (1001, 130), (777, 64), (300, 1)])
+def test_blocked_propagation_equals_dlsim(T, To):
+    # the blocked propagation of the truncated path (window, last output, extremes of the
+    # first output after the window; block states given or not) against scipy's dlsim
+    import scipy.signal
+
+    from flexlink.sim.batch import _run_chunk, batch_discretize, step_tail_bounds
+
+    rng = np.random.default_rng(T)
+    N, n, p = 5, 4, 3
+    A = rng.normal(size=(N, n, n)) - 4.0 * np.eye(n)
+    B, C = rng.normal(size=(N, n, 1)), rng.normal(size=(N, p, n))
+    D = rng.normal(size=(N, p, 1))
+    amp = rng.uniform(0.5, 2.0, N)
+    Phi, Gam = batch_discretize(A, B, 0.01)
+    ref = np.stack([
+        scipy.signal.dlsim((Phi[i], Gam[i], C[i], D[i], 0.01), np.full(T, amp[i]))[1]
+        for i in range(N)
+    ])  # fmt: skip
+    tb = step_tail_bounds(Phi, Gam, C, D, amp, T, block=64)
+    ops = (tb["P"], tb["S"], tb["CPT"], tb["CS"])
+    scale = np.abs(ref).max()
+    for states in (None, tb["states"]):
+        Y, y_last, (hi, lo) = _run_chunk(Phi, Gam, C, D, amp, None, T, 64, T_out=To, ops=ops,
+                                         tail_extremes=True, states=states)  # fmt: skip
+        assert np.allclose(Y, ref[:, :To], rtol=0, atol=1e-12 * scale)
+        assert np.allclose(y_last, ref[:, -1], rtol=0, atol=1e-12 * scale)
+        if To < T:
+            assert np.allclose(hi, ref[:, To:, 0].max(axis=1), rtol=0, atol=1e-12 * scale)
+            assert np.allclose(lo, ref[:, To:, 0].min(axis=1), rtol=0, atol=1e-12 * scale)
+    Yall = _run_chunk(Phi, Gam, C, D, amp, None, T, 64)  # no operators given
+    assert np.allclose(Yall, ref, rtol=0, atol=1e-12 * scale)

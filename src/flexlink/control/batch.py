@@ -301,7 +301,7 @@ def _truncated_group(
     tb = step_tail_bounds(Phi, Gam, Cs, Ds, amp, T - K, block=_BLOCK, x0=z0, lift=lift,
                           ops=tail_ops)  # fmt: skip
     bound, y_inf, starts = tb["bound"], tb["y_inf"], tb["starts"] + K
-    ops = (tb["P"], tb["S"], tb["states"])
+    ops = (tb["P"], tb["S"], tb["CPT"], tb["CS"], tb["states"])
     if prefix is not None:
         y0 = prefix[:, 0, 0]
     elif z0 is not None:
@@ -325,7 +325,7 @@ def _truncated_group(
             pre = None if prefix is None else prefix[sel]
             ok, m = _window(Phi[sel], Gam[sel], Cs[sel], Ds[sel], amp[sel], t,
                             int(need[sel].max()), bound[sel], y_inf[sel], starts,
-                            ops[0][sel], ops[1][sel], ops[2][sel], need, sel, lift, pre)  # fmt: skip
+                            tuple(a[sel] for a in ops), need, sel, lift, pre)  # fmt: skip
             done.append((sel[ok] + offset, {k: v[ok] for k, v in m.items()}))
             redo.append(sel[~ok])
         todo = np.concatenate(redo) if redo else np.zeros(0, int)
@@ -335,18 +335,21 @@ def _truncated_group(
 def _window(
     Phi: np.ndarray, Gam: np.ndarray, Cs: np.ndarray, Ds: np.ndarray, amp: np.ndarray,
     t: np.ndarray, To: int, bound: np.ndarray, y_inf: np.ndarray, starts: np.ndarray,
-    P: np.ndarray, S: np.ndarray, xs: np.ndarray, need: np.ndarray, sel: np.ndarray,
-    lift: int = 1, prefix: np.ndarray | None = None,
+    ops: tuple[np.ndarray, ...], need: np.ndarray, sel: np.ndarray, lift: int = 1,
+    prefix: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:  # fmt: skip
     """Simulate and measure the first ``To`` samples of some loops; which are proved
     (``need`` is updated for the others). A loop whose only open question is a peak
     after the window (a response that approaches its final value from below) has the
-    rest of its first output scanned for the overshoot alone."""
+    rest of its first output scanned for the overshoot alone. ``ops``: the block
+    operators ``(P, S, CPT, CS)`` and the states at the block starts
+    (:func:`flexlink.sim.batch.step_tail_bounds`)."""
     from ..sim.batch import _run_chunk
 
     T = t.size
     K = 0 if prefix is None else prefix.shape[1]
-    res = _run_chunk(Phi, Gam, Cs, Ds, amp, None, T - K, _BLOCK, T_out=To - K, ops=(P, S),
+    xs = ops[4]
+    res = _run_chunk(Phi, Gam, Cs, Ds, amp, None, T - K, _BLOCK, T_out=To - K, ops=ops[:4],
                      states=xs, lift=lift)  # fmt: skip
     Y, y_last = res[0], res[1]
     if prefix is not None:
@@ -365,8 +368,8 @@ def _window(
         # overshoot. S = (y - y0) sgn / |step| is monotone in y, so its maximum is that
         # of y (or of -y), computed as step_metrics_batch does
         hi, lo = _run_chunk(Phi[pk], Gam[pk], Cs[pk], Ds[pk], amp[pk], None, T - K, _BLOCK,
-                            T_out=To - K, ops=(P[pk], S[pk]), tail_extremes=True,
-                            states=xs[pk], lift=lift, window=False)[2]  # fmt: skip
+                            T_out=To - K, ops=tuple(a[pk] for a in ops[:4]),
+                            tail_extremes=True, states=xs[pk], lift=lift, window=False)[2]  # fmt: skip
         y0 = Y[pk, 0, 0]
         step = y_last[pk, 0] - y0
         fac = np.where(step >= 0, 1.0, -1.0) / np.where(step == 0, 1.0, np.abs(step))
@@ -527,8 +530,11 @@ def _stepped_batch(
 
 #: grid samples between two checks that a saturated loop has become linear for good
 _SAT_CHECK = 16
-#: loops stepped together through the saturated start
-_SAT_GROUP = 1000
+#: loops stepped together through the saturated start (threads share the groups)
+_SAT_GROUP = 500
+#: grid samples a loop proved linear is stepped on at most, waiting for the others of its
+#: group, before the proved ones go through the truncated path together
+_SAT_WAIT = 128
 
 
 def _saturated(
@@ -583,6 +589,7 @@ def _saturated_group(
         done: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []
         proved = np.zeros(n, bool)
         k = 0
+        waiting = None  # the sample at which the first loop waiting for release was proved
         while active.size:
             k1 = min(T, k + every)
             X = np.empty((k1 - k, sl.n, active.size))
@@ -597,12 +604,18 @@ def _saturated_group(
                 done.append((active + offset, m))
                 break
             z = sl.state()
-            sub = {key: v[active] for key, v in ops.items()}
-            b, y_inf = tail_bound(sub, z[:, None, :], ratio)
-            proved[active] |= np.abs(y_inf[:, 2]) + b[:, 0, 2] < lim * (1 - 1e-9)
             new = proved[active]
-            # released in batches (a few calls of the truncated path), or all at the end
-            if new.sum() >= max(1, active.size // 2) or (new.any() and k % (16 * every) == 0):
+            ask = np.nonzero(~new)[0]  # the bound only for loops not yet proved
+            sub = {key: v[active[ask]] for key, v in ops.items()}
+            b, y_inf = tail_bound(sub, z[ask, None, :], ratio)
+            new[ask] = np.abs(y_inf[:, 2]) + b[:, 0, 2] < lim * (1 - 1e-9)
+            proved[active] = new
+            if waiting is None and new.any():
+                waiting = k
+            # a proved loop is still exact stepped: the proved ones are released together
+            # (few calls of the truncated path) once all are, or after _SAT_WAIT samples
+            if new.all() or (waiting is not None and k - waiting >= _SAT_WAIT):
+                waiting = None
                 rel = active[new]
                 pre = _gather(blocks, rel)
                 rel_ops = {key: v[rel] for key, v in ops.items()}

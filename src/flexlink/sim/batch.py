@@ -174,6 +174,10 @@ def _block_operators(Phi: np.ndarray, g: np.ndarray, b: int) -> tuple[np.ndarray
     return P, S
 
 
+#: blocks of outputs formed per matmul (bounds the temporaries)
+_OUT_BLOCKS = 16
+
+
 def _steps_per_block(block: int, T: int, lift: int) -> int:
     """Steps of a (lifted) system per block of the propagation over ``T`` grid samples."""
     return int(max(1, min(block, -(-T // lift))))
@@ -189,7 +193,7 @@ def _run_chunk(
     T: int,
     block: int = 64,
     T_out: int | None = None,
-    ops: tuple[np.ndarray, np.ndarray] | None = None,
+    ops: tuple[np.ndarray, ...] | None = None,
     tail_extremes: bool = False,
     states: np.ndarray | None = None,
     lift: int = 1,
@@ -199,12 +203,14 @@ def _run_chunk(
 
     Blocked propagation: with ``P_j = Phi^j`` and ``S_j = sum_{i<j} Phi^i g`` for
     ``j < b`` (computed once), a block of ``b`` samples from the state ``x_k`` is
-    ``y_{k+j} = C P_j x_k + C S_j + D r`` — one batched ``matmul`` per block instead of
-    ``2 n`` vector operations per sample (the same recursion, reordered).
+    ``y_{k+j} = C P_j x_k + C S_j + D r``: the states at the block starts by the
+    recursion, then the outputs of a few blocks per batched ``matmul`` instead of ``2 n``
+    vector operations per sample (the same recursion, reordered).
 
     With ``T_out < T``, only the first ``T_out`` outputs are formed (the state still
     runs to the end) and ``(Y, y_last)`` is returned, ``y_last`` the output at ``T - 1``.
-    ``ops`` are the block operators ``(P, S)`` if already formed (:func:`step_tail_bounds`).
+    ``ops`` are the block operators ``(P, S)`` if already formed (:func:`step_tail_bounds`),
+    or ``(P, S, CPT, CS)`` with those of the outputs (:func:`output_operators`).
     ``tail_extremes`` adds ``(max, min)`` of the first output over samples ``T_out..T-1``
     (only that output is formed there): ``(Y, y_last, (max, min))``. ``states`` are the
     states at every block start if already known (``(Nc, n_blocks, n)``, from
@@ -217,47 +223,74 @@ def _run_chunk(
     first ``T_out`` samples (``Y`` is then empty; with ``tail_extremes``, only the rest).
     """
     Nc, n, _ = Phi.shape
-    p = C.shape[1] // lift
+    lp = C.shape[1]
+    p = lp // lift
     b = _steps_per_block(block, T, lift)
     B = b * lift  # grid samples per block
-    g = Gam[:, :, 0] * amp[:, None]  # (Nc, n)
-    yconst = D[:, :, 0] * amp[:, None]  # (Nc, lift p)
-    P, S = _block_operators(Phi, g, b) if ops is None else ops
-    CP = (C[:, None] @ P[:, :b]).reshape(Nc, B * p, n)  # (Nc, B p, n)
-    CS = (np.einsum("cpi,cji->cjp", C, S[:, :b]) + yconst[:, None, :]).reshape(Nc, B, p)
-    Pb, Sb = P[:, b], S[:, b]
-    x = np.zeros((Nc, n)) if x0 is None else np.array(x0, dtype=float)
+    if ops is None:
+        ops = _block_operators(Phi, Gam[:, :, 0] * amp[:, None], b)
+    P, S = ops[0], ops[1]
+    CPT, CS = ops[2:] if len(ops) == 4 else output_operators(P, S, C, D, amp, b)
+    nblk = -(-T // B)
+    if states is None:
+        states = _block_states(P[:, b], S[:, b], x0, Nc, n, nblk)
     To = T if T_out is None else int(min(T_out, T))
-    Y = np.empty((Nc, To if window else 0, p))
-    y_last = None
-    if tail_extremes:
-        CP0 = np.ascontiguousarray(CP.reshape(Nc, B, p, n)[:, :, 0])
-        CS0 = CS[:, :, 0]
-        hi = np.full(Nc, -np.inf)
-        lo = np.full(Nc, np.inf)
-    for ib, k0 in enumerate(range(0, T, B)):
-        m = min(B, T - k0)
-        if states is not None:
-            x = states[:, ib]
-            if k0 >= To and k0 + m < T and not tail_extremes:
-                continue
-        if tail_extremes and k0 + m > To:
-            j0 = max(0, To - k0)
-            y0 = (CP0[:, j0:m] @ x[:, :, None])[:, :, 0] + CS0[:, j0:m]
-            np.maximum(hi, y0.max(axis=1), out=hi)
-            np.minimum(lo, y0.min(axis=1), out=lo)
-        if (window and k0 < To) or k0 + m >= T:
-            blk = (CP @ x[:, :, None]).reshape(Nc, B, p)
-            if window and k0 < To:
-                mo = min(m, To - k0)
-                Y[:, k0 : k0 + mo] = blk[:, :mo] + CS[:, :mo]
-            if k0 + m >= T:
-                y_last = blk[:, m - 1] + CS[:, m - 1]
-        if states is None:
-            x = np.einsum("cij,cj->ci", Pb, x) + Sb
+    nbw = -(-To // B) if window else 0
+    # the window's outputs written in place, whole blocks (Y is a view of its first To)
+    Yb = np.empty((Nc, nbw * B, p))
+    Yv = Yb.reshape(Nc, nbw, B * p)
+    for i0 in range(0, nbw, _OUT_BLOCKS):
+        i1 = min(nbw, i0 + _OUT_BLOCKS)
+        np.matmul(states[:, i0:i1], CPT, out=Yv[:, i0:i1])
+        Yv[:, i0:i1] += CS[:, None, :]
+    Y = Yb[:, :To]
+    m = T - (nblk - 1) * B  # samples of the last block
+    cols = slice((m - 1) * p, m * p)
+    y_last = (states[:, nblk - 1 : nblk] @ CPT[:, :, cols])[:, 0] + CS[:, cols]
     if T_out is None:
         return Y
-    return (Y, y_last, (hi, lo)) if tail_extremes else (Y, y_last)
+    if not tail_extremes:
+        return Y, y_last
+    # the first output over samples To..T-1 only
+    hi, lo = np.full(Nc, -np.inf), np.full(Nc, np.inf)
+    CPT0, CS0 = CPT[:, :, ::p], CS[:, None, ::p]
+    for i0 in range(To // B, nblk if To < T else 0, _OUT_BLOCKS):
+        i1 = min(nblk, i0 + _OUT_BLOCKS)
+        y0 = np.matmul(states[:, i0:i1], CPT0)
+        y0 += CS0
+        y0 = y0.reshape(Nc, -1)[:, max(0, To - i0 * B) : T - i0 * B]
+        np.maximum(hi, y0.max(axis=1), out=hi)
+        np.minimum(lo, y0.min(axis=1), out=lo)
+    return Y, y_last, (hi, lo)
+
+
+def output_operators(
+    P: np.ndarray, S: np.ndarray, C: np.ndarray, D: np.ndarray, amp: np.ndarray, b: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The outputs of a block of ``b`` steps from its start state ``x``:
+    ``y = x CPT + CS``, ``CPT (Nc, n, b q)`` and ``CS (Nc, b q)`` with column ``j q + i``
+    the output ``i`` of step ``j`` (``C P_j``, ``C S_j + D amp``; ``q`` rows of ``C``), from
+    the block operators ``P``, ``S`` of :func:`_block_operators`."""
+    Nc, lp, n = C.shape
+    CPT = np.matmul(C, P[:, :b].transpose(0, 2, 1, 3).reshape(Nc, n, b * n))
+    CPT = CPT.reshape(Nc, lp, b, n).transpose(0, 3, 2, 1).reshape(Nc, n, b * lp)
+    CS = (S[:, :b] @ C.transpose(0, 2, 1)).reshape(Nc, b * lp)
+    CS += np.tile(D[:, :, 0] * amp[:, None], b)
+    return CPT, CS
+
+
+def _block_states(
+    Pb: np.ndarray, Sb: np.ndarray, x0: np.ndarray | None, Nc: int, n: int, nblk: int
+) -> np.ndarray:
+    """The states at the start of each of ``nblk`` blocks, ``(Nc, nblk, n)``: ``x`` then
+    ``Pb x + Sb`` block after block."""
+    xs = np.empty((Nc, nblk, n))
+    x = np.zeros((Nc, n)) if x0 is None else np.array(x0, dtype=float)
+    for i in range(nblk):
+        xs[:, i] = x
+        if i + 1 < nblk:
+            x = (Pb @ x[:, :, None])[:, :, 0] + Sb
+    return xs
 
 
 def step_tail_bounds(
@@ -287,8 +320,9 @@ def step_tail_bounds(
         bound on ``|y_j - y_inf|`` for all ``j >= starts[i]``), ``y_inf`` ``(N, p)``;
         ``bound`` is ``inf`` where ``P`` could not be formed (an unstable or
         ill-conditioned system); ``P``, ``S`` the block operators of the propagation
-        (``Phi^j`` and the accumulated input for ``j = 0..block``); ``states`` the
-        states at the block starts ``(N, n_blocks, n)``.
+        (``Phi^j`` and the accumulated input for ``j = 0..block``); ``CPT``, ``CS`` those
+        of the outputs (:func:`output_operators`); ``states`` the states at the block
+        starts ``(N, n_blocks, n)``.
     """
     N, n, _ = Phi.shape
     b = _steps_per_block(block, T, lift)
@@ -297,13 +331,11 @@ def step_tail_bounds(
     P1, S1 = _block_operators(Phi, Gam[:, :, 0] * amp[:, None], b)
     Pb, Sb = P1[:, b], S1[:, b]
     starts = np.arange(0, T, b * lift)
-    x = np.zeros((N, n)) if x0 is None else np.array(x0, dtype=float)
-    xs = np.empty((N, starts.size, n))
-    for i in range(starts.size):
-        xs[:, i] = x
-        x = (Pb @ x[:, :, None])[:, :, 0] + Sb
+    xs = _block_states(Pb, Sb, x0, N, n, starts.size)
     bound, y_inf = tail_bound(ops, xs, lift)
-    return {"starts": starts, "bound": bound, "y_inf": y_inf, "P": P1, "S": S1, "states": xs}
+    CPT, CS = output_operators(P1, S1, C, D, amp, b)
+    return {"starts": starts, "bound": bound, "y_inf": y_inf, "P": P1, "S": S1, "states": xs,
+            "CPT": CPT, "CS": CS}  # fmt: skip
 
 
 def tail_operators(
