@@ -25,7 +25,9 @@ Wall and CPU time (``resource.getrusage`` of the child processes, ``process_time
 peer) are both reported, with the load average before and after: on a shared machine
 the CPU-time ratio is the steadier one.
 
-Run: ``.venv/bin/python benchmarks/bench_montecarlo.py [--n 10000] [--ref 100] [--shell-only]``
+Run: ``.venv/bin/python benchmarks/bench_montecarlo.py [--n 10000] [--ref 100] [--shell-only]
+[--only "R=10 --vmax 5,plain"] [--repeat 3]`` (``--only``: rows by label; ``--repeat``: each
+row that many times, interleaved, the smallest wall and CPU time kept).
 """
 
 from __future__ import annotations
@@ -106,13 +108,24 @@ def main() -> None:
     ap.add_argument(
         "--shell-only", action="store_true", help="only the plain command (no variants)"
     )
+    ap.add_argument("--only", help="comma-separated row labels (default: all)")
+    ap.add_argument("--repeat", type=int, default=1, help="runs per row (smallest time kept)")
     args = ap.parse_args()
+    chosen = ROWS[:1] if args.shell_only else ROWS
+    if args.only:
+        want = [w.strip() for w in args.only.split(",")]
+        bad = [w for w in want if w not in {r[0] for r in ROWS}]
+        if bad:
+            ap.error(f"--only: unknown row {bad[0]!r}; choose among {[r[0] for r in ROWS]}")
+        chosen = [r for r in ROWS if r[0] in want]
     load0 = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     # the peer timed on both sides of the flexlink runs (the machine's load drifts)
     ref_a = python_control_loop(args.n, args.ref // 2 or 1)
-    rows = {}
-    for label, R, extra in ROWS[:1] if args.shell_only else ROWS:
-        rows[label] = shell(args.n, R, extra)
+    runs: dict[str, list[tuple[float, float, int]]] = {}
+    for _ in range(max(1, args.repeat)):
+        for label, R, extra in chosen:
+            runs.setdefault(label, []).append(shell(args.n, R, extra))
+    rows = {k: (min(r[0] for r in v), min(r[1] for r in v), v[0][2]) for k, v in runs.items()}
     ref_b = python_control_loop(args.n, args.ref // 2 or 1)
     t_ref, c_ref = (ref_a[0] + ref_b[0]) / 2, (ref_a[1] + ref_b[1]) / 2
     out = {
@@ -126,6 +139,7 @@ def main() -> None:
         "unstable": {k: v[2] for k, v in rows.items()},
         "ratio": {k: round(t_ref / v[0], 1) for k, v in rows.items()},
         "ratio_cpu": {k: round(c_ref / v[1], 1) for k, v in rows.items()},
+        "repeat": max(1, args.repeat),
         "load_average": [load0, os.getloadavg()[0] if hasattr(os, "getloadavg") else None],
     }
     print(json.dumps(out, indent=2))

@@ -176,3 +176,7 @@ def test_blocked_propagation_equals_dlsim(T, To):
             assert np.allclose(lo, ref[:, To:, 0].min(axis=1), rtol=0, atol=1e-12 * scale)
     Yall = _run_chunk(Phi, Gam, C, D, amp, None, T, 64)  # no operators given
     assert np.allclose(Yall, ref, rtol=0, atol=1e-12 * scale)
+    head = rng.normal(size=(N, 17, p))  # samples placed before the window
+    Yh = _run_chunk(Phi, Gam, C, D, amp, None, T, 64, T_out=To, ops=ops, head=head)[0]
+    assert Yh.shape == (N, 17 + To, p) and np.array_equal(Yh[:, :17], head)
+    assert np.allclose(Yh[:, 17:], ref[:, :To], rtol=0, atol=1e-12 * scale)

@@ -253,12 +253,14 @@ _TAIL_GROUP = 500
 def _truncated(
     Phi: np.ndarray, Gam: np.ndarray, C: np.ndarray, D: np.ndarray, ok: np.ndarray,
     o: StepOptions, n_jobs: int, lift: int = 1, z0: np.ndarray | None = None,
+    tail_ops: dict[str, np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:  # fmt: skip
     """The summary metrics, each loop simulated only as far as they can still change.
 
     ``Phi``, ``Gam``, ``C``, ``D``: the loops discretised on the grid, or lifted to
     ``lift`` grid samples per step (a sampled controller, :func:`flexlink.sim.batch.lifted_loop`);
-    ``z0`` their initial states (default zero)."""
+    ``z0`` their initial states (default zero); ``tail_ops`` their
+    :func:`flexlink.sim.batch.tail_operators` if already formed."""
     from ..sim.batch import _map
 
     N = len(ok)
@@ -272,7 +274,9 @@ def _truncated(
 
     def group(g: slice) -> list[tuple[np.ndarray, dict[str, np.ndarray]]]:
         x0 = None if z0 is None else z0[idx[g]]
-        return _truncated_group(Phi[g], Gam[g], C[idx[g]], D[idx[g]], o, g.start, lift, x0)
+        tops = None if tail_ops is None else {k: v[idx[g]] for k, v in tail_ops.items()}
+        return _truncated_group(Phi[g], Gam[g], C[idx[g]], D[idx[g]], o, g.start, lift, x0,
+                                tail_ops=tops)  # fmt: skip
 
     for parts in _map(group, groups, n_jobs):  # type: ignore[arg-type]
         for sel, m in parts:
@@ -314,6 +318,7 @@ def _truncated_group(
     need = _horizon(settle, starts, T)
     done: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []
     todo = np.arange(n)
+    work = [np.empty(0)]  # the windows' outputs, one buffer (no fresh memory per window)
     for attempt in range(_ATTEMPTS):
         if todo.size == 0:
             break
@@ -325,7 +330,7 @@ def _truncated_group(
             pre = None if prefix is None else prefix[sel]
             ok, m = _window(Phi[sel], Gam[sel], Cs[sel], Ds[sel], amp[sel], t,
                             int(need[sel].max()), bound[sel], y_inf[sel], starts,
-                            tuple(a[sel] for a in ops), need, sel, lift, pre)  # fmt: skip
+                            tuple(a[sel] for a in ops), need, sel, lift, pre, work)  # fmt: skip
             done.append((sel[ok] + offset, {k: v[ok] for k, v in m.items()}))
             redo.append(sel[~ok])
         todo = np.concatenate(redo) if redo else np.zeros(0, int)
@@ -336,7 +341,7 @@ def _window(
     Phi: np.ndarray, Gam: np.ndarray, Cs: np.ndarray, Ds: np.ndarray, amp: np.ndarray,
     t: np.ndarray, To: int, bound: np.ndarray, y_inf: np.ndarray, starts: np.ndarray,
     ops: tuple[np.ndarray, ...], need: np.ndarray, sel: np.ndarray, lift: int = 1,
-    prefix: np.ndarray | None = None,
+    prefix: np.ndarray | None = None, work: list[np.ndarray] | None = None,
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:  # fmt: skip
     """Simulate and measure the first ``To`` samples of some loops; which are proved
     (``need`` is updated for the others). A loop whose only open question is a peak
@@ -349,11 +354,8 @@ def _window(
     T = t.size
     K = 0 if prefix is None else prefix.shape[1]
     xs = ops[4]
-    res = _run_chunk(Phi, Gam, Cs, Ds, amp, None, T - K, _BLOCK, T_out=To - K, ops=ops[:4],
-                     states=xs, lift=lift)  # fmt: skip
-    Y, y_last = res[0], res[1]
-    if prefix is not None:
-        Y = np.concatenate([prefix, Y], axis=1)
+    Y, y_last = _run_chunk(Phi, Gam, Cs, Ds, amp, None, T - K, _BLOCK, T_out=To - K,
+                           ops=ops[:4], states=xs, lift=lift, head=prefix, work=work)  # fmt: skip
     m = step_metrics_batch(
         t[:To], Y[:, :, 0], target=float(amp[0]), alpha=Y[:, :, 1], u=Y[:, :, 2],
         final_value=y_last[:, 0], keys=_WINDOW_KEYS,
@@ -489,8 +491,12 @@ def _stepped_batch(
         return out
     Phi, Gam = batch_discretize(A[idx], B[idx], o.dt)
     M, g, H, h, probe = lifted_loop(Phi, Gam, C[idx], D[idx], cd, ratio, d, [ih, ia])
+    summary = keys is not None and set(keys) <= set(SUMMARY_KEYS) and design.shaper is None
+    fast = summary and probe.nz <= _TAIL_MAX_STATES and probe.m == 1
     with np.errstate(all="ignore"):
-        stable = np.max(np.abs(np.linalg.eigvals(M)), axis=-1) < 1
+        # the truncated path's tail bounds use the eigenvectors too: one decomposition
+        mu, V = np.linalg.eig(M) if fast else (np.linalg.eigvals(M), None)
+        stable = np.max(np.abs(mu), axis=-1) < 1
     # a loop whose linear part diverges: no numbers (saturated, it chatters at the limit)
     ok[idx[~stable]] = False
     out["flag_unstable"] = ~ok
@@ -498,9 +504,12 @@ def _stepped_batch(
     idx = idx[keep]
     if idx.size == 0:
         return out
-    summary = keys is not None and set(keys) <= set(SUMMARY_KEYS) and design.shaper is None
-    if summary and probe.nz <= _TAIL_MAX_STATES and probe.m == 1:
+    if fast:
+        from ..sim.batch import tail_operators
+
         M, g, H, h, Phi, Gam = M[keep], g[keep], H[keep], h[keep], Phi[keep], Gam[keep]
+        tops = tail_operators(M, g, H, h, np.full(idx.size, float(o.target)),
+                              eig=(mu[keep], V[keep]))  # fmt: skip
         z0 = None
         if probe.nc and np.any(cd.x0):
             z0 = np.zeros((idx.size, probe.nz))
@@ -508,11 +517,11 @@ def _stepped_batch(
         lims = [o.vmax] + ([ulim] if probe.nc else [])
         lims = [float(v) for v in lims if v is not None]
         if not lims:
-            res = _truncated(M, g, H, h, np.ones(idx.size, bool), o, n_jobs, ratio, z0)
+            res = _truncated(M, g, H, h, np.ones(idx.size, bool), o, n_jobs, ratio, z0, tops)
         else:
             plant = (Phi, Gam, C[idx], D[idx])
-            res = _saturated(plant, (M, g, H, h), cd, (ratio, d, o.vmax, ulim), min(lims),
-                             [ih, ia], o, n_jobs)  # fmt: skip
+            res = _saturated(plant, (M, g, H, h), tops, cd, (ratio, d, o.vmax, ulim),
+                             min(lims), [ih, ia], o, n_jobs)  # fmt: skip
         res.pop("flag_unstable", None)
         _scatter(out, res, idx)
         return out
@@ -529,16 +538,17 @@ def _stepped_batch(
 
 
 #: grid samples between two checks that a saturated loop has become linear for good
-_SAT_CHECK = 16
+_SAT_CHECK = 32
 #: loops stepped together through the saturated start (threads share the groups)
 _SAT_GROUP = 500
 #: grid samples a loop proved linear is stepped on at most, waiting for the others of its
 #: group, before the proved ones go through the truncated path together
-_SAT_WAIT = 128
+_SAT_WAIT = 256
 
 
 def _saturated(
-    plant: tuple[np.ndarray, ...], lifted: tuple[np.ndarray, ...], cd: Any,
+    plant: tuple[np.ndarray, ...], lifted: tuple[np.ndarray, ...],
+    tail_ops: dict[str, np.ndarray], cd: Any,
     loop: tuple[int, int, float | None, float | None], lim: float, rows: list[int | None],
     o: StepOptions, n_jobs: int,
 ) -> dict[str, np.ndarray]:  # fmt: skip
@@ -547,7 +557,8 @@ def _saturated(
     :func:`flexlink.sim.batch.tail_bound`) shows the command stays below ``lim`` forever —
     from then on the saturated loop *is* the linear one — then the truncated linear path
     from that state with the stepped samples as its prefix. Loops never proved linear are
-    stepped to the end."""
+    stepped to the end. ``tail_ops``: :func:`flexlink.sim.batch.tail_operators` of the
+    lifted loops."""
     from ..sim.batch import _map
 
     N = plant[0].shape[0]
@@ -556,8 +567,9 @@ def _saturated(
     groups = [slice(g0, min(g0 + _SAT_GROUP, N)) for g0 in range(0, N, _SAT_GROUP)]
 
     def group(g: slice) -> list[tuple[np.ndarray, dict[str, np.ndarray]]]:
-        return _saturated_group(tuple(a[g] for a in plant), tuple(a[g] for a in lifted), cd,
-                                loop, lim, rows, o, g.start)  # fmt: skip
+        return _saturated_group(tuple(a[g] for a in plant), tuple(a[g] for a in lifted),
+                                {k: v[g] for k, v in tail_ops.items()}, cd, loop, lim, rows,
+                                o, g.start)  # fmt: skip
 
     for parts in _map(group, groups, n_jobs):  # type: ignore[arg-type]
         for sel, m in parts:
@@ -566,11 +578,12 @@ def _saturated(
 
 
 def _saturated_group(
-    plant: tuple[np.ndarray, ...], lifted: tuple[np.ndarray, ...], cd: Any,
+    plant: tuple[np.ndarray, ...], lifted: tuple[np.ndarray, ...],
+    ops: dict[str, np.ndarray], cd: Any,
     loop: tuple[int, int, float | None, float | None], lim: float, rows: list[int | None],
     o: StepOptions, offset: int,
 ) -> list[tuple[np.ndarray, dict[str, np.ndarray]]]:  # fmt: skip
-    from ..sim.batch import SteppedLoop, tail_bound, tail_operators
+    from ..sim.batch import SteppedLoop, tail_bound
     from ..sim.linear import time_grid
 
     ratio, d, vmax, ulim = loop
@@ -580,7 +593,6 @@ def _saturated_group(
     T = t.size
     n = Phi.shape[0]
     amp = np.full(n, float(o.target))
-    ops = tail_operators(M, g, H, h, amp)
     with np.errstate(over="ignore", invalid="ignore"):
         sl = SteppedLoop(Phi, Gam, C, D, cd, amp, ratio, d, vmax, ulim)
         every = ratio * -(-_SAT_CHECK // ratio)
@@ -630,7 +642,7 @@ def _saturated_group(
 def _gather(blocks: list[tuple[np.ndarray, np.ndarray]], cols: np.ndarray) -> np.ndarray:
     """The stepped outputs of the loops ``cols`` so far: ``(len(cols), K, 3)``."""
     parts = [Y[:, :, np.searchsorted(act, cols)] for act, Y in blocks]
-    return np.concatenate(parts, axis=1).transpose(2, 1, 0)
+    return np.ascontiguousarray(np.concatenate(parts, axis=1).transpose(2, 1, 0))
 
 
 def _stepped_stable(p: LinearModel, ctrl: Any, o: StepOptions) -> np.ndarray:

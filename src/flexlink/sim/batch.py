@@ -162,20 +162,33 @@ def batch_discretize(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarra
 
 
 def _block_operators(Phi: np.ndarray, g: np.ndarray, b: int) -> tuple[np.ndarray, np.ndarray]:
-    """``P_j = Phi^j`` and ``S_j = sum_{i<j} Phi^i g`` for ``j = 0..b`` (stacked)."""
+    """``P_j = Phi^j`` and ``S_j = sum_{i<j} Phi^i g`` for ``j = 0..b`` (stacked, ``(Nc, b +
+    1, n, n)`` and ``(Nc, b + 1, n)``; views of arrays holding ``[P_0 P_1 ...]`` side by
+    side, the layout :func:`output_operators` reads)."""
     Nc, n, _ = Phi.shape
-    P = np.empty((Nc, b + 1, n, n))
-    S = np.empty((Nc, b + 1, n))
-    P[:, 0] = np.eye(n)
-    S[:, 0] = 0.0
-    for j in range(b):
-        P[:, j + 1] = Phi @ P[:, j]
-        S[:, j + 1] = np.einsum("cij,cj->ci", Phi, S[:, j]) + g
-    return P, S
+    PH = np.empty((Nc, n, b + 1, n))  # PH[:, :, j] = P_j
+    SH = np.empty((Nc, n, b + 1))  # SH[:, :, j] = S_j
+    PH[:, :, 0] = np.eye(n)
+    SH[:, :, 0] = 0.0
+    PH[:, :, 1] = Phi
+    SH[:, :, 1] = g
+    # doubling: P_{k+j} = P_k P_j, S_{k+j} = S_k + P_k S_j (j <= k), one matmul per system
+    k = 1
+    while k < b:
+        j = min(k, b - k)
+        Pk = PH[:, :, k]
+        PH[:, :, k + 1 : k + j + 1] = (Pk @ PH[:, :, 1 : j + 1].reshape(Nc, n, j * n)).reshape(
+            Nc, n, j, n
+        )
+        SH[:, :, k + 1 : k + j + 1] = Pk @ SH[:, :, 1 : j + 1] + SH[:, :, k : k + 1]
+        k += j
+    return PH.transpose(0, 2, 1, 3), SH.transpose(0, 2, 1)
 
 
 #: blocks of outputs formed per matmul (bounds the temporaries)
 _OUT_BLOCKS = 16
+#: output values per piece of a scan for extremes (fits the cache)
+_SCAN_VALUES = 1 << 17
 
 
 def _steps_per_block(block: int, T: int, lift: int) -> int:
@@ -198,6 +211,8 @@ def _run_chunk(
     states: np.ndarray | None = None,
     lift: int = 1,
     window: bool = True,
+    head: np.ndarray | None = None,
+    work: list[np.ndarray] | None = None,
 ) -> Any:
     """Advance a chunk under a constant input; return Y of shape (Nc, T, p).
 
@@ -221,6 +236,10 @@ def _run_chunk(
     (``C``, ``D`` hold ``lift`` blocks of ``p`` rows, sub-sample major); ``T``, ``T_out``
     and the returned arrays are on the grid. ``window=False`` skips the outputs of the
     first ``T_out`` samples (``Y`` is then empty; with ``tail_extremes``, only the rest).
+    ``head`` ``(Nc, K, p)``: outputs placed before the window in ``Y`` (``K + T_out``
+    samples; e.g. a stepped start the system continues from). ``work``: ``[buffer]``, a
+    flat buffer reused for ``Y`` from call to call (replaced by a larger one when too
+    small; ``Y`` is then a view of it, valid until the next call).
     """
     Nc, n, _ = Phi.shape
     lp = C.shape[1]
@@ -237,13 +256,23 @@ def _run_chunk(
     To = T if T_out is None else int(min(T_out, T))
     nbw = -(-To // B) if window else 0
     # the window's outputs written in place, whole blocks (Y is a view of its first To)
-    Yb = np.empty((Nc, nbw * B, p))
-    Yv = Yb.reshape(Nc, nbw, B * p)
+    K = 0 if head is None else head.shape[1]
+    shape = (Nc, K + nbw * B, p)
+    if work is None:
+        Yb = np.empty(shape)
+    else:
+        size = shape[0] * shape[1] * shape[2]
+        if work[0].size < size:
+            work[0] = np.empty(size + size // 4)
+        Yb = work[0][:size].reshape(shape)
+    if K:
+        Yb[:, :K] = head
+    Yv = Yb[:, K:].reshape(Nc, nbw, B * p)
     for i0 in range(0, nbw, _OUT_BLOCKS):
         i1 = min(nbw, i0 + _OUT_BLOCKS)
         np.matmul(states[:, i0:i1], CPT, out=Yv[:, i0:i1])
         Yv[:, i0:i1] += CS[:, None, :]
-    Y = Yb[:, :To]
+    Y = Yb[:, : K + To]
     m = T - (nblk - 1) * B  # samples of the last block
     cols = slice((m - 1) * p, m * p)
     y_last = (states[:, nblk - 1 : nblk] @ CPT[:, :, cols])[:, 0] + CS[:, cols]
@@ -253,10 +282,14 @@ def _run_chunk(
         return Y, y_last
     # the first output over samples To..T-1 only
     hi, lo = np.full(Nc, -np.inf), np.full(Nc, np.inf)
-    CPT0, CS0 = CPT[:, :, ::p], CS[:, None, ::p]
-    for i0 in range(To // B, nblk if To < T else 0, _OUT_BLOCKS):
-        i1 = min(nblk, i0 + _OUT_BLOCKS)
-        y0 = np.matmul(states[:, i0:i1], CPT0)
+    CPT0, CS0 = np.ascontiguousarray(CPT[:, :, ::p]), CS[:, None, ::p]
+    # a few blocks at a time into one cache-sized buffer (no new memory per block)
+    nb = max(1, min(nblk, _SCAN_VALUES // (Nc * B)))
+    buf = np.empty((Nc, nb, B))
+    for i0 in range(To // B, nblk if To < T else 0, nb):
+        i1 = min(nblk, i0 + nb)
+        y0 = buf[:, : i1 - i0]
+        np.matmul(states[:, i0:i1], CPT0, out=y0)
         y0 += CS0
         y0 = y0.reshape(Nc, -1)[:, max(0, To - i0 * B) : T - i0 * B]
         np.maximum(hi, y0.max(axis=1), out=hi)
@@ -284,13 +317,15 @@ def _block_states(
 ) -> np.ndarray:
     """The states at the start of each of ``nblk`` blocks, ``(Nc, nblk, n)``: ``x`` then
     ``Pb x + Sb`` block after block."""
-    xs = np.empty((Nc, nblk, n))
-    x = np.zeros((Nc, n)) if x0 is None else np.array(x0, dtype=float)
-    for i in range(nblk):
-        xs[:, i] = x
-        if i + 1 < nblk:
-            x = (Pb @ x[:, :, None])[:, :, 0] + Sb
-    return xs
+    # the systems on the last axis: one einsum per block
+    PbT = np.ascontiguousarray(Pb.transpose(1, 2, 0))
+    SbT = np.ascontiguousarray(Sb.T)
+    xs = np.empty((nblk, n, Nc))
+    xs[0] = 0.0 if x0 is None else np.asarray(x0, dtype=float).T
+    for i in range(nblk - 1):
+        np.einsum("ijc,jc->ic", PbT, xs[i], out=xs[i + 1])
+        xs[i + 1] += SbT
+    return np.ascontiguousarray(xs.transpose(2, 0, 1))
 
 
 def step_tail_bounds(
@@ -339,10 +374,12 @@ def step_tail_bounds(
 
 
 def tail_operators(
-    Phi: np.ndarray, Gam: np.ndarray, C: np.ndarray, D: np.ndarray, amp: np.ndarray
-) -> dict[str, np.ndarray]:
+    Phi: np.ndarray, Gam: np.ndarray, C: np.ndarray, D: np.ndarray, amp: np.ndarray,
+    eig: tuple[np.ndarray, np.ndarray] | None = None,
+) -> dict[str, np.ndarray]:  # fmt: skip
     """What :func:`tail_bound` needs of each system (:func:`step_tail_bounds`): the final
-    state and output, the Lyapunov matrix and output weights, the modal decomposition."""
+    state and output, the Lyapunov matrix and output weights, the modal decomposition
+    (``eig``: ``numpy.linalg.eig(Phi)`` if already computed)."""
     N, n, _ = Phi.shape
     g = Gam[:, :, 0] * amp[:, None]
     eye = np.eye(n)
@@ -363,7 +400,7 @@ def tail_operators(
     # the modal bound: with Phi = V diag(mu) V^-1 (|mu| < 1),
     # |c^T Phi^j z| <= sum_i |c^T v_i| |(V^-1 z)_i| for every j >= 0 (tighter when V is
     # well conditioned; both bounds hold, the smaller is used)
-    mu, V = np.linalg.eig(Phi)
+    mu, V = np.linalg.eig(Phi) if eig is None else eig
     with np.errstate(all="ignore"):
         condV = np.linalg.cond(V)
     modal = np.isfinite(condV) & (condV < 1e8) & np.all(np.abs(mu) < 1, axis=1)
@@ -562,10 +599,7 @@ def _matvec(M: np.ndarray, v: np.ndarray, out: np.ndarray) -> np.ndarray:
     if M.ndim == 2:
         np.matmul(M, v, out=out)
         return out
-    np.multiply(M[:, 0], v[0], out=out)
-    for j in range(1, v.shape[0]):
-        out += M[:, j] * v[j]
-    return out
+    return np.einsum("ijc,jc->ic", M, v, out=out)
 
 
 class SteppedLoop:
@@ -589,8 +623,8 @@ class SteppedLoop:
     ) -> None:  # fmt: skip
         Nc, n, _ = Phi.shape
         self.n, self.m, self.p = n, Gam.shape[2], C.shape[1]
-        self.PhiT = np.ascontiguousarray(Phi.transpose(1, 2, 0))
-        self.GamT = np.ascontiguousarray(Gam.transpose(1, 2, 0))
+        # x_{k+1} = [Phi Gam] [x_k; u_k], the plants last
+        self.PGT = np.ascontiguousarray(np.concatenate([Phi, Gam], axis=2).transpose(1, 2, 0))
         self.CT = np.ascontiguousarray(C.transpose(1, 2, 0))
         self.DT = np.ascontiguousarray(D.transpose(1, 2, 0))
         self.hasD = bool(np.any(D))
@@ -630,7 +664,7 @@ class SteppedLoop:
 
     def keep(self, cols: np.ndarray) -> None:
         """Keep only the plants ``cols`` (drop the others from the run)."""
-        for nm in ("PhiT", "GamT", "CT", "DT", "x", "xc", "hist", "u_hold"):
+        for nm in ("PGT", "CT", "DT", "x", "xc", "hist", "u_hold"):
             setattr(self, nm, np.ascontiguousarray(getattr(self, nm)[..., cols]))
         self.amp = self.amp[cols]
 
@@ -643,11 +677,14 @@ class SteppedLoop:
         r = self.amp[None, :]  # (1, Nc): the reference on every sample (a step at t = 0)
         Dr_r = c.D_r @ r  # constant part of the command
         Br_r = c.B_r @ r if nc else None
-        x, xc, hist, u_hold = self.x, self.xc, self.hist, self.u_hold
-        tx, tg, cmd = np.empty((n, Nc)), np.empty((n, Nc)), np.empty((m, Nc))
-        ty = np.empty((p, Nc))
+        xc, hist, u_hold = self.xc, self.hist, self.u_hold
+        # z = [x; u], advanced in place by one einsum per sample (two buffers)
+        z, zn = np.empty((n + m, Nc)), np.empty((n + m, Nc))
+        z[:n] = self.x
+        cmd, ty = np.empty((m, Nc)), np.empty((p, Nc))
         k0 = self.k
         for k in range(k0, k1):
+            x = z[:n]
             if X is not None:
                 X[k - k0] = x
             if k % ratio == 0:
@@ -661,20 +698,27 @@ class SteppedLoop:
                     cmd += c.D_y @ ym
                 if nc:
                     cmd += c.C @ xc
-                u_hold = cmd.copy() if vmax is None else np.clip(cmd, -vmax, vmax)
+                # the held command, in its slot of the ring buffer (free: read d + 1 ago)
+                u_hold = hist[k % (d + 1)]
+                if vmax is None:
+                    u_hold[...] = cmd
+                else:
+                    np.clip(cmd, -vmax, vmax, out=u_hold)
                 if nc:
                     ufb = cmd if ulim is None else np.clip(cmd, -ulim, ulim)
                     w = Br_r + c.B_x @ x + c.B_u @ ufb
                     if self.use_y:
                         w += c.B_y @ ym
                     xc = c.A @ xc + w
-            hist[k % (d + 1)] = u_hold
-            u = hist[(k - d) % (d + 1)]  # zero before the first command arrives
+            else:
+                hist[k % (d + 1)] = u_hold
+            z[n:] = hist[(k - d) % (d + 1)]  # zero before the first command arrives
             if U is not None:
-                U[k - k0] = u
-            xn = _matvec(self.PhiT, x, tx)
-            xn += _matvec(self.GamT, u, tg)
-            x, tx = xn, x
+                U[k - k0] = z[n:]
+            np.einsum("ijc,jc->ic", self.PGT, z, out=zn[:n])
+            z, zn = zn, z
+        x = z[:n].copy()
+        u_hold = u_hold.copy()
         self.x, self.xc, self.hist, self.u_hold, self.k = x, xc, hist, u_hold, k1
 
     def outputs(self, X: np.ndarray, U: np.ndarray, rows: list[int | None]) -> np.ndarray:
