@@ -5,8 +5,11 @@
 that unpack like python-control's (``K, S, E = lqr(...)``, ``L, P, E = lqe(...)``)
 while keeping their attributes (``res.K``, ``res.Q``, ``res.to_dict()``). ``sys`` is a
 :class:`~flexlink.core.linear.LinearModel`, a ``control.StateSpace`` or a
-``scipy.signal.StateSpace``. The Riccati equations are solved by scipy
-(``solve_continuous_are``/``solve_discrete_are``); python-control is not imported.
+``scipy.signal.StateSpace``. The continuous Riccati equation is solved by SLICOT's
+``SB02MD`` (slycot; the Schur method python-control uses), by scipy's
+``solve_continuous_are`` with a cross weight or where ``SB02MD`` fails; the discrete one
+by ``solve_discrete_are``. python-control is not imported. Every design is checked to
+stabilise the loop (the eigenvalues of ``A - B K``).
 A weight may be a matrix, a vector of diagonal entries, a scalar (times the
 identity) or a string such as ``"diag(150,1,1,3)"``; strings are parsed without ``eval``.
 
@@ -98,9 +101,10 @@ def parse_weight(value: Any, n: int, *, name: str = "Q") -> np.ndarray:
             f"{name} must be {n} x {n} for this model; got {M.shape[0]} x "
             f"{M.shape[1] if M.ndim > 1 else 1}"
         )
-    if not np.all(np.isfinite(M)):
+    if not np.isfinite(M).all():
         raise DesignError(f"{name} has non-finite entries")
-    if not np.allclose(M, M.T, rtol=1e-12, atol=0):
+    # symmetric to 1e-12 relative (numpy.allclose(M, M.T, rtol=1e-12, atol=0), written out)
+    if not (np.abs(M - M.T) <= 1e-12 * np.abs(M.T)).all():
         raise DesignError(f"{name} must be symmetric")
     return M
 
@@ -248,10 +252,18 @@ def _b_keyword(args: tuple[Any, ...], B: Any) -> tuple[tuple[Any, ...], Any]:
 
 
 def _check_weights(Qm: np.ndarray, Rm: np.ndarray, qn: str = "Q", rn: str = "R") -> None:
-    if np.min(np.linalg.eigvalsh(Qm), initial=0.0) < -1e-12 * max(1.0, np.abs(Qm).max(initial=0)):
+    if np.min(_eigvalsh(Qm), initial=0.0) < -1e-12 * max(1.0, np.abs(Qm).max(initial=0)):
         raise DesignError(f"{qn} must be positive semi-definite")
-    if Rm.size and np.min(np.linalg.eigvalsh(Rm)) <= 0:
+    if Rm.size and np.min(_eigvalsh(Rm)) <= 0:
         raise DesignError(f"{rn} must be positive definite")
+
+
+def _eigvalsh(M: np.ndarray) -> np.ndarray:
+    """The eigenvalues of a symmetric matrix: its diagonal when it is diagonal."""
+    d = np.diagonal(M)
+    if np.count_nonzero(M) == np.count_nonzero(d):
+        return d
+    return np.linalg.eigvalsh(M)
 
 
 def _cross(N: Any, n: int, m: int, name: str = "N") -> np.ndarray | None:
@@ -325,27 +337,64 @@ def lqr(*args: Any, Q: Any = None, R: Any = None, N: Any = None, B: Any = None) 
 def _care(
     A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, N: np.ndarray | None, fn: str
 ) -> tuple[np.ndarray, np.ndarray]:
-    import scipy.linalg as sla
+    """``K, P`` of the continuous Riccati equation: Laub's Schur method (SLICOT ``SB02MD``
+    through slycot, what python-control runs) without a cross weight, scipy's
+    ``solve_continuous_are`` (the extended pencil, QZ) with one or where ``SB02MD``
+    fails or its solution is poorly conditioned or not finite."""
+    P = _care_schur(A, B, Q, R) if N is None else None
+    if P is None:
+        import scipy.linalg as sla
 
-    try:
-        P = sla.solve_continuous_are(A, B, Q, R, s=N)
-    except (ValueError, np.linalg.LinAlgError) as exc:
-        raise DesignError(f"{fn}: no stabilising Riccati solution: {exc}") from exc
+        try:
+            P = sla.solve_continuous_are(A, B, Q, R, s=N)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            raise DesignError(f"{fn}: no stabilising Riccati solution: {exc}") from exc
     BtP = B.T @ P if N is None else B.T @ P + N.T
     K = np.atleast_2d(np.linalg.solve(R, BtP))
     return K, 0.5 * (P + P.T)
+
+
+#: SB02MD's estimate of the reciprocal condition number of the Schur basis ``U11`` below
+#: which its solution is not used (scipy's pencil method is tried instead)
+_SCHUR_RCOND = 1e-12
+
+
+def _care_schur(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray | None:
+    """The stabilising solution by SB02MD (the ordered real Schur form of the Hamiltonian),
+    or None where SB02MD reports a failure (no ``n`` stable eigenvalues, a failed
+    reordering), a poorly conditioned basis or a non-finite result."""
+    try:
+        from slycot import sb02md
+    except ImportError:
+        return None
+    n = A.shape[0]
+    if n == 0:
+        return None
+    G = B @ np.linalg.solve(R, B.T)
+    try:
+        X, rcond = sb02md(n, A, 0.5 * (G + G.T), Q, "C", sort="S")[:2]
+    except Exception:  # noqa: BLE001 - slycot raises SlycotArithmeticError, ValueError, ...
+        return None
+    X = np.asarray(X)
+    if not (np.isfinite(rcond) and rcond >= _SCHUR_RCOND and np.isfinite(X).all()):
+        return None
+    return X
+
+
+#: a thousand roundoffs (the tolerance of :func:`_stabilising`)
+_EPS = 1e3 * float(np.finfo(float).eps)
 
 
 def _stabilising(E: np.ndarray, fn: str, *, discrete: bool) -> None:
     # A real part within roundoff of the boundary (1e3 eps |lambda|: e.g. +9e-12 on a
     # 1.18e6 rad/s beam mode) is numerical noise, not an instability; an eigenvalue within
     # roundoff of 0 (an uncontrolled integrator) stays a failure.
-    eps = 1e3 * np.finfo(float).eps
+    eps = _EPS
     if discrete:
         bad = np.abs(E) >= 1.0 + eps
     else:
         bad = (E.real >= eps * np.abs(E)) | (np.abs(E) <= eps * np.max(np.abs(E), initial=1.0))
-    if E.size and (not np.all(np.isfinite(E)) or np.any(bad)):
+    if E.size and (not np.isfinite(E).all() or bad.any()):
         raise DesignError(
             f"{fn}: no stabilising Riccati solution (closed-loop eigenvalue "
             f"{E[np.argmax(np.abs(E) if discrete else E.real)]:.6g}); an unstable mode is "
