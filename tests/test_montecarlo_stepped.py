@@ -114,15 +114,15 @@ def test_unstable_stepped_loops_are_flagged(opts, ratio, d, lumped_ref):
     _check_equal(res, plants, c, opts)
 
 
-@pytest.mark.parametrize("wait", [16, 128], ids=["release-often", "release-default"])
-def test_saturated_release_batches_equal_one_at_a_time(wait, lumped_ref, monkeypatch):
+@pytest.mark.parametrize("epoch", [32, 128], ids=["release-often", "release-default"])
+def test_saturated_release_batches_equal_one_at_a_time(epoch, lumped_ref, monkeypatch):
     # the saturated start is stepped in groups (two threads), the loops proved linear
-    # released together at different samples (a short wait: many releases, stragglers
-    # alone); every release must give the numbers of the one-at-a-time stepped loop
+    # released together at different samples (a short epoch: many releases); every
+    # release must give the numbers of the one-at-a-time stepped loop
     from flexlink.control import batch as cbatch
 
     monkeypatch.setattr(cbatch, "_SAT_GROUP", 7)
-    monkeypatch.setattr(cbatch, "_SAT_WAIT", wait)
+    monkeypatch.setattr(cbatch, "_SAT_RELEASE", epoch)
     lin = lumped_ref.dense()
     c = StateFeedback(lqr(lin, Q="diag(150,1,1,3)", R=10.0).K, lin.states, "theta")
     opts = StepOptions.from_deg(80.0, t_end=2.0, vmax=5.0)
@@ -131,3 +131,16 @@ def test_saturated_release_batches_equal_one_at_a_time(wait, lumped_ref, monkeyp
     assert np.all(np.isfinite(res.metrics["settling_time"]))
     assert np.all(res.metrics["peak_voltage"] == opts.vmax)
     _check_equal(res, _plants(n, 3), c, opts)
+
+
+def test_saturated_numbers_do_not_depend_on_the_chunks(lumped_ref):
+    # each loop leaves the stepped start at a sample set by its own proof: the same bits
+    # whatever the chunks (and so the groups stepped together)
+    lin = lumped_ref.dense()
+    c = StateFeedback(lqr(lin, Q="diag(150,1,1,3)", R=1.0).K, lin.states, "theta")
+    kw = dict(n=9, perturb=0.3, seed=2, options=StepOptions.from_deg(80.0, t_end=1.0, vmax=10.0))
+    a = monte_carlo("lumped", c, chunk_size=4, **kw)
+    b = monte_carlo("lumped", c, chunk_size=9, **kw)
+    assert np.any(~np.isfinite(a.metrics["rise_time"]))  # some chatter: flagged in both
+    for k in SUMMARY_KEYS:
+        assert np.array_equal(a.metrics[k], b.metrics[k], equal_nan=True), k

@@ -541,9 +541,10 @@ def _stepped_batch(
 _SAT_CHECK = 32
 #: loops stepped together through the saturated start (threads share the groups)
 _SAT_GROUP = 500
-#: grid samples a loop proved linear is stepped on at most, waiting for the others of its
-#: group, before the proved ones go through the truncated path together
-_SAT_WAIT = 256
+#: the loops proved linear go through the truncated path together at the first check
+#: after each multiple of this many grid samples: a loop's release depends on the loop
+#: alone (the numbers do not depend on the chunks or groups), and few calls are made
+_SAT_RELEASE = 128
 
 
 def _saturated(
@@ -601,7 +602,6 @@ def _saturated_group(
         done: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []
         proved = np.zeros(n, bool)
         k = 0
-        waiting = None  # the sample at which the first loop waiting for release was proved
         while active.size:
             k1 = min(T, k + every)
             X = np.empty((k1 - k, sl.n, active.size))
@@ -622,12 +622,8 @@ def _saturated_group(
             b, y_inf = tail_bound(sub, z[ask, None, :], ratio)
             new[ask] = np.abs(y_inf[:, 2]) + b[:, 0, 2] < lim * (1 - 1e-9)
             proved[active] = new
-            if waiting is None and new.any():
-                waiting = k
-            # a proved loop is still exact stepped: the proved ones are released together
-            # (few calls of the truncated path) once all are, or after _SAT_WAIT samples
-            if new.all() or (waiting is not None and k - waiting >= _SAT_WAIT):
-                waiting = None
+            # a proved loop is still exact stepped: released at the epoch's first check
+            if new.any() and (k - every) // _SAT_RELEASE < k // _SAT_RELEASE:
                 rel = active[new]
                 pre = _gather(blocks, rel)
                 rel_ops = {key: v[rel] for key, v in ops.items()}

@@ -272,7 +272,7 @@ def _run_chunk(
         i1 = min(nbw, i0 + _OUT_BLOCKS)
         np.matmul(states[:, i0:i1], CPT, out=Yv[:, i0:i1])
         Yv[:, i0:i1] += CS[:, None, :]
-    Y = Yb[:, : K + To]
+    Y = Yb[:, : K + (To if window else 0)]
     m = T - (nblk - 1) * B  # samples of the last block
     cols = slice((m - 1) * p, m * p)
     y_last = (states[:, nblk - 1 : nblk] @ CPT[:, :, cols])[:, 0] + CS[:, cols]
@@ -317,13 +317,13 @@ def _block_states(
 ) -> np.ndarray:
     """The states at the start of each of ``nblk`` blocks, ``(Nc, nblk, n)``: ``x`` then
     ``Pb x + Sb`` block after block."""
-    # the systems on the last axis: one einsum per block
+    # the systems on the last axis (:func:`_matvec`)
     PbT = np.ascontiguousarray(Pb.transpose(1, 2, 0))
     SbT = np.ascontiguousarray(Sb.T)
     xs = np.empty((nblk, n, Nc))
     xs[0] = 0.0 if x0 is None else np.asarray(x0, dtype=float).T
     for i in range(nblk - 1):
-        np.einsum("ijc,jc->ic", PbT, xs[i], out=xs[i + 1])
+        _matvec(PbT, xs[i], xs[i + 1])
         xs[i + 1] += SbT
     return np.ascontiguousarray(xs.transpose(2, 0, 1))
 
@@ -594,12 +594,22 @@ def batch_loop(
     return {k: np.concatenate([np.asarray(pt[k]) for pt in parts]) for k in parts[0]}
 
 
-def _matvec(M: np.ndarray, v: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """``out[i, c] = sum_j M[i, j, c] v[j, c]`` (batch last), or a shared ``M (i, j)``."""
-    if M.ndim == 2:
-        np.matmul(M, v, out=out)
+def _matvec(M: np.ndarray, v: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """``out[i, c] = sum_j M[i, j, c] v[j, c]`` (batch last), or a shared ``M (i, j)``.
+
+    Multiplies and adds, not einsum or matmul: their vector loops fuse them (FMA) and
+    their tails do not, so a system's result would depend on its place in the batch (the
+    numbers must not depend on the chunks)."""
+    if out is None:
+        out = np.empty((M.shape[0], v.shape[1]))
+    if v.shape[0] == 0:
+        out[...] = 0.0
         return out
-    return np.einsum("ijc,jc->ic", M, v, out=out)
+    Mj = M[:, :, None] if M.ndim == 2 else M  # a shared matrix: broadcast over the batch
+    np.multiply(Mj[:, 0], v[0], out=out)
+    for j in range(1, v.shape[0]):
+        out += Mj[:, j] * v[j]
+    return out
 
 
 class SteppedLoop:
@@ -675,10 +685,10 @@ class SteppedLoop:
         nc, Nc = self.nc, self.x.shape[1]
         n, m, p = self.n, self.m, self.p
         r = self.amp[None, :]  # (1, Nc): the reference on every sample (a step at t = 0)
-        Dr_r = c.D_r @ r  # constant part of the command
-        Br_r = c.B_r @ r if nc else None
+        Dr_r = _matvec(c.D_r, r)  # constant part of the command
+        Br_r = _matvec(c.B_r, r) if nc else None
         xc, hist, u_hold = self.xc, self.hist, self.u_hold
-        # z = [x; u], advanced in place by one einsum per sample (two buffers)
+        # z = [x; u], advanced by [Phi Gam] z (two buffers)
         z, zn = np.empty((n + m, Nc)), np.empty((n + m, Nc))
         z[:n] = self.x
         cmd, ty = np.empty((m, Nc)), np.empty((p, Nc))
@@ -688,16 +698,16 @@ class SteppedLoop:
             if X is not None:
                 X[k - k0] = x
             if k % ratio == 0:
-                np.matmul(c.D_x, x, out=cmd)
+                _matvec(c.D_x, x, cmd)
                 cmd += Dr_r
                 ym = None
                 if self.use_y:
                     ym = _matvec(self.CT, x, ty).copy()
                     if self.hasD:  # the input applied at k - 1
                         ym += _matvec(self.DT, hist[k % (d + 1)], np.empty((p, Nc)))
-                    cmd += c.D_y @ ym
+                    cmd += _matvec(c.D_y, ym)
                 if nc:
-                    cmd += c.C @ xc
+                    cmd += _matvec(c.C, xc)
                 # the held command, in its slot of the ring buffer (free: read d + 1 ago)
                 u_hold = hist[k % (d + 1)]
                 if vmax is None:
@@ -706,16 +716,16 @@ class SteppedLoop:
                     np.clip(cmd, -vmax, vmax, out=u_hold)
                 if nc:
                     ufb = cmd if ulim is None else np.clip(cmd, -ulim, ulim)
-                    w = Br_r + c.B_x @ x + c.B_u @ ufb
+                    w = Br_r + _matvec(c.B_x, x) + _matvec(c.B_u, ufb)
                     if self.use_y:
-                        w += c.B_y @ ym
-                    xc = c.A @ xc + w
+                        w += _matvec(c.B_y, ym)
+                    xc = _matvec(c.A, xc) + w
             else:
                 hist[k % (d + 1)] = u_hold
             z[n:] = hist[(k - d) % (d + 1)]  # zero before the first command arrives
             if U is not None:
                 U[k - k0] = z[n:]
-            np.einsum("ijc,jc->ic", self.PGT, z, out=zn[:n])
+            _matvec(self.PGT, z, zn[:n])
             z, zn = zn, z
         x = z[:n].copy()
         u_hold = u_hold.copy()
