@@ -594,12 +594,14 @@ def batch_loop(
     return {k: np.concatenate([np.asarray(pt[k]) for pt in parts]) for k in parts[0]}
 
 
-def _matvec(M: np.ndarray, v: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+def _matvec(
+    M: np.ndarray, v: np.ndarray, out: np.ndarray | None = None, tmp: np.ndarray | None = None
+) -> np.ndarray:
     """``out[i, c] = sum_j M[i, j, c] v[j, c]`` (batch last), or a shared ``M (i, j)``.
 
     Multiplies and adds, not einsum or matmul: their vector loops fuse them (FMA) and
     their tails do not, so a system's result would depend on its place in the batch (the
-    numbers must not depend on the chunks)."""
+    numbers must not depend on the chunks). ``tmp``: scratch of ``out``'s shape."""
     if out is None:
         out = np.empty((M.shape[0], v.shape[1]))
     if v.shape[0] == 0:
@@ -607,8 +609,11 @@ def _matvec(M: np.ndarray, v: np.ndarray, out: np.ndarray | None = None) -> np.n
         return out
     Mj = M[:, :, None] if M.ndim == 2 else M  # a shared matrix: broadcast over the batch
     np.multiply(Mj[:, 0], v[0], out=out)
-    for j in range(1, v.shape[0]):
-        out += Mj[:, j] * v[j]
+    if v.shape[0] > 1:
+        tmp = np.empty_like(out) if tmp is None else tmp
+        for j in range(1, v.shape[0]):
+            np.multiply(Mj[:, j], v[j], out=tmp)
+            out += tmp
     return out
 
 
@@ -692,13 +697,18 @@ class SteppedLoop:
         z, zn = np.empty((n + m, Nc)), np.empty((n + m, Nc))
         z[:n] = self.x
         cmd, ty = np.empty((m, Nc)), np.empty((p, Nc))
+        # the two products of every sample as a multiply and a sum over the middle axis
+        # (row after row: a system's result does not depend on its place in the batch)
+        Dx = np.ascontiguousarray(c.D_x)[:, :, None]
+        tcmd, tz = np.empty((m, n, Nc)), np.empty((n, n + m, Nc))
         k0 = self.k
         for k in range(k0, k1):
             x = z[:n]
             if X is not None:
                 X[k - k0] = x
             if k % ratio == 0:
-                _matvec(c.D_x, x, cmd)
+                np.multiply(Dx, x, out=tcmd)
+                np.sum(tcmd, axis=1, out=cmd)
                 cmd += Dr_r
                 ym = None
                 if self.use_y:
@@ -725,7 +735,8 @@ class SteppedLoop:
             z[n:] = hist[(k - d) % (d + 1)]  # zero before the first command arrives
             if U is not None:
                 U[k - k0] = z[n:]
-            _matvec(self.PGT, z, zn[:n])
+            np.multiply(self.PGT, z, out=tz)
+            np.sum(tz, axis=1, out=zn[:n])
             z, zn = zn, z
         x = z[:n].copy()
         u_hold = u_hold.copy()
