@@ -162,16 +162,33 @@ def batch_discretize(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarra
 
 
 def _block_operators(Phi: np.ndarray, g: np.ndarray, b: int) -> tuple[np.ndarray, np.ndarray]:
-    """``P_j = Phi^j`` and ``S_j = sum_{i<j} Phi^i g`` for ``j = 0..b`` (stacked)."""
+    """``P_j = Phi^j`` and ``S_j = sum_{i<j} Phi^i g`` for ``j = 0..b`` (stacked, ``(Nc, b +
+    1, n, n)`` and ``(Nc, b + 1, n)``; views of arrays holding ``[P_0 P_1 ...]`` side by
+    side, the layout :func:`output_operators` reads)."""
     Nc, n, _ = Phi.shape
-    P = np.empty((Nc, b + 1, n, n))
-    S = np.empty((Nc, b + 1, n))
-    P[:, 0] = np.eye(n)
-    S[:, 0] = 0.0
-    for j in range(b):
-        P[:, j + 1] = Phi @ P[:, j]
-        S[:, j + 1] = np.einsum("cij,cj->ci", Phi, S[:, j]) + g
-    return P, S
+    PH = np.empty((Nc, n, b + 1, n))  # PH[:, :, j] = P_j
+    SH = np.empty((Nc, n, b + 1))  # SH[:, :, j] = S_j
+    PH[:, :, 0] = np.eye(n)
+    SH[:, :, 0] = 0.0
+    PH[:, :, 1] = Phi
+    SH[:, :, 1] = g
+    # doubling: P_{k+j} = P_k P_j, S_{k+j} = S_k + P_k S_j (j <= k), one matmul per system
+    k = 1
+    while k < b:
+        j = min(k, b - k)
+        Pk = PH[:, :, k]
+        PH[:, :, k + 1 : k + j + 1] = (Pk @ PH[:, :, 1 : j + 1].reshape(Nc, n, j * n)).reshape(
+            Nc, n, j, n
+        )
+        SH[:, :, k + 1 : k + j + 1] = Pk @ SH[:, :, 1 : j + 1] + SH[:, :, k : k + 1]
+        k += j
+    return PH.transpose(0, 2, 1, 3), SH.transpose(0, 2, 1)
+
+
+#: blocks of outputs formed per matmul (bounds the temporaries)
+_OUT_BLOCKS = 16
+#: output values per piece of a scan for extremes (fits the cache)
+_SCAN_VALUES = 1 << 17
 
 
 def _steps_per_block(block: int, T: int, lift: int) -> int:
@@ -189,22 +206,26 @@ def _run_chunk(
     T: int,
     block: int = 64,
     T_out: int | None = None,
-    ops: tuple[np.ndarray, np.ndarray] | None = None,
+    ops: tuple[np.ndarray, ...] | None = None,
     tail_extremes: bool = False,
     states: np.ndarray | None = None,
     lift: int = 1,
     window: bool = True,
+    head: np.ndarray | None = None,
+    work: list[np.ndarray] | None = None,
 ) -> Any:
     """Advance a chunk under a constant input; return Y of shape (Nc, T, p).
 
     Blocked propagation: with ``P_j = Phi^j`` and ``S_j = sum_{i<j} Phi^i g`` for
     ``j < b`` (computed once), a block of ``b`` samples from the state ``x_k`` is
-    ``y_{k+j} = C P_j x_k + C S_j + D r`` — one batched ``matmul`` per block instead of
-    ``2 n`` vector operations per sample (the same recursion, reordered).
+    ``y_{k+j} = C P_j x_k + C S_j + D r``: the states at the block starts by the
+    recursion, then the outputs of a few blocks per batched ``matmul`` instead of ``2 n``
+    vector operations per sample (the same recursion, reordered).
 
     With ``T_out < T``, only the first ``T_out`` outputs are formed (the state still
     runs to the end) and ``(Y, y_last)`` is returned, ``y_last`` the output at ``T - 1``.
-    ``ops`` are the block operators ``(P, S)`` if already formed (:func:`step_tail_bounds`).
+    ``ops`` are the block operators ``(P, S)`` if already formed (:func:`step_tail_bounds`),
+    or ``(P, S, CPT, CS)`` with those of the outputs (:func:`output_operators`).
     ``tail_extremes`` adds ``(max, min)`` of the first output over samples ``T_out..T-1``
     (only that output is formed there): ``(Y, y_last, (max, min))``. ``states`` are the
     states at every block start if already known (``(Nc, n_blocks, n)``, from
@@ -215,49 +236,96 @@ def _run_chunk(
     (``C``, ``D`` hold ``lift`` blocks of ``p`` rows, sub-sample major); ``T``, ``T_out``
     and the returned arrays are on the grid. ``window=False`` skips the outputs of the
     first ``T_out`` samples (``Y`` is then empty; with ``tail_extremes``, only the rest).
+    ``head`` ``(Nc, K, p)``: outputs placed before the window in ``Y`` (``K + T_out``
+    samples; e.g. a stepped start the system continues from). ``work``: ``[buffer]``, a
+    flat buffer reused for ``Y`` from call to call (replaced by a larger one when too
+    small; ``Y`` is then a view of it, valid until the next call).
     """
     Nc, n, _ = Phi.shape
-    p = C.shape[1] // lift
+    lp = C.shape[1]
+    p = lp // lift
     b = _steps_per_block(block, T, lift)
     B = b * lift  # grid samples per block
-    g = Gam[:, :, 0] * amp[:, None]  # (Nc, n)
-    yconst = D[:, :, 0] * amp[:, None]  # (Nc, lift p)
-    P, S = _block_operators(Phi, g, b) if ops is None else ops
-    CP = (C[:, None] @ P[:, :b]).reshape(Nc, B * p, n)  # (Nc, B p, n)
-    CS = (np.einsum("cpi,cji->cjp", C, S[:, :b]) + yconst[:, None, :]).reshape(Nc, B, p)
-    Pb, Sb = P[:, b], S[:, b]
-    x = np.zeros((Nc, n)) if x0 is None else np.array(x0, dtype=float)
+    if ops is None:
+        ops = _block_operators(Phi, Gam[:, :, 0] * amp[:, None], b)
+    P, S = ops[0], ops[1]
+    CPT, CS = ops[2:] if len(ops) == 4 else output_operators(P, S, C, D, amp, b)
+    nblk = -(-T // B)
+    if states is None:
+        states = _block_states(P[:, b], S[:, b], x0, Nc, n, nblk)
     To = T if T_out is None else int(min(T_out, T))
-    Y = np.empty((Nc, To if window else 0, p))
-    y_last = None
-    if tail_extremes:
-        CP0 = np.ascontiguousarray(CP.reshape(Nc, B, p, n)[:, :, 0])
-        CS0 = CS[:, :, 0]
-        hi = np.full(Nc, -np.inf)
-        lo = np.full(Nc, np.inf)
-    for ib, k0 in enumerate(range(0, T, B)):
-        m = min(B, T - k0)
-        if states is not None:
-            x = states[:, ib]
-            if k0 >= To and k0 + m < T and not tail_extremes:
-                continue
-        if tail_extremes and k0 + m > To:
-            j0 = max(0, To - k0)
-            y0 = (CP0[:, j0:m] @ x[:, :, None])[:, :, 0] + CS0[:, j0:m]
-            np.maximum(hi, y0.max(axis=1), out=hi)
-            np.minimum(lo, y0.min(axis=1), out=lo)
-        if (window and k0 < To) or k0 + m >= T:
-            blk = (CP @ x[:, :, None]).reshape(Nc, B, p)
-            if window and k0 < To:
-                mo = min(m, To - k0)
-                Y[:, k0 : k0 + mo] = blk[:, :mo] + CS[:, :mo]
-            if k0 + m >= T:
-                y_last = blk[:, m - 1] + CS[:, m - 1]
-        if states is None:
-            x = np.einsum("cij,cj->ci", Pb, x) + Sb
+    nbw = -(-To // B) if window else 0
+    # the window's outputs written in place, whole blocks (Y is a view of its first To)
+    K = 0 if head is None else head.shape[1]
+    shape = (Nc, K + nbw * B, p)
+    if work is None:
+        Yb = np.empty(shape)
+    else:
+        size = shape[0] * shape[1] * shape[2]
+        if work[0].size < size:
+            work[0] = np.empty(size + size // 4)
+        Yb = work[0][:size].reshape(shape)
+    if K:
+        Yb[:, :K] = head
+    Yv = Yb[:, K:].reshape(Nc, nbw, B * p)
+    for i0 in range(0, nbw, _OUT_BLOCKS):
+        i1 = min(nbw, i0 + _OUT_BLOCKS)
+        np.matmul(states[:, i0:i1], CPT, out=Yv[:, i0:i1])
+        Yv[:, i0:i1] += CS[:, None, :]
+    Y = Yb[:, : K + (To if window else 0)]
+    m = T - (nblk - 1) * B  # samples of the last block
+    cols = slice((m - 1) * p, m * p)
+    y_last = (states[:, nblk - 1 : nblk] @ CPT[:, :, cols])[:, 0] + CS[:, cols]
     if T_out is None:
         return Y
-    return (Y, y_last, (hi, lo)) if tail_extremes else (Y, y_last)
+    if not tail_extremes:
+        return Y, y_last
+    # the first output over samples To..T-1 only
+    hi, lo = np.full(Nc, -np.inf), np.full(Nc, np.inf)
+    CPT0, CS0 = np.ascontiguousarray(CPT[:, :, ::p]), CS[:, None, ::p]
+    # a few blocks at a time into one cache-sized buffer (no new memory per block)
+    nb = max(1, min(nblk, _SCAN_VALUES // (Nc * B)))
+    buf = np.empty((Nc, nb, B))
+    for i0 in range(To // B, nblk if To < T else 0, nb):
+        i1 = min(nblk, i0 + nb)
+        y0 = buf[:, : i1 - i0]
+        np.matmul(states[:, i0:i1], CPT0, out=y0)
+        y0 += CS0
+        y0 = y0.reshape(Nc, -1)[:, max(0, To - i0 * B) : T - i0 * B]
+        np.maximum(hi, y0.max(axis=1), out=hi)
+        np.minimum(lo, y0.min(axis=1), out=lo)
+    return Y, y_last, (hi, lo)
+
+
+def output_operators(
+    P: np.ndarray, S: np.ndarray, C: np.ndarray, D: np.ndarray, amp: np.ndarray, b: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The outputs of a block of ``b`` steps from its start state ``x``:
+    ``y = x CPT + CS``, ``CPT (Nc, n, b q)`` and ``CS (Nc, b q)`` with column ``j q + i``
+    the output ``i`` of step ``j`` (``C P_j``, ``C S_j + D amp``; ``q`` rows of ``C``), from
+    the block operators ``P``, ``S`` of :func:`_block_operators`."""
+    Nc, lp, n = C.shape
+    CPT = np.matmul(C, P[:, :b].transpose(0, 2, 1, 3).reshape(Nc, n, b * n))
+    CPT = CPT.reshape(Nc, lp, b, n).transpose(0, 3, 2, 1).reshape(Nc, n, b * lp)
+    CS = (S[:, :b] @ C.transpose(0, 2, 1)).reshape(Nc, b * lp)
+    CS += np.tile(D[:, :, 0] * amp[:, None], b)
+    return CPT, CS
+
+
+def _block_states(
+    Pb: np.ndarray, Sb: np.ndarray, x0: np.ndarray | None, Nc: int, n: int, nblk: int
+) -> np.ndarray:
+    """The states at the start of each of ``nblk`` blocks, ``(Nc, nblk, n)``: ``x`` then
+    ``Pb x + Sb`` block after block."""
+    # the systems on the last axis (:func:`_matvec`)
+    PbT = np.ascontiguousarray(Pb.transpose(1, 2, 0))
+    SbT = np.ascontiguousarray(Sb.T)
+    xs = np.empty((nblk, n, Nc))
+    xs[0] = 0.0 if x0 is None else np.asarray(x0, dtype=float).T
+    for i in range(nblk - 1):
+        _matvec(PbT, xs[i], xs[i + 1])
+        xs[i + 1] += SbT
+    return np.ascontiguousarray(xs.transpose(2, 0, 1))
 
 
 def step_tail_bounds(
@@ -287,8 +355,9 @@ def step_tail_bounds(
         bound on ``|y_j - y_inf|`` for all ``j >= starts[i]``), ``y_inf`` ``(N, p)``;
         ``bound`` is ``inf`` where ``P`` could not be formed (an unstable or
         ill-conditioned system); ``P``, ``S`` the block operators of the propagation
-        (``Phi^j`` and the accumulated input for ``j = 0..block``); ``states`` the
-        states at the block starts ``(N, n_blocks, n)``.
+        (``Phi^j`` and the accumulated input for ``j = 0..block``); ``CPT``, ``CS`` those
+        of the outputs (:func:`output_operators`); ``states`` the states at the block
+        starts ``(N, n_blocks, n)``.
     """
     N, n, _ = Phi.shape
     b = _steps_per_block(block, T, lift)
@@ -297,20 +366,20 @@ def step_tail_bounds(
     P1, S1 = _block_operators(Phi, Gam[:, :, 0] * amp[:, None], b)
     Pb, Sb = P1[:, b], S1[:, b]
     starts = np.arange(0, T, b * lift)
-    x = np.zeros((N, n)) if x0 is None else np.array(x0, dtype=float)
-    xs = np.empty((N, starts.size, n))
-    for i in range(starts.size):
-        xs[:, i] = x
-        x = (Pb @ x[:, :, None])[:, :, 0] + Sb
+    xs = _block_states(Pb, Sb, x0, N, n, starts.size)
     bound, y_inf = tail_bound(ops, xs, lift)
-    return {"starts": starts, "bound": bound, "y_inf": y_inf, "P": P1, "S": S1, "states": xs}
+    CPT, CS = output_operators(P1, S1, C, D, amp, b)
+    return {"starts": starts, "bound": bound, "y_inf": y_inf, "P": P1, "S": S1, "states": xs,
+            "CPT": CPT, "CS": CS}  # fmt: skip
 
 
 def tail_operators(
-    Phi: np.ndarray, Gam: np.ndarray, C: np.ndarray, D: np.ndarray, amp: np.ndarray
-) -> dict[str, np.ndarray]:
+    Phi: np.ndarray, Gam: np.ndarray, C: np.ndarray, D: np.ndarray, amp: np.ndarray,
+    eig: tuple[np.ndarray, np.ndarray] | None = None,
+) -> dict[str, np.ndarray]:  # fmt: skip
     """What :func:`tail_bound` needs of each system (:func:`step_tail_bounds`): the final
-    state and output, the Lyapunov matrix and output weights, the modal decomposition."""
+    state and output, the Lyapunov matrix and output weights, the modal decomposition
+    (``eig``: ``numpy.linalg.eig(Phi)`` if already computed)."""
     N, n, _ = Phi.shape
     g = Gam[:, :, 0] * amp[:, None]
     eye = np.eye(n)
@@ -331,7 +400,7 @@ def tail_operators(
     # the modal bound: with Phi = V diag(mu) V^-1 (|mu| < 1),
     # |c^T Phi^j z| <= sum_i |c^T v_i| |(V^-1 z)_i| for every j >= 0 (tighter when V is
     # well conditioned; both bounds hold, the smaller is used)
-    mu, V = np.linalg.eig(Phi)
+    mu, V = np.linalg.eig(Phi) if eig is None else eig
     with np.errstate(all="ignore"):
         condV = np.linalg.cond(V)
     modal = np.isfinite(condV) & (condV < 1e8) & np.all(np.abs(mu) < 1, axis=1)
@@ -525,14 +594,26 @@ def batch_loop(
     return {k: np.concatenate([np.asarray(pt[k]) for pt in parts]) for k in parts[0]}
 
 
-def _matvec(M: np.ndarray, v: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """``out[i, c] = sum_j M[i, j, c] v[j, c]`` (batch last), or a shared ``M (i, j)``."""
-    if M.ndim == 2:
-        np.matmul(M, v, out=out)
+def _matvec(
+    M: np.ndarray, v: np.ndarray, out: np.ndarray | None = None, tmp: np.ndarray | None = None
+) -> np.ndarray:
+    """``out[i, c] = sum_j M[i, j, c] v[j, c]`` (batch last), or a shared ``M (i, j)``.
+
+    Multiplies and adds, not einsum or matmul: their vector loops fuse them (FMA) and
+    their tails do not, so a system's result would depend on its place in the batch (the
+    numbers must not depend on the chunks). ``tmp``: scratch of ``out``'s shape."""
+    if out is None:
+        out = np.empty((M.shape[0], v.shape[1]))
+    if v.shape[0] == 0:
+        out[...] = 0.0
         return out
-    np.multiply(M[:, 0], v[0], out=out)
-    for j in range(1, v.shape[0]):
-        out += M[:, j] * v[j]
+    Mj = M[:, :, None] if M.ndim == 2 else M  # a shared matrix: broadcast over the batch
+    np.multiply(Mj[:, 0], v[0], out=out)
+    if v.shape[0] > 1:
+        tmp = np.empty_like(out) if tmp is None else tmp
+        for j in range(1, v.shape[0]):
+            np.multiply(Mj[:, j], v[j], out=tmp)
+            out += tmp
     return out
 
 
@@ -557,8 +638,8 @@ class SteppedLoop:
     ) -> None:  # fmt: skip
         Nc, n, _ = Phi.shape
         self.n, self.m, self.p = n, Gam.shape[2], C.shape[1]
-        self.PhiT = np.ascontiguousarray(Phi.transpose(1, 2, 0))
-        self.GamT = np.ascontiguousarray(Gam.transpose(1, 2, 0))
+        # x_{k+1} = [Phi Gam] [x_k; u_k], the plants last
+        self.PGT = np.ascontiguousarray(np.concatenate([Phi, Gam], axis=2).transpose(1, 2, 0))
         self.CT = np.ascontiguousarray(C.transpose(1, 2, 0))
         self.DT = np.ascontiguousarray(D.transpose(1, 2, 0))
         self.hasD = bool(np.any(D))
@@ -598,7 +679,7 @@ class SteppedLoop:
 
     def keep(self, cols: np.ndarray) -> None:
         """Keep only the plants ``cols`` (drop the others from the run)."""
-        for nm in ("PhiT", "GamT", "CT", "DT", "x", "xc", "hist", "u_hold"):
+        for nm in ("PGT", "CT", "DT", "x", "xc", "hist", "u_hold"):
             setattr(self, nm, np.ascontiguousarray(getattr(self, nm)[..., cols]))
         self.amp = self.amp[cols]
 
@@ -609,40 +690,56 @@ class SteppedLoop:
         nc, Nc = self.nc, self.x.shape[1]
         n, m, p = self.n, self.m, self.p
         r = self.amp[None, :]  # (1, Nc): the reference on every sample (a step at t = 0)
-        Dr_r = c.D_r @ r  # constant part of the command
-        Br_r = c.B_r @ r if nc else None
-        x, xc, hist, u_hold = self.x, self.xc, self.hist, self.u_hold
-        tx, tg, cmd = np.empty((n, Nc)), np.empty((n, Nc)), np.empty((m, Nc))
-        ty = np.empty((p, Nc))
+        Dr_r = _matvec(c.D_r, r)  # constant part of the command
+        Br_r = _matvec(c.B_r, r) if nc else None
+        xc, hist, u_hold = self.xc, self.hist, self.u_hold
+        # z = [x; u], advanced by [Phi Gam] z (two buffers)
+        z, zn = np.empty((n + m, Nc)), np.empty((n + m, Nc))
+        z[:n] = self.x
+        cmd, ty = np.empty((m, Nc)), np.empty((p, Nc))
+        # the two products of every sample as a multiply and a sum over the middle axis
+        # (row after row: a system's result does not depend on its place in the batch)
+        Dx = np.ascontiguousarray(c.D_x)[:, :, None]
+        tcmd, tz = np.empty((m, n, Nc)), np.empty((n, n + m, Nc))
         k0 = self.k
         for k in range(k0, k1):
+            x = z[:n]
             if X is not None:
                 X[k - k0] = x
             if k % ratio == 0:
-                np.matmul(c.D_x, x, out=cmd)
+                np.multiply(Dx, x, out=tcmd)
+                np.sum(tcmd, axis=1, out=cmd)
                 cmd += Dr_r
                 ym = None
                 if self.use_y:
                     ym = _matvec(self.CT, x, ty).copy()
                     if self.hasD:  # the input applied at k - 1
                         ym += _matvec(self.DT, hist[k % (d + 1)], np.empty((p, Nc)))
-                    cmd += c.D_y @ ym
+                    cmd += _matvec(c.D_y, ym)
                 if nc:
-                    cmd += c.C @ xc
-                u_hold = cmd.copy() if vmax is None else np.clip(cmd, -vmax, vmax)
+                    cmd += _matvec(c.C, xc)
+                # the held command, in its slot of the ring buffer (free: read d + 1 ago)
+                u_hold = hist[k % (d + 1)]
+                if vmax is None:
+                    u_hold[...] = cmd
+                else:
+                    np.clip(cmd, -vmax, vmax, out=u_hold)
                 if nc:
                     ufb = cmd if ulim is None else np.clip(cmd, -ulim, ulim)
-                    w = Br_r + c.B_x @ x + c.B_u @ ufb
+                    w = Br_r + _matvec(c.B_x, x) + _matvec(c.B_u, ufb)
                     if self.use_y:
-                        w += c.B_y @ ym
-                    xc = c.A @ xc + w
-            hist[k % (d + 1)] = u_hold
-            u = hist[(k - d) % (d + 1)]  # zero before the first command arrives
+                        w += _matvec(c.B_y, ym)
+                    xc = _matvec(c.A, xc) + w
+            else:
+                hist[k % (d + 1)] = u_hold
+            z[n:] = hist[(k - d) % (d + 1)]  # zero before the first command arrives
             if U is not None:
-                U[k - k0] = u
-            xn = _matvec(self.PhiT, x, tx)
-            xn += _matvec(self.GamT, u, tg)
-            x, tx = xn, x
+                U[k - k0] = z[n:]
+            np.multiply(self.PGT, z, out=tz)
+            np.sum(tz, axis=1, out=zn[:n])
+            z, zn = zn, z
+        x = z[:n].copy()
+        u_hold = u_hold.copy()
         self.x, self.xc, self.hist, self.u_hold, self.k = x, xc, hist, u_hold, k1
 
     def outputs(self, X: np.ndarray, U: np.ndarray, rows: list[int | None]) -> np.ndarray:
