@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.linalg import lapack
 
 from ..core.linear import LinearModel
 from ..errors import CausalityError, ModelError
@@ -113,6 +114,7 @@ class _LinearContext:
         self.hv: list[float] = []
         self.g_blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self.h_blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self.g_dense: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self.time_varying: list[str] = []
 
     def input_column(self, source: str) -> int | None:
@@ -129,6 +131,12 @@ class _LinearContext:
             r, c = np.broadcast_arrays(rows, cols)
             keep = vals != 0.0
             self.g_blocks.append((r[keep], c[keep], vals[keep]))
+
+    def G_dense(self, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray) -> None:  # noqa: N802
+        """A dense block ``G[rows[i], cols[j]] = vals[i, j]`` (distinct ``rows``, ``cols``),
+        kept as such: entered into ``G`` in one operation, without index triplets."""
+        if vals.size:
+            self.g_dense.append((rows, cols, vals))
 
     def H_block(self, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray) -> None:  # noqa: N802
         if vals.size:
@@ -188,7 +196,7 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
         caus, pidx, {n: col_u + i for i, n in enumerate(input_sources)}, col_d, flow_coords
     )
     _write_laws(flat, ctx)
-    Gm = _triplets(ctx.gr, ctx.gc, ctx.gv, ctx.g_blocks, (nv, nv))
+    Gm = _triplets(ctx.gr, ctx.gc, ctx.gv, ctx.g_blocks, (nv, nv), ctx.g_dense)
     Hm = _triplets(ctx.hr, ctx.hc, ctx.hv, ctx.h_blocks, (nv, ncol))
     loops = _algebraic_loops(Gm, flat, caus)
     if not loops:
@@ -265,15 +273,45 @@ def _write_laws(flat: FlatGraph, ctx: _LinearContext) -> None:
 _ONE_PORT_PARAM = {"C": "C", "I": "I", "R": "R"}
 
 
-def _triplets(rows: list, cols: list, vals: list, blocks: list, shape: tuple) -> sp.csr_matrix:
-    """A CSR matrix (duplicates summed) of scalar triplets and blocks of them."""
+def _triplets(
+    rows: list, cols: list, vals: list, blocks: list, shape: tuple, dense: list = ()
+) -> sp.csr_matrix:
+    """A CSR matrix (duplicates summed) of scalar triplets, blocks of them and ``dense``
+    blocks ``(rows, cols, values)`` (see :meth:`_LinearContext.G_dense`)."""
     if blocks:
         rows = np.concatenate([np.asarray(rows, dtype=np.int64)] + [b[0] for b in blocks])
         cols = np.concatenate([np.asarray(cols, dtype=np.int64)] + [b[1] for b in blocks])
         vals = np.concatenate([np.asarray(vals, dtype=float)] + [b[2] for b in blocks])
     out = sp.csr_matrix((vals, (rows, cols)), shape=shape)
     out.sum_duplicates()
+    for r, c, v in dense:
+        out = out + _dense_block_csr(r, c, v, shape)
     return out
+
+
+def _dense_block_csr(
+    rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, shape: tuple
+) -> sp.csr_matrix:
+    """The CSR matrix with ``vals[i, j]`` at ``(rows[i], cols[j])`` (distinct indices),
+    its exact zeros left out, built directly (no COO triplets, no sort of the entries)."""
+    ro, co = np.argsort(rows, kind="stable"), np.argsort(cols, kind="stable")
+    r_sorted, c_sorted = rows[ro], cols[co]
+    in_order = np.array_equal(ro, np.arange(len(ro))) and np.array_equal(co, np.arange(len(co)))
+    V = np.ascontiguousarray(vals if in_order else vals[np.ix_(ro, co)], dtype=float)
+    idx_type = np.int32 if max(shape) < 2**31 - 1 and V.size < 2**31 - 1 else np.int64
+    counts = np.zeros(shape[0], dtype=np.int64)
+    nonzero = V != 0.0
+    if nonzero.all():
+        counts[r_sorted] = V.shape[1]
+        data = V.ravel()
+        indices = np.tile(c_sorted.astype(idx_type), V.shape[0])
+    else:
+        counts[r_sorted] = nonzero.sum(axis=1)
+        data = V[nonzero]
+        indices = np.broadcast_to(c_sorted.astype(idx_type), V.shape)[nonzero]
+    indptr = np.zeros(shape[0] + 1, dtype=idx_type)
+    np.cumsum(counts, out=indptr[1:])
+    return sp.csr_matrix((data, indices, indptr), shape=shape)
 
 
 def _flow_coordinate_elements(flat: FlatGraph, caus: Causality) -> frozenset[str]:
@@ -949,17 +987,57 @@ def _drop_constant_states(
     return A, Bcsr[keep], sp.csr_matrix(C)[:, keep], [names[i] for i in keep], constant
 
 
-def _chunked_solve(lu: Any, B: np.ndarray, chunk: int = 32) -> np.ndarray:
-    """``lu.solve(B)`` a few columns at a time.
+class _SparseLU:
+    """``W^-1 B`` in place by SuperLU, a few columns at a time.
 
     SuperLU's solve slows down more than linearly with the number of right-hand sides
     (3.6 s for 2001 columns of the FE beam's 2001 x 2001 banded inertia, 0.2 s in
     blocks of 32).
     """
-    out = np.empty(B.shape, order="F")
-    for j in range(0, B.shape[1], chunk):
-        out[:, j : j + chunk] = lu.solve(np.asfortranarray(B[:, j : j + chunk]))
-    return out
+
+    def __init__(self, Wt: sp.csc_matrix):  # noqa: N803
+        self.lu = spla.splu(Wt)
+
+    def solve_in_place(self, B: np.ndarray, chunk: int = 32) -> None:
+        """Overwrite the Fortran-ordered ``B`` by ``W^-1 B``."""
+        for j in range(0, B.shape[1], chunk):
+            B[:, j : j + chunk] = self.lu.solve(B[:, j : j + chunk])
+
+
+class _BandedLU:
+    """``W^-1 B`` in place by LAPACK's banded LU (``dgbtrf``/``dgbtrs``): for a narrow
+    band (the assembled FE mass matrix: 3 off-diagonals) all right-hand sides in one
+    call, ``O(n (kl + ku))`` operations each."""
+
+    #: the widest band (``kl + ku``) factorised this way; wider ones go to SuperLU
+    MAX_BAND = 32
+
+    def __init__(self, Wt: sp.csc_matrix, kl: int, ku: int):  # noqa: N803
+        n = Wt.shape[0]
+        C = Wt.tocoo()
+        ab = np.zeros((2 * kl + ku + 1, n), order="F")
+        ab[kl + ku + C.row - C.col, C.col] = C.data
+        self.lu, self.piv, info = lapack.dgbtrf(ab, kl, ku, overwrite_ab=1)
+        if info > 0:
+            raise RuntimeError("Factor is exactly singular")
+        self.kl, self.ku = kl, ku
+
+    def solve_in_place(self, B: np.ndarray) -> None:
+        """Overwrite the Fortran-ordered ``B`` by ``W^-1 B``."""
+        if B.shape[1]:
+            x, info = lapack.dgbtrs(self.lu, self.kl, self.ku, B, self.piv, overwrite_b=1)
+            if x is not B:  # pragma: no cover - B is Fortran-ordered float
+                B[...] = x
+
+
+def _factorise(Wt: sp.csc_matrix) -> _SparseLU | _BandedLU:  # noqa: N803
+    """The LU factors of ``Wt``: banded LAPACK for a narrow band, else SuperLU."""
+    C = Wt.tocoo()
+    off = C.row.astype(np.int64) - C.col
+    kl, ku = (int(max(off.max(), 0)), int(max(-off.min(), 0))) if C.nnz else (0, 0)
+    if Wt.shape[0] > 2 * (kl + ku) and kl + ku <= _BandedLU.MAX_BAND:
+        return _BandedLU(Wt, kl, ku)
+    return _SparseLU(Wt)
 
 
 class _BlockInverse:
@@ -968,8 +1046,9 @@ class _BlockInverse:
     ``W`` differs from the identity only in the columns ``pc`` (the generalised
     momenta), so ``X W^-1 = [(X_pc - X_rest W21) W11^-1, X_rest]``. ``W11`` is
     scaled symmetrically by its diagonal (``D W11 D``, unit diagonal: the FE beam's
-    translational and rotational masses differ by ``l^2``) and factorised by sparse
-    LU (SuperLU); nothing is inverted explicitly.
+    translational and rotational masses differ by ``l^2``) and factorised by LU
+    (:func:`_factorise`: LAPACK's banded LU for a narrow band, else SuperLU); nothing is
+    inverted explicitly.
     """
 
     def __init__(self, pc: np.ndarray, notpc: np.ndarray, lu: Any, d: np.ndarray, W21: Any, n: int):
@@ -992,7 +1071,7 @@ class _BlockInverse:
         d = np.where(diag > 0.0, 1.0 / np.sqrt(np.where(diag > 0.0, diag, 1.0)), 1.0)
         Dd = sp.diags(d)
         try:
-            lu = spla.splu((Dd @ W11 @ Dd).T.tocsc())
+            lu = _factorise((Dd @ W11 @ Dd).T.tocsc())
         except RuntimeError as exc:
             raise CausalityError("merged storage has a singular generalised inertia") from exc
         return cls(pc, notpc, lu, d, W[notpc][:, pc].tocsr(), n)
@@ -1002,13 +1081,23 @@ class _BlockInverse:
         X = sp.csr_matrix(X)
         nr = X.shape[0]
         X_rest = X[:, self.notpc]
-        Xpc = (X[:, self.pc] - X_rest @ self.W21).tocsr()
+        Xpc = X[:, self.pc]
+        if self.W21.nnz:
+            Xpc = Xpc - X_rest @ self.W21
+        Xpc = Xpc.tocsr()
         Xpc.eliminate_zeros()
         rows = np.nonzero(np.diff(Xpc.indptr))[0]
-        # Y W11^-1 = (W11^-T Y^T)^T, W11^-1 = D (D W11 D)^-1 D
-        Yt = Xpc[rows].toarray().T if len(rows) else np.zeros((len(self.pc), 0))
-        Zt = self.d[:, None] * _chunked_solve(self.lu, self.d[:, None] * Yt)
-        if not np.all(np.isfinite(Zt)):
+        # Y W11^-1 = (W11^-T Y^T)^T, W11^-1 = D (D W11 D)^-1 D; Zt (Fortran order) is
+        # scaled and solved in place
+        if len(rows) == nr:
+            Zt = Xpc.toarray().T
+        else:
+            Zt = Xpc[rows].toarray().T if len(rows) else np.zeros((len(self.pc), 0), order="F")
+        dcol = self.d[:, None]
+        Zt *= dcol
+        self.lu.solve_in_place(Zt)
+        Zt *= dcol
+        if not np.isfinite(Zt.sum()) and not np.all(np.isfinite(Zt)):
             raise CausalityError("merged storage has a singular generalised inertia")
         # output column of each state (-1: not wanted)
         if cols is None:
@@ -1025,7 +1114,10 @@ class _BlockInverse:
         if nr > 64 and len(rows) * len(pc_keep) > 0.2 * nr * n_out:
             out = np.zeros((nr, n_out))
             out[r_row, r_col] = r_val
-            out[np.ix_(rows, pc_pos[pc_keep])] = Zkeep
+            if len(rows) == nr:
+                out[:, pc_pos[pc_keep]] = Zkeep
+            else:
+                out[np.ix_(rows, pc_pos[pc_keep])] = Zkeep
             return out
         Zc = sp.coo_matrix(Zkeep)
         return sp.csr_matrix(

@@ -145,8 +145,7 @@ class _Container:
         if kind in FIELDS:
             mat_key = next(k for k in ("K", "C", "M", "R") if k in params)
             mat = params[mat_key]
-            rows = _matrix_rows(mat, f"element {self._qual(name)!r}", mat_key)
-            n = len(rows)
+            n = _matrix_size(mat, f"element {self._qual(name)!r}", mat_key)
             ports = params.pop("ports", None)
             if ports is None:
                 port_names = tuple(str(i + 1) for i in range(n))
@@ -295,7 +294,23 @@ def _operating_point(
     return out
 
 
-def _matrix_rows(mat: Any, where: str, key: str) -> list[list[Any]]:
+def _matrix_size(mat: Any, where: str, key: str) -> int:
+    """The size ``n`` of a field's square matrix ``mat`` (checked: square, finite numbers).
+
+    A numeric array is checked with NumPy (a dense field of a fine FE model has millions
+    of entries); nested lists, which may hold expressions, row by row.
+    """
+    if isinstance(mat, np.ndarray) and mat.dtype.kind in "biuf":
+        if mat.ndim == 0 or mat.size == 0:
+            raise ParameterError(f"{where}: {key} must be a non-empty square matrix")
+        n = mat.shape[0]
+        if mat.shape != (n, n):
+            raise ParameterError(
+                f"{where}: {key} must be a square matrix (list of {n} rows of {n})"
+            )
+        if mat.dtype.kind == "f" and not np.isfinite(mat).all():
+            raise ParameterError(f"{where}: {key} has entries that are not finite")
+        return n
     if hasattr(mat, "tolist"):
         mat = mat.tolist()
     if not isinstance(mat, list | tuple) or not mat:
@@ -304,7 +319,9 @@ def _matrix_rows(mat: Any, where: str, key: str) -> list[list[Any]]:
     n = len(rows)
     if any(r is None or len(r) != n for r in rows):
         raise ParameterError(f"{where}: {key} must be a square matrix (list of {n} rows of {n})")
-    return rows  # type: ignore[return-value]
+    if any(isinstance(v, float) and not math.isfinite(v) for r in rows for v in r):
+        raise ParameterError(f"{where}: {key} has entries that are not finite")
+    return n
 
 
 class Capsule(_Container):

@@ -358,16 +358,21 @@ class Resistor(Law):
         P = list(el.ports)
         Eset = [i for i, p in enumerate(P) if ctx.sets(n, p)]
         Fset = [i for i, p in enumerate(P) if not ctx.sets(n, p)]
-        if Fset:
-            try:
-                RFFi = np.linalg.inv(Rm[np.ix_(Fset, Fset)])
-            except np.linalg.LinAlgError as exc:
-                raise CausalityError(
-                    f"resistor {n!r} in conductance causality has a singular resistance "
-                    "(R = 0 cannot give a flow from an effort)"
-                ) from exc
-        else:
-            RFFi = np.zeros((0, 0))
+        # vectorised: a dense R-field (modal damping of a fine beam) has n^2 entries,
+        # entered as dense blocks of G
+        bE = np.array([el.bonds[P[i]] for i in Eset], dtype=np.int64)
+        sE = np.array([el.signs[P[i]] for i in Eset], dtype=float)
+        if not Fset:  # resistance causality throughout: e = R phi
+            REE = Rm if len(Eset) == len(P) else Rm[np.ix_(Eset, Eset)]
+            ctx.G_dense(2 * bE, 2 * bE + 1, REE if np.all(sE == 1.0) else REE * sE[None, :])
+            return
+        try:
+            RFFi = np.linalg.inv(Rm[np.ix_(Fset, Fset)])
+        except np.linalg.LinAlgError as exc:
+            raise CausalityError(
+                f"resistor {n!r} in conductance causality has a singular resistance "
+                "(R = 0 cannot give a flow from an effort)"
+            ) from exc
         REE = Rm[np.ix_(Eset, Eset)]
         REF = Rm[np.ix_(Eset, Fset)]
         RFE = Rm[np.ix_(Fset, Eset)]
@@ -376,15 +381,12 @@ class Resistor(Law):
         Kf = REF @ RFFi
         Fe = RFFi
         Ff = -RFFi @ RFE
-        # vectorised: a dense R-field (modal damping of a fine beam) has n^2 entries
-        bE = np.array([el.bonds[P[i]] for i in Eset], dtype=np.int64)
-        sE = np.array([el.signs[P[i]] for i in Eset], dtype=float)
         bF = np.array([el.bonds[P[i]] for i in Fset], dtype=np.int64)
         sF = np.array([el.signs[P[i]] for i in Fset], dtype=float)
-        ctx.G_block(2 * bE[:, None], 2 * bE[None, :] + 1, Ke * sE[None, :])
-        ctx.G_block(2 * bE[:, None], 2 * bF[None, :], Kf)
-        ctx.G_block(2 * bF[:, None] + 1, 2 * bF[None, :], sF[:, None] * Fe)
-        ctx.G_block(2 * bF[:, None] + 1, 2 * bE[None, :] + 1, sF[:, None] * Ff * sE[None, :])
+        ctx.G_dense(2 * bE, 2 * bE + 1, Ke * sE[None, :])
+        ctx.G_dense(2 * bE, 2 * bF, Kf)
+        ctx.G_dense(2 * bF + 1, 2 * bF, sF[:, None] * Fe)
+        ctx.G_dense(2 * bF + 1, 2 * bE + 1, sF[:, None] * Ff * sE[None, :])
 
     def symbolic(self, el: Any, ctx: Any) -> list[Any]:
         import sympy
