@@ -68,7 +68,7 @@ class Assembly:
     port_index: dict[tuple[str, str], int]
     inputs: list[str]
     input_sources: list[str]
-    Z: sp.csr_matrix  # variables x [z | u | d]
+    Z: Any  # variables x [z | u | d]: a CSR matrix or a _Product (read by _z_rows)
     n_z: int
     n_u: int
     algebraic_loops: list[list[str]]
@@ -200,7 +200,7 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
     Hm = _triplets(ctx.hr, ctx.hc, ctx.hv, ctx.h_blocks, (nv, ncol))
     loops = _algebraic_loops(Gm, flat, caus)
     if not loops:
-        Z = _neumann(Gm, Hm)
+        Z = _neumann(Gm, Hm, factored=True)
     else:
         Msys = (sp.identity(nv, format="csc") - Gm.tocsc()).tocsc()
         try:
@@ -222,7 +222,7 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
         pidx,
         inputs,
         input_sources,
-        Z.tocsr(),
+        Z if isinstance(Z, _Product) else Z.tocsr(),
         s,
         m,
         loops,
@@ -368,7 +368,34 @@ def _energy_map(
 _WIDE_ROW = 64
 
 
-def _neumann(Gm: sp.csr_matrix, Hm: sp.csr_matrix) -> sp.csr_matrix:
+class _Product:
+    """``Z = L R`` kept as its two factors: a row selection ``sel @ Z`` is formed as
+    ``(sel L) R``, and ``Z[i]`` as ``L[i] R`` (the same sums in the same order as in
+    ``L R``; the rows nobody reads are never formed)."""
+
+    def __init__(self, L: sp.csr_matrix, R: sp.csr_matrix):  # noqa: N803
+        self.L, self.R = L.tocsr(), R.tocsr()
+        self.shape = (L.shape[0], R.shape[1])
+
+    def __getitem__(self, i: int) -> sp.csr_matrix:
+        return (self.L[i] @ self.R).tocsr()
+
+    def select(self, sel: sp.csr_matrix) -> sp.csr_matrix:
+        """``sel @ Z``."""
+        return (sel @ self.L @ self.R).tocsr()
+
+    def toarray(self) -> np.ndarray:
+        return (self.L @ self.R).toarray()
+
+
+def _z_rows(sel: sp.csr_matrix, Z: Any) -> sp.csr_matrix:  # noqa: N803
+    """``sel @ Z`` for a CSR ``Z`` or a :class:`_Product`."""
+    return Z.select(sel) if isinstance(Z, _Product) else (sel @ Z).tocsr()
+
+
+def _neumann(
+    Gm: sp.csr_matrix, Hm: sp.csr_matrix, factored: bool = False
+) -> sp.csr_matrix | _Product:
     """``Z = (I - G)^-1 H = sum_k G^k H`` for a nilpotent ``G`` (no algebraic loop).
 
     Rows of ``G`` with more than ``_WIDE_ROW`` entries (a dense field's outputs ``E``) are
@@ -377,6 +404,9 @@ def _neumann(Gm: sp.csr_matrix, Hm: sp.csr_matrix) -> sp.csr_matrix:
     ``Psi = G_E N S_E`` (the paths from ``E`` back to ``E``; nilpotent, zero for a
     dense field, so ``W = G_E N H``). Each sum is a finite sum of path products (exact,
     as before); the dense block is multiplied once instead of once per path length.
+    With ``factored``, that last product is not formed: ``Z`` is returned as the
+    :class:`_Product` of ``[N H | N S_E]`` and ``[I; W]`` (the rows of a dense field's
+    ``Z`` that are read are a fraction of its entries).
 
     Examples
     --------
@@ -401,6 +431,8 @@ def _neumann(Gm: sp.csr_matrix, Hm: sp.csr_matrix) -> sp.csr_matrix:
     if Psi.nnz:  # paths from the wide rows back to them: W = (I - Psi)^-1 W0
         W = _path_sum(Psi[ncol:].tocsr(), X[ncol:].tocsr())
         X = sp.vstack([eye, W], format="csr")
+    if factored:
+        return _Product(NHS, X)
     Z = NHS @ X  # Z = N H + N S_E W in one product (each big array touched once)
     Z.eliminate_zeros()
     return Z
@@ -676,13 +708,13 @@ def _rate_selection(asm: Assembly, idx: np.ndarray, co: bool) -> sp.csr_matrix:
     return sp.csr_matrix((vals, (np.arange(n), cols)), shape=(n, asm.Z.shape[0]))
 
 
-def _integral_rates(asm: Assembly, red: _Reduction) -> sp.csc_matrix:
+def _integral_rates(asm: Assembly, red: _Reduction) -> sp.csr_matrix:
     """``dz_int/dt = P [z | u | d]``: the rates of the integral ports."""
     s, m = asm.n_z, asm.n_u
     if not red.integ:
-        return sp.csc_matrix((0, 2 * s + m))
+        return sp.csr_matrix((0, 2 * s + m))
     sel = _rate_selection(asm, red.ii, co=False)
-    return (sel @ asm.Z).tocsc()
+    return _z_rows(sel, asm.Z)
 
 
 def _eliminate_dependent(asm: Assembly, red: _Reduction) -> None:
@@ -719,7 +751,7 @@ def _eliminate_dependent(asm: Assembly, red: _Reduction) -> None:
             law_c.append(pidx[(name, q)])
             law_v.append(float(fm_cache[name][i, j]))
     law = sp.csr_matrix((law_v, (law_r, law_c)), shape=(nd, 2 * s + m))
-    Phi = (sel @ asm.Z - law).tocsc()
+    Phi = (_z_rows(sel, asm.Z) - law).tocsc()
     Phi.sum_duplicates()
     _check_eliminable(Phi, dep, s, m)
     S = _solve_constraints(Phi[:, red.di].tocsc(), Phi[:, red.ii].tocsc(), dep)
@@ -818,7 +850,7 @@ def _merge(flat: FlatGraph, red: _Reduction) -> None:
 
 
 def _state_matrices(
-    red: _Reduction, P: sp.csc_matrix, s: int, m: int
+    red: _Reduction, P: sp.csr_matrix, s: int, m: int
 ) -> tuple[Any, Any, np.ndarray | None]:
     """``A`` and ``B`` over the merged states (generalised momenta where inertias merged).
 
@@ -832,12 +864,14 @@ def _state_matrices(
     then over those only; ``B`` over all).
     """
     Rsel, U = red.Rsel, red.U
-    P_i = P[:, red.ii]
     B = (Rsel @ P[:, s : s + m]).tocsr()
+    RP = (Rsel @ P).tocsr()  # the representatives' rates (one big product: P may be dense)
     if not red.dep:
-        return (Rsel @ P_i @ U).tocsr(), B, None
+        return (RP @ _column_map(P.shape[1], red.ii, None, None, U)).tocsr(), B, None
     P_dd = P[:, s + m + red.di]
-    Nm = (Rsel @ (P_i + P[:, red.di] @ red.S) @ U).tocsr()
+    # N = R (P_i + P_yd S) U = (R P) E, E the (sparse) column map
+    Nm = (RP @ _column_map(P.shape[1], red.ii, red.di, red.S, U)).tocsr()
+    del RP
     W = (Rsel @ (red.Qi - P_dd @ red.Qd) @ U).tocsr()
     red.winv = _BlockInverse.of(W)
     if red.winv is None:
@@ -848,7 +882,27 @@ def _state_matrices(
     Bz = B.copy()
     Bz.eliminate_zeros()
     keep = np.nonzero((np.diff(Nm.indptr) > 0) | (np.diff(Bz.indptr) > 0))[0]
-    return red.winv.right(Nm[keep], cols=keep), B, keep
+    return red.winv.right(_drop_empty_rows(Nm, keep), cols=keep), B, keep
+
+
+def _column_map(
+    ncol: int, ii: np.ndarray, di: np.ndarray | None, S: Any, U: sp.csr_matrix
+) -> sp.csr_matrix:
+    """``E`` with ``P E = (P_i + P_yd S) U`` (``P_i``, ``P_yd``: the columns ``ii``, ``di``
+    of ``P``): the column selections, the constraints and the merging in one factor."""
+    Ei = sp.csr_matrix((np.ones(len(ii)), (ii, np.arange(len(ii)))), shape=(ncol, len(ii)))
+    if di is not None and len(di):
+        Ed = sp.csr_matrix((np.ones(len(di)), (di, np.arange(len(di)))), shape=(ncol, len(di)))
+        Ei = Ei + Ed @ S
+    return (Ei @ U).tocsr()
+
+
+def _drop_empty_rows(X: sp.csr_matrix, keep: np.ndarray) -> sp.csr_matrix:
+    """``X[keep]`` for a CSR ``X`` whose other rows are empty, sharing its arrays."""
+    if len(keep) == X.shape[0]:
+        return X
+    indptr = np.append(X.indptr[keep], X.indptr[-1]).astype(X.indptr.dtype)
+    return sp.csr_matrix((X.data, X.indices, indptr), shape=(len(keep), X.shape[1]))
 
 
 def _state_names(
