@@ -1130,10 +1130,23 @@ class _BlockInverse:
             raise CausalityError("merged storage has a singular generalised inertia") from exc
         return cls(pc, notpc, lu, d, W[notpc][:, pc].tocsr(), n)
 
+    #: rows of ``X`` per block of the dense product (a few MiB of work space)
+    ROW_BLOCK = 256
+
     def right(self, X: Any, cols: np.ndarray | None = None) -> sp.csr_matrix | np.ndarray:
         """``X W^-1`` (sparse, or dense when mostly non-zero), only the columns ``cols``."""
         X = sp.csr_matrix(X)
         nr = X.shape[0]
+        if nr > 64:
+            n_out = self.n if cols is None else len(cols)
+            pos = np.full(self.n, -1)
+            pos[np.arange(self.n) if cols is None else cols] = np.arange(n_out)
+            has_pc = _rows_with(X, self.pc, self.n)
+            if self.W21.nnz:  # rows reaching pc through X_rest W21
+                has_pc |= np.diff((X[:, self.notpc] @ self.W21).tocsr().indptr) > 0
+            n_pc = int(np.count_nonzero(has_pc))
+            if np.all(pos[self.pc] >= 0) and n_pc * len(self.pc) > 0.2 * nr * n_out:
+                return self._right_dense(X, cols, pos[self.pc], n_out, has_pc)
         X_rest = X[:, self.notpc]
         Xpc = X[:, self.pc]
         if self.W21.nnz:
@@ -1184,6 +1197,67 @@ class _BlockInverse:
             ),
             shape=(nr, n_out),
         )
+
+    def _right_dense(
+        self,
+        X: sp.csr_matrix,
+        cols: np.ndarray | None,
+        pc_out: np.ndarray,
+        n_out: int,
+        has_pc: np.ndarray,
+    ) -> np.ndarray:
+        """The dense ``X W^-1`` (columns ``cols``), written once into the result: block by
+        block of rows, ``X`` is expanded into a reused work array, its ``pc`` columns
+        solved in place and the block stored (no full-size temporary besides the
+        result; ``pc_out``: the output columns of ``pc``, all wanted; ``has_pc``: the rows
+        with a non-zero there, the only ones solved)."""
+        nr, n = X.shape
+        k = min(self.ROW_BLOCK, nr)
+        out = np.empty((nr, n_out))
+        work = np.empty((k, n))
+        buf = np.empty((len(self.pc), k), order="F")  # Y^T of a block, for the solve
+        X_rest = X[:, self.notpc] if self.W21.nnz else None
+        dcol = self.d[:, None]
+        for r0 in range(0, nr, k):
+            r1 = min(nr, r0 + k)
+            blk, w = out[r0:r1], work[: r1 - r0]
+            X[r0:r1].toarray(out=w)
+            if cols is None:
+                blk[...] = w
+            else:
+                np.take(w, cols, axis=1, out=blk, mode="clip")
+            sub = None if has_pc[r0:r1].all() else np.nonzero(has_pc[r0:r1])[0]
+            Y = buf[:, : r1 - r0 if sub is None else len(sub)]
+            Yt = Y.T  # C-ordered view
+            if sub is None:
+                np.take(w, self.pc, axis=1, out=Yt, mode="clip")
+            else:
+                Yt[...] = w[np.ix_(sub, self.pc)]
+            if X_rest is not None:
+                corr = (X_rest[r0:r1] @ self.W21).toarray()
+                Yt -= corr if sub is None else corr[sub]
+            # Y W11^-1 = (W11^-T Y^T)^T, W11^-1 = D (D W11 D)^-1 D
+            Y *= dcol
+            self.lu.solve_in_place(Y)
+            Y *= dcol
+            if not np.isfinite(Y.sum()) and not np.all(np.isfinite(Y)):
+                raise CausalityError("merged storage has a singular generalised inertia")
+            if sub is None:
+                blk[:, pc_out] = Yt
+            else:
+                blk[np.ix_(sub, pc_out)] = Yt
+        return out
+
+
+def _rows_with(X: sp.csr_matrix, cols: np.ndarray, n: int) -> np.ndarray:
+    """Which rows of ``X`` have a non-zero in the columns ``cols``."""
+    if not X.nnz:
+        return np.zeros(X.shape[0], dtype=bool)
+    wanted = np.zeros(n, dtype=bool)
+    wanted[cols] = True
+    hit = wanted[X.indices] & (X.data != 0.0)
+    start = np.minimum(X.indptr[:-1], X.nnz - 1)
+    return np.logical_or.reduceat(hit, start) & (np.diff(X.indptr) > 0)
 
 
 def negative_elements(flat: FlatGraph) -> list[Diagnostic]:
