@@ -380,17 +380,22 @@ class _Product:
     def __getitem__(self, i: int) -> sp.csr_matrix:
         return (self.L[i] @ self.R).tocsr()
 
-    def select(self, sel: sp.csr_matrix) -> sp.csr_matrix:
-        """``sel @ Z``."""
-        return (sel @ self.L @ self.R).tocsr()
+    def select(self, sel: sp.csr_matrix, cols: Any = None) -> sp.csr_matrix:
+        """``sel @ Z`` (only the columns ``cols`` when given)."""
+        R = self.R if cols is None else self.R[:, cols]
+        return ((sel @ self.L) @ R).tocsr()
 
     def toarray(self) -> np.ndarray:
         return (self.L @ self.R).toarray()
 
 
-def _z_rows(sel: sp.csr_matrix, Z: Any) -> sp.csr_matrix:  # noqa: N803
-    """``sel @ Z`` for a CSR ``Z`` or a :class:`_Product`."""
-    return Z.select(sel) if isinstance(Z, _Product) else (sel @ Z).tocsr()
+def _z_rows(sel: sp.csr_matrix, Z: Any, cols: Any = None) -> sp.csr_matrix:  # noqa: N803
+    """``sel @ Z`` (only the columns ``cols`` when given) for a CSR ``Z`` or a
+    :class:`_Product` (whose right factor is then cut to those columns first)."""
+    if isinstance(Z, _Product):
+        return Z.select(sel, cols)
+    out = (sel @ Z).tocsr()
+    return out if cols is None else out[:, cols].tocsr()
 
 
 def _neumann(
@@ -592,10 +597,9 @@ def _linearize_linear(
 ) -> LinearModel:
     asm = assemble(flat, caus)
     red = _Reduction.of(asm)
-    P = _integral_rates(asm, red)
     _eliminate_dependent(asm, red)
     _merge(flat, red)
-    A, B, keep = _state_matrices(red, P, asm.n_z, asm.n_u)
+    A, B, keep = _state_matrices(asm, red)
     names, merged, absorbed = _state_names(asm, red)
     C, D, out_names = _outputs(asm, red, A, B, outputs, keep)
     A, B, C, names, constant = _drop_constant_states(A, B, C, names, keep)
@@ -708,13 +712,17 @@ def _rate_selection(asm: Assembly, idx: np.ndarray, co: bool) -> sp.csr_matrix:
     return sp.csr_matrix((vals, (np.arange(n), cols)), shape=(n, asm.Z.shape[0]))
 
 
-def _integral_rates(asm: Assembly, red: _Reduction) -> sp.csr_matrix:
-    """``dz_int/dt = P [z | u | d]``: the rates of the integral ports."""
+def _integral_rates(
+    asm: Assembly, red: _Reduction, left: sp.csr_matrix | None = None, cols: Any = None
+) -> sp.csr_matrix:
+    """``left P`` (all rows without ``left``; only the columns ``cols`` when given), where
+    ``dz_int/dt = P [z | u | d]`` are the rates of the integral ports."""
     s, m = asm.n_z, asm.n_u
     if not red.integ:
-        return sp.csr_matrix((0, 2 * s + m))
+        nc = 2 * s + m if cols is None else len(np.arange(2 * s + m)[cols])
+        return sp.csr_matrix((0 if left is None else left.shape[0], nc))
     sel = _rate_selection(asm, red.ii, co=False)
-    return _z_rows(sel, asm.Z)
+    return _z_rows(sel if left is None else left @ sel, asm.Z, cols)
 
 
 def _eliminate_dependent(asm: Assembly, red: _Reduction) -> None:
@@ -849,9 +857,7 @@ def _merge(flat: FlatGraph, red: _Reduction) -> None:
     )
 
 
-def _state_matrices(
-    red: _Reduction, P: sp.csr_matrix, s: int, m: int
-) -> tuple[Any, Any, np.ndarray | None]:
+def _state_matrices(asm: Assembly, red: _Reduction) -> tuple[Any, Any, np.ndarray | None]:
     """``A`` and ``B`` over the merged states (generalised momenta where inertias merged).
 
     With ``y_dep = S y_int``, ``d = dz_dep/dt = Qd dy_int/dt`` and the rates
@@ -863,14 +869,18 @@ def _state_matrices(
     Returns ``A``, ``B`` and, when ``W`` is not the identity, the states kept (``A`` is
     then over those only; ``B`` over all).
     """
+    s, m = asm.n_z, asm.n_u
+    ncol = 2 * s + m
     Rsel, U = red.Rsel, red.U
-    B = (Rsel @ P[:, s : s + m]).tocsr()
-    RP = (Rsel @ P).tocsr()  # the representatives' rates (one big product: P may be dense)
+    # the representatives' rates R P in one product with Z (P itself is never formed:
+    # with a dense field it has millions of entries)
+    RP = _integral_rates(asm, red, left=Rsel)
+    B = RP[:, s : s + m].tocsr()
     if not red.dep:
-        return (RP @ _column_map(P.shape[1], red.ii, None, None, U)).tocsr(), B, None
-    P_dd = P[:, s + m + red.di]
+        return (RP @ _column_map(ncol, red.ii, None, None, U)).tocsr(), B, None
+    P_dd = _integral_rates(asm, red, cols=s + m + red.di)
     # N = R (P_i + P_yd S) U = (R P) E, E the (sparse) column map
-    Nm = (RP @ _column_map(P.shape[1], red.ii, red.di, red.S, U)).tocsr()
+    Nm = (RP @ _column_map(ncol, red.ii, red.di, red.S, U)).tocsr()
     del RP
     W = (Rsel @ (red.Qi - P_dd @ red.Qd) @ U).tocsr()
     red.winv = _BlockInverse.of(W)
