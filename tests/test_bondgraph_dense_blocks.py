@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from flexlink.bondgraph import BondGraph
+from flexlink.bondgraph import BondGraph, equations
 from flexlink.bondgraph.equations import (
     _WIDE_ROW,
     _BandedLU,
@@ -134,11 +134,13 @@ def test_singular_banded_inertia_is_reported():
 
 
 @pytest.mark.parametrize("with_w21", [False, True])
-@pytest.mark.parametrize("drop", [False, True])
-def test_dense_right_multiplication_equals_numpy_inverse(with_w21, drop):
+@pytest.mark.parametrize("drop", [False, "runs", "gather"])
+def test_dense_right_multiplication_equals_numpy_inverse(with_w21, drop, monkeypatch):
     """``X W^-1`` for ``W = [[W11, 0], [W21, I]]`` (permuted): 300 rows in 256-row
     blocks, a third of them without entries in the generalised-momentum columns."""
-    rng = np.random.default_rng(9 + 2 * with_w21 + drop)
+    if drop == "gather":  # the kept columns copied by a gather, not as runs of slices
+        monkeypatch.setattr(equations, "_runs", lambda cols: None)
+    rng = np.random.default_rng(9 + 2 * with_w21 + bool(drop))
     n, npc, nr = 90, 50, 300
     perm = rng.permutation(n)
     pc, rest = np.sort(perm[:npc]), np.sort(perm[npc:])

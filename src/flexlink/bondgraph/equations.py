@@ -1228,12 +1228,16 @@ class _BlockInverse:
         buf = np.empty((len(self.pc), k), order="F")  # Y^T of a block, for the solve
         X_rest = X[:, self.notpc] if self.W21.nnz else None
         dcol = self.d[:, None]
+        runs = _runs(cols) if cols is not None else None
         for r0 in range(0, nr, k):
             r1 = min(nr, r0 + k)
             blk, w = out[r0:r1], work[: r1 - r0]
             X[r0:r1].toarray(out=w)
             if cols is None:
                 blk[...] = w
+            elif runs is not None:  # a few contiguous runs of columns: copied as slices
+                for a, b, c in runs:
+                    blk[:, a:b] = w[:, c : c + b - a]
             else:
                 np.take(w, cols, axis=1, out=blk, mode="clip")
             sub = None if has_pc[r0:r1].all() else np.nonzero(has_pc[r0:r1])[0]
@@ -1257,6 +1261,20 @@ class _BlockInverse:
             else:
                 blk[np.ix_(sub, pc_out)] = Yt
         return out
+
+
+def _runs(cols: np.ndarray, most: int = 64) -> list[tuple[int, int, int]] | None:
+    """The increasing ``cols`` as runs ``(start, stop, first column)`` of consecutive
+    columns (output positions ``start:stop``), or ``None`` when there are more than
+    ``most`` runs or ``cols`` is not increasing."""
+    if len(cols) == 0 or np.any(np.diff(cols) <= 0):
+        return None
+    breaks = np.flatnonzero(np.diff(cols) != 1) + 1
+    if len(breaks) >= most:
+        return None
+    starts = np.concatenate([[0], breaks])
+    stops = np.concatenate([breaks, [len(cols)]])
+    return [(int(a), int(b), int(cols[a])) for a, b in zip(starts, stops, strict=True)]
 
 
 def _rows_with(X: sp.csr_matrix, cols: np.ndarray, n: int) -> np.ndarray:
