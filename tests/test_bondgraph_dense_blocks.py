@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from flexlink.bondgraph import BondGraph, equations
+from flexlink.bondgraph import BondGraph
 from flexlink.bondgraph.equations import (
     _WIDE_ROW,
     _BandedLU,
@@ -134,13 +134,11 @@ def test_singular_banded_inertia_is_reported():
 
 
 @pytest.mark.parametrize("with_w21", [False, True])
-@pytest.mark.parametrize("drop", [False, "runs", "gather"])
-def test_dense_right_multiplication_equals_numpy_inverse(with_w21, drop, monkeypatch):
+@pytest.mark.parametrize("drop", [False, True])
+def test_dense_right_multiplication_equals_numpy_inverse(with_w21, drop):
     """``X W^-1`` for ``W = [[W11, 0], [W21, I]]`` (permuted): 300 rows in 256-row
     blocks, a third of them without entries in the generalised-momentum columns."""
-    if drop == "gather":  # the kept columns copied by a gather, not as runs of slices
-        monkeypatch.setattr(equations, "_runs", lambda cols: None)
-    rng = np.random.default_rng(9 + 2 * with_w21 + bool(drop))
+    rng = np.random.default_rng(9 + 2 * with_w21 + drop)
     n, npc, nr = 90, 50, 300
     perm = rng.permutation(n)
     pc, rest = np.sort(perm[:npc]), np.sort(perm[npc:])
@@ -153,7 +151,7 @@ def test_dense_right_multiplication_equals_numpy_inverse(with_w21, drop, monkeyp
     X = rng.standard_normal((nr, n)) * (rng.random((nr, n)) < 0.5)
     no_pc = rng.random(nr) < 0.3
     X[np.ix_(no_pc, pc)] = 0.0
-    cols = np.setdiff1d(np.arange(n), rest[-3:]) if drop else None
+    cols = np.setdiff1d(np.arange(n), rest[::4]) if drop else None  # 10 rest columns dropped
     inv = _BlockInverse.of(sp.csr_matrix(W))
     got = inv.right(sp.csr_matrix(X), cols=cols)
     assert isinstance(got, np.ndarray)

@@ -293,7 +293,8 @@ def _dense_block_csr(
     rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, shape: tuple
 ) -> sp.csr_matrix:
     """The CSR matrix with ``vals[i, j]`` at ``(rows[i], cols[j])`` (distinct indices),
-    its exact zeros left out, built directly (no COO triplets, no sort of the entries)."""
+    its exact zeros left out, built directly (no COO triplets, no sort of the entries;
+    its data may be a view of ``vals``)."""
     ro, co = np.argsort(rows, kind="stable"), np.argsort(cols, kind="stable")
     r_sorted, c_sorted = rows[ro], cols[co]
     in_order = np.array_equal(ro, np.arange(len(ro))) and np.array_equal(co, np.arange(len(co)))
@@ -1156,7 +1157,7 @@ class _BlockInverse:
                 has_pc |= np.diff((X[:, self.notpc] @ self.W21).tocsr().indptr) > 0
             n_pc = int(np.count_nonzero(has_pc))
             if np.all(pos[self.pc] >= 0) and n_pc * len(self.pc) > 0.2 * nr * n_out:
-                return self._right_dense(X, cols, pos[self.pc], n_out, has_pc)
+                return self._right_dense(X, pos, n_out, has_pc)
         X_rest = X[:, self.notpc]
         Xpc = X[:, self.pc]
         if self.W21.nnz:
@@ -1211,42 +1212,41 @@ class _BlockInverse:
     def _right_dense(
         self,
         X: sp.csr_matrix,
-        cols: np.ndarray | None,
-        pc_out: np.ndarray,
+        pos: np.ndarray,
         n_out: int,
         has_pc: np.ndarray,
     ) -> np.ndarray:
-        """The dense ``X W^-1`` (columns ``cols``), written once into the result: block by
-        block of rows, ``X`` is expanded into a reused work array, its ``pc`` columns
-        solved in place and the block stored (no full-size temporary besides the
-        result; ``pc_out``: the output columns of ``pc``, all wanted; ``has_pc``: the rows
-        with a non-zero there, the only ones solved)."""
-        nr, n = X.shape
+        """The dense ``X W^-1``, written once into the result: block by block of rows,
+        ``X`` is expanded into its place in the result (column ``j`` to ``pos[j]``; ``-1``:
+        not wanted, never a ``pc`` column), its ``pc`` columns solved in a reused work
+        array and stored back (no full-size temporary besides the result; ``has_pc``: the
+        rows with a non-zero there, the only ones solved)."""
+        nr = X.shape[0]
         k = min(self.ROW_BLOCK, nr)
         out = np.empty((nr, n_out))
-        work = np.empty((k, n))
         buf = np.empty((len(self.pc), k), order="F")  # Y^T of a block, for the solve
         X_rest = X[:, self.notpc] if self.W21.nnz else None
         dcol = self.d[:, None]
-        runs = _runs(cols) if cols is not None else None
+        pc_out = pos[self.pc]
         for r0 in range(0, nr, k):
             r1 = min(nr, r0 + k)
-            blk, w = out[r0:r1], work[: r1 - r0]
-            X[r0:r1].toarray(out=w)
-            if cols is None:
-                blk[...] = w
-            elif runs is not None:  # a few contiguous runs of columns: copied as slices
-                for a, b, c in runs:
-                    blk[:, a:b] = w[:, c : c + b - a]
+            blk = out[r0:r1]
+            Xb = X[r0:r1]
+            col = pos[Xb.indices]
+            wanted = col >= 0
+            if wanted.all():
+                data, ptr = Xb.data, Xb.indptr
             else:
-                np.take(w, cols, axis=1, out=blk, mode="clip")
+                data, col = Xb.data[wanted], col[wanted]
+                ptr = np.concatenate([[0], np.cumsum(wanted)])[Xb.indptr]
+            sp.csr_matrix((data, col, ptr), shape=(r1 - r0, n_out)).toarray(out=blk)
             sub = None if has_pc[r0:r1].all() else np.nonzero(has_pc[r0:r1])[0]
             Y = buf[:, : r1 - r0 if sub is None else len(sub)]
             Yt = Y.T  # C-ordered view
             if sub is None:
-                np.take(w, self.pc, axis=1, out=Yt, mode="clip")
+                np.take(blk, pc_out, axis=1, out=Yt, mode="clip")
             else:
-                Yt[...] = w[np.ix_(sub, self.pc)]
+                Yt[...] = blk[np.ix_(sub, pc_out)]
             if X_rest is not None:
                 corr = (X_rest[r0:r1] @ self.W21).toarray()
                 Yt -= corr if sub is None else corr[sub]
@@ -1261,20 +1261,6 @@ class _BlockInverse:
             else:
                 blk[np.ix_(sub, pc_out)] = Yt
         return out
-
-
-def _runs(cols: np.ndarray, most: int = 64) -> list[tuple[int, int, int]] | None:
-    """The increasing ``cols`` as runs ``(start, stop, first column)`` of consecutive
-    columns (output positions ``start:stop``), or ``None`` when there are more than
-    ``most`` runs or ``cols`` is not increasing."""
-    if len(cols) == 0 or np.any(np.diff(cols) <= 0):
-        return None
-    breaks = np.flatnonzero(np.diff(cols) != 1) + 1
-    if len(breaks) >= most:
-        return None
-    starts = np.concatenate([[0], breaks])
-    stops = np.concatenate([breaks, [len(cols)]])
-    return [(int(a), int(b), int(cols[a])) for a, b in zip(starts, stops, strict=True)]
 
 
 def _rows_with(X: sp.csr_matrix, cols: np.ndarray, n: int) -> np.ndarray:

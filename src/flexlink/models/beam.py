@@ -20,7 +20,7 @@ Two assembly paths give the same model (tests check the transfer functions agree
   ``motor.i`` (armature current, A) when ``La > 0``.
 - ``assembly = auto`` (default): the bond graph at every N (the engine eliminates the
   merged inertias in flow coordinates and factorises the banded generalised inertia by
-  sparse LU; ``assembly = direct`` gives the same model, to the eigensolver's accuracy).
+  a banded LU; ``assembly = direct`` gives the same model, to the eigensolver's accuracy).
 
 Examples
 --------
