@@ -714,13 +714,16 @@ def _rate_selection(asm: Assembly, idx: np.ndarray, co: bool) -> sp.csr_matrix:
 
 
 def _integral_rates(
-    asm: Assembly, red: _Reduction, left: sp.csr_matrix | None = None, cols: Any = None
+    asm: Assembly,
+    red: _Reduction,
+    left: sp.csr_matrix | None = None,
+    cols: np.ndarray | None = None,
 ) -> sp.csr_matrix:
     """``left P`` (all rows without ``left``; only the columns ``cols`` when given), where
     ``dz_int/dt = P [z | u | d]`` are the rates of the integral ports."""
     s, m = asm.n_z, asm.n_u
     if not red.integ:
-        nc = 2 * s + m if cols is None else len(np.arange(2 * s + m)[cols])
+        nc = 2 * s + m if cols is None else len(cols)
         return sp.csr_matrix((0 if left is None else left.shape[0], nc))
     sel = _rate_selection(asm, red.ii, co=False)
     return _z_rows(sel if left is None else left @ sel, asm.Z, cols)
