@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.linalg import lapack
 
 from ..core.linear import LinearModel
 from ..errors import CausalityError, ModelError
@@ -67,7 +68,7 @@ class Assembly:
     port_index: dict[tuple[str, str], int]
     inputs: list[str]
     input_sources: list[str]
-    Z: sp.csr_matrix  # variables x [z | u | d]
+    Z: Any  # variables x [z | u | d]: a CSR matrix or a _Product (read by _z_rows)
     n_z: int
     n_u: int
     algebraic_loops: list[list[str]]
@@ -113,6 +114,7 @@ class _LinearContext:
         self.hv: list[float] = []
         self.g_blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self.h_blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self.g_dense: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self.time_varying: list[str] = []
 
     def input_column(self, source: str) -> int | None:
@@ -129,6 +131,12 @@ class _LinearContext:
             r, c = np.broadcast_arrays(rows, cols)
             keep = vals != 0.0
             self.g_blocks.append((r[keep], c[keep], vals[keep]))
+
+    def G_dense(self, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray) -> None:  # noqa: N802
+        """A dense block ``G[rows[i], cols[j]] = vals[i, j]`` (distinct ``rows``, ``cols``),
+        kept as such: entered into ``G`` in one operation, without index triplets."""
+        if vals.size:
+            self.g_dense.append((rows, cols, vals))
 
     def H_block(self, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray) -> None:  # noqa: N802
         if vals.size:
@@ -188,11 +196,11 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
         caus, pidx, {n: col_u + i for i, n in enumerate(input_sources)}, col_d, flow_coords
     )
     _write_laws(flat, ctx)
-    Gm = _triplets(ctx.gr, ctx.gc, ctx.gv, ctx.g_blocks, (nv, nv))
+    Gm = _triplets(ctx.gr, ctx.gc, ctx.gv, ctx.g_blocks, (nv, nv), ctx.g_dense)
     Hm = _triplets(ctx.hr, ctx.hc, ctx.hv, ctx.h_blocks, (nv, ncol))
     loops = _algebraic_loops(Gm, flat, caus)
     if not loops:
-        Z = _neumann(Gm, Hm)
+        Z = _neumann(Gm, Hm, factored=True)
     else:
         Msys = (sp.identity(nv, format="csc") - Gm.tocsc()).tocsc()
         try:
@@ -214,7 +222,7 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
         pidx,
         inputs,
         input_sources,
-        Z.tocsr(),
+        Z if isinstance(Z, _Product) else Z.tocsr(),
         s,
         m,
         loops,
@@ -265,15 +273,46 @@ def _write_laws(flat: FlatGraph, ctx: _LinearContext) -> None:
 _ONE_PORT_PARAM = {"C": "C", "I": "I", "R": "R"}
 
 
-def _triplets(rows: list, cols: list, vals: list, blocks: list, shape: tuple) -> sp.csr_matrix:
-    """A CSR matrix (duplicates summed) of scalar triplets and blocks of them."""
+def _triplets(
+    rows: list, cols: list, vals: list, blocks: list, shape: tuple, dense: list = ()
+) -> sp.csr_matrix:
+    """A CSR matrix (duplicates summed) of scalar triplets, blocks of them and ``dense``
+    blocks ``(rows, cols, values)`` (see :meth:`_LinearContext.G_dense`)."""
     if blocks:
         rows = np.concatenate([np.asarray(rows, dtype=np.int64)] + [b[0] for b in blocks])
         cols = np.concatenate([np.asarray(cols, dtype=np.int64)] + [b[1] for b in blocks])
         vals = np.concatenate([np.asarray(vals, dtype=float)] + [b[2] for b in blocks])
     out = sp.csr_matrix((vals, (rows, cols)), shape=shape)
     out.sum_duplicates()
+    for r, c, v in dense:
+        out = out + _dense_block_csr(r, c, v, shape)
     return out
+
+
+def _dense_block_csr(
+    rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, shape: tuple
+) -> sp.csr_matrix:
+    """The CSR matrix with ``vals[i, j]`` at ``(rows[i], cols[j])`` (distinct indices),
+    its exact zeros left out, built directly (no COO triplets, no sort of the entries;
+    its data may be a view of ``vals``)."""
+    ro, co = np.argsort(rows, kind="stable"), np.argsort(cols, kind="stable")
+    r_sorted, c_sorted = rows[ro], cols[co]
+    in_order = np.array_equal(ro, np.arange(len(ro))) and np.array_equal(co, np.arange(len(co)))
+    V = np.ascontiguousarray(vals if in_order else vals[np.ix_(ro, co)], dtype=float)
+    idx_type = np.int32 if max(shape) < 2**31 - 1 and V.size < 2**31 - 1 else np.int64
+    counts = np.zeros(shape[0], dtype=np.int64)
+    nonzero = V != 0.0
+    if nonzero.all():
+        counts[r_sorted] = V.shape[1]
+        data = V.ravel()
+        indices = np.tile(c_sorted.astype(idx_type), V.shape[0])
+    else:
+        counts[r_sorted] = nonzero.sum(axis=1)
+        data = V[nonzero]
+        indices = np.broadcast_to(c_sorted.astype(idx_type), V.shape)[nonzero]
+    indptr = np.zeros(shape[0] + 1, dtype=idx_type)
+    np.cumsum(counts, out=indptr[1:])
+    return sp.csr_matrix((data, indices, indptr), shape=shape)
 
 
 def _flow_coordinate_elements(flat: FlatGraph, caus: Causality) -> frozenset[str]:
@@ -330,7 +369,39 @@ def _energy_map(
 _WIDE_ROW = 64
 
 
-def _neumann(Gm: sp.csr_matrix, Hm: sp.csr_matrix) -> sp.csr_matrix:
+class _Product:
+    """``Z = L R`` kept as its two factors: a row selection ``sel @ Z`` is formed as
+    ``(sel L) R``, and ``Z[i]`` as ``L[i] R`` (the same sums in the same order as in
+    ``L R``; the rows nobody reads are never formed)."""
+
+    def __init__(self, L: sp.csr_matrix, R: sp.csr_matrix):  # noqa: N803
+        self.L, self.R = L.tocsr(), R.tocsr()
+        self.shape = (L.shape[0], R.shape[1])
+
+    def __getitem__(self, i: int) -> sp.csr_matrix:
+        return (self.L[i] @ self.R).tocsr()
+
+    def select(self, sel: sp.csr_matrix, cols: Any = None) -> sp.csr_matrix:
+        """``sel @ Z`` (only the columns ``cols`` when given)."""
+        R = self.R if cols is None else self.R[:, cols]
+        return ((sel @ self.L) @ R).tocsr()
+
+    def toarray(self) -> np.ndarray:
+        return (self.L @ self.R).toarray()
+
+
+def _z_rows(sel: sp.csr_matrix, Z: Any, cols: Any = None) -> sp.csr_matrix:  # noqa: N803
+    """``sel @ Z`` (only the columns ``cols`` when given) for a CSR ``Z`` or a
+    :class:`_Product` (whose right factor is then cut to those columns first)."""
+    if isinstance(Z, _Product):
+        return Z.select(sel, cols)
+    out = (sel @ Z).tocsr()
+    return out if cols is None else out[:, cols].tocsr()
+
+
+def _neumann(
+    Gm: sp.csr_matrix, Hm: sp.csr_matrix, factored: bool = False
+) -> sp.csr_matrix | _Product:
     """``Z = (I - G)^-1 H = sum_k G^k H`` for a nilpotent ``G`` (no algebraic loop).
 
     Rows of ``G`` with more than ``_WIDE_ROW`` entries (a dense field's outputs ``E``) are
@@ -339,6 +410,9 @@ def _neumann(Gm: sp.csr_matrix, Hm: sp.csr_matrix) -> sp.csr_matrix:
     ``Psi = G_E N S_E`` (the paths from ``E`` back to ``E``; nilpotent, zero for a
     dense field, so ``W = G_E N H``). Each sum is a finite sum of path products (exact,
     as before); the dense block is multiplied once instead of once per path length.
+    With ``factored``, that last product is not formed: ``Z`` is returned as the
+    :class:`_Product` of ``[N H | N S_E]`` and ``[I; W]`` (the rows of a dense field's
+    ``Z`` that are read are a fraction of its entries).
 
     Examples
     --------
@@ -363,6 +437,8 @@ def _neumann(Gm: sp.csr_matrix, Hm: sp.csr_matrix) -> sp.csr_matrix:
     if Psi.nnz:  # paths from the wide rows back to them: W = (I - Psi)^-1 W0
         W = _path_sum(Psi[ncol:].tocsr(), X[ncol:].tocsr())
         X = sp.vstack([eye, W], format="csr")
+    if factored:
+        return _Product(NHS, X)
     Z = NHS @ X  # Z = N H + N S_E W in one product (each big array touched once)
     Z.eliminate_zeros()
     return Z
@@ -522,10 +598,9 @@ def _linearize_linear(
 ) -> LinearModel:
     asm = assemble(flat, caus)
     red = _Reduction.of(asm)
-    P = _integral_rates(asm, red)
     _eliminate_dependent(asm, red)
     _merge(flat, red)
-    A, B, keep = _state_matrices(red, P, asm.n_z, asm.n_u)
+    A, B, keep = _state_matrices(asm, red)
     names, merged, absorbed = _state_names(asm, red)
     C, D, out_names = _outputs(asm, red, A, B, outputs, keep)
     A, B, C, names, constant = _drop_constant_states(A, B, C, names, keep)
@@ -638,13 +713,20 @@ def _rate_selection(asm: Assembly, idx: np.ndarray, co: bool) -> sp.csr_matrix:
     return sp.csr_matrix((vals, (np.arange(n), cols)), shape=(n, asm.Z.shape[0]))
 
 
-def _integral_rates(asm: Assembly, red: _Reduction) -> sp.csc_matrix:
-    """``dz_int/dt = P [z | u | d]``: the rates of the integral ports."""
+def _integral_rates(
+    asm: Assembly,
+    red: _Reduction,
+    left: sp.csr_matrix | None = None,
+    cols: np.ndarray | None = None,
+) -> sp.csr_matrix:
+    """``left P`` (all rows without ``left``; only the columns ``cols`` when given), where
+    ``dz_int/dt = P [z | u | d]`` are the rates of the integral ports."""
     s, m = asm.n_z, asm.n_u
     if not red.integ:
-        return sp.csc_matrix((0, 2 * s + m))
+        nc = 2 * s + m if cols is None else len(cols)
+        return sp.csr_matrix((0 if left is None else left.shape[0], nc))
     sel = _rate_selection(asm, red.ii, co=False)
-    return (sel @ asm.Z).tocsc()
+    return _z_rows(sel if left is None else left @ sel, asm.Z, cols)
 
 
 def _eliminate_dependent(asm: Assembly, red: _Reduction) -> None:
@@ -681,7 +763,7 @@ def _eliminate_dependent(asm: Assembly, red: _Reduction) -> None:
             law_c.append(pidx[(name, q)])
             law_v.append(float(fm_cache[name][i, j]))
     law = sp.csr_matrix((law_v, (law_r, law_c)), shape=(nd, 2 * s + m))
-    Phi = (sel @ asm.Z - law).tocsc()
+    Phi = (_z_rows(sel, asm.Z) - law).tocsc()
     Phi.sum_duplicates()
     _check_eliminable(Phi, dep, s, m)
     S = _solve_constraints(Phi[:, red.di].tocsc(), Phi[:, red.ii].tocsc(), dep)
@@ -779,9 +861,7 @@ def _merge(flat: FlatGraph, red: _Reduction) -> None:
     )
 
 
-def _state_matrices(
-    red: _Reduction, P: sp.csc_matrix, s: int, m: int
-) -> tuple[Any, Any, np.ndarray | None]:
+def _state_matrices(asm: Assembly, red: _Reduction) -> tuple[Any, Any, np.ndarray | None]:
     """``A`` and ``B`` over the merged states (generalised momenta where inertias merged).
 
     With ``y_dep = S y_int``, ``d = dz_dep/dt = Qd dy_int/dt`` and the rates
@@ -793,13 +873,19 @@ def _state_matrices(
     Returns ``A``, ``B`` and, when ``W`` is not the identity, the states kept (``A`` is
     then over those only; ``B`` over all).
     """
+    s, m = asm.n_z, asm.n_u
+    ncol = 2 * s + m
     Rsel, U = red.Rsel, red.U
-    P_i = P[:, red.ii]
-    B = (Rsel @ P[:, s : s + m]).tocsr()
+    # the representatives' rates R P in one product with Z (P itself is never formed:
+    # with a dense field it has millions of entries)
+    RP = _integral_rates(asm, red, left=Rsel)
+    B = RP[:, s : s + m].tocsr()
     if not red.dep:
-        return (Rsel @ P_i @ U).tocsr(), B, None
-    P_dd = P[:, s + m + red.di]
-    Nm = (Rsel @ (P_i + P[:, red.di] @ red.S) @ U).tocsr()
+        return (RP @ _column_map(ncol, red.ii, None, None, U)).tocsr(), B, None
+    P_dd = _integral_rates(asm, red, cols=s + m + red.di)
+    # N = R (P_i + P_yd S) U = (R P) E, E the (sparse) column map
+    Nm = (RP @ _column_map(ncol, red.ii, red.di, red.S, U)).tocsr()
+    del RP
     W = (Rsel @ (red.Qi - P_dd @ red.Qd) @ U).tocsr()
     red.winv = _BlockInverse.of(W)
     if red.winv is None:
@@ -810,7 +896,27 @@ def _state_matrices(
     Bz = B.copy()
     Bz.eliminate_zeros()
     keep = np.nonzero((np.diff(Nm.indptr) > 0) | (np.diff(Bz.indptr) > 0))[0]
-    return red.winv.right(Nm[keep], cols=keep), B, keep
+    return red.winv.right(_drop_empty_rows(Nm, keep), cols=keep), B, keep
+
+
+def _column_map(
+    ncol: int, ii: np.ndarray, di: np.ndarray | None, S: Any, U: sp.csr_matrix
+) -> sp.csr_matrix:
+    """``E`` with ``P E = (P_i + P_yd S) U`` (``P_i``, ``P_yd``: the columns ``ii``, ``di``
+    of ``P``): the column selections, the constraints and the merging in one factor."""
+    Ei = sp.csr_matrix((np.ones(len(ii)), (ii, np.arange(len(ii)))), shape=(ncol, len(ii)))
+    if di is not None and len(di):
+        Ed = sp.csr_matrix((np.ones(len(di)), (di, np.arange(len(di)))), shape=(ncol, len(di)))
+        Ei = Ei + Ed @ S
+    return (Ei @ U).tocsr()
+
+
+def _drop_empty_rows(X: sp.csr_matrix, keep: np.ndarray) -> sp.csr_matrix:
+    """``X[keep]`` for a CSR ``X`` whose other rows are empty, sharing its arrays."""
+    if len(keep) == X.shape[0]:
+        return X
+    indptr = np.append(X.indptr[keep], X.indptr[-1]).astype(X.indptr.dtype)
+    return sp.csr_matrix((X.data, X.indices, indptr), shape=(len(keep), X.shape[1]))
 
 
 def _state_names(
@@ -949,17 +1055,57 @@ def _drop_constant_states(
     return A, Bcsr[keep], sp.csr_matrix(C)[:, keep], [names[i] for i in keep], constant
 
 
-def _chunked_solve(lu: Any, B: np.ndarray, chunk: int = 32) -> np.ndarray:
-    """``lu.solve(B)`` a few columns at a time.
+class _SparseLU:
+    """``W^-1 B`` in place by SuperLU, a few columns at a time.
 
     SuperLU's solve slows down more than linearly with the number of right-hand sides
     (3.6 s for 2001 columns of the FE beam's 2001 x 2001 banded inertia, 0.2 s in
     blocks of 32).
     """
-    out = np.empty(B.shape, order="F")
-    for j in range(0, B.shape[1], chunk):
-        out[:, j : j + chunk] = lu.solve(np.asfortranarray(B[:, j : j + chunk]))
-    return out
+
+    def __init__(self, Wt: sp.csc_matrix):  # noqa: N803
+        self.lu = spla.splu(Wt)
+
+    def solve_in_place(self, B: np.ndarray, chunk: int = 32) -> None:
+        """Overwrite the Fortran-ordered ``B`` by ``W^-1 B``."""
+        for j in range(0, B.shape[1], chunk):
+            B[:, j : j + chunk] = self.lu.solve(B[:, j : j + chunk])
+
+
+class _BandedLU:
+    """``W^-1 B`` in place by LAPACK's banded LU (``dgbtrf``/``dgbtrs``): for a narrow
+    band (the assembled FE mass matrix: 3 off-diagonals) all right-hand sides in one
+    call, ``O(n (kl + ku))`` operations each."""
+
+    #: the widest band (``kl + ku``) factorised this way; wider ones go to SuperLU
+    MAX_BAND = 32
+
+    def __init__(self, Wt: sp.csc_matrix, kl: int, ku: int):  # noqa: N803
+        n = Wt.shape[0]
+        C = Wt.tocoo()
+        ab = np.zeros((2 * kl + ku + 1, n), order="F")
+        ab[kl + ku + C.row - C.col, C.col] = C.data
+        self.lu, self.piv, info = lapack.dgbtrf(ab, kl, ku, overwrite_ab=1)
+        if info > 0:
+            raise RuntimeError("Factor is exactly singular")
+        self.kl, self.ku = kl, ku
+
+    def solve_in_place(self, B: np.ndarray) -> None:
+        """Overwrite the Fortran-ordered ``B`` by ``W^-1 B``."""
+        if B.shape[1]:
+            x, info = lapack.dgbtrs(self.lu, self.kl, self.ku, B, self.piv, overwrite_b=1)
+            if x is not B:  # pragma: no cover - B is Fortran-ordered float
+                B[...] = x
+
+
+def _factorise(Wt: sp.csc_matrix) -> _SparseLU | _BandedLU:  # noqa: N803
+    """The LU factors of ``Wt``: banded LAPACK for a narrow band, else SuperLU."""
+    C = Wt.tocoo()
+    off = C.row.astype(np.int64) - C.col
+    kl, ku = (int(max(off.max(), 0)), int(max(-off.min(), 0))) if C.nnz else (0, 0)
+    if Wt.shape[0] > 2 * (kl + ku) and kl + ku <= _BandedLU.MAX_BAND:
+        return _BandedLU(Wt, kl, ku)
+    return _SparseLU(Wt)
 
 
 class _BlockInverse:
@@ -968,8 +1114,9 @@ class _BlockInverse:
     ``W`` differs from the identity only in the columns ``pc`` (the generalised
     momenta), so ``X W^-1 = [(X_pc - X_rest W21) W11^-1, X_rest]``. ``W11`` is
     scaled symmetrically by its diagonal (``D W11 D``, unit diagonal: the FE beam's
-    translational and rotational masses differ by ``l^2``) and factorised by sparse
-    LU (SuperLU); nothing is inverted explicitly.
+    translational and rotational masses differ by ``l^2``) and factorised by LU
+    (:func:`_factorise`: LAPACK's banded LU for a narrow band, else SuperLU); nothing is
+    inverted explicitly.
     """
 
     def __init__(self, pc: np.ndarray, notpc: np.ndarray, lu: Any, d: np.ndarray, W21: Any, n: int):
@@ -992,23 +1139,46 @@ class _BlockInverse:
         d = np.where(diag > 0.0, 1.0 / np.sqrt(np.where(diag > 0.0, diag, 1.0)), 1.0)
         Dd = sp.diags(d)
         try:
-            lu = spla.splu((Dd @ W11 @ Dd).T.tocsc())
+            lu = _factorise((Dd @ W11 @ Dd).T.tocsc())
         except RuntimeError as exc:
             raise CausalityError("merged storage has a singular generalised inertia") from exc
         return cls(pc, notpc, lu, d, W[notpc][:, pc].tocsr(), n)
+
+    #: rows of ``X`` per block of the dense product (a few MiB of work space)
+    ROW_BLOCK = 256
 
     def right(self, X: Any, cols: np.ndarray | None = None) -> sp.csr_matrix | np.ndarray:
         """``X W^-1`` (sparse, or dense when mostly non-zero), only the columns ``cols``."""
         X = sp.csr_matrix(X)
         nr = X.shape[0]
+        if nr > 64:
+            n_out = self.n if cols is None else len(cols)
+            pos = np.full(self.n, -1)
+            pos[np.arange(self.n) if cols is None else cols] = np.arange(n_out)
+            has_pc = _rows_with(X, self.pc, self.n)
+            if self.W21.nnz:  # rows reaching pc through X_rest W21
+                has_pc |= np.diff((X[:, self.notpc] @ self.W21).tocsr().indptr) > 0
+            n_pc = int(np.count_nonzero(has_pc))
+            if np.all(pos[self.pc] >= 0) and n_pc * len(self.pc) > 0.2 * nr * n_out:
+                return self._right_dense(X, pos, n_out, has_pc)
         X_rest = X[:, self.notpc]
-        Xpc = (X[:, self.pc] - X_rest @ self.W21).tocsr()
+        Xpc = X[:, self.pc]
+        if self.W21.nnz:
+            Xpc = Xpc - X_rest @ self.W21
+        Xpc = Xpc.tocsr()
         Xpc.eliminate_zeros()
         rows = np.nonzero(np.diff(Xpc.indptr))[0]
-        # Y W11^-1 = (W11^-T Y^T)^T, W11^-1 = D (D W11 D)^-1 D
-        Yt = Xpc[rows].toarray().T if len(rows) else np.zeros((len(self.pc), 0))
-        Zt = self.d[:, None] * _chunked_solve(self.lu, self.d[:, None] * Yt)
-        if not np.all(np.isfinite(Zt)):
+        # Y W11^-1 = (W11^-T Y^T)^T, W11^-1 = D (D W11 D)^-1 D; Zt (Fortran order) is
+        # scaled and solved in place
+        if len(rows) == nr:
+            Zt = Xpc.toarray().T
+        else:
+            Zt = Xpc[rows].toarray().T if len(rows) else np.zeros((len(self.pc), 0), order="F")
+        dcol = self.d[:, None]
+        Zt *= dcol
+        self.lu.solve_in_place(Zt)
+        Zt *= dcol
+        if not np.isfinite(Zt.sum()) and not np.all(np.isfinite(Zt)):
             raise CausalityError("merged storage has a singular generalised inertia")
         # output column of each state (-1: not wanted)
         if cols is None:
@@ -1025,7 +1195,10 @@ class _BlockInverse:
         if nr > 64 and len(rows) * len(pc_keep) > 0.2 * nr * n_out:
             out = np.zeros((nr, n_out))
             out[r_row, r_col] = r_val
-            out[np.ix_(rows, pc_pos[pc_keep])] = Zkeep
+            if len(rows) == nr:
+                out[:, pc_pos[pc_keep]] = Zkeep
+            else:
+                out[np.ix_(rows, pc_pos[pc_keep])] = Zkeep
             return out
         Zc = sp.coo_matrix(Zkeep)
         return sp.csr_matrix(
@@ -1038,6 +1211,70 @@ class _BlockInverse:
             ),
             shape=(nr, n_out),
         )
+
+    def _right_dense(
+        self,
+        X: sp.csr_matrix,
+        pos: np.ndarray,
+        n_out: int,
+        has_pc: np.ndarray,
+    ) -> np.ndarray:
+        """The dense ``X W^-1``, written once into the result: block by block of rows,
+        ``X`` is expanded into its place in the result (column ``j`` to ``pos[j]``; ``-1``:
+        not wanted, never a ``pc`` column), its ``pc`` columns solved in a reused work
+        array and stored back (no full-size temporary besides the result; ``has_pc``: the
+        rows with a non-zero there, the only ones solved)."""
+        nr = X.shape[0]
+        k = min(self.ROW_BLOCK, nr)
+        out = np.empty((nr, n_out))
+        buf = np.empty((len(self.pc), k), order="F")  # Y^T of a block, for the solve
+        X_rest = X[:, self.notpc] if self.W21.nnz else None
+        dcol = self.d[:, None]
+        pc_out = pos[self.pc]
+        for r0 in range(0, nr, k):
+            r1 = min(nr, r0 + k)
+            blk = out[r0:r1]
+            Xb = X[r0:r1]
+            col = pos[Xb.indices]
+            wanted = col >= 0
+            if wanted.all():
+                data, ptr = Xb.data, Xb.indptr
+            else:
+                data, col = Xb.data[wanted], col[wanted]
+                ptr = np.concatenate([[0], np.cumsum(wanted)])[Xb.indptr]
+            sp.csr_matrix((data, col, ptr), shape=(r1 - r0, n_out)).toarray(out=blk)
+            sub = None if has_pc[r0:r1].all() else np.nonzero(has_pc[r0:r1])[0]
+            Y = buf[:, : r1 - r0 if sub is None else len(sub)]
+            Yt = Y.T  # C-ordered view
+            if sub is None:
+                np.take(blk, pc_out, axis=1, out=Yt, mode="clip")
+            else:
+                Yt[...] = blk[np.ix_(sub, pc_out)]
+            if X_rest is not None:
+                corr = (X_rest[r0:r1] @ self.W21).toarray()
+                Yt -= corr if sub is None else corr[sub]
+            # Y W11^-1 = (W11^-T Y^T)^T, W11^-1 = D (D W11 D)^-1 D
+            Y *= dcol
+            self.lu.solve_in_place(Y)
+            Y *= dcol
+            if not np.isfinite(Y.sum()) and not np.all(np.isfinite(Y)):
+                raise CausalityError("merged storage has a singular generalised inertia")
+            if sub is None:
+                blk[:, pc_out] = Yt
+            else:
+                blk[np.ix_(sub, pc_out)] = Yt
+        return out
+
+
+def _rows_with(X: sp.csr_matrix, cols: np.ndarray, n: int) -> np.ndarray:
+    """Which rows of ``X`` have a non-zero in the columns ``cols``."""
+    if not X.nnz:
+        return np.zeros(X.shape[0], dtype=bool)
+    wanted = np.zeros(n, dtype=bool)
+    wanted[cols] = True
+    hit = wanted[X.indices] & (X.data != 0.0)
+    start = np.minimum(X.indptr[:-1], X.nnz - 1)
+    return np.logical_or.reduceat(hit, start) & (np.diff(X.indptr) > 0)
 
 
 def negative_elements(flat: FlatGraph) -> list[Diagnostic]:
