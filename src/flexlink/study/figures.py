@@ -326,7 +326,8 @@ def _marker_path(shape: str, r: float = 3.6) -> str:
 
 def _points(X: np.ndarray, Y: np.ndarray) -> str:
     ok = np.isfinite(X) & np.isfinite(Y)
-    return " ".join(f"{a:.1f},{b:.1f}" for a, b in zip(X[ok], Y[ok], strict=True))
+    # one %-format per point over plain floats (the per-value f-string was the hot spot)
+    return " ".join(map("%.1f,%.1f".__mod__, zip(X[ok].tolist(), Y[ok].tolist(), strict=True)))
 
 
 def _legend_items(panel: Panel) -> list[tuple[str, str, str, str | None]]:
@@ -657,7 +658,8 @@ def to_csv(spec: FigureSpec) -> str:
         head += [_csv_cell(f"{p.ylabel}: {s.label}") for p, s in series]
         cols = np.column_stack([xs[0]] + [np.asarray(s.y, float) for _, s in series])
         lines = [",".join(head)]
-        lines += [",".join(f"{v:.10g}" for v in row) for row in cols]
+        row_fmt = ",".join(["%.10g"] * cols.shape[1])  # one %-format per row
+        lines += [row_fmt % tuple(row) for row in cols.tolist()]
         return "\n".join(lines) + "\n"
     lines = ["panel,series,x,y"]
     for p in spec.panels:
