@@ -203,7 +203,8 @@ def propagate(Phi: np.ndarray, W: np.ndarray, x0: np.ndarray) -> np.ndarray:
     """Iterate ``x[k+1] = Phi x[k] + W[k]`` from ``x[0] = x0``; return ``X`` of shape (T, n).
 
     ``W`` has shape (T-1, n) (the input terms of each step, already multiplied by the
-    input matrices); the recurrence runs as dense matrix-vector products. The fast path
+    input matrices); the recurrence runs as dense matrix-vector products, for small
+    systems ``min(256 // n, 64)`` steps per product (:func:`_propagate_blocked`). The fast path
     for steps and other rarely changing inputs is :mod:`flexlink.sim.modal` (no recursion
     at all), which :func:`simulate` and ``simulate_loop`` use.
 
@@ -214,6 +215,9 @@ def propagate(Phi: np.ndarray, W: np.ndarray, x0: np.ndarray) -> np.ndarray:
     """
     n = Phi.shape[0]
     T = W.shape[0] + 1
+    b = min(_BLOCK_WIDTH // max(n, 1), _BLOCK_STEPS, T - 1)
+    if b >= 4:
+        return _propagate_blocked(np.asarray(Phi, float), np.asarray(W, float), x0, b)
     X = np.empty((T, n))
     X[0] = x0
     x = np.array(x0, dtype=float)
@@ -221,6 +225,44 @@ def propagate(Phi: np.ndarray, W: np.ndarray, x0: np.ndarray) -> np.ndarray:
         x = Phi @ x + W[k]
         X[k + 1] = x
     return X
+
+
+#: block width (steps x states) of the blocked recursion, and its most steps; systems
+#: too wide for 4 steps a block step one by one
+_BLOCK_WIDTH = 256
+_BLOCK_STEPS = 64
+
+
+def _propagate_blocked(Phi: np.ndarray, W: np.ndarray, x0: np.ndarray, b: int) -> np.ndarray:
+    """:func:`propagate` ``b`` steps at a time (small systems, long records).
+
+    Within a block starting at ``x_s``: ``x_{s+j} = Phi^j x_s + sum_{i<j} Phi^(j-1-i) W_{s+i}``
+    for ``j = 1..b``. The sums of every block are one product with the block-Toeplitz
+    matrix of the powers ``Phi^0..Phi^(b-1)``; only the ``T / b`` block starts are a
+    Python loop.
+    """
+    n = Phi.shape[0]
+    T = W.shape[0] + 1
+    nb = -(-(T - 1) // b)
+    P = np.empty((b + 1, n, n))  # Phi^0 .. Phi^b
+    P[0] = np.eye(n)
+    for j in range(1, b + 1):
+        P[j] = Phi @ P[j - 1]
+    L = np.zeros((b, n, b, n))  # L[j, :, i, :] = Phi^(j - i) for i <= j
+    jj, ii = np.tril_indices(b)
+    L[jj, :, ii, :] = P[jj - ii]
+    Wp = np.zeros((nb * b, n))
+    Wp[: T - 1] = W
+    Z = (Wp.reshape(nb, b * n) @ L.reshape(b * n, b * n).T).reshape(nb, b, n)
+    xs = np.empty((nb, n))  # the block starts
+    xs[0] = x0
+    Pb = P[b]
+    for k in range(nb - 1):
+        xs[k + 1] = Pb @ xs[k] + Z[k, b - 1]
+    X = np.empty((nb * b + 1, n))
+    X[0] = x0
+    X[1:] = ((xs @ P[1:].reshape(b * n, n).T).reshape(nb, b, n) + Z).reshape(nb * b, n)
+    return X[:T]
 
 
 def _x0(x0: Any, n: int, what: str = "plant") -> np.ndarray:
