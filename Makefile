@@ -11,6 +11,8 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e ".[dev]"
+	# byte-compile flexlink once (start-up; also where PYTHONDONTWRITEBYTECODE is set)
+	$(BIN)/python -m compileall -q src
 	touch $(STAMP)
 
 reproduce: $(STAMP)
