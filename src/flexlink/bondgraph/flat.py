@@ -234,6 +234,24 @@ def resolve_value(value: Any, scope: Mapping[str, Any], where: str, symbolic: bo
     raise ParameterError(f"{where}: unsupported value {value!r}")
 
 
+def _end_port(
+    elements: dict[str, FlatElement], el: FlatElement | None, name: str, port: str | None,
+    idx: int, raw_t: Any, raw_h: Any,
+) -> str:  # fmt: skip
+    """The port of bond ``idx`` at element ``el`` (``name``): a junction's new port
+    ``#idx``, the named free port, or an element's single port. The common cases are
+    checked without building messages; :func:`_bad_end` explains the others."""
+    if el is None:
+        _bad_end(elements, name, port, raw_t, raw_h)
+    if el.kind in ("0", "1") and (port is None or port == ""):
+        return f"#{idx}"
+    if port is None and len(el.ports) == 1:
+        port = el.ports[0]
+    if port is None or port not in el.ports or port in el.bonds:
+        _bad_end(elements, name, port, raw_t, raw_h)
+    return port
+
+
 def connect(
     name: str,
     elements: dict[str, FlatElement],
@@ -261,26 +279,8 @@ def connect(
         ):
             continue
         idx = len(bonds)
-        # the common cases (a junction's new port, a free named or single port) are
-        # checked without building messages; _bad_end explains the others
-        if tel is None:
-            _bad_end(elements, te, tp, raw_t, raw_h)
-        if tel.kind in junction and (tp is None or tp == ""):
-            tp = f"#{idx}"
-        else:
-            if tp is None and len(tel.ports) == 1 and tel.kind not in junction:
-                tp = tel.ports[0]
-            if tp is None or tp not in tel.ports or tp in tel.bonds:
-                _bad_end(elements, te, tp, raw_t, raw_h)
-        if hel is None:
-            _bad_end(elements, he, hp, raw_t, raw_h)
-        if hel.kind in junction and (hp is None or hp == ""):
-            hp = f"#{idx}"
-        else:
-            if hp is None and len(hel.ports) == 1 and hel.kind not in junction:
-                hp = hel.ports[0]
-            if hp is None or hp not in hel.ports or hp in hel.bonds:
-                _bad_end(elements, he, hp, raw_t, raw_h)
+        tp = _end_port(elements, tel, te, tp, idx, raw_t, raw_h)
+        hp = _end_port(elements, hel, he, hp, idx, raw_t, raw_h)
         bonds.append(Bond(idx, (te, tp), (he, hp)))
         tel.bonds[tp] = idx
         tel.signs[tp] = -1
