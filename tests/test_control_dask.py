@@ -18,7 +18,7 @@ def test_dask_backend_matches_vectorized():
     c = StateFeedback(lqr(lin, Q="diag(150,1,1,3)", R=1.0).K, lin.states, "theta", kind="lqr")
     kw = dict(n=40, perturb=0.3, seed=3)
     with distributed.LocalCluster(
-        n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
+        n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0"
     ) as cluster:
         d = monte_carlo("lumped", c, scheduler=cluster.scheduler_address, **kw)
     v = monte_carlo("lumped", c, backend="vectorized", **kw)
@@ -41,7 +41,7 @@ def test_dask_streaming_same_numbers_whatever_chunks_and_workers():
     c = StateFeedback(lqr(lin, Q="diag(150,1,1,3)", R=1.0).K, lin.states, "theta", kind="lqr")
     kw = dict(n=60, perturb=0.3, seed=11)
     with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
+        n_workers=2, threads_per_worker=1, processes=False, dashboard_address=":0"
     ) as cluster:
         d = monte_carlo("lumped", c, scheduler=cluster.scheduler_address, chunk_size=7, **kw)
     v = monte_carlo("lumped", c, backend="vectorized", **kw)

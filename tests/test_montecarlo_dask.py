@@ -43,7 +43,7 @@ def test_killed_worker_is_survived_and_numbers_unchanged():
     kw = dict(n=600, perturb=0.3, seed=13)
     killed: list[int] = []
     with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
     ) as cluster:
 
         def on_chunk(done: int, total: int) -> None:
@@ -70,7 +70,7 @@ def test_traces_written_per_chunk_equal_the_in_process_ones(tmp_path):
     c = _design()
     kw = dict(n=9, perturb=0.3, seed=2, options=StepOptions.from_deg(80.0, t_end=1.0))
     with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
+        n_workers=2, threads_per_worker=1, processes=False, dashboard_address=":0"
     ) as cluster:
         d = monte_carlo("lumped", c, scheduler=cluster.scheduler_address, chunk_size=4,
                         keep_traces=str(tmp_path / "dask"), **kw)  # fmt: skip
