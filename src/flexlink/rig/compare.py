@@ -287,19 +287,21 @@ def replay(
         e = np.zeros(n)
         e[list(lin.states).index(controller.ref_state)] = getattr(controller, "Nbar", 1.0)
         r = np.asarray(reference, float)
-        if u_max is None:  # exact discretisation of the continuous loop
-            Ad, Bd = _zoh(A - B @ K, (B @ K @ e)[:, None], dt)
-            for k in range(len(t)):
-                X[k] = x
-                x = Ad @ x + Bd[:, 0] * r[k]
-            u = (r[:, None] * e[None, :] - X) @ K[0]
-        else:  # sampled loop with the actuator limit
-            Ad, Bd = _zoh(A, B[:, :1], dt)
-            u = np.zeros(len(t))
-            for k in range(len(t)):
-                X[k] = x
-                u[k] = float(np.clip(K[0] @ (r[k] * e - x), -u_max, u_max))
-                x = Ad @ x + Bd[:, 0] * u[k]
+        # a diverging replay overflows here; it is detected and refused by the caller
+        with np.errstate(over="ignore", invalid="ignore"):
+            if u_max is None:  # exact discretisation of the continuous loop
+                Ad, Bd = _zoh(A - B @ K, (B @ K @ e)[:, None], dt)
+                for k in range(len(t)):
+                    X[k] = x
+                    x = Ad @ x + Bd[:, 0] * r[k]
+                u = (r[:, None] * e[None, :] - X) @ K[0]
+            else:  # sampled loop with the actuator limit
+                Ad, Bd = _zoh(A, B[:, :1], dt)
+                u = np.zeros(len(t))
+                for k in range(len(t)):
+                    X[k] = x
+                    u[k] = float(np.clip(K[0] @ (r[k] * e - x), -u_max, u_max))
+                    x = Ad @ x + Bd[:, 0] * u[k]
     Y = X @ C2.T + np.outer(u, D2[:, 0])
     return {"theta": Y[:, 0], "alpha": Y[:, 1], "V": u, "X": X}
 
