@@ -1147,6 +1147,16 @@ class _BlockInverse:
     #: rows of ``X`` per block of the dense product (a few MiB of work space)
     ROW_BLOCK = 256
 
+    def _scaled_solve(self, Z: np.ndarray) -> None:
+        """``Z <- D (D W11 D)^-T D Z`` in place (``W11^-T Z``, the factor of the scaled
+        ``W11``); a non-finite result is a singular generalised inertia."""
+        dcol = self.d[:, None]
+        Z *= dcol
+        self.lu.solve_in_place(Z)
+        Z *= dcol
+        if not np.isfinite(Z.sum()) and not np.all(np.isfinite(Z)):
+            raise CausalityError("merged storage has a singular generalised inertia")
+
     def right(self, X: Any, cols: np.ndarray | None = None) -> sp.csr_matrix | np.ndarray:
         """``X W^-1`` (sparse, or dense when mostly non-zero), only the columns ``cols``."""
         X = sp.csr_matrix(X)
@@ -1174,12 +1184,7 @@ class _BlockInverse:
             Zt = Xpc.toarray().T
         else:
             Zt = Xpc[rows].toarray().T if len(rows) else np.zeros((len(self.pc), 0), order="F")
-        dcol = self.d[:, None]
-        Zt *= dcol
-        self.lu.solve_in_place(Zt)
-        Zt *= dcol
-        if not np.isfinite(Zt.sum()) and not np.all(np.isfinite(Zt)):
-            raise CausalityError("merged storage has a singular generalised inertia")
+        self._scaled_solve(Zt)
         # output column of each state (-1: not wanted)
         if cols is None:
             n_out, pos = self.n, np.arange(self.n)
@@ -1229,7 +1234,6 @@ class _BlockInverse:
         out = np.empty((nr, n_out))
         buf = np.empty((len(self.pc), k), order="F")  # Y^T of a block, for the solve
         X_rest = X[:, self.notpc] if self.W21.nnz else None
-        dcol = self.d[:, None]
         pc_out = pos[self.pc]
         for r0 in range(0, nr, k):
             r1 = min(nr, r0 + k)
@@ -1254,11 +1258,7 @@ class _BlockInverse:
                 corr = (X_rest[r0:r1] @ self.W21).toarray()
                 Yt -= corr if sub is None else corr[sub]
             # Y W11^-1 = (W11^-T Y^T)^T, W11^-1 = D (D W11 D)^-1 D
-            Y *= dcol
-            self.lu.solve_in_place(Y)
-            Y *= dcol
-            if not np.isfinite(Y.sum()) and not np.all(np.isfinite(Y)):
-                raise CausalityError("merged storage has a singular generalised inertia")
+            self._scaled_solve(Y)
             if sub is None:
                 blk[:, pc_out] = Yt
             else:
