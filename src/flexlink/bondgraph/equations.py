@@ -196,12 +196,17 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
         caus, pidx, {n: col_u + i for i, n in enumerate(input_sources)}, col_d, flow_coords
     )
     _write_laws(flat, ctx)
-    Gm = _triplets(ctx.gr, ctx.gc, ctx.gv, ctx.g_blocks, (nv, nv), ctx.g_dense)
+    # the dense blocks of a wide field stay dense (its outputs are crossed once, as one
+    # block, by _neumann); narrow ones join the sparse G
+    wide = [b for b in ctx.g_dense if len(b[1]) > _WIDE_ROW]
+    narrow = [b for b in ctx.g_dense if len(b[1]) <= _WIDE_ROW]
+    Gm = _triplets(ctx.gr, ctx.gc, ctx.gv, ctx.g_blocks, (nv, nv), narrow)
     Hm = _triplets(ctx.hr, ctx.hc, ctx.hv, ctx.h_blocks, (nv, ncol))
-    loops = _algebraic_loops(Gm, flat, caus)
+    loops = _algebraic_loops(Gm, flat, caus, wide)
     if not loops:
-        Z = _neumann(Gm, Hm, factored=True)
+        Z = _neumann(Gm, Hm, factored=True, dense=wide)
     else:
+        Gm = _with_blocks(Gm, wide)
         Msys = (sp.identity(nv, format="csc") - Gm.tocsc()).tocsc()
         try:
             lu = spla.splu(Msys)
@@ -284,9 +289,14 @@ def _triplets(
         vals = np.concatenate([np.asarray(vals, dtype=float)] + [b[2] for b in blocks])
     out = sp.csr_matrix((vals, (rows, cols)), shape=shape)
     out.sum_duplicates()
-    for r, c, v in dense:
-        out = out + _dense_block_csr(r, c, v, shape)
-    return out
+    return _with_blocks(out, dense)
+
+
+def _with_blocks(M: sp.csr_matrix, blocks: Any) -> sp.csr_matrix:  # noqa: N803
+    """``M`` plus the dense blocks ``(rows, cols, values)`` (see :func:`_dense_block_csr`)."""
+    for r, c, v in blocks:
+        M = M + _dense_block_csr(r, c, v, M.shape)
+    return M.tocsr()
 
 
 def _dense_block_csr(
@@ -369,28 +379,131 @@ def _energy_map(
 _WIDE_ROW = 64
 
 
+class _Split:
+    """A matrix kept as a sparse part and dense blocks: ``S + sum_b P_b``.
+
+    Each block ``(rows, cols, vals)`` puts ``vals[i, j]`` at ``(rows[i], cols[j])``
+    (``rows`` increasing, ``cols`` distinct; blocks may overlap and then add). The rows
+    of a dense field's outputs (the beam's modal damping: 2001 x 2001) stay a dense
+    array through the rates, the column map and ``X W^-1`` instead of a CSR matrix of
+    millions of entries formed and multiplied at every step.
+    """
+
+    def __init__(self, S: sp.csr_matrix, blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray]]):  # noqa: N803
+        self.S = S.tocsr()
+        self.blocks = blocks
+        self.shape = S.shape
+
+    @staticmethod
+    def of(S: sp.csr_matrix, blocks: list) -> sp.csr_matrix | _Split:  # noqa: N803
+        """``S`` itself when no block is left, else the :class:`_Split`."""
+        blocks = [b for b in blocks if b[2].size]
+        return _Split(S, blocks) if blocks else S.tocsr()
+
+    def tocsr(self) -> sp.csr_matrix:
+        return _with_blocks(self.S, self.blocks)
+
+    def toarray(self) -> np.ndarray:
+        out = self.S.toarray()
+        for r, c, v in self.blocks:
+            out[np.ix_(r, c)] += v
+        return out
+
+    def __matmul__(self, E: sp.spmatrix) -> sp.csr_matrix | _Split:  # noqa: N803
+        """``X E`` for a sparse ``E``; each block keeps only the columns it reaches."""
+        E = sp.csr_matrix(E)
+        out = []
+        for r, c, v in self.blocks:
+            Ec = E[c]
+            used = np.flatnonzero(np.diff(Ec.tocsc().indptr))
+            if used.size:
+                out.append((r, used, np.asarray(v @ Ec[:, used])))
+        return _Split.of(self.S @ E, out)
+
+    def columns(self, lo: int, hi: int) -> sp.csr_matrix:
+        """The columns ``lo:hi`` as CSR."""
+        out = []
+        for r, c, v in self.blocks:
+            k = np.flatnonzero((c >= lo) & (c < hi))
+            if k.size:
+                out.append((r, c[k] - lo, v[:, k]))
+        return _with_blocks(self.S[:, lo:hi].tocsr(), out)
+
+    def eliminate_zeros(self) -> None:
+        self.S.eliminate_zeros()
+
+    def rows_with_entries(self) -> np.ndarray:
+        """Which rows have a non-zero entry."""
+        has = np.diff(self.S.indptr) > 0
+        for r, _c, v in self.blocks:
+            has[r[np.any(v != 0.0, axis=1)]] = True
+        return has
+
+    def take_rows(self, keep: np.ndarray) -> _Split:
+        """The rows ``keep`` (increasing; the other rows must be empty)."""
+        S = _drop_empty_rows(self.S, keep)
+        out = []
+        for r, c, v in self.blocks:
+            at = np.searchsorted(keep, r)
+            ok = (at < len(keep)) & (keep[np.minimum(at, len(keep) - 1)] == r)
+            out.append((at[ok], c, v[ok]) if not ok.all() else (at, c, v))
+        return _Split(S, out)
+
+
+def _as_csr(X: Any) -> sp.csr_matrix:  # noqa: N803
+    """A :class:`_Split` or sparse matrix as CSR."""
+    return X.tocsr() if isinstance(X, _Split) else sp.csr_matrix(X)
+
+
 class _Product:
     """``Z = L R`` kept as its two factors: a row selection ``sel @ Z`` is formed as
     ``(sel L) R``, and ``Z[i]`` as ``L[i] R`` (the same sums in the same order as in
-    ``L R``; the rows nobody reads are never formed)."""
+    ``L R``; the rows nobody reads are never formed).
 
-    def __init__(self, L: sp.csr_matrix, R: sp.csr_matrix):  # noqa: N803
+    ``blocks``: dense blocks of ``R`` besides its sparse part (see :class:`_Split`);
+    a selection reaching them is returned as a :class:`_Split`.
+    """
+
+    def __init__(self, L: sp.csr_matrix, R: sp.csr_matrix, blocks: list | None = None):  # noqa: N803
         self.L, self.R = L.tocsr(), R.tocsr()
+        self.blocks = blocks or []
         self.shape = (L.shape[0], R.shape[1])
 
     def __getitem__(self, i: int) -> sp.csr_matrix:
-        return (self.L[i] @ self.R).tocsr()
+        sel = sp.csr_matrix(([1.0], ([0], [i])), shape=(1, self.L.shape[0]))
+        return _as_csr(self.select(sel))
 
-    def select(self, sel: sp.csr_matrix, cols: Any = None) -> sp.csr_matrix:
+    def select(self, sel: sp.csr_matrix, cols: Any = None) -> sp.csr_matrix | _Split:
         """``sel @ Z`` (only the columns ``cols`` when given)."""
         R = self.R if cols is None else self.R[:, cols]
-        return ((sel @ self.L) @ R).tocsr()
+        SL = (sel @ self.L).tocsr()
+        out = (SL @ R).tocsr()
+        if not self.blocks:
+            return out
+        if cols is not None:
+            where = np.full(self.shape[1], -1)
+            where[np.asarray(cols)] = np.arange(len(cols))
+        SLc = SL.tocsc()
+        parts = []
+        for r, c, v in self.blocks:
+            Sb = SLc[:, r].tocsr()
+            Sb.eliminate_zeros()
+            rows = np.flatnonzero(np.diff(Sb.indptr))
+            if not rows.size:
+                continue
+            if cols is not None:
+                k = np.flatnonzero(where[c] >= 0)
+                if not k.size:
+                    continue
+                c, v = where[c[k]], v[:, k]
+            parts.append((rows, c, np.asarray(Sb[rows] @ v)))
+        return _Split.of(out, parts)
 
     def toarray(self) -> np.ndarray:
-        return (self.L @ self.R).toarray()
+        return (self.L @ _with_blocks(self.R, self.blocks)).toarray()
 
 
-def _z_rows(sel: sp.csr_matrix, Z: Any, cols: Any = None) -> sp.csr_matrix:  # noqa: N803
+def _z_rows(sel: sp.csr_matrix, Z: Any, cols: Any = None) -> sp.csr_matrix | _Split:  # noqa: N803
     """``sel @ Z`` (only the columns ``cols`` when given) for a CSR ``Z`` or a
     :class:`_Product` (whose right factor is then cut to those columns first)."""
     if isinstance(Z, _Product):
@@ -400,7 +513,7 @@ def _z_rows(sel: sp.csr_matrix, Z: Any, cols: Any = None) -> sp.csr_matrix:  # n
 
 
 def _neumann(
-    Gm: sp.csr_matrix, Hm: sp.csr_matrix, factored: bool = False
+    Gm: sp.csr_matrix, Hm: sp.csr_matrix, factored: bool = False, dense: Any = ()
 ) -> sp.csr_matrix | _Product:
     """``Z = (I - G)^-1 H = sum_k G^k H`` for a nilpotent ``G`` (no algebraic loop).
 
@@ -414,6 +527,11 @@ def _neumann(
     :class:`_Product` of ``[N H | N S_E]`` and ``[I; W]`` (the rows of a dense field's
     ``Z`` that are read are a fraction of its entries).
 
+    ``dense``: blocks ``(rows, cols, values)`` of ``G`` besides ``Gm`` (a dense field's
+    outputs); their rows are wide. Their part of ``W``, ``V (N H)[cols]``, is kept dense
+    in the :class:`_Product` (with ``factored``; a dense field's ``N H`` rows are a
+    signed selection, so it is ``V`` with its columns moved).
+
     Examples
     --------
     >>> G = sp.csr_matrix(np.array([[0.0, 0.0], [2.0, 0.0]]))
@@ -421,7 +539,10 @@ def _neumann(
     [[1.0, 0.0], [2.0, 1.0]]
     """
     counts = np.diff(Gm.indptr)
-    wide = np.flatnonzero(counts > _WIDE_ROW)
+    wide_rows = counts > _WIDE_ROW
+    for r, _c, _v in dense:
+        wide_rows[r] = True
+    wide = np.flatnonzero(wide_rows)
     if wide.size == 0:
         return _path_sum(Gm, Hm)
     nv, ncol = Hm.shape
@@ -433,15 +554,52 @@ def _neumann(
     # X = [I; W0] with W0 = G_E N H, and Psi = G_E N S_E, from B = diag(I, G_E)
     X = (B @ sp.vstack([eye, NHS[:, :ncol]], format="csr")).tocsr()
     Psi = (B @ sp.vstack([sp.csr_matrix((ncol, ne)), NHS[:, ncol:]], format="csr")).tocsr()
+    blocks, back = _dense_rows_of_w(dense, wide, NHS, ncol)
+    if back is not None:
+        Psi = Psi + back
     Psi.eliminate_zeros()
+    if Psi.nnz or not factored:  # W = (I - Psi)^-1 W0 on the sparse path
+        X = _with_blocks(X, blocks)
+        blocks = []
     if Psi.nnz:  # paths from the wide rows back to them: W = (I - Psi)^-1 W0
         W = _path_sum(Psi[ncol:].tocsr(), X[ncol:].tocsr())
         X = sp.vstack([eye, W], format="csr")
     if factored:
-        return _Product(NHS, X)
+        return _Product(NHS, X, blocks)
     Z = NHS @ X  # Z = N H + N S_E W in one product (each big array touched once)
     Z.eliminate_zeros()
     return Z
+
+
+def _dense_rows_of_w(
+    dense: Any,
+    wide: np.ndarray,
+    NHS: sp.csr_matrix,
+    ncol: int,  # noqa: N803
+) -> tuple[list, sp.csr_matrix | None]:
+    """The dense blocks' parts of ``[I; W0]`` (rows ``ncol + k`` for the ``k``-th wide
+    row) and of ``Psi`` (CSR, ``None`` when they reach no wide row)."""
+    if not len(dense):
+        return [], None
+    ne = wide.size
+    at = np.full(NHS.shape[0], -1)
+    at[wide] = np.arange(ne)
+    blocks, back = [], None
+    for r, c, v in dense:
+        order = np.argsort(r, kind="stable")
+        r, v = r[order], v[order]
+        Nc = NHS[c]
+        NH, NS = Nc[:, :ncol].tocsc(), Nc[:, ncol:].tocsc()
+        used = np.flatnonzero(np.diff(NH.indptr))
+        if used.size:
+            blocks.append((ncol + at[r], used, np.asarray(v @ NH[:, used])))
+        used_s = np.flatnonzero(np.diff(NS.indptr))
+        if used_s.size:
+            part = _dense_block_csr(
+                ncol + at[r], used_s, np.asarray(v @ NS[:, used_s]), (ncol + ne, ne)
+            )
+            back = part if back is None else back + part
+    return blocks, back
 
 
 def _split_rows(
@@ -496,15 +654,20 @@ def _path_sum(Gm: sp.csr_matrix, Hm: sp.csr_matrix) -> sp.csr_matrix:
     return Z
 
 
-def _algebraic_loops(Gm: sp.csr_matrix, flat: FlatGraph, caus: Causality) -> list[list[str]]:
+def _algebraic_loops(
+    Gm: sp.csr_matrix, flat: FlatGraph, caus: Causality, dense: Any = ()
+) -> list[list[str]]:
+    """The algebraic loops of ``G`` (``Gm`` and the dense blocks ``dense``), by element."""
     from scipy.sparse.csgraph import connected_components
 
     nv = Gm.shape[0]
-    if nv == 0 or Gm.nnz == 0:
+    if nv == 0 or (Gm.nnz == 0 and not len(dense)):
         return []
-    ncomp, labels = connected_components(Gm, directed=True, connection="strong")
-    if ncomp == nv:
+    graph = _loop_graph(Gm, dense)
+    ncomp, labels = connected_components(graph, directed=True, connection="strong")
+    if ncomp == graph.shape[0]:
         return []
+    labels = labels[:nv]  # without the hubs of the dense blocks
     counts = np.bincount(labels)
     loops = []
     for comp in np.nonzero(counts > 1)[0]:
@@ -521,6 +684,31 @@ def _algebraic_loops(Gm: sp.csr_matrix, flat: FlatGraph, caus: Causality) -> lis
                 elems.update((b.tail[0], b.head[0]))
         loops.append(sorted(elems))
     return loops
+
+
+def _loop_graph(Gm: sp.csr_matrix, dense: Any) -> sp.csr_matrix:
+    """``G``'s dependency graph with each dense block as a hub node: every column
+    variable -> hub -> every row variable without a zero in the block (the same paths
+    as the block's ``rows x cols`` edges, with ``rows + cols`` of them); the rows with
+    a zero are entered entry by entry."""
+    if not len(dense):
+        return Gm
+    nv = Gm.shape[0]
+    n = nv + len(dense)
+    C = Gm.tocoo()
+    rows, cols = [C.row.astype(np.int64)], [C.col.astype(np.int64)]
+    for h, (r, c, v) in enumerate(dense, start=nv):
+        r, c = np.asarray(r, np.int64), np.asarray(c, np.int64)
+        nz = v != 0.0
+        full = nz.all(axis=1)
+        rows += [r[full], np.full(len(c), h, dtype=np.int64)]
+        cols += [np.full(int(full.sum()), h, dtype=np.int64), c]
+        if not full.all():
+            i, j = np.nonzero(nz & ~full[:, None])
+            rows.append(r[i])
+            cols.append(c[j])
+    rr, cc = np.concatenate(rows), np.concatenate(cols)
+    return sp.csr_matrix((np.ones(len(rr)), (rr, cc)), shape=(n, n))
 
 
 def _var_row(asm: Assembly, element: str, variable: str) -> tuple[sp.csr_matrix, str]:
@@ -718,15 +906,18 @@ def _integral_rates(
     red: _Reduction,
     left: sp.csr_matrix | None = None,
     cols: np.ndarray | None = None,
-) -> sp.csr_matrix:
+    split: bool = False,
+) -> sp.csr_matrix | _Split:
     """``left P`` (all rows without ``left``; only the columns ``cols`` when given), where
-    ``dz_int/dt = P [z | u | d]`` are the rates of the integral ports."""
+    ``dz_int/dt = P [z | u | d]`` are the rates of the integral ports (with ``split``:
+    a dense field's part may be left as a dense block, see :class:`_Split`)."""
     s, m = asm.n_z, asm.n_u
     if not red.integ:
         nc = 2 * s + m if cols is None else len(cols)
         return sp.csr_matrix((0 if left is None else left.shape[0], nc))
     sel = _rate_selection(asm, red.ii, co=False)
-    return _z_rows(sel if left is None else left @ sel, asm.Z, cols)
+    out = _z_rows(sel if left is None else left @ sel, asm.Z, cols)
+    return out if split else _as_csr(out)
 
 
 def _eliminate_dependent(asm: Assembly, red: _Reduction) -> None:
@@ -763,7 +954,7 @@ def _eliminate_dependent(asm: Assembly, red: _Reduction) -> None:
             law_c.append(pidx[(name, q)])
             law_v.append(float(fm_cache[name][i, j]))
     law = sp.csr_matrix((law_v, (law_r, law_c)), shape=(nd, 2 * s + m))
-    Phi = (_z_rows(sel, asm.Z) - law).tocsc()
+    Phi = (_as_csr(_z_rows(sel, asm.Z)) - law).tocsc()
     Phi.sum_duplicates()
     _check_eliminable(Phi, dep, s, m)
     S = _solve_constraints(Phi[:, red.di].tocsc(), Phi[:, red.ii].tocsc(), dep)
@@ -878,25 +1069,28 @@ def _state_matrices(asm: Assembly, red: _Reduction) -> tuple[Any, Any, np.ndarra
     Rsel, U = red.Rsel, red.U
     # the representatives' rates R P in one product with Z (P itself is never formed:
     # with a dense field it has millions of entries)
-    RP = _integral_rates(asm, red, left=Rsel)
-    B = RP[:, s : s + m].tocsr()
+    RP = _integral_rates(asm, red, left=Rsel, split=True)
+    B = RP.columns(s, s + m) if isinstance(RP, _Split) else RP[:, s : s + m].tocsr()
     if not red.dep:
-        return (RP @ _column_map(ncol, red.ii, None, None, U)).tocsr(), B, None
+        return _as_csr(RP @ _column_map(ncol, red.ii, None, None, U)), B, None
     P_dd = _integral_rates(asm, red, cols=s + m + red.di)
     # N = R (P_i + P_yd S) U = (R P) E, E the (sparse) column map
-    Nm = (RP @ _column_map(ncol, red.ii, red.di, red.S, U)).tocsr()
+    Nm = RP @ _column_map(ncol, red.ii, red.di, red.S, U)
+    Nm = Nm if isinstance(Nm, _Split) else Nm.tocsr()
     del RP
     W = (Rsel @ (red.Qi - P_dd @ red.Qd) @ U).tocsr()
     red.winv = _BlockInverse.of(W)
     if red.winv is None:
-        return Nm, B, None
+        return _as_csr(Nm), B, None
     # states that never change (zero rates: a C port on a pinned node) are dropped
     # before the product, so a dense A is never copied to drop them
     Nm.eliminate_zeros()
     Bz = B.copy()
     Bz.eliminate_zeros()
-    keep = np.nonzero((np.diff(Nm.indptr) > 0) | (np.diff(Bz.indptr) > 0))[0]
-    return red.winv.right(_drop_empty_rows(Nm, keep), cols=keep), B, keep
+    has = Nm.rows_with_entries() if isinstance(Nm, _Split) else np.diff(Nm.indptr) > 0
+    keep = np.nonzero(has | (np.diff(Bz.indptr) > 0))[0]
+    Nk = Nm.take_rows(keep) if isinstance(Nm, _Split) else _drop_empty_rows(Nm, keep)
+    return red.winv.right(Nk, cols=keep), B, keep
 
 
 def _column_map(
@@ -1158,8 +1352,15 @@ class _BlockInverse:
             raise CausalityError("merged storage has a singular generalised inertia")
 
     def right(self, X: Any, cols: np.ndarray | None = None) -> sp.csr_matrix | np.ndarray:
-        """``X W^-1`` (sparse, or dense when mostly non-zero), only the columns ``cols``."""
-        X = sp.csr_matrix(X)
+        """``X W^-1`` (sparse, or dense when mostly non-zero), only the columns ``cols``.
+
+        ``X`` may be a :class:`_Split`; its dense blocks are written straight into the
+        dense result.
+        """
+        blocks: list = []
+        if isinstance(X, _Split) and not self.W21.nnz and X.shape[0] > 64:
+            X, blocks = X.S, X.blocks
+        X = _as_csr(X)
         nr = X.shape[0]
         if nr > 64:
             n_out = self.n if cols is None else len(cols)
@@ -1168,9 +1369,15 @@ class _BlockInverse:
             has_pc = _rows_with(X, self.pc, self.n)
             if self.W21.nnz:  # rows reaching pc through X_rest W21
                 has_pc |= np.diff((X[:, self.notpc] @ self.W21).tocsr().indptr) > 0
+            is_pc = np.zeros(self.n, dtype=bool)
+            is_pc[self.pc] = True
+            for r, c, v in blocks:
+                has_pc[r[np.any(v[:, is_pc[c]] != 0.0, axis=1)]] = True
             n_pc = int(np.count_nonzero(has_pc))
             if np.all(pos[self.pc] >= 0) and n_pc * len(self.pc) > 0.2 * nr * n_out:
-                return self._right_dense(X, pos, n_out, has_pc)
+                return self._right_dense(X, pos, n_out, has_pc, blocks)
+        if blocks:
+            X = _with_blocks(X, blocks)
         X_rest = X[:, self.notpc]
         Xpc = X[:, self.pc]
         if self.W21.nnz:
@@ -1223,12 +1430,18 @@ class _BlockInverse:
         pos: np.ndarray,
         n_out: int,
         has_pc: np.ndarray,
+        blocks: list = (),
     ) -> np.ndarray:
         """The dense ``X W^-1``, written once into the result: block by block of rows,
         ``X`` is expanded into its place in the result (column ``j`` to ``pos[j]``; ``-1``:
         not wanted, never a ``pc`` column), its ``pc`` columns solved in a reused work
         array and stored back (no full-size temporary besides the result; ``has_pc``: the
-        rows with a non-zero there, the only ones solved)."""
+        rows with a non-zero there, the only ones solved). ``blocks``: dense blocks
+        ``(rows, cols, values)`` added to ``X`` (see :class:`_Split`)."""
+        placed = []
+        for r, c, v in blocks:
+            k = np.flatnonzero(pos[c] >= 0)
+            placed.append((r, pos[c[k]], v if len(k) == len(c) else v[:, k]))
         nr = X.shape[0]
         k = min(self.ROW_BLOCK, nr)
         out = np.empty((nr, n_out))
@@ -1247,6 +1460,10 @@ class _BlockInverse:
                 data, col = Xb.data[wanted], col[wanted]
                 ptr = np.concatenate([[0], np.cumsum(wanted)])[Xb.indptr]
             sp.csr_matrix((data, col, ptr), shape=(r1 - r0, n_out)).toarray(out=blk)
+            for r, c, v in placed:
+                a, b = np.searchsorted(r, (r0, r1))
+                if a < b:
+                    blk[np.ix_(r[a:b] - r0, c)] += v[a:b]
             sub = None if has_pc[r0:r1].all() else np.nonzero(has_pc[r0:r1])[0]
             Y = buf[:, : r1 - r0 if sub is None else len(sub)]
             Yt = Y.T  # C-ordered view
