@@ -15,6 +15,7 @@ import scipy.sparse as sp
 from flexlink.bondgraph import BondGraph
 from flexlink.bondgraph.equations import (
     _WIDE_ROW,
+    _BandedCholesky,
     _BandedLU,
     _BlockInverse,
     _dense_block_csr,
@@ -159,3 +160,36 @@ def test_dense_right_multiplication_equals_numpy_inverse(with_w21, drop):
     if drop:
         ref = ref[:, cols]
     np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-11 * np.abs(ref).max())
+
+
+@pytest.mark.parametrize("n", [60, 130, 193, 2001])
+def test_banded_cholesky_solves_like_numpy(n):
+    """A symmetric positive definite band (half-bandwidth 3) takes the blocked banded
+    Cholesky; sizes with a last block shorter than the band (193 = 3 x 64 + 1) too."""
+    rng = np.random.default_rng(n)
+    A = np.zeros((n, n))
+    for k in (1, 2, 3):
+        off = rng.uniform(-1.0, 1.0, n - k)
+        A += np.diag(off, k) + np.diag(off, -k)
+    A += np.diag(rng.uniform(6.5, 9.0, n))  # diagonally dominant: positive definite
+    d = np.logspace(-3, 0, n)[rng.permutation(n)]  # graded, as the FE beam's masses
+    A = d[:, None] * A * d[None, :]
+    lu = _factorise(sp.csc_matrix(A))
+    assert isinstance(lu, _BandedCholesky)
+    B = np.asfortranarray(rng.standard_normal((n, 37)))
+    ref = np.linalg.solve(A, B)
+    lu.solve_in_place(B)
+    np.testing.assert_allclose(B, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+
+
+def test_symmetric_indefinite_band_goes_to_lu():
+    rng = np.random.default_rng(8)
+    A = _banded(rng, 60, 2, 2)
+    A = A + A.T
+    A[30, 30] = -50.0  # symmetric, not positive definite
+    lu = _factorise(sp.csc_matrix(A))
+    assert isinstance(lu, _BandedLU)
+    B = np.asfortranarray(rng.standard_normal((60, 5)))
+    ref = np.linalg.solve(A, B)
+    lu.solve_in_place(B)
+    np.testing.assert_allclose(B, ref, rtol=1e-10, atol=1e-12 * np.abs(ref).max())

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 
 from ..core.linear import LinearModel
 from ..errors import CausalityError, ModelError
@@ -1292,14 +1292,89 @@ class _BandedLU:
                 B[...] = x
 
 
-def _factorise(Wt: sp.csc_matrix) -> _SparseLU | _BandedLU:  # noqa: N803
-    """The LU factors of ``Wt``: banded LAPACK for a narrow band, else SuperLU."""
+class _BandedCholesky:
+    """``W^-1 B`` in place for a symmetric positive definite banded ``W`` (the assembled
+    FE mass matrix): LAPACK's banded Cholesky ``W = U^T U`` (``dpbtrf``), then the two
+    triangular solves by diagonal blocks of ``BLOCK`` rows, each a BLAS-3 ``dtrsm`` over
+    all right-hand sides, coupled to its neighbour by a ``u x u`` corner of ``U``.
+
+    LAPACK's banded solves (``dgbtrs``, ``dpbtrs``) run one right-hand side at a time:
+    for the 2001 x 2001 beam inertia and 4002 right-hand sides they take about 0.16 s,
+    the blocks about 0.06 s.
+    """
+
+    BLOCK = 64
+
+    def __init__(self, U: np.ndarray, u: int):  # noqa: N803
+        n = U.shape[1]
+        self.u = u
+        self.blocks = []  # (i0, i1, dense upper-triangular U[i0:i1, i0:i1], corner)
+        starts = list(range(0, n, self.BLOCK))
+        if len(starts) > 1 and n - starts[-1] < u:  # every block at least u rows
+            starts.pop()
+        for i0, i1 in zip(starts, starts[1:] + [n], strict=True):
+            Ud = np.zeros((i1 - i0, i1 - i0), order="F")
+            for k in range(u + 1):  # band row u - k holds the k-th superdiagonal
+                idx = np.arange(i1 - i0 - k)
+                Ud[idx, idx + k] = U[u - k, i0 + k + idx]
+            corner = None
+            if i0 > 0:  # U[i0 - u + a, i0 + b] = band[u - (b + u - a), i0 + b], b <= a
+                corner = np.zeros((u, u), order="F")
+                for a in range(u):
+                    for b in range(a + 1):
+                        corner[a, b] = U[a - b, i0 + b]
+            self.blocks.append((i0, i1, Ud, corner))
+
+    @classmethod
+    def of(cls, Wt: sp.csc_matrix, u: int) -> _BandedCholesky | None:  # noqa: N803
+        """The factor of a symmetric ``Wt`` of half-bandwidth ``u``, or ``None`` when it
+        is not positive definite (then the LU is used)."""
+        n = Wt.shape[0]
+        C = Wt.tocoo()
+        up = C.row <= C.col
+        ab = np.zeros((u + 1, n))
+        ab[u + C.row[up] - C.col[up], C.col[up]] = C.data[up]
+        U, info = lapack.dpbtrf(ab, lower=0, overwrite_ab=1)
+        if info != 0:
+            return None
+        return cls(U, u)
+
+    def solve_in_place(self, B: np.ndarray) -> None:
+        """Overwrite ``B`` (``n x k``) by ``W^-1 B``: ``U^T Y = B``, then ``U X = Y``."""
+        if not B.shape[1]:
+            return
+        u, blocks = self.u, self.blocks
+        for i0, i1, Ud, corner in blocks:
+            if corner is not None:
+                B[i0 : i0 + u] -= corner.T @ B[i0 - u : i0]
+            B[i0:i1] = blas.dtrsm(1.0, Ud, B[i0:i1], trans_a=1, lower=0)
+        for j in range(len(blocks) - 1, -1, -1):
+            i0, i1, Ud, _ = blocks[j]
+            if j + 1 < len(blocks):
+                B[i1 - u : i1] -= blocks[j + 1][3] @ B[i1 : i1 + u]
+            B[i0:i1] = blas.dtrsm(1.0, Ud, B[i0:i1], trans_a=0, lower=0)
+
+
+def _factorise(Wt: sp.csc_matrix) -> _SparseLU | _BandedLU | _BandedCholesky:  # noqa: N803
+    """The factors of ``Wt``: for a narrow band, the banded Cholesky when ``Wt`` is
+    symmetric (to rounding) and positive definite, else banded LAPACK LU; SuperLU for a
+    wide band."""
     C = Wt.tocoo()
     off = C.row.astype(np.int64) - C.col
     kl, ku = (int(max(off.max(), 0)), int(max(-off.min(), 0))) if C.nnz else (0, 0)
     if Wt.shape[0] > 2 * (kl + ku) and kl + ku <= _BandedLU.MAX_BAND:
+        if kl == ku and kl < _BandedCholesky.BLOCK and _symmetric(Wt):
+            chol = _BandedCholesky.of(Wt, kl)
+            if chol is not None:
+                return chol
         return _BandedLU(Wt, kl, ku)
     return _SparseLU(Wt)
+
+
+def _symmetric(W: sp.spmatrix) -> bool:  # noqa: N803
+    """``W`` equals its transpose to a few units of rounding."""
+    diff = abs(W - W.T)
+    return not diff.nnz or float(diff.max()) <= 4.0 * np.finfo(float).eps * float(abs(W).max())
 
 
 class _BlockInverse:
