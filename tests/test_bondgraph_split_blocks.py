@@ -21,10 +21,12 @@ from flexlink.bondgraph import BondGraph
 from flexlink.bondgraph.equations import (
     _WIDE_ROW,
     _BlockInverse,
+    _dense_times,
     _loop_graph,
     _neumann,
     _Product,
     _Split,
+    _times_dense,
     _z_rows,
 )
 
@@ -243,3 +245,56 @@ def test_wide_field_in_mixed_causality_matches_the_hand_derivation():
     expected_B = np.zeros(n)
     expected_B[0] = 1.0
     np.testing.assert_array_equal(B, expected_B)
+
+
+def _placed_columns(m, cols, W):  # noqa: N803
+    out = np.zeros((W.shape[0], m))
+    out[:, cols] = W
+    return out
+
+
+@pytest.mark.parametrize("kind", ["permutation", "negated", "partial", "general"])
+def test_dense_times_sparse_equals_numpy(kind):
+    """``V S`` over the used columns of ``S``; a permutation with factor 1 relabels ``V``
+    itself (no copy)."""
+    rng = np.random.default_rng(len(kind))
+    k, m = 30, 45
+    V = rng.standard_normal((12, k))
+    target = rng.permutation(m)[:k]
+    if kind == "permutation":
+        S = sp.csr_matrix((np.ones(k), (np.arange(k), target)), shape=(k, m))
+    elif kind == "negated":
+        S = sp.csr_matrix((-np.ones(k), (np.arange(k), target)), shape=(k, m))
+    elif kind == "partial":  # 20 of the 30 rows, with mixed signs
+        rows = rng.permutation(k)[:20]
+        S = sp.csr_matrix((rng.choice([-1.0, 2.0], 20), (rows, target[:20])), shape=(k, m))
+    else:
+        S = sp.random(k, m, density=0.2, random_state=rng, format="csr")
+    cols, W = _dense_times(V, S)
+    np.testing.assert_allclose(_placed_columns(m, cols, W), V @ S.toarray(), rtol=0, atol=1e-14)
+    assert (W is V) == (kind == "permutation")
+
+
+@pytest.mark.parametrize("kind", ["permutation", "negated", "partial", "general"])
+def test_sparse_times_dense_equals_numpy(kind):
+    rng = np.random.default_rng(10 + len(kind))
+    r, n = 25, 8
+    V = rng.standard_normal((r, n))
+    labels = rng.permutation(100)[:r]
+    if kind in ("permutation", "negated"):
+        f = 1.0 if kind == "permutation" else -1.0
+        S = sp.csr_matrix((np.full(r, f), (np.arange(r), rng.permutation(r))), shape=(r, r))
+    elif kind == "partial":  # 10 rows picking distinct rows of V, mixed factors
+        S = sp.csr_matrix(
+            (rng.choice([-1.0, 3.0], 10), (np.arange(10), rng.permutation(r)[:10])), shape=(10, r)
+        )
+        labels = labels[:10]
+    else:
+        S = sp.random(r, r, density=0.3, random_state=rng, format="csr") + sp.identity(r)
+    rows, W = _times_dense(S, V, labels)
+    got = np.zeros((100, n))
+    got[rows] = W
+    ref = np.zeros((100, n))
+    ref[labels] = S.toarray() @ V
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-13)
+    assert (W is V) == (kind == "permutation")

@@ -383,7 +383,9 @@ class _Split:
     """A matrix kept as a sparse part and dense blocks: ``S + sum_b P_b``.
 
     Each block ``(rows, cols, vals)`` puts ``vals[i, j]`` at ``(rows[i], cols[j])``
-    (``rows`` increasing, ``cols`` distinct; blocks may overlap and then add). The rows
+    (``rows`` distinct, ``cols`` distinct, in any order; blocks may overlap and then
+    add). A product with a signed selection (the junction structure around a field)
+    relabels a block's rows or columns instead of copying it. The rows
     of a dense field's outputs (the beam's modal damping: 2001 x 2001) stay a dense
     array through the rates, the column map and ``X W^-1`` instead of a CSR matrix of
     millions of entries formed and multiplied at every step.
@@ -414,10 +416,9 @@ class _Split:
         E = sp.csr_matrix(E)
         out = []
         for r, c, v in self.blocks:
-            Ec = E[c]
-            used = np.flatnonzero(np.diff(Ec.tocsc().indptr))
-            if used.size:
-                out.append((r, used, np.asarray(v @ Ec[:, used])))
+            cols, w = _dense_times(v, E[c])
+            if cols.size:
+                out.append((r, cols, w))
         return _Split.of(self.S @ E, out)
 
     def columns(self, lo: int, hi: int) -> sp.csr_matrix:
@@ -453,6 +454,50 @@ class _Split:
 def _as_csr(X: Any) -> sp.csr_matrix:  # noqa: N803
     """A :class:`_Split` or sparse matrix as CSR."""
     return X.tocsr() if isinstance(X, _Split) else sp.csr_matrix(X)
+
+
+def _dense_times(V: np.ndarray, S: Any) -> tuple[np.ndarray, np.ndarray]:  # noqa: N803
+    """``V S`` for a dense ``V`` (``r x k``) and a sparse ``S`` (``k x m``), over the
+    columns of ``S`` with an entry: ``(cols, W)``, ``W[:, j]`` being column ``cols[j]``.
+
+    A signed selection ``S`` (one entry per used column, at most one per row) picks
+    (and scales) columns of ``V``; when it is a permutation with one common factor,
+    ``W`` is ``V`` (times that factor; itself for 1) with its columns relabelled.
+    """
+    S = sp.csc_matrix(S)
+    S.eliminate_zeros()
+    used = np.flatnonzero(np.diff(S.indptr))
+    if not used.size:
+        return used, np.zeros((V.shape[0], 0))
+    Su = S[:, used]
+    if Su.nnz == used.size and np.bincount(Su.indices, minlength=S.shape[0]).max() <= 1:
+        src, f = Su.indices, Su.data
+        if used.size == V.shape[1] and np.all(f == f[0]):  # a permutation: relabel
+            cols = np.empty(used.size, dtype=np.int64)
+            cols[src] = used
+            return cols, V if f[0] == 1.0 else V * f[0]
+        W = V[:, src]
+        W *= f[None, :]
+        return used, W
+    return used, np.asarray(V @ Su)
+
+
+def _times_dense(S: Any, V: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # noqa: N803
+    """``S V`` for a sparse ``S`` whose rows all have an entry and a dense ``V``, as
+    ``(rows', W)`` with ``W[i]`` the row ``rows'[i]`` (``rows``: the labels of the rows
+    of ``S``); a signed selection picks (and scales) rows of ``V``; a permutation with
+    one common factor relabels them (no copy for the factor 1)."""
+    S = sp.csr_matrix(S)
+    if S.nnz == S.shape[0] and np.bincount(S.indices, minlength=S.shape[1]).max() <= 1:
+        src, f = S.indices, S.data
+        if S.shape[0] == V.shape[0] and np.all(f == f[0]):  # a permutation: relabel
+            out = np.empty(len(rows), dtype=np.int64)
+            out[src] = rows
+            return out, V if f[0] == 1.0 else V * f[0]
+        W = V[src]
+        W *= f[:, None]
+        return rows, W
+    return rows, np.asarray(S @ V)
 
 
 class _Product:
@@ -496,7 +541,8 @@ class _Product:
                 if not k.size:
                     continue
                 c, v = where[c[k]], v[:, k]
-            parts.append((rows, c, np.asarray(Sb[rows] @ v)))
+            rows, w = _times_dense(Sb[rows], v, rows)
+            parts.append((rows, c, w))
         return _Split.of(out, parts)
 
     def toarray(self) -> np.ndarray:
@@ -586,13 +632,11 @@ def _dense_rows_of_w(
     at[wide] = np.arange(ne)
     blocks, back = [], None
     for r, c, v in dense:
-        order = np.argsort(r, kind="stable")
-        r, v = r[order], v[order]
         Nc = NHS[c]
-        NH, NS = Nc[:, :ncol].tocsc(), Nc[:, ncol:].tocsc()
-        used = np.flatnonzero(np.diff(NH.indptr))
-        if used.size:
-            blocks.append((ncol + at[r], used, np.asarray(v @ NH[:, used])))
+        NS = Nc[:, ncol:].tocsc()
+        cols, w = _dense_times(v, Nc[:, :ncol])
+        if cols.size:
+            blocks.append((ncol + at[r], cols, w))
         used_s = np.flatnonzero(np.diff(NS.indptr))
         if used_s.size:
             part = _dense_block_csr(
@@ -1447,7 +1491,7 @@ class _BlockInverse:
             is_pc = np.zeros(self.n, dtype=bool)
             is_pc[self.pc] = True
             for r, c, v in blocks:
-                has_pc[r[np.any(v[:, is_pc[c]] != 0.0, axis=1)]] = True
+                has_pc[r[(v != 0.0)[:, is_pc[c]].any(axis=1)]] = True
             n_pc = int(np.count_nonzero(has_pc))
             if np.all(pos[self.pc] >= 0) and n_pc * len(self.pc) > 0.2 * nr * n_out:
                 return self._right_dense(X, pos, n_out, has_pc, blocks)
@@ -1536,9 +1580,9 @@ class _BlockInverse:
                 ptr = np.concatenate([[0], np.cumsum(wanted)])[Xb.indptr]
             sp.csr_matrix((data, col, ptr), shape=(r1 - r0, n_out)).toarray(out=blk)
             for r, c, v in placed:
-                a, b = np.searchsorted(r, (r0, r1))
-                if a < b:
-                    blk[np.ix_(r[a:b] - r0, c)] += v[a:b]
+                here = np.flatnonzero((r >= r0) & (r < r1))
+                if here.size:
+                    blk[np.ix_(r[here] - r0, c)] += v[here]
             sub = None if has_pc[r0:r1].all() else np.nonzero(has_pc[r0:r1])[0]
             Y = buf[:, : r1 - r0 if sub is None else len(sub)]
             Yt = Y.T  # C-ordered view
