@@ -104,26 +104,24 @@ def _banded(rng, n, kl, ku):
     return A
 
 
-def test_banded_lu_solves_like_numpy():
-    rng = np.random.default_rng(2)
-    A = _banded(rng, 60, 2, 3)
+def _check_solver(rng, A, kind, rtol):  # noqa: N803
+    """``_factorise(A)`` is a ``kind`` and solves ``A X = B`` like numpy."""
     lu = _factorise(sp.csc_matrix(A))
-    assert isinstance(lu, _BandedLU)
-    B = np.asfortranarray(rng.standard_normal((60, 9)))
+    assert isinstance(lu, kind)
+    B = np.asfortranarray(rng.standard_normal((A.shape[0], 37)))
     ref = np.linalg.solve(A, B)
     lu.solve_in_place(B)
-    np.testing.assert_allclose(B, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+    np.testing.assert_allclose(B, ref, rtol=rtol, atol=1e-12 * np.abs(ref).max())
+
+
+def test_banded_lu_solves_like_numpy():
+    rng = np.random.default_rng(2)
+    _check_solver(rng, _banded(rng, 60, 2, 3), _BandedLU, 1e-12)
 
 
 def test_wide_band_goes_to_superlu():
     rng = np.random.default_rng(4)
-    A = _banded(rng, 80, 20, 20)
-    lu = _factorise(sp.csc_matrix(A))
-    assert isinstance(lu, _SparseLU)
-    B = np.asfortranarray(rng.standard_normal((80, 40)))
-    ref = np.linalg.solve(A, B)
-    lu.solve_in_place(B)
-    np.testing.assert_allclose(B, ref, rtol=1e-10, atol=1e-12 * np.abs(ref).max())
+    _check_solver(rng, _banded(rng, 80, 20, 20), _SparseLU, 1e-10)
 
 
 def test_singular_banded_inertia_is_reported():
@@ -173,13 +171,7 @@ def test_banded_cholesky_solves_like_numpy(n):
         A += np.diag(off, k) + np.diag(off, -k)
     A += np.diag(rng.uniform(6.5, 9.0, n))  # diagonally dominant: positive definite
     d = np.logspace(-3, 0, n)[rng.permutation(n)]  # graded, as the FE beam's masses
-    A = d[:, None] * A * d[None, :]
-    lu = _factorise(sp.csc_matrix(A))
-    assert isinstance(lu, _BandedCholesky)
-    B = np.asfortranarray(rng.standard_normal((n, 37)))
-    ref = np.linalg.solve(A, B)
-    lu.solve_in_place(B)
-    np.testing.assert_allclose(B, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+    _check_solver(rng, d[:, None] * A * d[None, :], _BandedCholesky, 1e-12)
 
 
 def test_symmetric_indefinite_band_goes_to_lu():
@@ -187,9 +179,4 @@ def test_symmetric_indefinite_band_goes_to_lu():
     A = _banded(rng, 60, 2, 2)
     A = A + A.T
     A[30, 30] = -50.0  # symmetric, not positive definite
-    lu = _factorise(sp.csc_matrix(A))
-    assert isinstance(lu, _BandedLU)
-    B = np.asfortranarray(rng.standard_normal((60, 5)))
-    ref = np.linalg.solve(A, B)
-    lu.solve_in_place(B)
-    np.testing.assert_allclose(B, ref, rtol=1e-10, atol=1e-12 * np.abs(ref).max())
+    _check_solver(rng, A, _BandedLU, 1e-10)
