@@ -201,7 +201,13 @@ def chain_table(sizes: list[int]) -> dict:
 
 
 def beam_times(n: int) -> list[dict]:
-    """``beam`` N = n linearised through the bond graph and directly (zeta = 0, 0.02)."""
+    """``beam`` N = n linearised through the bond graph and directly (zeta = 0, 0.02).
+
+    With damping, the row ``assembly = "damping matrix only"`` times the modal damping
+    matrix alone (``fe.modal_damping_matrix``, a dense symmetric eigen-decomposition),
+    which both paths compute first: the floor under both figures (timed after them).
+    """
+    from flexlink.models import fe
     from flexlink.models.registry import load_model
 
     for assembly in ("bondgraph", "direct"):  # warm up: imports, first-call costs
@@ -217,6 +223,21 @@ def beam_times(n: int) -> list[dict]:
                     "zeta": zeta,
                     "assembly": assembly,
                     "states": lin.n_states,
+                    "wall_s": round(time.perf_counter() - w0, 3),
+                    "cpu_s": round(time.process_time() - c0, 3),
+                }
+            )
+        if zeta > 0:
+            values = load_model("beam", {"N": n, "zeta": zeta}).values
+            w0, c0 = time.perf_counter(), time.process_time()
+            st = fe.beam_structure(values)
+            fe.modal_damping_matrix(st.M, st.K, zeta, st.n_rigid)
+            rows.append(
+                {
+                    "N": n,
+                    "zeta": zeta,
+                    "assembly": "damping matrix only",
+                    "states": 2 * st.M.shape[0],
                     "wall_s": round(time.perf_counter() - w0, 3),
                     "cpu_s": round(time.process_time() - c0, 3),
                 }
@@ -248,10 +269,10 @@ def print_tables(out: dict) -> None:
         )
     print(f"fitted exponent (time ~ N^p): p = {t['exponent_wall']} wall, {t['exponent_cpu']} CPU")
     print("\nbeam linearise: through the bond graph vs direct FE assembly")
-    print(f"{'N':>5} {'zeta':>5} {'assembly':>10} {'states':>7} {'wall s':>7} {'CPU s':>7}")
+    print(f"{'N':>5} {'zeta':>5} {'assembly':>19} {'states':>7} {'wall s':>7} {'CPU s':>7}")
     for r in out["beam"]:
         print(
-            f"{r['N']:>5} {r['zeta']:>5} {r['assembly']:>10} {r['states']:>7} "
+            f"{r['N']:>5} {r['zeta']:>5} {r['assembly']:>19} {r['states']:>7} "
             f"{r['wall_s']:>7} {r['cpu_s']:>7}"
         )
 
