@@ -54,6 +54,46 @@ def test_results_json_deterministic(quick_run, tmp_path):
         assert a.read() == b.read()
 
 
+def _cli_reproduce(out, jobs):
+    """``python -m flexlink reproduce --quick`` in a fresh process (the BLAS thread count
+    the command fixes, not whatever earlier tests left in this one's environment)."""
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
+    env["PYTHONPATH"] = os.pathsep.join(sys.path)
+    proc = subprocess.run(
+        [sys.executable, "-m", "flexlink", "reproduce", "--quick", "--quiet",
+         "--jobs", str(jobs), "--out", str(out)],
+        capture_output=True, text=True, env=env, timeout=300, check=False,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_two_jobs_write_the_same_files(tmp_path):
+    """``--jobs 2`` (the last sections in a spawned second process) writes the same
+    results.json, report and figures as ``--jobs 1``, byte for byte."""
+    one, two = tmp_path / "one", tmp_path / "two"
+    _cli_reproduce(one, 1)
+    _cli_reproduce(two, 2)
+    figs = sorted(os.listdir(one / "figures"))
+    assert figs == sorted(os.listdir(two / "figures")) and len(figs) > 20
+    for name in ["results.json", "report.html"] + [f"figures/{f}" for f in figs]:
+        a, b = (one / name).read_bytes(), (two / name).read_bytes()
+        if a != b:  # where they part
+            at = next(i for i, (x, y) in enumerate(zip(a, b, strict=False)) if x != y)
+            pytest.fail(f"{name} differs at byte {at}: {a[at - 80 : at + 80]!r} / "
+                        f"{b[at - 80 : at + 80]!r}")  # fmt: skip
+
+
+def test_jobs_must_be_positive(tmp_path, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["reproduce", "--out", str(tmp_path / "o"), "--jobs", "0"])
+    assert info.value.code == 2
+    assert "--jobs must be at least 1, got 0" in capsys.readouterr().err
+    assert not os.path.exists(tmp_path / "o")
+
+
 def test_results_json_has_every_thesis_table(quick_run):
     out, _ = quick_run
     with open(os.path.join(out, "results.json"), encoding="utf-8") as fh:

@@ -2,4 +2,5 @@ import sys
 
 from flexlink.cli import main
 
-sys.exit(main())
+if __name__ == "__main__":  # a program, not an import
+    sys.exit(main())

@@ -25,7 +25,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="also write figures/*.png (matplotlib; about 0.2 s per figure)")  # fmt: skip
     p.add_argument("--quick", action="store_true",
                    help="reduced configuration (fewer elements and evaluations; for tests)")  # fmt: skip
+    p.add_argument("--jobs", type=_jobs, default=None, metavar="N",
+                   help="processes: 2 runs the last three sections (convergence, the "
+                        "controller bench, the two-link arm) in a second process meanwhile; "
+                        "the same files as 1 (default: 2 with two or more CPUs, else 1)")  # fmt: skip
     p.set_defaults(func=run)
+
+
+def _jobs(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"--jobs must be a whole number, got {text!r}") from exc
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"--jobs must be at least 1, got {n}")
+    return min(n, 2)
 
 
 #: BLAS thread counts used by ``reproduce`` unless the environment sets them: the study's
@@ -46,8 +60,9 @@ def run(args: argparse.Namespace) -> int:
 
     check_out_dir(args.out, force=args.force)  # refuse before any work
     config = StudyConfig.quick_config() if args.quick else StudyConfig()
+    jobs = args.jobs if args.jobs is not None else (2 if (os.cpu_count() or 1) >= 2 else 1)
     if args.quiet:
-        study = reproduce(args.out, config=config, force=args.force, png=args.png)
+        study = reproduce(args.out, config=config, force=args.force, png=args.png, jobs=jobs)
         return 0
     from rich import box
     from rich.console import Console
@@ -66,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
             prog.update(task, description=name, completed=i, total=n + 1)
 
         study = reproduce(
-            args.out, config=config, force=args.force, progress=progress, png=args.png
+            args.out, config=config, force=args.force, progress=progress, png=args.png, jobs=jobs
         )
         prog.update(task, description="done", completed=prog.tasks[0].total)
     from ..study.report import SUMMARY_HEADER, summary_rows

@@ -36,10 +36,11 @@ def findings(study: Study) -> list[str]:
 
 def reproduce(out: str = "results", *, config: StudyConfig | None = None, force: bool = False,
               progress: Callable[[str, int, int], None] | None = None,
-              png: bool = False) -> Study:  # fmt: skip
+              png: bool = False, jobs: int = 1) -> Study:  # fmt: skip
     """Run the study and write ``out/report.html``, ``results.json``, ``figures/``
     (each figure as ``.svg`` and ``.csv``; with ``png``, also ``.png`` by matplotlib,
-    which costs about 0.2 s per figure).
+    which costs about 0.2 s per figure). ``jobs = 2`` runs the last sections in a
+    second process meanwhile (the same files; see :func:`run_study`).
 
     Raises
     ------
@@ -53,7 +54,7 @@ def reproduce(out: str = "results", *, config: StudyConfig | None = None, force:
 
     check_out_dir(out, force=force)
     t0 = time.perf_counter()
-    study = run_study(config, progress=progress)
+    study = run_study(config, progress=progress, jobs=jobs)
     if progress is not None:
         progress("figures and report", len(study.timings), len(study.timings) + 1)
     with StagedOutput(out, force=force) as staged:

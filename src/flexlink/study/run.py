@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import ParameterError
 from . import prose
 from .figures import FigureSpec, Mark, Panel, Series
 from .thesis_data import (
@@ -1145,13 +1146,28 @@ SECTIONS: tuple[str, ...] = (
 )
 
 
+#: the last sections read nothing but the configuration: with ``jobs > 1`` they run in a
+#: second (spawned) process while the others run in this one
+INDEPENDENT: tuple[str, ...] = SECTIONS[5:]
+
+
+def _independent_sections() -> tuple[Callable[[Study], None], ...]:
+    return (sec_convergence, sec_bench, sec_two_links)
+
+
 def run_study(config: StudyConfig | None = None, *,
-              progress: Callable[[str, int, int], None] | None = None) -> Study:  # fmt: skip
+              progress: Callable[[str, int, int], None] | None = None,
+              jobs: int = 1) -> Study:  # fmt: skip
     """Run every section; ``progress(name, i, n)`` is called before each.
 
     The sections hand their results to the next explicitly: Chapter 3 the inferred
     inputs (:class:`OpenLoopInputs`), Chapter 5 the thesis's controllers
-    (:class:`Designs`).
+    (:class:`Designs`). With ``jobs > 1`` the sections in :data:`INDEPENDENT` run in a
+    second process meanwhile (``multiprocessing`` with ``spawn``) and their results
+    are merged in run order: ``results``, figures and traces are those of ``jobs = 1``
+    (tested byte for byte) when both processes use the same number of BLAS threads (the
+    second inherits this one's environment: set ``OPENBLAS_NUM_THREADS`` before numpy is
+    imported, as ``flexlink reproduce`` does; other thread counts change the last digits).
     """
     s = Study(config or StudyConfig())
     n = len(SECTIONS)
@@ -1166,14 +1182,70 @@ def run_study(config: StudyConfig | None = None, *,
         s.timings[name] = time.perf_counter() - t0
         return out
 
-    section(sec_models)
-    inputs = section(sec_ch3)
-    section(sec_ch4)
-    designs = section(sec_ch5, inputs)
-    section(sec_beyond, designs)
-    section(sec_convergence)
-    section(sec_bench)
-    section(sec_two_links)
+    if jobs < 1:
+        raise ParameterError(f"jobs must be at least 1, got {jobs}")
+    pool = _second_process() if jobs > 1 else None
+    try:
+        late = pool.submit(_run_independent, s.config) if pool is not None else None
+        section(sec_models)
+        inputs = section(sec_ch3)
+        section(sec_ch4)
+        designs = section(sec_ch5, inputs)
+        section(sec_beyond, designs)
+        if late is None:
+            for fn in _independent_sections():
+                section(fn)
+        else:
+            for name in INDEPENDENT:  # already running; shown while it finishes
+                i, name = next(names)
+                if progress is not None:
+                    progress(name, i, n)
+            _merge_part(s, late.result())
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True)
     if progress is not None:
         progress("done", n, n)
     return s
+
+
+def _second_process() -> Any:
+    """One spawned worker process (``None`` where processes cannot be started)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    try:
+        return ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+    except (OSError, ValueError, NotImplementedError):  # pragma: no cover - no processes
+        return None
+
+
+def _run_independent(config: StudyConfig) -> dict[str, Any]:
+    """The :data:`INDEPENDENT` sections on a fresh :class:`Study`: what they added."""
+    s = Study(config)
+    for name, fn in zip(INDEPENDENT, _independent_sections(), strict=True):
+        t0 = time.perf_counter()
+        fn(s)
+        s.timings[name] = time.perf_counter() - t0
+    return {"results": s.results, "traces": s.traces, "figures": s.figures,
+            "animations": s.animations, "timings": s.timings}  # fmt: skip
+
+
+def _merge_part(s: Study, part: dict[str, Any]) -> None:
+    """Merge what :func:`_run_independent` added, as if the sections had run here after
+    the others: new keys after the existing ones, a model already recorded kept."""
+    for key, value in part["results"].items():
+        if key in ("format", "config"):
+            continue
+        mine = s.results.get(key)
+        if isinstance(mine, dict) and isinstance(value, dict):
+            for k, v in value.items():
+                if key == "models" and k in mine:
+                    continue  # the same model, recorded where it was first used
+                mine[k] = v
+        else:
+            s.results[key] = value
+    s.traces.update(part["traces"])
+    s.figures.extend(part["figures"])
+    s.animations.update(part["animations"])
+    s.timings.update(part["timings"])
