@@ -90,7 +90,7 @@ def test_jobs_must_be_positive(tmp_path, capsys):
     with pytest.raises(SystemExit) as info:
         main(["reproduce", "--out", str(tmp_path / "o"), "--jobs", "0"])
     assert info.value.code == 2
-    assert "--jobs must be at least 1, got 0" in capsys.readouterr().err
+    assert "argument --jobs: must be at least 1, got 0" in capsys.readouterr().err
     assert not os.path.exists(tmp_path / "o")
 
 

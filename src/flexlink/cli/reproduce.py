@@ -36,9 +36,9 @@ def _jobs(text: str) -> int:
     try:
         n = int(text)
     except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"--jobs must be a whole number, got {text!r}") from exc
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from exc
     if n < 1:
-        raise argparse.ArgumentTypeError(f"--jobs must be at least 1, got {n}")
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {n}")
     return min(n, 2)
 
 
