@@ -238,3 +238,37 @@ def test_clean_rounds_and_handles_specials():
     assert clean([float("inf"), float("-inf"), float("nan")]) == ["inf", "-inf", None]
     assert clean(1 + 2j) == [1.0, 2.0]
     assert clean(np.array([[1, 2]])) == [[1, 2]]
+
+
+def test_a_broken_second_process_falls_back_to_this_one(monkeypatch):
+    """If the second process dies, its sections run in this one: the same results."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    from flexlink.study import run as run_mod
+    from flexlink.study.report import results_json
+
+    class Broken:
+        def submit(self, *args, **kwargs):
+            class Late:
+                def result(self):
+                    raise BrokenProcessPool("the worker died")
+
+            return Late()
+
+        def shutdown(self, wait=True):
+            pass
+
+    monkeypatch.setattr(run_mod, "_second_process", lambda: Broken())
+    serial = run_mod.run_study(QUICK)
+    fallback = run_mod.run_study(QUICK, jobs=2)
+    assert results_json(fallback.results) == results_json(serial.results)
+    assert [f.fid for f in fallback.figures] == [f.fid for f in serial.figures]
+
+
+def test_run_study_rejects_zero_jobs():
+    from flexlink.errors import ParameterError
+    from flexlink.study import run_study
+
+    with pytest.raises(ParameterError, match="jobs must be at least 1, got 0") as info:
+        run_study(QUICK, jobs=0)
+    assert isinstance(info.value, ValueError)

@@ -1200,7 +1200,7 @@ def run_study(config: StudyConfig | None = None, *,
                 i, name = next(names)
                 if progress is not None:
                     progress(name, i, n)
-            _merge_part(s, late.result())
+            _merge_part(s, _result_or_here(late, s.config))
     finally:
         if pool is not None:
             pool.shutdown(wait=True)
@@ -1218,6 +1218,17 @@ def _second_process() -> Any:
         return ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
     except (OSError, ValueError, NotImplementedError):  # pragma: no cover - no processes
         return None
+
+
+def _result_or_here(late: Any, config: StudyConfig) -> dict[str, Any]:
+    """The second process's part; if that process could not run (it died or could not
+    start), the same sections run here instead. An error in a section is raised."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    try:
+        return late.result()
+    except BrokenProcessPool:
+        return _run_independent(config)
 
 
 def _run_independent(config: StudyConfig) -> dict[str, Any]:
