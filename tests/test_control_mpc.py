@@ -144,3 +144,50 @@ def test_reduced_mpc_limits_hold_on_the_full_beam(beam10):
     assert a.max() <= math.radians(10.0) + math.radians(1e-3)
     assert a.max() > math.radians(9.9)  # the limit was active
     assert c.fallback_samples == 0
+
+
+@pytest.mark.parametrize("formulation", ["condensed", "sparse"])
+def test_hard_problem_first_move_matches_an_independent_qp_solver(lin, formulation):
+    """On the samples where the deflection limit is active, the first move OSQP returns
+    (the hard problem, without slack variables) equals scipy's SLSQP on the same QP."""
+    from scipy.optimize import minimize
+
+    c = mpc(lin, horizon=20, vmax=10.0, alpha_max_deg=10.0, formulation=formulation)
+    c.reset(np.zeros(4), np.zeros(1))
+    res = run_sampled(lin, c, math.radians(80.0), t_end=0.05, vmax=10.0)
+    N = c.horizon
+    Phi, G = c.Phi, c.G[:, 0]
+    Qbar = [c.Q_model] * (N - 1) + [c.P]
+    am = c.alpha_max - c._backoff_a
+    vb = c.vmax - c._backoff_u
+    checked = active = 0
+    for k in (2, 5, 10, 20, 30):
+        x0 = res.x[k]
+        c._plan = None  # a cold solve of this sample
+        u_osqp, info = c.solve(x0, math.radians(80.0))
+        x0t = c.model_state(x0) - c._xs
+
+        def pred(U, x0t=x0t):
+            xs, x = [], x0t
+            for j in range(N):
+                x = Phi @ x + G * U[j]
+                xs.append(x)
+            return xs
+
+        def cost(U):
+            return sum(xk @ Qk @ xk for xk, Qk in zip(pred(U), Qbar, strict=True)) + float(
+                c.R[0, 0]
+            ) * (U @ U)
+
+        cons = [{"type": "ineq", "fun": lambda U: am - np.array([c.c_alpha @ (xk + c._xs) for xk in pred(U)])},
+                {"type": "ineq", "fun": lambda U: am + np.array([c.c_alpha @ (xk + c._xs) for xk in pred(U)])}]  # fmt: skip
+        bounds = [(-vb - c._us[0], vb - c._us[0])] * N
+        ref = minimize(cost, np.zeros(N), method="SLSQP", bounds=bounds, constraints=cons,
+                       options={"maxiter": 500, "ftol": 1e-12})  # fmt: skip
+        assert ref.success, ref.message
+        assert not info["softened"]
+        assert u_osqp[0] == pytest.approx(ref.x[0] + c._us[0], abs=2e-3 * c.vmax)
+        alpha = [abs(c.c_alpha @ (xk + c._xs)) for xk in pred(ref.x)]
+        active += max(alpha) > am - 1e-6
+        checked += 1
+    assert checked == 5 and active >= 3  # the deflection limit binds on most of them

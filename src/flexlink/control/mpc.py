@@ -233,6 +233,10 @@ class MPC(Controller):
         self._two_pass = bool(settings["polishing"]) and settings["eps_abs"] > self.eps
         self.osqp_settings = settings
         self._solver.setup(Pq, q, self._Acon, l, u, **settings)
+        # the hard problem (no deflection slack) has an instance of its own without the
+        # slack variables: with them fixed at 0 by their bounds, ADMM took thousands of
+        # iterations on the samples where the deflection limit becomes active
+        self._hard = self._hard_instance(Pq, rows, settings) if ns else None
         self._plan: np.ndarray | None = None
         self._dual: np.ndarray | None = None
         self._r: float | None = None
@@ -245,6 +249,34 @@ class MPC(Controller):
         self._softening = False
 
     # -- QP pieces ----------------------------------------------------------------------
+    def _hard_instance(self, Pq: Any, rows: list[Any], settings: dict[str, Any]) -> Any:
+        """OSQP for the hard problem: the variables without the slacks, the rows before
+        the deflection blocks and one deflection row block with both bounds."""
+        import osqp
+
+        m = self._nx + self._nu
+        before = [r.tocsc()[:, :m] for r in rows[:-3]]
+        alpha = rows[-3].tocsc()[:, :m]  # the same rows as the next block, without slack
+        A = sp.vstack(before + [alpha], format="csc")
+        solver = osqp.OSQP()
+        n = self.n_model
+        l, u = self._hard_bounds(*self._bounds(np.zeros(n), np.zeros(n), np.zeros(1), False))
+        # one pass to the tolerance eps, not polished: it converges in tens of iterations
+        # here, and OSQP prints a line whenever it has nothing to polish
+        hard = {**settings, "polishing": False}
+        hard.update(
+            eps_abs=min(self.eps, settings["eps_abs"]), eps_rel=min(self.eps, settings["eps_rel"])
+        )
+        solver.setup(Pq[:m, :m].tocsc(), np.zeros(m), A, l, u, **hard)
+        return solver
+
+    def _hard_bounds(self, l: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The hard instance's bounds from the full problem's: the deflection's lower
+        bound from the second deflection block, its upper from the first."""
+        N = self.horizon
+        r0 = len(l) - 3 * N  # the rows before the deflection blocks
+        return (np.r_[l[:r0], l[r0 + N : r0 + 2 * N]], np.r_[u[:r0], u[r0 : r0 + N]])
+
     def _sparse_qp(self, N: int, n: int, ns: int) -> tuple[Any, np.ndarray, list[Any]]:
         """States and inputs as variables: ``z = [x_1..x_N, u_0..u_{N-1}, s_1..s_N]``."""
         Phi, G = self.Phi, self.G
@@ -333,16 +365,29 @@ class MPC(Controller):
             parts_u += [am - a_s - free, np.full(N, np.inf), s_max]
         return np.concatenate(parts_l), np.concatenate(parts_u)
 
-    def _update_qp(self, x0t: np.ndarray, soft: bool) -> None:
+    def _update_qp(self, x0t: np.ndarray, soft: bool) -> Any:
+        """Set the QP of this sample; return the instance to solve (the hard one, without
+        the slack variables, unless ``soft``)."""
         l, u = self._bounds(x0t, self._xs, self._us, soft=soft)
-        q_s = np.full(self._ns, self.soft_l1 if soft else 0.0)
+        m = self._nx + self._nu
         if self.formulation == "condensed":
-            q = np.r_[self._F @ x0t, q_s]
+            q = np.r_[self._F @ x0t, np.zeros(self._ns)]
         else:
-            q = np.r_[np.zeros(self._nx + self._nu), q_s]
+            q = np.zeros(m + self._ns)
+        if self._hard is not None and not soft:
+            lh, uh = self._hard_bounds(l, u)
+            self._hard.update(q=q[:m], l=lh, u=uh)
+            if self._plan is not None:  # the plan shifted by a sample
+                self._hard.warm_start(x=self._plan[:m])
+            return self._hard
+        q[m:] = self.soft_l1 if soft else 0.0
         self._solver.update(q=q, l=l, u=u)
         if self._plan is not None:  # primal and dual plan shifted by a sample
-            self._solver.warm_start(x=self._plan, y=self._dual)
+            if self._dual is not None:
+                self._solver.warm_start(x=self._plan, y=self._dual)
+            else:
+                self._solver.warm_start(x=self._plan)
+        return self._solver
 
     def _set_reference(self, r: float) -> None:
         if self._r is not None and r == self._r:
@@ -365,22 +410,26 @@ class MPC(Controller):
         x0t = self.model_state(x) - self._xs
         # first the hard problem (slack fixed at 0: better scaled for ADMM than the exact
         # penalty); only if it is infeasible (or does not converge) the softened one
-        self._update_qp(x0t, soft=False)
-        res = self._solve_accurate()
+        solver = self._update_qp(x0t, soft=False)
+        res = self._solve_accurate(solver)
         softened = False
         if self._ns and res.info.status_val in _RETRY_SOFT:
-            self._update_qp(x0t, soft=True)
-            res = self._solve_accurate()
+            solver = self._update_qp(x0t, soft=True)
+            res = self._solve_accurate(solver)
             softened = True
         status = res.info.status
         ok = res.info.status_val in (1, 2)  # solved, solved inaccurate
         nx, nu = self._nx, self._nu
         if ok and np.all(np.isfinite(res.x)):
             z = res.x
+            if z.size < nx + nu + self._ns:  # the hard instance: no slack, its own rows
+                z = np.r_[z, np.zeros(self._ns)]
+                self._dual = None
+            else:
+                self._dual = self._shift_dual(res.y)
             u0 = z[nx] + self._us[0]
             slack = float(np.max(z[nx + nu :])) if self._ns else 0.0
             self._plan = self._shift(z)
-            self._dual = self._shift_dual(res.y)
         else:
             slack = 0.0
             z = self._plan
@@ -405,19 +454,21 @@ class MPC(Controller):
         Xs = np.vstack([X[1:], X[-1:]])
         return np.r_[Xs.ravel(), Us, Ss]
 
-    def _solve_accurate(self) -> Any:
+    def _solve_accurate(self, solver: Any) -> Any:
         """OSQP at the loose tolerance; if its solution could not be polished, continue
-        (warm) to the tolerance ``eps``."""
-        res = self._solver.solve(raise_error=False)
+        (warm) to the tolerance ``eps``. The hard instance runs one pass to ``eps``."""
+        res = solver.solve(raise_error=False)
+        if solver is self._hard:
+            return res
         if not self._two_pass or (res.info.status_val == 1 and res.info.status_polish == 1):
             return res
         if res.info.status_val in (3, 4):  # infeasible: nothing to refine
             return res
-        self._solver.update_settings(eps_abs=self.eps, eps_rel=self.eps)
+        solver.update_settings(eps_abs=self.eps, eps_rel=self.eps)
         try:
-            res = self._solver.solve(raise_error=False)
+            res = solver.solve(raise_error=False)
         finally:
-            self._solver.update_settings(eps_abs=self._eps_loose, eps_rel=self._eps_loose)
+            solver.update_settings(eps_abs=self._eps_loose, eps_rel=self._eps_loose)
         return res
 
     def _shift_dual(self, y: np.ndarray) -> np.ndarray:
