@@ -201,3 +201,55 @@ def test_full_linearisation_check_predicts_the_nonlinear_blow_up(capsys):
     # the LQR on the same arm: stable on the full linearisation and on the nonlinear arm
     assert main(["design", "arm", "--lqr", "--json", *tg]) == 0
     assert json.loads(capsys.readouterr().out)["full_linearisation"]["stable"] is True
+
+
+def test_mpc_deflection_limit_first_move_matches_an_independent_qp_solver():
+    """With deflection limits, a sample whose hard problem is feasible gets the first
+    move of that problem (solved on its instance without slack variables): scipy's
+    SLSQP on the same QP gives the same, with the input limit binding on the first
+    samples (a deflection limit binding on a feasible sample did not occur on this
+    arm's steps: where it binds, the hard problem is infeasible and the softened one
+    is solved)."""
+    from scipy.optimize import minimize
+
+    c = ArmMPC(SETS, TARGETS, horizon=8, u_max=0.5, alpha_max=np.deg2rad(3.0))
+    r = arm_closed_loop(c, t_end=0.1, dt=1e-3)
+    assert r.message is None
+    N, m = c.horizon, c.G.shape[1]
+    am = c.alpha_max - 10 * c.eps
+    checked = binding = 0
+    for k in (1, 5, 20, 40):
+        z0 = c.lqr.reduction.T @ (r.x[k] - c.x_star)
+        c._plan = None
+        du, info = c.solve(z0)
+        assert info["ok"] and info["slack"] == 0.0
+
+        def pred(U, z0=z0):
+            zs, z = [], z0
+            for j in range(N):
+                z = c.Phi @ z + c.G @ U[j * m : (j + 1) * m]
+                zs.append(z)
+            return zs
+
+        def cost(U):
+            zs = pred(U)
+            out = sum(z @ c.Q @ z for z in zs[:-1]) + zs[-1] @ c.S @ zs[-1]
+            return out + sum(
+                U[j * m : (j + 1) * m] @ c.R @ U[j * m : (j + 1) * m] for j in range(N)
+            )
+
+        def alphas(U):
+            return np.concatenate([c.c_alpha @ z + c.alpha_star for z in pred(U)])
+
+        cons = [{"type": "ineq", "fun": lambda U: am - alphas(U)},
+                {"type": "ineq", "fun": lambda U: am + alphas(U)}]  # fmt: skip
+        bounds = [(-c.u_max[i % m] - c.u_star[i % m], c.u_max[i % m] - c.u_star[i % m])
+                  for i in range(N * m)]  # fmt: skip
+        ref = minimize(cost, np.zeros(N * m), method="SLSQP", bounds=bounds, constraints=cons,
+                       options={"maxiter": 1000, "ftol": 1e-14})  # fmt: skip
+        assert ref.success, ref.message
+        scale = np.max(np.abs(ref.x[:m])) + 1e-3 * np.max(c.u_max)
+        assert np.allclose(du, ref.x[:m], atol=2e-3 * scale)
+        binding += np.max(np.abs(ref.x + np.tile(c.u_star, N))) > 0.5 - 1e-6
+        checked += 1
+    assert checked == 4 and binding >= 2

@@ -16,7 +16,9 @@ with ``(Q, R)`` the LQR's Bryson weights and ``S`` its Riccati solution, so with
 active constraints the first move is exactly the LQR's ``u* − K (x − x*)``. Condensed
 (the inputs and slacks are the variables), set up once; each sample updates the
 linear cost and the bounds and warm-starts from the previous plan shifted by one
-sample. Softening: an exact L1 penalty ``ρ₁`` (default 1e4 per rad and sample,
+sample. Each sample first solves the hard problem (``s = 0``) on an OSQP instance of
+its own without the slack variables; only if it is infeasible or does not converge the
+softened one. Softening: an exact L1 penalty ``ρ₁`` (default 1e4 per rad and sample,
 ``SOFT_L1`` of :mod:`flexlink.control.mpc`) plus ``ρ₂`` (1e2) on the deflection slack,
 so the QP always has a solution; a sample whose plan needs the slack is counted in
 ``softened_samples``. If OSQP fails the next move of the previous plan is applied
@@ -134,6 +136,18 @@ class ArmMPC(Controller):
             eps_abs=eps, eps_rel=eps, polishing=True, polish_refine_iter=20,
             warm_starting=True, verbose=False, max_iter=max_iter,
         )  # fmt: skip
+        # the hard problem (deflection limits without slack) first, on an instance of its
+        # own without the slack variables (as in flexlink.control.mpc); the softened one
+        # above only when the hard one is infeasible or does not converge
+        self._hard = None
+        if self._ns:
+            self._hard = osqp.OSQP()
+            hlo, hhi = self._hard_bounds(lo, hi)
+            self._hard.setup(
+                self._H[: self._nu, : self._nu].tocsc(), np.zeros(self._nu), self._Ahard,
+                hlo, hhi, eps_abs=eps, eps_rel=eps, polishing=False, warm_starting=True,
+                verbose=False, max_iter=max_iter,
+            )  # fmt: skip
         self.x_star = lqr.x_star
         self.inputs = lqr.inputs
         self.outputs = lqr.outputs
@@ -181,6 +195,7 @@ class ArmMPC(Controller):
             rows.append(sp.hstack([CaSu, -E]))  # α − s ≤ α_max
             rows.append(sp.hstack([CaSu, E]))  # α + s ≥ −α_max
             rows.append(sp.hstack([sp.csc_matrix((ns, N * m)), sp.eye(ns)]))  # s ≥ 0
+            self._Ahard = sp.vstack([sp.eye(N * m), CaSu], format="csc")
         self._Acon = sp.vstack(rows, format="csc")
 
     def _q0(self, z0: np.ndarray) -> np.ndarray:
@@ -198,14 +213,33 @@ class ArmMPC(Controller):
             hi += [am - free, inf, np.full(self._ns, np.inf)]
         return np.concatenate(lo), np.concatenate(hi)
 
+    def _hard_bounds(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The hard instance's bounds (inputs; deflection rows with both bounds) from
+        those of the softened problem."""
+        nu, na = self._nu, self._ns * self.c_alpha.shape[0]
+        return np.r_[lo[:nu], lo[nu + na : nu + 2 * na]], np.r_[hi[:nu], hi[nu : nu + na]]
+
     def solve(self, z0: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
         """The first move ``ũ_0`` (deviation from ``u*``) for the design state ``z0``."""
         z0 = np.asarray(z0, float)
         lo, hi = self._bounds(z0)
-        self._solver.update(q=self._q0(z0), l=lo, u=hi)
-        if self._plan is not None:
-            self._solver.warm_start(x=self._plan)
-        res = self._solver.solve(raise_error=False)
+        q = self._q0(z0)
+        res = None
+        if self._hard is not None:
+            hlo, hhi = self._hard_bounds(lo, hi)
+            self._hard.update(q=q[: self._nu], l=hlo, u=hhi)
+            if self._plan is not None:
+                self._hard.warm_start(x=self._plan[: self._nu])
+            res = self._hard.solve(raise_error=False)
+            if res.info.status_val in (1, 2) and np.all(np.isfinite(res.x)):
+                res.x = np.r_[res.x, np.zeros(self._ns)]  # no slack needed
+            else:
+                res = None
+        if res is None:
+            self._solver.update(q=q, l=lo, u=hi)
+            if self._plan is not None:
+                self._solver.warm_start(x=self._plan)
+            res = self._solver.solve(raise_error=False)
         ok = res.info.status_val in (1, 2) and np.all(np.isfinite(res.x))
         m = self._m
         if ok:
