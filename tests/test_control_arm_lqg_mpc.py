@@ -253,3 +253,10 @@ def test_mpc_deflection_limit_first_move_matches_an_independent_qp_solver():
         binding += np.max(np.abs(ref.x + np.tile(c.u_star, N))) > 0.5 - 1e-6
         checked += 1
     assert checked == 4 and binding >= 2
+
+
+def test_step_arm_mpc_without_targets_says_how(capsys):
+    assert main(["step", "arm", "--mpc", "--t-end", "0.1", "--set", "N=2"]) == 2
+    err = capsys.readouterr().err
+    assert "'arm' has 2 inputs" in err and "--target theta_1=30deg" in err
+    assert "Traceback" not in err

@@ -147,7 +147,11 @@ class MPC(Controller):
 
         plant = plant.dense()
         if plant.n_inputs != 1:
-            raise DesignError("mpc supports single-input plants")
+            raise DesignError(
+                f"mpc supports single-input plants; {plant.name!r} has {plant.n_inputs} "
+                "inputs (for the arm: give every joint's target, e.g. --target "
+                "theta_1=30deg --target theta_2=-20deg, which selects the arm's MPC)"
+            )
         if int(horizon) < 2:
             raise DesignError(f"MPC horizon must be >= 2 samples, got {horizon}")
         if not (math.isfinite(vmax) and vmax > 0):
