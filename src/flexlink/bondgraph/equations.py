@@ -485,19 +485,12 @@ def _dense_times(V: np.ndarray, S: Any) -> tuple[np.ndarray, np.ndarray]:  # noq
 def _times_dense(S: Any, V: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # noqa: N803
     """``S V`` for a sparse ``S`` whose rows all have an entry and a dense ``V``, as
     ``(rows', W)`` with ``W[i]`` the row ``rows'[i]`` (``rows``: the labels of the rows
-    of ``S``); a signed selection picks (and scales) rows of ``V``; a permutation with
-    one common factor relabels them (no copy for the factor 1)."""
-    S = sp.csr_matrix(S)
-    if S.nnz == S.shape[0] and np.bincount(S.indices, minlength=S.shape[1]).max() <= 1:
-        src, f = S.indices, S.data
-        if S.shape[0] == V.shape[0] and np.all(f == f[0]):  # a permutation: relabel
-            out = np.empty(len(rows), dtype=np.int64)
-            out[src] = rows
-            return out, V if f[0] == 1.0 else V * f[0]
-        W = V[src]
-        W *= f[:, None]
-        return rows, W
-    return rows, np.asarray(S @ V)
+    of ``S``): :func:`_dense_times` on the transposes (a signed selection picks and
+    scales rows of ``V``; a permutation with one common factor relabels them, no copy
+    for the factor 1)."""
+    Vt = V.T
+    at, Wt = _dense_times(Vt, sp.csr_matrix(S).T)
+    return rows[at], V if Wt is Vt else Wt.T
 
 
 class _Product:
