@@ -62,6 +62,27 @@ def test_field_matrix_array_gives_the_ports():
     assert tuple(g.flatten().elements["r"].ports) == ("1", "2", "3")
 
 
+@pytest.mark.parametrize("kind", ["writable", "read-only", "read-only view of writable"])
+def test_field_matrix_shared_only_when_nothing_can_write_it(kind):
+    """A read-only field matrix (the beam's 2001 x 2001 modal damping) is shared by the
+    flattened graph instead of copied; one that can still change is copied, so a later
+    write does not reach the flattened graph."""
+    base = np.diag([1.0, 2.0, 3.0])
+    R = base if kind == "writable" else base.view()
+    if kind != "writable":
+        R.flags.writeable = False
+    if kind == "read-only":
+        base.flags.writeable = False
+    g = _field_graph(R)
+    for p in ("1", "2", "3"):
+        g.bond("j", f"r:{p}")
+    got = g.flatten().elements["r"].params["R"]
+    assert (got is R) == (kind == "read-only")
+    if kind != "read-only":
+        base[0, 0] = 9.0
+        assert got[0, 0] == 1.0
+
+
 @pytest.mark.parametrize("with_zeros", [False, True])
 def test_dense_block_csr_equals_dense_placement(with_zeros):
     rng = np.random.default_rng(5)

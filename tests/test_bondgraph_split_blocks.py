@@ -21,6 +21,7 @@ from flexlink.bondgraph import BondGraph
 from flexlink.bondgraph.equations import (
     _WIDE_ROW,
     _BlockInverse,
+    _Block,
     _dense_times,
     _loop_graph,
     _neumann,
@@ -102,10 +103,12 @@ def _random_split(rng, shape):
     c2 = rng.choice(shape[1], 11, replace=False)
     v1 = rng.standard_normal((12, 9))
     v1[3] = 0.0  # an all-zero block row
-    X = _Split(S, [(r1, c1, v1), (r2, c2, rng.standard_normal((7, 11)))])
+    v2 = rng.standard_normal((7, 11))
+    # the second block carries a scale (a signed selection's factor, not a copy)
+    X = _Split(S, [(r1, c1, v1), _Block(r2, c2, v2, -2.0)])
     ref = S.toarray()
     ref[np.ix_(r1, c1)] += v1
-    ref[np.ix_(r2, c2)] += X.blocks[1][2]
+    ref[np.ix_(r2, c2)] -= 2.0 * v2
     return X, ref
 
 
@@ -123,11 +126,12 @@ def test_split_algebra_equals_dense():
     np.testing.assert_allclose(X.take_rows(keep).toarray(), ref[keep], rtol=0, atol=1e-15)
 
 
+@pytest.mark.parametrize("scale", [1.0, -1.0, 0.5])
 @pytest.mark.parametrize("with_w21", [False, True])
 @pytest.mark.parametrize("drop", [False, True])
-def test_right_multiplication_of_split_equals_numpy_inverse(with_w21, drop):
-    """``X W^-1`` for a :class:`_Split` ``X`` of 300 rows (256-row blocks); with ``W21``
-    it is materialised first (the same result)."""
+def test_right_multiplication_of_split_equals_numpy_inverse(with_w21, drop, scale):
+    """``X W^-1`` for a :class:`_Split` ``X`` of 300 rows (256-row blocks) whose block
+    carries a ``scale``; with ``W21`` it is materialised first (the same result)."""
     rng = np.random.default_rng(31 + 2 * with_w21 + drop)
     n, npc, nr = 90, 50, 300
     perm = rng.permutation(n)
@@ -142,8 +146,9 @@ def test_right_multiplication_of_split_equals_numpy_inverse(with_w21, drop):
     r = np.sort(rng.choice(nr, 200, replace=False))  # the block spans two row blocks
     c = rng.permutation(n)[:70]
     V = rng.standard_normal((200, 70))
-    X = _Split(S, [(r, c, V)])
-    ref_X = X.toarray()
+    X = _Split(S, [_Block(r, c, V, scale)])
+    ref_X = S.toarray()
+    ref_X[np.ix_(r, c)] += scale * V
     cols = np.setdiff1d(np.arange(n), rest[::4]) if drop else None
     got = _BlockInverse.of(sp.csr_matrix(W)).right(X, cols=cols)
     assert isinstance(got, np.ndarray)
@@ -255,8 +260,8 @@ def _placed_columns(m, cols, W):  # noqa: N803
 
 @pytest.mark.parametrize("kind", ["permutation", "negated", "partial", "general"])
 def test_dense_times_sparse_equals_numpy(kind):
-    """``V S`` over the used columns of ``S``; a permutation with factor 1 relabels ``V``
-    itself (no copy)."""
+    """``V S`` over the used columns of ``S``; a permutation with one common factor
+    relabels ``V`` itself (no copy) and returns the factor."""
     rng = np.random.default_rng(len(kind))
     k, m = 30, 45
     V = rng.standard_normal((12, k))
@@ -270,9 +275,12 @@ def test_dense_times_sparse_equals_numpy(kind):
         S = sp.csr_matrix((rng.choice([-1.0, 2.0], 20), (rows, target[:20])), shape=(k, m))
     else:
         S = sp.random(k, m, density=0.2, random_state=rng, format="csr")
-    cols, W = _dense_times(V, S)
-    np.testing.assert_allclose(_placed_columns(m, cols, W), V @ S.toarray(), rtol=0, atol=1e-14)
-    assert (W is V) == (kind == "permutation")
+    cols, W, f = _dense_times(V, S)
+    np.testing.assert_allclose(
+        f * _placed_columns(m, cols, W), V @ S.toarray(), rtol=0, atol=1e-14
+    )
+    assert (W is V) == (kind in ("permutation", "negated"))
+    assert f == (-1.0 if kind == "negated" else 1.0)
 
 
 @pytest.mark.parametrize("kind", ["permutation", "negated", "partial", "general"])
@@ -291,10 +299,11 @@ def test_sparse_times_dense_equals_numpy(kind):
         labels = labels[:10]
     else:
         S = sp.random(r, r, density=0.3, random_state=rng, format="csr") + sp.identity(r)
-    rows, W = _times_dense(S, V, labels)
+    rows, W, f = _times_dense(S, V, labels)
     got = np.zeros((100, n))
-    got[rows] = W
+    got[rows] = f * W
     ref = np.zeros((100, n))
     ref[labels] = S.toarray() @ V
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-13)
-    assert (W is V) == (kind == "permutation")
+    assert (W is V) == (kind in ("permutation", "negated"))
+    assert f == (-1.0 if kind == "negated" else 1.0)

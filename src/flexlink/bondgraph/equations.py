@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -114,7 +114,7 @@ class _LinearContext:
         self.hv: list[float] = []
         self.g_blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self.h_blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        self.g_dense: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self.g_dense: list[_Block] = []
         self.time_varying: list[str] = []
 
     def input_column(self, source: str) -> int | None:
@@ -136,7 +136,7 @@ class _LinearContext:
         """A dense block ``G[rows[i], cols[j]] = vals[i, j]`` (distinct ``rows``, ``cols``),
         kept as such: entered into ``G`` in one operation, without index triplets."""
         if vals.size:
-            self.g_dense.append((rows, cols, vals))
+            self.g_dense.append(_Block(rows, cols, vals))
 
     def H_block(self, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray) -> None:  # noqa: N802
         if vals.size:
@@ -198,8 +198,8 @@ def assemble(flat: FlatGraph, caus: Causality | None = None) -> Assembly:
     _write_laws(flat, ctx)
     # the dense blocks of a wide field stay dense (its outputs are crossed once, as one
     # block, by _neumann); narrow ones join the sparse G
-    wide = [b for b in ctx.g_dense if len(b[1]) > _WIDE_ROW]
-    narrow = [b for b in ctx.g_dense if len(b[1]) <= _WIDE_ROW]
+    wide = [b for b in ctx.g_dense if len(b.cols) > _WIDE_ROW]
+    narrow = [b for b in ctx.g_dense if len(b.cols) <= _WIDE_ROW]
     Gm = _triplets(ctx.gr, ctx.gc, ctx.gv, ctx.g_blocks, (nv, nv), narrow)
     Hm = _triplets(ctx.hr, ctx.hc, ctx.hv, ctx.h_blocks, (nv, ncol))
     loops = _algebraic_loops(Gm, flat, caus, wide)
@@ -294,8 +294,8 @@ def _triplets(
 
 def _with_blocks(M: sp.csr_matrix, blocks: Any) -> sp.csr_matrix:  # noqa: N803
     """``M`` plus the dense blocks ``(rows, cols, values)`` (see :func:`_dense_block_csr`)."""
-    for r, c, v in blocks:
-        M = M + _dense_block_csr(r, c, v, M.shape)
+    for b in _blocks(blocks):
+        M = M + _dense_block_csr(b.rows, b.cols, b.array(), M.shape)
     return M.tocsr()
 
 
@@ -379,27 +379,60 @@ def _energy_map(
 _WIDE_ROW = 64
 
 
+class _Block(NamedTuple):
+    """A dense block: ``scale * values[i, j]`` at ``(rows[i], cols[j])``.
+
+    The ``scale`` lets a signed selection (the junction structure's ``-1`` around a
+    field) relabel a block without a negated copy of its values (32 MiB for the beam's
+    2001 x 2001 modal damping); ``values`` may be the field's own read-only matrix.
+    """
+
+    rows: np.ndarray
+    cols: np.ndarray
+    values: np.ndarray
+    scale: float = 1.0
+
+    def array(self) -> np.ndarray:
+        """``scale * values`` (``values`` itself for the scale 1)."""
+        return self.values if self.scale == 1.0 else self.scale * self.values
+
+    def add_to(self, out: np.ndarray, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray) -> None:
+        """``out[rows x cols] += scale * vals`` (``vals``: some of this block's values)."""
+        ix = np.ix_(rows, cols)
+        if self.scale == 1.0:
+            out[ix] += vals
+        elif self.scale == -1.0:
+            out[ix] -= vals
+        else:
+            out[ix] += self.scale * vals
+
+
+def _blocks(blocks: Any) -> list[_Block]:
+    """Dense blocks as :class:`_Block` (plain ``(rows, cols, values)`` tuples accepted)."""
+    return [b if isinstance(b, _Block) else _Block(*b) for b in blocks]
+
+
 class _Split:
     """A matrix kept as a sparse part and dense blocks: ``S + sum_b P_b``.
 
-    Each block ``(rows, cols, vals)`` puts ``vals[i, j]`` at ``(rows[i], cols[j])``
-    (``rows`` distinct, ``cols`` distinct, in any order; blocks may overlap and then
-    add). A product with a signed selection (the junction structure around a field)
-    relabels a block's rows or columns instead of copying it. The rows
+    Each :class:`_Block` puts ``scale * vals[i, j]`` at ``(rows[i], cols[j])`` (``rows``
+    distinct, ``cols`` distinct, in any order; blocks may overlap and then add). A
+    product with a signed selection (the junction structure around a field) relabels a
+    block's rows or columns and multiplies its scale instead of copying it. The rows
     of a dense field's outputs (the beam's modal damping: 2001 x 2001) stay a dense
     array through the rates, the column map and ``X W^-1`` instead of a CSR matrix of
     millions of entries formed and multiplied at every step.
     """
 
-    def __init__(self, S: sp.csr_matrix, blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray]]):  # noqa: N803
+    def __init__(self, S: sp.csr_matrix, blocks: list) -> None:  # noqa: N803
         self.S = S.tocsr()
-        self.blocks = blocks
+        self.blocks = _blocks(blocks)
         self.shape = S.shape
 
     @staticmethod
     def of(S: sp.csr_matrix, blocks: list) -> sp.csr_matrix | _Split:  # noqa: N803
         """``S`` itself when no block is left, else the :class:`_Split`."""
-        blocks = [b for b in blocks if b[2].size]
+        blocks = [b for b in _blocks(blocks) if b.values.size]
         return _Split(S, blocks) if blocks else S.tocsr()
 
     def tocsr(self) -> sp.csr_matrix:
@@ -407,27 +440,27 @@ class _Split:
 
     def toarray(self) -> np.ndarray:
         out = self.S.toarray()
-        for r, c, v in self.blocks:
-            out[np.ix_(r, c)] += v
+        for b in self.blocks:
+            b.add_to(out, b.rows, b.cols, b.values)
         return out
 
     def __matmul__(self, E: sp.spmatrix) -> sp.csr_matrix | _Split:  # noqa: N803
         """``X E`` for a sparse ``E``; each block keeps only the columns it reaches."""
         E = sp.csr_matrix(E)
         out = []
-        for r, c, v in self.blocks:
-            cols, w = _dense_times(v, E[c])
+        for r, c, v, f in self.blocks:
+            cols, w, g = _dense_times(v, E[c])
             if cols.size:
-                out.append((r, cols, w))
+                out.append(_Block(r, cols, w, f * g))
         return _Split.of(self.S @ E, out)
 
     def columns(self, lo: int, hi: int) -> sp.csr_matrix:
         """The columns ``lo:hi`` as CSR."""
         out = []
-        for r, c, v in self.blocks:
+        for r, c, v, f in self.blocks:
             k = np.flatnonzero((c >= lo) & (c < hi))
             if k.size:
-                out.append((r, c[k] - lo, v[:, k]))
+                out.append(_Block(r, c[k] - lo, v[:, k], f))
         return _with_blocks(self.S[:, lo:hi].tocsr(), out)
 
     def eliminate_zeros(self) -> None:
@@ -436,18 +469,18 @@ class _Split:
     def rows_with_entries(self) -> np.ndarray:
         """Which rows have a non-zero entry."""
         has = np.diff(self.S.indptr) > 0
-        for r, _c, v in self.blocks:
-            has[r[np.any(v != 0.0, axis=1)]] = True
+        for b in self.blocks:
+            has[b.rows[np.any(b.values != 0.0, axis=1)]] = True
         return has
 
     def take_rows(self, keep: np.ndarray) -> _Split:
         """The rows ``keep`` (increasing; the other rows must be empty)."""
         S = _drop_empty_rows(self.S, keep)
         out = []
-        for r, c, v in self.blocks:
+        for r, c, v, f in self.blocks:
             at = np.searchsorted(keep, r)
             ok = (at < len(keep)) & (keep[np.minimum(at, len(keep) - 1)] == r)
-            out.append((at[ok], c, v[ok]) if not ok.all() else (at, c, v))
+            out.append(_Block(at[ok], c, v[ok], f) if not ok.all() else _Block(at, c, v, f))
         return _Split(S, out)
 
 
@@ -456,41 +489,47 @@ def _as_csr(X: Any) -> sp.csr_matrix:  # noqa: N803
     return X.tocsr() if isinstance(X, _Split) else sp.csr_matrix(X)
 
 
-def _dense_times(V: np.ndarray, S: Any) -> tuple[np.ndarray, np.ndarray]:  # noqa: N803
+def _dense_times(V: np.ndarray, S: Any) -> tuple[np.ndarray, np.ndarray, float]:  # noqa: N803
     """``V S`` for a dense ``V`` (``r x k``) and a sparse ``S`` (``k x m``), over the
-    columns of ``S`` with an entry: ``(cols, W)``, ``W[:, j]`` being column ``cols[j]``.
+    columns of ``S`` with an entry: ``(cols, W, f)``, ``f W[:, j]`` being column
+    ``cols[j]``.
 
     A signed selection ``S`` (one entry per used column, at most one per row) picks
-    (and scales) columns of ``V``; when it is a permutation with one common factor,
-    ``W`` is ``V`` (times that factor; itself for 1) with its columns relabelled.
+    (and scales) columns of ``V``; when it is a permutation with one common factor
+    ``f``, ``W`` is ``V`` itself with its columns relabelled (no copy). Otherwise
+    ``f = 1``.
     """
     S = sp.csc_matrix(S)
     S.eliminate_zeros()
     used = np.flatnonzero(np.diff(S.indptr))
     if not used.size:
-        return used, np.zeros((V.shape[0], 0))
+        return used, np.zeros((V.shape[0], 0)), 1.0
     Su = S[:, used]
     if Su.nnz == used.size and np.bincount(Su.indices, minlength=S.shape[0]).max() <= 1:
         src, f = Su.indices, Su.data
         if used.size == V.shape[1] and np.all(f == f[0]):  # a permutation: relabel
             cols = np.empty(used.size, dtype=np.int64)
             cols[src] = used
-            return cols, V if f[0] == 1.0 else V * f[0]
+            return cols, V, float(f[0])
         W = V[:, src]
         W *= f[None, :]
-        return used, W
-    return used, np.asarray(V @ Su)
+        return used, W, 1.0
+    return used, np.asarray(V @ Su), 1.0
 
 
-def _times_dense(S: Any, V: np.ndarray, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # noqa: N803
+def _times_dense(
+    S: Any,  # noqa: N803
+    V: np.ndarray,  # noqa: N803
+    rows: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, float]:
     """``S V`` for a sparse ``S`` whose rows all have an entry and a dense ``V``, as
-    ``(rows', W)`` with ``W[i]`` the row ``rows'[i]`` (``rows``: the labels of the rows
-    of ``S``): :func:`_dense_times` on the transposes (a signed selection picks and
-    scales rows of ``V``; a permutation with one common factor relabels them, no copy
-    for the factor 1)."""
+    ``(rows', W, f)`` with ``f W[i]`` the row ``rows'[i]`` (``rows``: the labels of the
+    rows of ``S``): :func:`_dense_times` on the transposes (a signed selection picks and
+    scales rows of ``V``; a permutation with one common factor ``f`` relabels them, no
+    copy)."""
     Vt = V.T
-    at, Wt = _dense_times(Vt, sp.csr_matrix(S).T)
-    return rows[at], V if Wt is Vt else Wt.T
+    at, Wt, f = _dense_times(Vt, sp.csr_matrix(S).T)
+    return rows[at], V if Wt is Vt else Wt.T, f
 
 
 class _Product:
@@ -504,7 +543,7 @@ class _Product:
 
     def __init__(self, L: sp.csr_matrix, R: sp.csr_matrix, blocks: list | None = None):  # noqa: N803
         self.L, self.R = L.tocsr(), R.tocsr()
-        self.blocks = blocks or []
+        self.blocks = _blocks(blocks or [])
         self.shape = (L.shape[0], R.shape[1])
 
     def __getitem__(self, i: int) -> sp.csr_matrix:
@@ -523,7 +562,7 @@ class _Product:
             where[np.asarray(cols)] = np.arange(len(cols))
         SLc = SL.tocsc()
         parts = []
-        for r, c, v in self.blocks:
+        for r, c, v, f in self.blocks:
             Sb = SLc[:, r].tocsr()
             Sb.eliminate_zeros()
             rows = np.flatnonzero(np.diff(Sb.indptr))
@@ -534,8 +573,8 @@ class _Product:
                 if not k.size:
                     continue
                 c, v = where[c[k]], v[:, k]
-            rows, w = _times_dense(Sb[rows], v, rows)
-            parts.append((rows, c, w))
+            rows, w, g = _times_dense(Sb[rows], v, rows)
+            parts.append(_Block(rows, c, w, f * g))
         return _Split.of(out, parts)
 
     def toarray(self) -> np.ndarray:
@@ -577,10 +616,11 @@ def _neumann(
     >>> _neumann(G, sp.csr_matrix(np.eye(2))).toarray().tolist()
     [[1.0, 0.0], [2.0, 1.0]]
     """
+    dense = _blocks(dense)
     counts = np.diff(Gm.indptr)
     wide_rows = counts > _WIDE_ROW
-    for r, _c, _v in dense:
-        wide_rows[r] = True
+    for b in dense:
+        wide_rows[b.rows] = True
     wide = np.flatnonzero(wide_rows)
     if wide.size == 0:
         return _path_sum(Gm, Hm)
@@ -624,16 +664,16 @@ def _dense_rows_of_w(
     at = np.full(NHS.shape[0], -1)
     at[wide] = np.arange(ne)
     blocks, back = [], None
-    for r, c, v in dense:
+    for r, c, v, f in dense:
         Nc = NHS[c]
         NS = Nc[:, ncol:].tocsc()
-        cols, w = _dense_times(v, Nc[:, :ncol])
+        cols, w, g = _dense_times(v, Nc[:, :ncol])
         if cols.size:
-            blocks.append((ncol + at[r], cols, w))
+            blocks.append(_Block(ncol + at[r], cols, w, f * g))
         used_s = np.flatnonzero(np.diff(NS.indptr))
         if used_s.size:
             part = _dense_block_csr(
-                ncol + at[r], used_s, np.asarray(v @ NS[:, used_s]), (ncol + ne, ne)
+                ncol + at[r], used_s, f * np.asarray(v @ NS[:, used_s]), (ncol + ne, ne)
             )
             back = part if back is None else back + part
     return blocks, back
@@ -734,7 +774,7 @@ def _loop_graph(Gm: sp.csr_matrix, dense: Any) -> sp.csr_matrix:
     n = nv + len(dense)
     C = Gm.tocoo()
     rows, cols = [C.row.astype(np.int64)], [C.col.astype(np.int64)]
-    for h, (r, c, v) in enumerate(dense, start=nv):
+    for h, (r, c, v, _f) in enumerate(_blocks(dense), start=nv):
         r, c = np.asarray(r, np.int64), np.asarray(c, np.int64)
         nz = v != 0.0
         full = nz.all(axis=1)
@@ -1483,8 +1523,8 @@ class _BlockInverse:
                 has_pc |= np.diff((X[:, self.notpc] @ self.W21).tocsr().indptr) > 0
             is_pc = np.zeros(self.n, dtype=bool)
             is_pc[self.pc] = True
-            for r, c, v in blocks:
-                has_pc[r[(v != 0.0)[:, is_pc[c]].any(axis=1)]] = True
+            for b in blocks:
+                has_pc[b.rows[(b.values != 0.0)[:, is_pc[b.cols]].any(axis=1)]] = True
             n_pc = int(np.count_nonzero(has_pc))
             if np.all(pos[self.pc] >= 0) and n_pc * len(self.pc) > 0.2 * nr * n_out:
                 return self._right_dense(X, pos, n_out, has_pc, blocks)
@@ -1551,9 +1591,10 @@ class _BlockInverse:
         rows with a non-zero there, the only ones solved). ``blocks``: dense blocks
         ``(rows, cols, values)`` added to ``X`` (see :class:`_Split`)."""
         placed = []
-        for r, c, v in blocks:
-            k = np.flatnonzero(pos[c] >= 0)
-            placed.append((r, pos[c[k]], v if len(k) == len(c) else v[:, k]))
+        for b in _blocks(blocks):
+            k = np.flatnonzero(pos[b.cols] >= 0)
+            v = b.values if len(k) == len(b.cols) else b.values[:, k]
+            placed.append((b, pos[b.cols[k]], v))
         nr = X.shape[0]
         k = min(self.ROW_BLOCK, nr)
         out = np.empty((nr, n_out))
@@ -1572,10 +1613,10 @@ class _BlockInverse:
                 data, col = Xb.data[wanted], col[wanted]
                 ptr = np.concatenate([[0], np.cumsum(wanted)])[Xb.indptr]
             sp.csr_matrix((data, col, ptr), shape=(r1 - r0, n_out)).toarray(out=blk)
-            for r, c, v in placed:
-                here = np.flatnonzero((r >= r0) & (r < r1))
+            for b, c, v in placed:
+                here = np.flatnonzero((b.rows >= r0) & (b.rows < r1))
                 if here.size:
-                    blk[np.ix_(r[here] - r0, c)] += v[here]
+                    b.add_to(blk, b.rows[here] - r0, c, v[here])
             sub = None if has_pc[r0:r1].all() else np.nonzero(has_pc[r0:r1])[0]
             Y = buf[:, : r1 - r0 if sub is None else len(sub)]
             Yt = Y.T  # C-ordered view

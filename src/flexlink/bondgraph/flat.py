@@ -191,6 +191,15 @@ def is_number(v: Any) -> bool:
     return isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool)
 
 
+def _frozen(arr: np.ndarray) -> bool:
+    """Whether nothing can write to ``arr``: it and every array it views are read-only."""
+    while isinstance(arr, np.ndarray):
+        if arr.flags.writeable:
+            return False
+        arr = arr.base
+    return arr is None
+
+
 def resolve_value(value: Any, scope: Mapping[str, Any], where: str, symbolic: bool) -> Any:
     """Resolve a parameter value: numbers, expressions, matrices, inputs, callables."""
     if isinstance(value, Input) or callable(value):
@@ -217,7 +226,9 @@ def resolve_value(value: Any, scope: Mapping[str, Any], where: str, symbolic: bo
         arr = np.asarray(value, dtype=float)
         if not np.all(np.isfinite(arr)):
             raise ParameterError(f"{where} has non-finite entries")
-        return arr.tolist() if symbolic else arr.copy()
+        if symbolic:
+            return arr.tolist()
+        return arr if arr is value and _frozen(arr) else arr.copy()
     if isinstance(value, list | tuple) or hasattr(value, "tolist"):
         rows = value.tolist() if hasattr(value, "tolist") else value
         out = []

@@ -132,6 +132,7 @@ def beam_graph(values: Mapping[str, Any]) -> BondGraph:
             g.bond("hub", "hub.R")
     if values["zeta"] > 0:
         D = _damping_matrix(values)
+        D.flags.writeable = False  # the engine shares a read-only matrix instead of copying it
         if hub_mode == "clamped":
             junctions = [f"node{k}.{c}" for k in range(1, N + 1) for c in ("w", "phi")]
         else:
