@@ -118,3 +118,33 @@ def test_without_joint_targets_step_arm_keeps_its_single_loop_shape(capsys):
 def test_design_joint_targets_are_for_the_arm(capsys):
     assert main(["design", "lumped", "--lqr", "--target", "theta_1=1deg"]) == 2
     assert "for the arm model" in capsys.readouterr().err
+
+
+def test_design_pid_checks_the_sampled_loop_on_the_full_linearisation(capsys):
+    """De Luca's arm as published: the joint PD's sampled loop is unstable on the full
+    linearisation (link 1's bare tip rotation), said before any run (exit 1); with the
+    elbow stator inertia it is stable (exit 0)."""
+    d = _json(capsys, ["design", "arm", "--pid", *TARGETS, "--json"], rc=1)
+    full = d["full_linearisation"]
+    assert full["stable"] is False and full["max_abs_z"] > 1.1
+    assert full["worst_pole_s"][0] > 0 and full["worst_pole_s"][1] <= np.pi / d["dt"] + 1e-9
+    assert main(["design", "arm", "--pid", *TARGETS]) == 1
+    assert "UNSTABLE on the full linearisation" in capsys.readouterr().out
+    d = _json(capsys, ["design", "arm", "--pid", *SETS, *TARGETS, "--json"])
+    assert d["full_linearisation"]["stable"] is True
+
+
+def test_design_pid_on_rigid_links_needs_gains(capsys):
+    rigid = ["--set", "n_links=1", "--set", "rigid=true", "--target", "theta_1=30deg"]
+    assert main(["design", "arm", "--pid", *rigid]) == 2
+    assert "give Kp and Kd (--kp, --kd)" in capsys.readouterr().err
+    d = _json(capsys, ["design", "arm", "--pid", *rigid, "--kp", "4", "--kd", "1", "--json"])
+    assert d["Kp"] == [4.0] and d["omega_c"] is None and d["full_linearisation"]["stable"]
+
+
+def test_bench_says_which_run_blew_up_instead_of_printing_its_numbers(capsys):
+    argv = ["bench-controllers", "arm", "--only", "pd", "--no-perturb", "--t-end", "0.1"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    line = next(ln for ln in out.splitlines() if ln.startswith("joint PD"))
+    assert "blew up at t = 0.0" in line and "e+" not in line

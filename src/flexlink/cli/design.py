@@ -266,7 +266,18 @@ def _run_arm(args: argparse.Namespace) -> int:
             print(f"UNSTABLE on the full linearisation (max |z| {full['max_abs_z']:.6g}): "
                   "spillover into the truncated FE modes")  # fmt: skip
     else:
-        print(f"Kp {d['Kp']}, Kd {d['Kd']} (omega_c {d['omega_c']:.4g} rad/s)")
+        wc = "" if d["omega_c"] is None else f" (omega_c {d['omega_c']:.4g} rad/s)"
+        print(f"Kp {d['Kp']}, Kd {d['Kd']}{wc}")
+        if not full["stable"]:
+            re, im = full["worst_pole_s"]
+            print(f"UNSTABLE on the full linearisation (max |z| {full['max_abs_z']:.6g}, "
+                  f"growth {re:.4g} 1/s at {im:.4g} rad/s after aliasing): the sampled "
+                  "loop destabilises an FE mode above the Nyquist rate (on De Luca's "
+                  "arm: link 1's tip rotation, which has no rotary inertia at the elbow; "
+                  "--set J_stator_2=0.01 cures it)")  # fmt: skip
+        else:
+            print(f"discrete closed loop stable on the full linearisation (max |z| "
+                  f"{full['max_abs_z']:.6g})")  # fmt: skip
     return rc
 
 

@@ -508,10 +508,15 @@ class ArmJointPD(Controller):
         self.derivative_filter_hz = derivative_filter_hz
         base, model = _target_model(sets, targets)
         s = model.system
-        if omega_c is None:
+        if omega_c is None and (Kp is None or Kd is None):
             locked = dict(sets, joint="locked")
             ev = np.linalg.eigvals(np.asarray(load_model("arm", locked).linearize().A))
             ev = ev[ev.imag > 1e-9]
+            if not ev.size:
+                raise DesignError(
+                    "joint PD: the arm has no vibration mode to set the default bandwidth "
+                    "from (rigid links); give Kp and Kd (--kp, --kd) or omega_c"
+                )
             omega_c = 0.3 * float(np.min(np.abs(ev)))
         x0, u0 = s.static_equilibrium()
         M = s.mass_matrix(x0)
@@ -528,8 +533,8 @@ class ArmJointPD(Controller):
                 ]
             )
         Mkk = np.array([M[c, c] for c in self.joint_cols])
-        self.Kp = np.asarray(Kp, float) if Kp is not None else Mkk * omega_c**2
-        self.Kd = np.asarray(Kd, float) if Kd is not None else 1.4 * Mkk * omega_c
+        self.Kp = _per_joint("Kp", Kp, Mkk.size) if Kp is not None else Mkk * omega_c**2
+        self.Kd = _per_joint("Kd", Kd, Mkk.size) if Kd is not None else 1.4 * Mkk * omega_c
         self.gain = np.array(gains)
         self.nq = s.nq
         self.theta_star = np.array([x0[c] for c in self.joint_cols])
@@ -541,6 +546,40 @@ class ArmJointPD(Controller):
         self.model = base
         self.omega_c = omega_c
         self.targets = dict(targets)
+        self._at_target = model
+
+    def full_loop_poles(self) -> np.ndarray:
+        """Discrete poles of the PD loop on the full linearisation at the target pose
+        (every FE mode), with the controller's own states.
+
+        Per joint, with ``a = exp(-2 pi f dt)`` and ``b = (1 - a)/dt``: the filtered rate
+        ``r_k = a r_(k-1) + b (theta_k - theta_(k-1))`` and ``u_k = -(Kp theta_k + Kd
+        r_k)/g`` (deviations; ``g`` the joint's torque per unit input), so the loop's
+        state is ``[x, theta_(k-1), r_(k-1)]``; with ``derivative_filter_hz=None`` the
+        rate is the state's own joint rate and the loop's state is ``x``.
+        """
+        from ..sim.linear import discretize
+
+        lin = self._at_target.linearize()
+        Phi, G = (np.asarray(M, float) for M in discretize(
+            np.asarray(lin.A, float), np.asarray(lin.B, float), self.dt)[:2])  # fmt: skip
+        n, m = Phi.shape[0], len(self.joint_cols)
+        Ct = np.zeros((m, n))
+        Ct[np.arange(m), self.joint_cols] = 1.0
+        Kp, Kd = np.diag(self.Kp / self.gain), np.diag(self.Kd / self.gain)
+        if self.derivative_filter_hz is None:
+            Cd = np.zeros((m, n))
+            Cd[np.arange(m), [self.nq + c for c in self.joint_cols]] = 1.0
+            return np.linalg.eigvals(Phi - G @ (Kp @ Ct + Kd @ Cd))
+        a = float(np.exp(-2 * np.pi * self.derivative_filter_hz * self.dt))
+        b = (1.0 - a) / self.dt
+        eye, zero = np.eye(m), np.zeros((m, m))
+        Acl = np.block([
+            [Phi - G @ (Kp + b * Kd) @ Ct, b * G @ Kd, -a * G @ Kd],
+            [Ct, zero, zero],
+            [b * Ct, -b * eye, a * eye],
+        ])  # fmt: skip
+        return np.linalg.eigvals(Acl)
 
     def reset(self, y0: np.ndarray, r0: np.ndarray) -> None:  # noqa: D102
         self._prev: np.ndarray | None = None
@@ -572,6 +611,18 @@ class ArmJointPD(Controller):
     def to_dict(self) -> dict[str, Any]:  # noqa: D102
         return {**super().to_dict(), "Kp": self.Kp.tolist(), "Kd": self.Kd.tolist(),
                 "derivative_filter_hz": self.derivative_filter_hz}  # fmt: skip
+
+
+def _per_joint(name: str, value: Any, n: int) -> np.ndarray:
+    """A gain per driven joint: one number for all, or ``n`` of them."""
+    v = np.asarray(value, float)
+    if v.ndim == 0:
+        return np.full(n, float(v))
+    if v.shape != (n,):
+        raise DesignError(
+            f"joint PD: {name} needs 1 or {n} values (one per driven joint), got {v.size}"
+        )
+    return v.copy()
 
 
 @dataclass
@@ -742,7 +793,8 @@ def arm_design(
     their continuous equivalents ``log(z)/dt`` (``closed_loop_eigenvalues``, ``[re, im]``
     pairs); ``stable`` is ``max |z| < 1`` there. ``full_linearisation`` checks the loop
     on the *full* linearisation, every FE mode and the spillover into the truncated ones
-    included (for the LQG the filter too): ``max_abs_z`` and ``stable`` (``max |z| < 1 +
+    included (for the LQG the filter too; for the joint PD its rate filter, see
+    :meth:`ArmJointPD.full_loop_poles`): ``max_abs_z`` and ``stable`` (``max |z| < 1 +
     1e-6``: undamped truncated modes stay on the unit circle).
     """
     c = _controller(sets, targets, kind, dt=dt, R=R, Kp=Kp, Kd=Kd, **extra)
@@ -763,11 +815,9 @@ def arm_design(
         d["closed_loop_poles_z"] = [[float(p.real), float(p.imag)] for p in z[order]]
         d["closed_loop_eigenvalues"] = [[float(p.real), float(p.imag)] for p in s[order]]
         d["stable"] = bool(np.max(np.abs(z)) < 1.0)
-        zf = np.abs(
-            c.full_loop_poles() if hasattr(c, "full_loop_poles") else c.lqr.full_loop_poles()
+        d["full_linearisation"] = _full_check(
+            c.full_loop_poles() if hasattr(c, "full_loop_poles") else c.lqr.full_loop_poles(), dt
         )
-        d["full_linearisation"] = {"max_abs_z": float(np.max(zf)),
-                                   "stable": bool(np.max(zf) < 1.0 + 1e-6)}  # fmt: skip
         d["design_model"] = c.assumptions()["design_model"]
         d["assumptions"] = c.assumptions()
         if isinstance(c, ArmLQG):
@@ -779,9 +829,22 @@ def arm_design(
     else:
         d["Kp"] = c.Kp.tolist()
         d["Kd"] = c.Kd.tolist()
-        d["omega_c"] = float(c.omega_c)
+        d["omega_c"] = None if c.omega_c is None else float(c.omega_c)  # None: gains given
         d["joints"] = [f"theta_{int(nm.rpartition('_')[2])}" for nm in c.outputs]
+        d["derivative_filter_hz"] = c.derivative_filter_hz
+        d["full_linearisation"] = _full_check(c.full_loop_poles(), dt)
     return d
+
+
+def _full_check(z: np.ndarray, dt: float) -> dict[str, Any]:
+    """``full_linearisation`` of :func:`arm_design`: the largest ``|z|``, ``stable``
+    (``< 1 + 1e-6``) and that pole's continuous equivalent ``log(z)/dt`` (``[re, im]``,
+    1/s; its imaginary part is aliased to at most the Nyquist rate ``pi/dt``)."""
+    z = np.asarray(z, complex)
+    w = z[np.argmax(np.abs(z))]
+    s = np.log(w) / dt
+    return {"max_abs_z": float(abs(w)), "stable": bool(abs(w) < 1.0 + 1e-6),
+            "worst_pole_s": [float(s.real), float(abs(s.imag))]}  # fmt: skip
 
 
 def step_tables(

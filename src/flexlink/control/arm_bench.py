@@ -27,6 +27,7 @@ Examples
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -281,6 +282,10 @@ def bench_arm_csv_rows(b: Mapping[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
+#: the simulator's message when a run stopped (``arm_sim.integrate``)
+_STOPPED = re.compile(r"simulation stopped at t = (\S+) s")
+
+
 def bench_arm_text(b: Mapping[str, Any]) -> str:
     """The bench table, one line per controller."""
     names = ["settling_time", "overshoot_pct", "steady_state_error_pct", "max_deflection_deg",
@@ -297,6 +302,9 @@ def bench_arm_text(b: Mapping[str, Any]) -> str:
                 cells += f"{'-':>10}"
                 continue
             cells += f"{abs(row['value']):>9.3g}{' ' if row['pass'] else '*'}"
+        stopped = _STOPPED.match(r.get("message") or "")
+        if stopped:  # the metrics of a run that blew up are not the controller's
+            cells = f"{'blew up at t = ' + stopped.group(1) + ' s':>{10 * len(names)}}"
         wc = "pass" if r["worst_case"].get("passed") else "FAIL"
         line = (f"{r['name']:<10}{cells}{('yes' if r['passed'] else 'no'):>6}{wc:>7}"
                 f"{1e6 * r['time_per_sample_s']:>9.0f}us")  # fmt: skip
@@ -307,6 +315,10 @@ def bench_arm_text(b: Mapping[str, Any]) -> str:
         "* = spec not met (worst joint/link); worst = every spec met on every perturbed plant"
     )
     lines.append("perturbed plants: " + (", ".join(b["perturbations"]) or "none"))
+    for r in b["controllers"]:
+        bad = [c["label"] for c in r["cases"] if c.get("message")]
+        if bad:
+            lines.append(f"{r['name']} blew up on: " + ", ".join(bad))
     for k, why in b["skipped"].items():
         lines.append(f"skipped {k}: {why}")
     return "\n".join(lines)

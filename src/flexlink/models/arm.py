@@ -671,7 +671,7 @@ class ArmSystem:
             "x0": x0,
             "u0": u0,
             "y0": y0,
-            "equilibrium": bool(np.max(np.abs(resid)) < 1e-6 * scale),
+            "equilibrium": bool(np.max(np.abs(resid), initial=0.0) < 1e-6 * scale),
         }
         return A, B, C, D, op
 
