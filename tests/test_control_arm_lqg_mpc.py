@@ -210,49 +210,91 @@ def test_mpc_deflection_limit_first_move_matches_an_independent_qp_solver():
     samples (a deflection limit binding on a feasible sample did not occur on this
     arm's steps: where it binds, the hard problem is infeasible and the softened one
     is solved)."""
-    from scipy.optimize import minimize
-
     c = ArmMPC(SETS, TARGETS, horizon=8, u_max=0.5, alpha_max=np.deg2rad(3.0))
     r = arm_closed_loop(c, t_end=0.1, dt=1e-3)
     assert r.message is None
     N, m = c.horizon, c.G.shape[1]
-    am = c.alpha_max - 10 * c.eps
     checked = binding = 0
     for k in (1, 5, 20, 40):
         z0 = c.lqr.reduction.T @ (r.x[k] - c.x_star)
         c._plan = None
         du, info = c.solve(z0)
         assert info["ok"] and info["slack"] == 0.0
-
-        def pred(U, z0=z0):
-            zs, z = [], z0
-            for j in range(N):
-                z = c.Phi @ z + c.G @ U[j * m : (j + 1) * m]
-                zs.append(z)
-            return zs
-
-        def cost(U):
-            zs = pred(U)
-            out = sum(z @ c.Q @ z for z in zs[:-1]) + zs[-1] @ c.S @ zs[-1]
-            return out + sum(
-                U[j * m : (j + 1) * m] @ c.R @ U[j * m : (j + 1) * m] for j in range(N)
-            )
-
-        def alphas(U):
-            return np.concatenate([c.c_alpha @ z + c.alpha_star for z in pred(U)])
-
-        cons = [{"type": "ineq", "fun": lambda U: am - alphas(U)},
-                {"type": "ineq", "fun": lambda U: am + alphas(U)}]  # fmt: skip
-        bounds = [(-c.u_max[i % m] - c.u_star[i % m], c.u_max[i % m] - c.u_star[i % m])
-                  for i in range(N * m)]  # fmt: skip
-        ref = minimize(cost, np.zeros(N * m), method="SLSQP", bounds=bounds, constraints=cons,
-                       options={"maxiter": 1000, "ftol": 1e-14})  # fmt: skip
-        assert ref.success, ref.message
-        scale = np.max(np.abs(ref.x[:m])) + 1e-3 * np.max(c.u_max)
-        assert np.allclose(du, ref.x[:m], atol=2e-3 * scale)
-        binding += np.max(np.abs(ref.x + np.tile(c.u_star, N))) > 0.5 - 1e-6
+        ref = _slsqp_plan(c, z0)
+        scale = np.max(np.abs(ref[:m])) + 1e-3 * np.max(c.u_max)
+        assert np.allclose(du, ref[:m], atol=2e-3 * scale)
+        binding += np.max(np.abs(ref + np.tile(c.u_star, N))) > 0.5 - 1e-6
         checked += 1
     assert checked == 4 and binding >= 2
+
+
+def _slsqp_plan(c, z0):
+    """The hard MPC problem of ``c`` at ``z0`` written out from its prediction model and
+    weights (not from its QP matrices) and solved by scipy's SLSQP: the inputs ``ũ``."""
+    from scipy.optimize import minimize
+
+    N, m = c.horizon, c.G.shape[1]
+    am = c.alpha_max - 10 * c.eps
+
+    def pred(U):
+        zs, z = [], z0
+        for j in range(N):
+            z = c.Phi @ z + c.G @ U[j * m : (j + 1) * m]
+            zs.append(z)
+        return zs
+
+    def cost(U):
+        zs = pred(U)
+        out = sum(z @ c.Q @ z for z in zs[:-1]) + zs[-1] @ c.S @ zs[-1]
+        return out + sum(U[j * m : (j + 1) * m] @ c.R @ U[j * m : (j + 1) * m] for j in range(N))
+
+    def alphas(U):
+        return np.concatenate([c.c_alpha @ z + c.alpha_star for z in pred(U)])
+
+    cons = [{"type": "ineq", "fun": lambda U: am - alphas(U)},
+            {"type": "ineq", "fun": lambda U: am + alphas(U)}]  # fmt: skip
+    bounds = [(-c.u_max[i % m] - c.u_star[i % m], c.u_max[i % m] - c.u_star[i % m])
+              for i in range(N * m)]  # fmt: skip
+    ref = minimize(cost, np.zeros(N * m), method="SLSQP", bounds=bounds, constraints=cons,
+                   options={"maxiter": 2000, "ftol": 1e-15})  # fmt: skip
+    assert ref.success, ref.message
+    return ref.x
+
+
+def test_mpc_tight_deflection_limit_gets_the_optimum_at_every_sample():
+    """A 1° deflection limit at horizon 20 (the hard problem feasible throughout): every
+    sample is solved, none falls back to the previous plan, and the first moves equal
+    SLSQP's on the samples where the limit shapes the plan. (With the QP in ũ itself,
+    OSQP stopped at 20,000 iterations on 10 of 200 samples and its "solved inaccurate"
+    first moves were up to 46 % of the torque limit off; whitened inputs fixed both.)"""
+    c = ArmMPC(SETS, TARGETS, horizon=20, alpha_max=np.deg2rad(1.0))
+    r = arm_closed_loop(c, t_end=0.2, dt=1e-3)
+    assert r.message is None
+    assert c.fallback_samples == 0 and c.softened_samples == 0
+    m = c.G.shape[1]
+    for k in (63, 70, 77, 84, 140):
+        z0 = c.lqr.reduction.T @ (r.x[k] - c.x_star)
+        c._plan = None
+        du, info = c.solve(z0)
+        assert info["ok"] and info["slack"] == 0.0
+        ref = _slsqp_plan(c, z0)
+        assert np.max(np.abs(du - ref[:m])) <= 2e-3 * np.max(c.u_max), k
+
+
+def test_mpc_reset_with_the_initial_state_plans_the_first_sample():
+    """``reset(x0)`` solves the first problem when the loop is armed; the first sample's
+    move is that of a cold solve at the same state."""
+    c = ArmMPC(SETS, TARGETS, horizon=20)
+    x0 = c.model.system.initial_state()
+    cold = ArmMPC(SETS, TARGETS, horizon=20)
+    du, info = cold.solve(c.lqr.reduction.T @ (x0 - c.x_star))
+    c.reset(x0, np.zeros(0))
+    assert c._plan is not None and c.solve_times == [] and c.fallback_samples == 0
+    u = c.step(0.0, x0, np.zeros(0))
+    assert info["ok"]
+    np.testing.assert_allclose(
+        u, np.clip(c.u_star + du, -c.u_max, c.u_max), atol=1e-4 * np.max(c.u_max)
+    )
 
 
 def test_step_arm_mpc_without_targets_says_how(capsys):

@@ -18,7 +18,12 @@ active constraints the first move is exactly the LQR's ``u* − K (x − x*)``. 
 linear cost and the bounds and warm-starts from the previous plan shifted by one
 sample. Each sample first solves the hard problem (``s = 0``) on an OSQP instance of
 its own without the slack variables; only if it is infeasible or does not converge the
-softened one. Softening: an exact L1 penalty ``ρ₁`` (default 1e4 per rad and sample,
+softened one. Both are solved in whitened inputs ``v = L' ũ`` (``L L' = P``, the
+Cholesky factor of the condensed Hessian), so OSQP sees the identity as Hessian: on the
+condensed inputs themselves its ADMM iterations crawl against the dense deflection
+rows (with a 1° limit, 20,000 iterations on some samples and "solved inaccurate"
+first moves 2 N m from the optimum; whitened: at most a few hundred iterations and
+the optimum, tested against scipy's SLSQP). Softening: an exact L1 penalty ``ρ₁`` (default 1e4 per rad and sample,
 ``SOFT_L1`` of :mod:`flexlink.control.mpc`) plus ``ρ₂`` (1e2) on the deflection slack,
 so the QP always has a solution; a sample whose plan needs the slack is counted in
 ``softened_samples``. If OSQP fails the next move of the previous plan is applied
@@ -134,7 +139,7 @@ class ArmMPC(Controller):
         self._solver.setup(
             self._H, self._q0(np.zeros(self.Phi.shape[0])), self._Acon, lo, hi,
             eps_abs=eps, eps_rel=eps, polishing=True, polish_refine_iter=20,
-            warm_starting=True, verbose=False, max_iter=max_iter,
+            warm_starting=True, verbose=False, max_iter=max_iter, check_termination=5,
         )  # fmt: skip
         # the hard problem (deflection limits without slack) first, on an instance of its
         # own without the slack variables (as in flexlink.control.mpc); the softened one
@@ -144,9 +149,9 @@ class ArmMPC(Controller):
             self._hard = osqp.OSQP()
             hlo, hhi = self._hard_bounds(lo, hi)
             self._hard.setup(
-                self._H[: self._nu, : self._nu].tocsc(), np.zeros(self._nu), self._Ahard,
+                sp.identity(self._nu, format="csc"), np.zeros(self._nu), self._Ahard,
                 hlo, hhi, eps_abs=eps, eps_rel=eps, polishing=False, warm_starting=True,
-                verbose=False, max_iter=max_iter,
+                verbose=False, max_iter=max_iter, check_termination=5,
             )  # fmt: skip
         self.x_star = lqr.x_star
         self.inputs = lqr.inputs
@@ -177,25 +182,30 @@ class ArmMPC(Controller):
 
         Qbar = sla.block_diag(*([Q] * (N - 1) + [S]))
         H = Su.T @ Qbar @ Su + np.kron(np.eye(N), R)
-        H = 0.5 * (H + H.T)
-        self._F = 2.0 * Su.T @ Qbar @ Sx
+        P = H + H.T  # OSQP's 1/2 ũ' P ũ with P = 2 H
+        # whitened inputs v = L' ũ (L L' = P): the QP's Hessian in v is the identity
+        L = np.linalg.cholesky(P)
+        self._Lt = L.T
+        self._LiT = sla.solve_triangular(L, np.eye(N * m), lower=True).T  # ũ = L^-T v
+        self._F = self._LiT.T @ (2.0 * Su.T @ Qbar @ Sx)  # the linear cost in v
         na = self.c_alpha.shape[0] if self.alpha_max is not None else 0
         ns = N if na else 0
         self._nu, self._ns, self._m = N * m, ns, m
         self._H = sp.block_diag(
-            [sp.csc_matrix(2.0 * H)] + ([2.0 * self.soft_l2 * sp.eye(ns)] if ns else []),
+            [sp.identity(N * m, format="csc")] + ([2.0 * self.soft_l2 * sp.eye(ns)] if ns else []),
             format="csc",
         )
-        rows = [sp.hstack([sp.eye(N * m)] + ([sp.csc_matrix((N * m, ns))] if ns else []))]
+        U_of_v = sp.csc_matrix(self._LiT)  # the input rows: ũ = L^-T v
+        rows = [sp.hstack([U_of_v] + ([sp.csc_matrix((N * m, ns))] if ns else []))]
         if ns:
             Ca = np.kron(np.eye(N), self.c_alpha)  # (N na) x (N n)
             self._CaSx = Ca @ Sx
-            CaSu = sp.csc_matrix(Ca @ Su)
+            CaSu = sp.csc_matrix(Ca @ Su @ self._LiT)
             E = sp.csc_matrix(np.kron(np.eye(N), np.ones((na, 1))))  # one slack per step
             rows.append(sp.hstack([CaSu, -E]))  # α − s ≤ α_max
             rows.append(sp.hstack([CaSu, E]))  # α + s ≥ −α_max
             rows.append(sp.hstack([sp.csc_matrix((ns, N * m)), sp.eye(ns)]))  # s ≥ 0
-            self._Ahard = sp.vstack([sp.eye(N * m), CaSu], format="csc")
+            self._Ahard = sp.vstack([U_of_v, CaSu], format="csc")
         self._Acon = sp.vstack(rows, format="csc")
 
     def _q0(self, z0: np.ndarray) -> np.ndarray:
@@ -228,43 +238,59 @@ class ArmMPC(Controller):
         if self._hard is not None:
             hlo, hhi = self._hard_bounds(lo, hi)
             self._hard.update(q=q[: self._nu], l=hlo, u=hhi)
-            if self._plan is not None:
-                self._hard.warm_start(x=self._plan[: self._nu])
+            # warm start: the shifted plan, or (first sample) the unconstrained optimum,
+            # which in the whitened inputs is v = -q
+            start = -q[: self._nu] if self._plan is None else self._Lt @ self._plan[: self._nu]
+            self._hard.warm_start(x=start)
             res = self._hard.solve(raise_error=False)
-            if res.info.status_val in (1, 2) and np.all(np.isfinite(res.x)):
+            if res.info.status_val == 1 and np.all(np.isfinite(res.x)):
                 res.x = np.r_[res.x, np.zeros(self._ns)]  # no slack needed
-            else:
+            else:  # infeasible, or not converged ("solved inaccurate" is not the optimum)
                 res = None
         if res is None:
             self._solver.update(q=q, l=lo, u=hi)
-            if self._plan is not None:
-                self._solver.warm_start(x=self._plan)
+            start = None if self._plan is None else self._whiten(self._plan)
+            if start is None:
+                start = np.r_[-q[: self._nu], np.zeros(self._ns)]
+            self._solver.warm_start(x=start)
             res = self._solver.solve(raise_error=False)
         ok = res.info.status_val in (1, 2) and np.all(np.isfinite(res.x))
         m = self._m
         if ok:
             z = res.x
-            du = z[:m].copy()
+            U = self._LiT @ z[: self._nu]
+            self._first_plan = np.r_[U, z[self._nu :]]  # unshifted (see reset)
+            du = U[:m].copy()
             slack = float(np.max(z[self._nu :])) if self._ns else 0.0
-            U = z[: self._nu]
             Sl = z[self._nu :]
             self._plan = np.r_[U[m:], U[-m:], Sl[1:], Sl[-1:]] if self._ns else np.r_[U[m:], U[-m:]]
         else:
             slack = 0.0
+            self._first_plan = None
             if self._plan is None:
                 du = -self.lqr.K_design @ z0
             else:
                 du = self._plan[:m].copy()
         return du, {"ok": bool(ok), "status": res.info.status, "slack": slack}
 
+    def _whiten(self, plan: np.ndarray) -> np.ndarray:
+        """A plan ``[ũ, s]`` in the solver's variables ``[v, s]`` (``v = L' ũ``)."""
+        return np.r_[self._Lt @ plan[: self._nu], plan[self._nu :]]
+
     # -- the Controller contract --------------------------------------------------------
-    def reset(self, y0: np.ndarray, r0: np.ndarray) -> None:  # noqa: D102
+    def reset(self, y0: np.ndarray, r0: np.ndarray) -> None:
+        """Clear the counters; with the initial state ``y0``, plan from it once (when the
+        loop is armed, before the first sample) so the first sample starts warm."""
         self._plan = None
         self.solve_times: list[float] = []
         self.softened_samples = 0
         self.fallback_samples = 0
         self.clamped_samples = 0
         self.events: list[dict[str, Any]] = []
+        y0 = np.asarray(y0, float)
+        if y0.shape == self.x_star.shape and np.all(np.isfinite(y0)):
+            self.solve(self.lqr.reduction.T @ (y0 - self.x_star))
+            self._plan = self._first_plan
 
     def step(self, t: float, y: np.ndarray, r: np.ndarray) -> np.ndarray:  # noqa: D102
         t0 = time.perf_counter()
