@@ -20,8 +20,8 @@ from scipy.sparse.csgraph import connected_components
 from flexlink.bondgraph import BondGraph
 from flexlink.bondgraph.equations import (
     _WIDE_ROW,
-    _BlockInverse,
     _Block,
+    _BlockInverse,
     _dense_times,
     _loop_graph,
     _neumann,
@@ -276,9 +276,7 @@ def test_dense_times_sparse_equals_numpy(kind):
     else:
         S = sp.random(k, m, density=0.2, random_state=rng, format="csr")
     cols, W, f = _dense_times(V, S)
-    np.testing.assert_allclose(
-        f * _placed_columns(m, cols, W), V @ S.toarray(), rtol=0, atol=1e-14
-    )
+    np.testing.assert_allclose(f * _placed_columns(m, cols, W), V @ S.toarray(), rtol=0, atol=1e-14)
     assert (W is V) == (kind in ("permutation", "negated"))
     assert f == (-1.0 if kind == "negated" else 1.0)
 
