@@ -150,6 +150,26 @@ def _time_step(lin, K, x_ref, propagation: str, cached: bool, runs: int = 5):
     return r, min(times), float(np.median(times)), min(cpus)
 
 
+def _expm_recursion(lin, K, x_ref, n_samples: int, dt: float = 1e-3) -> np.ndarray:  # noqa: N803
+    """The outputs of ``x' = (A - B K) x + B K x_ref`` on the grid, by ``scipy.linalg.expm``
+    of the augmented matrix and a plain recursion (independent of :mod:`flexlink.sim`)."""
+    import scipy.linalg as sla
+
+    A, B = np.asarray(lin.A, float), np.asarray(lin.B, float)
+    C, D = np.asarray(lin.C, float), np.asarray(lin.D, float)
+    n = A.shape[0]
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n] = (A - B @ K) * dt
+    M[:n, n] = (B @ K @ x_ref) * dt
+    E = sla.expm(M)
+    Phi, g = E[:n, :n], E[:n, n]
+    x, ys = np.zeros(n), np.empty((n_samples, C.shape[0]))
+    for k in range(n_samples):
+        ys[k] = C @ x + D @ (K @ (x_ref - x))
+        x = Phi @ x + g
+    return ys
+
+
 def bench_big() -> None:
     from flexlink.control.lqr import lqr
 
@@ -187,6 +207,11 @@ def bench_big() -> None:
         print(f"    modal vs direct: max error relative to each signal's peak {rel:.2g}; "
               f"cond1(V) = {cond:.3g}" + (f"; fallback: {a.meta['modal_fallback']}"
                                           if "modal_fallback" in a.meta else ""))  # fmt: skip
+        ref = _expm_recursion(lin, K, x_ref, a.y.shape[0])
+        ea, ed = (float(np.max(np.abs(r.y - ref).max(axis=0) / np.abs(ref).max(axis=0)))
+                  for r in (a, d))  # fmt: skip
+        print(f"    against an independent recursion (scipy expm of the continuous loop): "
+              f"modal {ea:.2g}, direct {ed:.2g}")
     print(f"  load average {os.getloadavg()[0]:.1f}")
 
 
