@@ -210,8 +210,10 @@ def bench_big() -> None:
         ref = _expm_recursion(lin, K, x_ref, a.y.shape[0])
         ea, ed = (float(np.max(np.abs(r.y - ref).max(axis=0) / np.abs(ref).max(axis=0)))
                   for r in (a, d))  # fmt: skip
-        print(f"    against an independent recursion (scipy expm of the continuous loop): "
-              f"modal {ea:.2g}, direct {ed:.2g}")
+        print(
+            f"    against an independent recursion (scipy expm of the continuous loop): "
+            f"modal {ea:.2g}, direct {ed:.2g}"
+        )
     print(f"  load average {os.getloadavg()[0]:.1f}")
 
 
