@@ -359,11 +359,12 @@ def two_links_notes(T: dict[str, Any]) -> dict[str, list[str]]:
             "at 0.3 × the lowest locked-joint frequency, damping 0.7, the joint rate from "
             "the encoder through a 50 Hz filter). Neither is tuned for Table 5.1.",
             "De Luca's elbow has no stator inertia (J_stator_2 = 0): then the elbow torque's "
-            "reaction acts on link 1's bare tip rotation, a stiff FE mode (~10⁴ rad/s) far "
-            "above the Nyquist rate (docs/arm.md: at 1 kHz the joint PD blows up within "
-            "40 ms and the LQG is unstable; the LQR, which ignores that mode, is not). The "
-            "control study gives the elbow servo's housing 0.01 kg m² and the links 2 % "
-            "modal damping.",
+            "reaction acts on link 1's bare tip rotation, a stiff FE mode (~3 × 10⁴ rad/s) "
+            "far above the Nyquist rate (docs/arm.md: at 1 kHz the joint PD blows up at "
+            "t = 0.055 s, which flexlink design arm --pid predicts from the full "
+            "linearisation, max |z| = 1.28, and the LQG is unstable; the LQR, which "
+            "ignores that mode, is not). The control study gives the elbow servo's housing "
+            "0.01 kg m² and the links 2 % modal damping.",
             "The inputs are torques (N m): Table 5.1's limit is a voltage (10 V), so |u_k| "
             "is reported with its peak and not judged (no torque limit is defined for this "
             "arm).",
