@@ -32,6 +32,7 @@ COMMANDS: tuple[str, ...] = (
     "run_experiment",
     "compare",
     "identify",
+    "fit",
     "calibrate",
     "reproduce",
     "import_",

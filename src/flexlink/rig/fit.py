@@ -1,0 +1,376 @@
+"""Grey-box fit of a multi-joint model to a closed-loop lab log (``flexlink fit``).
+
+The log's recorded per-joint controller (the 2DSFL profile's ``K_k`` on ``[theta_k,
+alpha_k, theta_k', alpha_k']``, ``u_k = K_k (r_k e_1 - y_k)``) is closed around the
+model linearised at the log's first pose, as ``compare --closed-loop --replay linear``
+does, and chosen parameters are adjusted by least squares until the replayed
+``theta_k`` and ``alpha_k`` meet the logged ones:
+
+.. code-block:: text
+
+    min_p  sum_signals sum_samples ((y_model(p) - y_log) / std(y_log))^2,
+    p = log(value / start),  start/10 <= value <= 10 start (default bounds)
+
+Free parameters are the model's own (``EI_1``, ``zeta_2``, ``kt_1``, ...) and, per link,
+``sg_k``: a scale of the strain-gauge angle (the logged ``alpha_k`` is ``sg_k`` times the
+model's, in the feedback and in the comparison). The problem is not convex: it is solved
+from the start values and from ``starts - 1`` more points drawn (seeded) log-uniformly in
+the bounds, and the best is kept. Each start is one ``scipy.optimize.least_squares``
+(trust region reflective, finite-difference Jacobian).
+
+A fit is *rejected* (``ok`` false, with named ``reasons``) when it does not describe the
+data or the data do not fix it:
+
+- ``fit_below_min``: a fitted signal's NRMSE fit is below ``min_fit`` (default 50 %);
+- ``at_bound``: a parameter ended at one of its bounds (the data push it beyond them);
+- ``unidentifiable``: a parameter's relative standard error exceeds 0.5 or two
+  parameters' estimates are correlated beyond 0.99 (from the Jacobian at the optimum;
+  the residuals' scale as noise level, so this is a lower bound of the uncertainty).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..core.linear import as_dense
+from ..errors import DataError, DesignError, ParameterError
+from .compare import _out_rows, _zoh, initial_state, nrmse_fit
+
+__all__ = ["ReplayFit", "fit_replay", "parse_free"]
+
+#: default ratio of the bounds to the start value (both ways)
+BOUND_RATIO = 10.0
+
+
+@dataclass
+class ReplayFit:
+    """What :func:`fit_replay` asked and achieved (``to_dict`` is ``fit --json``)."""
+
+    model: str
+    free: dict[str, dict[str, float]]  # name -> value, start, ratio, std, lower, upper
+    fit_before: dict[str, float]
+    fit_after: dict[str, float]
+    cost_before: float
+    cost_after: float
+    window: tuple[float, float]
+    starts: int
+    nfev: int
+    correlation_max: float
+    reasons: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.reasons
+
+    def values(self) -> dict[str, float]:
+        """The fitted values by name."""
+        return {k: v["value"] for k, v in self.free.items()}
+
+    def to_dict(self) -> dict[str, Any]:  # noqa: D102
+        return {
+            "model": self.model,
+            "ok": self.ok,
+            "reasons": list(self.reasons),
+            "parameters": self.free if self.ok else None,
+            "best_attempt": self.free,
+            "fit_before": self.fit_before,
+            "fit_after": self.fit_after,
+            "cost_before": self.cost_before,
+            "cost_after": self.cost_after,
+            "window_s": list(self.window),
+            "starts": self.starts,
+            "nfev": self.nfev,
+            "correlation_max": self.correlation_max,
+        }
+
+
+def parse_free(items: Sequence[str]) -> dict[str, float | None]:
+    """``["EI_1", "J_stator_2=0.01"]`` -> ``{"EI_1": None, "J_stator_2": 0.01}`` (start values).
+
+    Examples
+    --------
+    >>> parse_free(["EI_1", "sg_2=1.2"])
+    {'EI_1': None, 'sg_2': 1.2}
+    """
+    out: dict[str, float | None] = {}
+    for item in items:
+        name, eq, value = str(item).partition("=")
+        name = name.strip()
+        if not name:
+            raise ParameterError(f"--free {item!r}: give a parameter name, e.g. --free EI_1")
+        if name in out:
+            raise ParameterError(f"--free {name}: given twice")
+        if not eq:
+            out[name] = None
+            continue
+        try:
+            out[name] = float(value)
+        except ValueError as exc:
+            raise ParameterError(f"--free {item!r}: the start value is not a number") from exc
+    return out
+
+
+class _Replay:
+    """The log's recorded controller closed around the model for parameter values."""
+
+    def __init__(self, log: Any, model: str, sets: Mapping[str, Any]):
+        if not getattr(log, "multi_joint", False):
+            raise DataError(f"{log.source}: fit needs a multi-joint log (theta_1, alpha_1, ...)")
+        ctl = (log.meta or {}).get("controller") or {}
+        stages = {int(s.get("joint", 1)): s for s in ctl.get("stages", [])}
+        missing = [k for k in log.joints if k not in stages]
+        if missing:
+            raise DesignError(
+                f"{log.source}: the log records no per-joint gains for joint(s) {missing} "
+                "(fit replays the recorded controller: a profile such as 2dsfl finds it)"
+            )
+        self.K = {}
+        for k in log.joints:
+            Kk = np.asarray(stages[k]["K"], float).reshape(-1)
+            if Kk.size != 4:
+                raise DesignError(f"stage {k}: K has {Kk.size} gains, expected 4")
+            self.K[k] = Kk
+        self.log, self.model, self.sets = log, model, dict(sets)
+        self.joints = list(log.joints)
+        self.y = {}
+        for k in self.joints:
+            for c in ("theta", "alpha", "reference"):
+                col = log.col(c, k)
+                if col is None:
+                    raise DataError(f"{log.source}: no {c}_{k} column")
+                self.y[f"{c}_{k}"] = np.asarray(col, float)
+        self.R = np.column_stack([self.y[f"reference_{k}"] for k in self.joints])
+
+    def signals(self) -> list[str]:
+        return [f"{c}_{k}" for k in self.joints for c in ("theta", "alpha")]
+
+    def run(self, values: Mapping[str, float], n: int) -> dict[str, np.ndarray]:
+        """The replayed ``theta_k``, ``alpha_k`` over the first ``n`` samples."""
+        from ..models.registry import load_model
+        from ..sim.linear import propagate
+
+        over = dict(self.sets)
+        gauge = {k: 1.0 for k in self.joints}
+        for name, v in values.items():
+            head, _, k = name.rpartition("_")
+            if head == "sg" and k.isdigit() and int(k) in gauge:
+                gauge[int(k)] = float(v)
+            else:
+                over[name] = float(v)
+        lin = load_model(self.model, over).linearize().dense()
+        A, B = as_dense(lin.A), as_dense(lin.B)
+        if B.shape[1] != len(self.joints):
+            raise DesignError(
+                f"model {self.model!r} has {B.shape[1]} inputs for a {len(self.joints)}-joint log"
+            )
+        G = np.zeros((len(self.joints), A.shape[0]))
+        H = np.zeros((len(self.joints), len(self.joints)))
+        rows = {}
+        for j, k in enumerate(self.joints):
+            Cy = _out_rows(lin, [f"theta_{k}", f"alpha_{k}"]).copy()
+            Cy[1] *= gauge[k]  # the logged (and fed back) alpha is the gauge's
+            rows[k] = Cy
+            G[j] = self.K[k] @ np.vstack([Cy, Cy @ A])
+            H[j, j] = self.K[k][0]
+        Ad, Bd = _zoh(A, B, self.log.dt)
+        x0, _ = initial_state(lin, self.log)
+        W = (self.R[: n - 1] @ H.T) @ Bd.T
+        with np.errstate(over="ignore", invalid="ignore"):  # an unstable trial: refused below
+            X = propagate(Ad - Bd @ G, W, x0)
+        if not np.all(np.isfinite(X)):
+            raise DesignError("the replay diverged (the closed loop is unstable)")
+        return {
+            f"{c}_{k}": X @ rows[k][i]
+            for k in self.joints
+            for i, c in enumerate(("theta", "alpha"))
+        }
+
+
+def _window(log: Any, t_start: float | None, t_end: float | None) -> tuple[int, int]:
+    t = np.asarray(log.t, float) - float(log.t[0])
+    i0 = 0 if t_start is None else int(np.searchsorted(t, t_start))
+    i1 = len(t) if t_end is None else int(np.searchsorted(t, t_end, side="right"))
+    if i1 - i0 < 50:
+        raise DataError(f"{log.source}: the fit window has {max(i1 - i0, 0)} samples (at least 50)")
+    return i0, i1
+
+
+def _starts(
+    start: np.ndarray, lo: np.ndarray, hi: np.ndarray, n: int, seed: int
+) -> list[np.ndarray]:
+    """The start values and ``n - 1`` log-uniform draws in the bounds (log coordinates)."""
+    rng = np.random.default_rng(seed)
+    out = [np.zeros_like(start)]
+    for _ in range(n - 1):
+        out.append(rng.uniform(lo, hi))
+    return out
+
+
+def fit_replay(
+    log: Any,
+    model: str = "arm",
+    sets: Mapping[str, Any] | None = None,
+    free: Mapping[str, float | None] | Sequence[str] = (),
+    *,
+    bounds: Mapping[str, tuple[float, float]] | None = None,
+    starts: int = 4,
+    seed: int = 0,
+    t_start: float | None = None,
+    t_end: float | None = None,
+    min_fit: float = 50.0,
+    stride: int = 5,
+) -> ReplayFit:
+    """Fit the ``free`` parameters of ``model`` (with ``sets``) to a closed-loop ``log``.
+
+    Parameters
+    ----------
+    log : RigLog
+        A multi-joint log with the controller it ran (``log.meta["controller"]``, as the
+        ``2dsfl`` profile finds it).
+    free : mapping or sequence
+        Parameter names, or name -> start value (``None``: the model's value, which
+        must then be > 0; ``sg_k`` starts at 1).
+    bounds : mapping, optional
+        name -> ``(lower, upper)``, both > 0; default start / 10 and 10 x start.
+    starts : int
+        Number of starting points (the first is the start values).
+    t_start, t_end : float, optional
+        The window of the log the residuals are taken over (s from its start); the
+        replay always starts at the log's first sample.
+    min_fit : float
+        Least NRMSE fit (%) every fitted signal must reach.
+    stride : int
+        Every ``stride``-th sample of the window enters the residuals.
+
+    Returns
+    -------
+    ReplayFit
+    """
+    from scipy.optimize import least_squares
+
+    from ..models.registry import load_model
+
+    sets = dict(sets or {})
+    free = dict(free) if isinstance(free, Mapping) else dict.fromkeys(free)
+    if not free:
+        raise ParameterError("fit: name at least one free parameter (--free NAME)")
+    if int(starts) < 1 or int(stride) < 1:
+        raise ParameterError("fit: starts and stride must be at least 1")
+    rp = _Replay(log, model, sets)
+    values = load_model(model, sets).values
+    names = list(free)
+    start = np.empty(len(names))
+    for i, name in enumerate(names):
+        head, _, k = name.rpartition("_")
+        is_gauge = head == "sg" and k.isdigit() and int(k) in rp.joints
+        if not is_gauge and name not in values:
+            raise ParameterError(
+                f"fit: {name!r} is not a parameter of {model!r} (nor a gauge scale sg_k)"
+            )
+        v = free[name]
+        if v is None:
+            v = 1.0 if is_gauge else values[name]
+        if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+            raise ParameterError(
+                f"fit: {name} starts at {v!r}; a free parameter needs a start value > 0 "
+                f"(--free {name}=VALUE)"
+            )
+        start[i] = float(v)
+    lo, hi = (
+        np.log(1.0 / BOUND_RATIO) * np.ones(len(names)),
+        np.log(BOUND_RATIO) * np.ones(len(names)),
+    )
+    for name, (a, b) in (bounds or {}).items():
+        if name not in free:
+            raise ParameterError(f"fit: bounds for {name!r}, which is not free")
+        if not (0 < a < b):
+            raise ParameterError(
+                f"fit: bounds of {name} must satisfy 0 < lower < upper, got {a}, {b}"
+            )
+        i = names.index(name)
+        lo[i], hi[i] = math.log(a / start[i]), math.log(b / start[i])
+        if not lo[i] < 0 < hi[i]:
+            raise ParameterError(
+                f"fit: the start value of {name} ({start[i]:g}) is outside its bounds"
+            )
+    i0, i1 = _window(log, t_start, t_end)
+    sig = rp.signals()
+    scale = {s: float(np.std(rp.y[s][i0:i1])) or 1.0 for s in sig}
+    pick = slice(i0, i1, int(stride))
+
+    def at(p: np.ndarray) -> dict[str, float]:
+        return {n: float(s * math.exp(x)) for n, s, x in zip(names, start, p, strict=True)}
+
+    def residuals(p: np.ndarray) -> np.ndarray:
+        try:
+            out = rp.run(at(p), i1)
+        except DesignError:
+            return np.full(len(sig) * len(range(i0, i1, int(stride))), 1e3)
+        return np.concatenate([(out[s][pick] - rp.y[s][pick]) / scale[s] for s in sig])
+
+    def fits(p: np.ndarray) -> dict[str, float]:
+        out = rp.run(at(p), i1)
+        return {s: round(nrmse_fit(rp.y[s][i0:i1], out[s][i0:i1]), 3) for s in sig}
+
+    r0 = residuals(np.zeros(len(names)))
+    best, nfev = None, 0
+    for p0 in _starts(start, lo, hi, int(starts), seed):
+        res = least_squares(
+            residuals, p0, bounds=(lo, hi), method="trf", diff_step=1e-3, max_nfev=60 * len(names)
+        )
+        nfev += res.nfev
+        if best is None or res.cost < best.cost:
+            best = res
+    p = best.x
+    J = best.jac
+    dof = max(J.shape[0] - J.shape[1], 1)
+    s2 = 2.0 * best.cost / dof
+    cov = np.linalg.pinv(J.T @ J) * s2
+    std = np.sqrt(np.clip(np.diag(cov), 0.0, None))  # of log(value): a relative error
+    d = np.where(std > 0, std, 1.0)
+    corr = cov / np.outer(d, d)
+    np.fill_diagonal(corr, 0.0)
+    cmax = float(np.max(np.abs(corr))) if len(names) > 1 else 0.0
+    out_free = {}
+    reasons = []
+    for i, name in enumerate(names):
+        v = float(start[i] * math.exp(p[i]))
+        out_free[name] = {
+            "value": v,
+            "start": float(start[i]),
+            "ratio": v / float(start[i]),
+            "relative_std": float(std[i]),
+            "lower": float(start[i] * math.exp(lo[i])),
+            "upper": float(start[i] * math.exp(hi[i])),
+        }
+        if min(p[i] - lo[i], hi[i] - p[i]) < 1e-3:
+            reasons.append(f"at_bound: {name} = {v:.4g} at its bound")
+        if std[i] > 0.5:
+            reasons.append(f"unidentifiable: {name} relative standard error {std[i]:.2g}")
+    if cmax > 0.99:
+        i, j = np.unravel_index(np.argmax(np.abs(corr)), corr.shape)
+        reasons.append(f"unidentifiable: {names[i]} and {names[j]} correlated {corr[i, j]:+.3f}")
+    after = fits(p)
+    low = {s: f for s, f in after.items() if f < min_fit}
+    if low:
+        reasons.insert(0, "fit_below_min: " + ", ".join(f"{s} {f:.1f} %" for s, f in low.items())
+                       + f" (< {min_fit:g} %)")  # fmt: skip
+    t = np.asarray(log.t, float) - float(log.t[0])
+    return ReplayFit(
+        model=model,
+        free=out_free,
+        fit_before=fits(np.zeros(len(names))),
+        fit_after=after,
+        cost_before=float(0.5 * r0 @ r0),
+        cost_after=float(best.cost),
+        window=(float(t[i0]), float(t[i1 - 1])),
+        starts=int(starts),
+        nfev=int(nfev),
+        correlation_max=cmax,
+        reasons=reasons,
+    )
