@@ -151,3 +151,15 @@ def test_parse_free():
     assert parse_free(["EI_1", "sg_2=1.2"]) == {"EI_1": None, "sg_2": 1.2}
     with pytest.raises(ParameterError, match="not a number"):
         parse_free(["EI_1=x"])
+
+
+def test_parameters_that_enter_only_as_a_product_are_unidentifiable(first_12s):
+    """The output torque is kt_1 Kg_1 i_1: the two cannot be told apart (a singular
+    Jacobian), whatever the fit achieves."""
+    r = fit_replay(first_12s, "arm", SETS, ["kt_1", "Kg_1"], starts=1, min_fit=0.0)
+    assert not r.ok
+    assert r.reasons == [
+        "unidentifiable: kt_1, Kg_1 change together without changing the fit (singular Jacobian)"
+    ]
+    assert r.free["kt_1"]["ratio"] == pytest.approx(r.free["Kg_1"]["ratio"], rel=1e-3)
+    assert np.isinf(r.free["kt_1"]["relative_std"])

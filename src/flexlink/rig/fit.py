@@ -211,6 +211,22 @@ def _starts(
     return out
 
 
+def _uncertainty(J: np.ndarray, cost: float) -> tuple[np.ndarray, np.ndarray, Any]:
+    """Standard errors (of ``log(value)``), correlations and, when the Jacobian is
+    singular, the direction the parameters can move in together (else ``None``)."""
+    _, S, Vt = np.linalg.svd(J, full_matrices=False)
+    dof = max(J.shape[0] - J.shape[1], 1)
+    s2 = 2.0 * cost / dof
+    n = J.shape[1]
+    if S[-1] <= 1e-8 * S[0]:
+        return np.full(n, np.inf), np.zeros((n, n)), Vt[-1]
+    cov = (Vt.T / S**2) @ Vt * s2
+    std = np.sqrt(np.diag(cov))
+    corr = cov / np.outer(std, std)
+    np.fill_diagonal(corr, 0.0)
+    return std, corr, None
+
+
 def fit_replay(
     log: Any,
     model: str = "arm",
@@ -327,17 +343,14 @@ def fit_replay(
         if best is None or res.cost < best.cost:
             best = res
     p = best.x
-    J = best.jac
-    dof = max(J.shape[0] - J.shape[1], 1)
-    s2 = 2.0 * best.cost / dof
-    cov = np.linalg.pinv(J.T @ J) * s2
-    std = np.sqrt(np.clip(np.diag(cov), 0.0, None))  # of log(value): a relative error
-    d = np.where(std > 0, std, 1.0)
-    corr = cov / np.outer(d, d)
-    np.fill_diagonal(corr, 0.0)
+    std, corr, null = _uncertainty(best.jac, best.cost)
     cmax = float(np.max(np.abs(corr))) if len(names) > 1 else 0.0
     out_free = {}
     reasons = []
+    if null is not None:
+        together = [n for n, v in zip(names, null, strict=True) if abs(v) > 0.2]
+        reasons.append(f"unidentifiable: {', '.join(together)} change together without "
+                       "changing the fit (singular Jacobian)")  # fmt: skip
     for i, name in enumerate(names):
         v = float(start[i] * math.exp(p[i]))
         out_free[name] = {
@@ -350,9 +363,9 @@ def fit_replay(
         }
         if min(p[i] - lo[i], hi[i] - p[i]) < 1e-3:
             reasons.append(f"at_bound: {name} = {v:.4g} at its bound")
-        if std[i] > 0.5:
+        if null is None and std[i] > 0.5:
             reasons.append(f"unidentifiable: {name} relative standard error {std[i]:.2g}")
-    if cmax > 0.99:
+    if null is None and cmax > 0.99:
         i, j = np.unravel_index(np.argmax(np.abs(corr)), corr.shape)
         reasons.append(f"unidentifiable: {names[i]} and {names[j]} correlated {corr[i, j]:+.3f}")
     after = fits(p)
