@@ -14,8 +14,9 @@ does, and chosen parameters are adjusted by least squares until the replayed
 Free parameters are the model's own (``EI_1``, ``zeta_2``, ``kt_1``, ...) and, per link,
 ``sg_k``: a scale of the strain-gauge angle (the logged ``alpha_k`` is ``sg_k`` times the
 model's, in the feedback and in the comparison). The problem is not convex: it is solved
-from the start values and from ``starts - 1`` more points drawn (seeded) log-uniformly in
-the bounds, and the best is kept. Each start is one ``scipy.optimize.least_squares``
+from the start values and from ``starts - 1`` more points drawn (seeded) log-uniformly
+within a factor 2 of them (inside the bounds, redrawn while their closed loop is
+unstable), and the best is kept. Each start is one ``scipy.optimize.least_squares``
 (trust region reflective, finite-difference Jacobian).
 
 A fit is *rejected* (``ok`` false, with named ``reasons``) when it does not describe the
@@ -200,14 +201,27 @@ def _window(log: Any, t_start: float | None, t_end: float | None) -> tuple[int, 
     return i0, i1
 
 
+#: extra starting points are drawn within this factor of the start values (and inside
+#: the bounds), redrawn while the closed loop they give is unstable
+START_SPREAD = 2.0
+
+
 def _starts(
-    start: np.ndarray, lo: np.ndarray, hi: np.ndarray, n: int, seed: int
+    lo: np.ndarray, hi: np.ndarray, n: int, seed: int, stable: Any, tries: int = 20
 ) -> list[np.ndarray]:
-    """The start values and ``n - 1`` log-uniform draws in the bounds (log coordinates)."""
+    """The start values and ``n - 1`` log-uniform draws (log coordinates) within
+    ``START_SPREAD`` of them and inside the bounds, each giving a stable closed loop (a
+    draw that gives none after ``tries`` is left out)."""
     rng = np.random.default_rng(seed)
-    out = [np.zeros_like(start)]
+    w = math.log(START_SPREAD)
+    a, b = np.maximum(lo, -w), np.minimum(hi, w)
+    out = [np.zeros(len(lo))]
     for _ in range(n - 1):
-        out.append(rng.uniform(lo, hi))
+        for _ in range(tries):
+            p = rng.uniform(a, b)
+            if stable(p):
+                out.append(p)
+                break
     return out
 
 
@@ -333,9 +347,17 @@ def fit_replay(
         out = rp.run(at(p), i1)
         return {s: round(nrmse_fit(rp.y[s][i0:i1], out[s][i0:i1]), 3) for s in sig}
 
+    def stable(p: np.ndarray) -> bool:
+        try:
+            rp.run(at(p), i1)
+        except DesignError:
+            return False
+        return True
+
     r0 = residuals(np.zeros(len(names)))
     best, nfev = None, 0
-    for p0 in _starts(start, lo, hi, int(starts), seed):
+    tried = _starts(lo, hi, int(starts), seed, stable)
+    for p0 in tried:
         res = least_squares(
             residuals, p0, bounds=(lo, hi), method="trf", diff_step=1e-3, max_nfev=60 * len(names)
         )
@@ -382,7 +404,7 @@ def fit_replay(
         cost_before=float(0.5 * r0 @ r0),
         cost_after=float(best.cost),
         window=(float(t[i0]), float(t[i1 - 1])),
-        starts=int(starts),
+        starts=len(tried),
         nfev=int(nfev),
         correlation_max=cmax,
         reasons=reasons,
