@@ -163,3 +163,26 @@ def test_parameters_that_enter_only_as_a_product_are_unidentifiable(first_12s):
     ]
     assert r.free["kt_1"]["ratio"] == pytest.approx(r.free["Kg_1"]["ratio"], rel=1e-3)
     assert np.isinf(r.free["kt_1"]["relative_std"])
+
+
+def test_alpha_filter_reproduces_the_documented_filtered_fits(lab):
+    """The logged deflections lag the model's by the file's own low-pass (wcfa = 12.57
+    rad/s, zetaf = 0.9): passing the model's alpha_k through it gave 66.3 % and 39.0 %
+    (docs/rig.md, measured by another script); the fit's filter gives the same before
+    any fitting, and fitting EI_2 then raises alpha_2 while the angles stay."""
+    r = fit_replay(lab, "arm", SETS, ["EI_2"], starts=1, alpha_filter=(12.57, 0.9))
+    assert r.fit_before["alpha_1"] == pytest.approx(66.3, abs=0.05)
+    assert r.fit_before["alpha_2"] == pytest.approx(39.0, abs=0.05)
+    assert r.ok, r.reasons
+    assert r.fit_after["alpha_2"] > r.fit_before["alpha_2"] + 15.0
+    for s in ("theta_1", "theta_2"):
+        assert r.fit_after[s] > r.fit_before[s] - 1.0
+    assert r.to_dict()["alpha_filter"] == [12.57, 0.9]
+
+
+def test_alpha_filter_option_is_checked(capsys):
+    argv = ["fit", str(LAB), "arm", "--profile", "2dsfl", "--free", "EI_2"]
+    assert main([*argv, "--alpha-filter", "12.57"]) == 2
+    assert "write WC:ZETA" in capsys.readouterr().err
+    assert main([*argv, "--alpha-filter=-1:0.9"]) == 2
+    assert "wc > 0 and zeta > 0" in capsys.readouterr().err

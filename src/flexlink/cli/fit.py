@@ -24,6 +24,22 @@ def _bound(text: str) -> tuple[str, tuple[float, float]]:
         raise ParameterError(f"--bound {text!r}: write NAME=LOWER:UPPER, e.g. EI_1=1:5") from exc
 
 
+def _filter(text: str | None) -> tuple[float, float] | None:
+    from ..errors import ParameterError
+
+    if text is None:
+        return None
+    wc, colon, zeta = text.partition(":")
+    try:
+        if not colon:
+            raise ValueError
+        return float(wc), float(zeta)
+    except ValueError as exc:
+        raise ParameterError(
+            f"--alpha-filter {text!r}: write WC:ZETA (rad/s), e.g. 12.57:0.9"
+        ) from exc
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "fit",
@@ -48,6 +64,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--t-end", type=float, metavar="S", help="residuals up to this time (s)")
     p.add_argument("--min-fit", type=float, default=50.0, metavar="PCT",
                    help="least NRMSE fit of every fitted signal (default 50 %%)")  # fmt: skip
+    p.add_argument("--alpha-filter", metavar="WC:ZETA",
+                   help="the logged deflections are low-pass filtered: compare the model's "
+                   "through wc^2/(s^2 + 2 zeta wc s + wc^2) (rad/s; not in the loop)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run)
 
@@ -61,7 +80,8 @@ def run(args: argparse.Namespace) -> int:
     log = log_from_args(args)
     r = fit_replay(log, args.model, parse_assignments(args.set), free, bounds=bounds,
                    starts=args.starts, seed=args.seed, t_start=args.t_start,
-                   t_end=args.t_end, min_fit=args.min_fit)  # fmt: skip
+                   t_end=args.t_end, min_fit=args.min_fit,
+                   alpha_filter=_filter(args.alpha_filter))  # fmt: skip
     rc = 0 if r.ok else 3
     if args.json:
         print_json(r.to_dict())

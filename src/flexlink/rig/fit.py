@@ -63,6 +63,7 @@ class ReplayFit:
     nfev: int
     correlation_max: float
     reasons: list[str] = field(default_factory=list)
+    alpha_filter: tuple[float, float] | None = None
 
     @property
     def ok(self) -> bool:
@@ -87,6 +88,7 @@ class ReplayFit:
             "starts": self.starts,
             "nfev": self.nfev,
             "correlation_max": self.correlation_max,
+            "alpha_filter": None if self.alpha_filter is None else list(self.alpha_filter),
         }
 
 
@@ -119,7 +121,9 @@ def parse_free(items: Sequence[str]) -> dict[str, float | None]:
 class _Replay:
     """The log's recorded controller closed around the model for parameter values."""
 
-    def __init__(self, log: Any, model: str, sets: Mapping[str, Any]):
+    def __init__(
+        self, log: Any, model: str, sets: Mapping[str, Any], alpha_filter: Any = None
+    ) -> None:
         if not getattr(log, "multi_joint", False):
             raise DataError(f"{log.source}: fit needs a multi-joint log (theta_1, alpha_1, ...)")
         ctl = (log.meta or {}).get("controller") or {}
@@ -146,6 +150,7 @@ class _Replay:
                     raise DataError(f"{log.source}: no {c}_{k} column")
                 self.y[f"{c}_{k}"] = np.asarray(col, float)
         self.R = np.column_stack([self.y[f"reference_{k}"] for k in self.joints])
+        self.filt = None if alpha_filter is None else _low_pass(*alpha_filter, log.dt)
 
     def signals(self) -> list[str]:
         return [f"{c}_{k}" for k in self.joints for c in ("theta", "alpha")]
@@ -183,13 +188,32 @@ class _Replay:
         W = (self.R[: n - 1] @ H.T) @ Bd.T
         with np.errstate(over="ignore", invalid="ignore"):  # an unstable trial: refused below
             X = propagate(Ad - Bd @ G, W, x0)
-        if not np.all(np.isfinite(X)):
+        if not (np.all(np.isfinite(X)) and np.max(np.abs(X)) < 1e6):
             raise DesignError("the replay diverged (the closed loop is unstable)")
-        return {
+        out = {
             f"{c}_{k}": X @ rows[k][i]
             for k in self.joints
             for i, c in enumerate(("theta", "alpha"))
         }
+        if self.filt is not None:  # the logged alpha is low-pass filtered (comparison only)
+            from scipy.signal import lfilter, lfiltic
+
+            b, a = self.filt
+            for k in self.joints:
+                y = out[f"alpha_{k}"]
+                zi = lfiltic(b, a, [y[0]] * 2, [y[0]] * 2)
+                out[f"alpha_{k}"] = lfilter(b, a, y, zi=zi)[0]
+        return out
+
+
+def _low_pass(wc: float, zeta: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``wc^2 / (s^2 + 2 zeta wc s + wc^2)`` ZOH-discretised at ``dt`` (``(b, a)``)."""
+    from scipy.signal import cont2discrete
+
+    if not (math.isfinite(wc) and math.isfinite(zeta) and wc > 0 and zeta > 0):
+        raise ParameterError(f"fit: the alpha filter needs wc > 0 and zeta > 0, got {wc}, {zeta}")
+    b, a, _ = cont2discrete(([wc**2], [1.0, 2 * zeta * wc, wc**2]), dt, method="zoh")
+    return np.ravel(b), np.ravel(a)
 
 
 def _window(log: Any, t_start: float | None, t_end: float | None) -> tuple[int, int]:
@@ -254,6 +278,7 @@ def fit_replay(
     t_end: float | None = None,
     min_fit: float = 50.0,
     stride: int = 5,
+    alpha_filter: tuple[float, float] | None = None,
 ) -> ReplayFit:
     """Fit the ``free`` parameters of ``model`` (with ``sets``) to a closed-loop ``log``.
 
@@ -276,6 +301,10 @@ def fit_replay(
         Least NRMSE fit (%) every fitted signal must reach.
     stride : int
         Every ``stride``-th sample of the window enters the residuals.
+    alpha_filter : (wc, zeta), optional
+        The logged deflections are the model's through ``wc^2/(s^2 + 2 zeta wc s +
+        wc^2)`` (rad/s; a sensor or logging filter): applied to the model's ``alpha_k``
+        before the comparison, not in the replayed loop.
 
     Returns
     -------
@@ -291,7 +320,7 @@ def fit_replay(
         raise ParameterError("fit: name at least one free parameter (--free NAME)")
     if int(starts) < 1 or int(stride) < 1:
         raise ParameterError("fit: starts and stride must be at least 1")
-    rp = _Replay(log, model, sets)
+    rp = _Replay(log, model, sets, alpha_filter)
     values = load_model(model, sets).values
     names = list(free)
     start = np.empty(len(names))
@@ -359,7 +388,14 @@ def fit_replay(
     tried = _starts(lo, hi, int(starts), seed, stable)
     for p0 in tried:
         res = least_squares(
-            residuals, p0, bounds=(lo, hi), method="trf", diff_step=1e-3, max_nfev=60 * len(names)
+            residuals,
+            p0,
+            bounds=(lo, hi),
+            method="trf",
+            diff_step=1e-3,
+            ftol=1e-6,
+            xtol=1e-6,
+            max_nfev=30 + 10 * len(names),
         )
         nfev += res.nfev
         if best is None or res.cost < best.cost:
@@ -408,4 +444,5 @@ def fit_replay(
         nfev=int(nfev),
         correlation_max=cmax,
         reasons=reasons,
+        alpha_filter=None if alpha_filter is None else tuple(map(float, alpha_filter)),
     )
