@@ -51,7 +51,7 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="flexlink",
-        description="Model, simulate and control single-link flexible manipulators.",
+        description="Model, simulate and control flexible-link manipulators: single links and multi-link arms.",
     )
     parser.add_argument("--version", action="version", version=f"flexlink {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
