@@ -309,11 +309,21 @@ def fit_replay(
     Returns
     -------
     ReplayFit
+
+    Examples
+    --------
+    The shipped 2DSFL run (102 s), link 2's stiffness, with the file's deflection filter:
+
+    >>> import os
+    >>> from flexlink.rig.io import load_log
+    >>> from flexlink.rig.reference import reference_dir
+    >>> lab = os.path.join(reference_dir(), "2dsfl", "lqr_full_10deg.mat")
+    >>> log = load_log(lab, profile="2dsfl")
+    >>> r = fit_replay(log, "arm", {"params": "2dsfl", "N": 2}, ["EI_2"], starts=1,
+    ...                alpha_filter=(12.57, 0.9))
+    >>> r.ok, round(r.free["EI_2"]["ratio"], 2), r.fit_after["alpha_2"] > r.fit_before["alpha_2"]
+    (True, 0.5, True)
     """
-    from scipy.optimize import least_squares
-
-    from ..models.registry import load_model
-
     sets = dict(sets or {})
     free = dict(free) if isinstance(free, Mapping) else dict.fromkeys(free)
     if not free:
@@ -321,42 +331,9 @@ def fit_replay(
     if int(starts) < 1 or int(stride) < 1:
         raise ParameterError("fit: starts and stride must be at least 1")
     rp = _Replay(log, model, sets, alpha_filter)
-    values = load_model(model, sets).values
     names = list(free)
-    start = np.empty(len(names))
-    for i, name in enumerate(names):
-        head, _, k = name.rpartition("_")
-        is_gauge = head == "sg" and k.isdigit() and int(k) in rp.joints
-        if not is_gauge and name not in values:
-            raise ParameterError(
-                f"fit: {name!r} is not a parameter of {model!r} (nor a gauge scale sg_k)"
-            )
-        v = free[name]
-        if v is None:
-            v = 1.0 if is_gauge else values[name]
-        if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-            raise ParameterError(
-                f"fit: {name} starts at {v!r}; a free parameter needs a start value > 0 "
-                f"(--free {name}=VALUE)"
-            )
-        start[i] = float(v)
-    lo, hi = (
-        np.log(1.0 / BOUND_RATIO) * np.ones(len(names)),
-        np.log(BOUND_RATIO) * np.ones(len(names)),
-    )
-    for name, (a, b) in (bounds or {}).items():
-        if name not in free:
-            raise ParameterError(f"fit: bounds for {name!r}, which is not free")
-        if not (0 < a < b):
-            raise ParameterError(
-                f"fit: bounds of {name} must satisfy 0 < lower < upper, got {a}, {b}"
-            )
-        i = names.index(name)
-        lo[i], hi[i] = math.log(a / start[i]), math.log(b / start[i])
-        if not lo[i] < 0 < hi[i]:
-            raise ParameterError(
-                f"fit: the start value of {name} ({start[i]:g}) is outside its bounds"
-            )
+    start = _start_values(rp, free)
+    lo, hi = _log_bounds(names, start, bounds or {})
     i0, i1 = _window(log, t_start, t_end)
     sig = rp.signals()
     scale = {s: float(np.std(rp.y[s][i0:i1])) or 1.0 for s in sig}
@@ -368,7 +345,7 @@ def fit_replay(
     def residuals(p: np.ndarray) -> np.ndarray:
         try:
             out = rp.run(at(p), i1)
-        except DesignError:
+        except DesignError:  # an unstable loop: a plateau the solver stays away from
             return np.full(len(sig) * len(range(i0, i1, int(stride))), 1e3)
         return np.concatenate([(out[s][pick] - rp.y[s][pick]) / scale[s] for s in sig])
 
@@ -384,53 +361,21 @@ def fit_replay(
         return True
 
     r0 = residuals(np.zeros(len(names)))
-    best, nfev = None, 0
     tried = _starts(lo, hi, int(starts), seed, stable)
-    for p0 in tried:
-        res = least_squares(
-            residuals,
-            p0,
-            bounds=(lo, hi),
-            method="trf",
-            diff_step=1e-3,
-            ftol=1e-6,
-            xtol=1e-6,
-            max_nfev=30 + 10 * len(names),
-        )
-        nfev += res.nfev
-        if best is None or res.cost < best.cost:
-            best = res
-    p = best.x
+    best, nfev = _best_of(residuals, tried, lo, hi)
     std, corr, null = _uncertainty(best.jac, best.cost)
-    cmax = float(np.max(np.abs(corr))) if len(names) > 1 else 0.0
-    out_free = {}
-    reasons = []
-    if null is not None:
-        together = [n for n, v in zip(names, null, strict=True) if abs(v) > 0.2]
-        reasons.append(f"unidentifiable: {', '.join(together)} change together without "
-                       "changing the fit (singular Jacobian)")  # fmt: skip
-    for i, name in enumerate(names):
-        v = float(start[i] * math.exp(p[i]))
-        out_free[name] = {
-            "value": v,
+    after = fits(best.x)
+    out_free = {
+        name: {
+            "value": float(start[i] * math.exp(best.x[i])),
             "start": float(start[i]),
-            "ratio": v / float(start[i]),
+            "ratio": float(math.exp(best.x[i])),
             "relative_std": float(std[i]),
             "lower": float(start[i] * math.exp(lo[i])),
             "upper": float(start[i] * math.exp(hi[i])),
         }
-        if min(p[i] - lo[i], hi[i] - p[i]) < 1e-3:
-            reasons.append(f"at_bound: {name} = {v:.4g} at its bound")
-        if null is None and std[i] > 0.5:
-            reasons.append(f"unidentifiable: {name} relative standard error {std[i]:.2g}")
-    if null is None and cmax > 0.99:
-        i, j = np.unravel_index(np.argmax(np.abs(corr)), corr.shape)
-        reasons.append(f"unidentifiable: {names[i]} and {names[j]} correlated {corr[i, j]:+.3f}")
-    after = fits(p)
-    low = {s: f for s, f in after.items() if f < min_fit}
-    if low:
-        reasons.insert(0, "fit_below_min: " + ", ".join(f"{s} {f:.1f} %" for s, f in low.items())
-                       + f" (< {min_fit:g} %)")  # fmt: skip
+        for i, name in enumerate(names)
+    }
     t = np.asarray(log.t, float) - float(log.t[0])
     return ReplayFit(
         model=model,
@@ -442,7 +387,101 @@ def fit_replay(
         window=(float(t[i0]), float(t[i1 - 1])),
         starts=len(tried),
         nfev=int(nfev),
-        correlation_max=cmax,
-        reasons=reasons,
+        correlation_max=float(np.max(np.abs(corr))) if len(names) > 1 else 0.0,
+        reasons=_reasons(out_free, best.x, lo, hi, std, corr, null, after, min_fit),
         alpha_filter=None if alpha_filter is None else tuple(map(float, alpha_filter)),
     )
+
+
+def _start_values(rp: _Replay, free: Mapping[str, float | None]) -> np.ndarray:
+    """The start value of each free parameter (the model's, 1 for a gauge scale, or the
+    one given), checked: a known name and a value > 0."""
+    from ..models.registry import load_model
+
+    values = load_model(rp.model, rp.sets).values
+    start = np.empty(len(free))
+    for i, (name, v) in enumerate(free.items()):
+        head, _, k = name.rpartition("_")
+        is_gauge = head == "sg" and k.isdigit() and int(k) in rp.joints
+        if not is_gauge and name not in values:
+            raise ParameterError(
+                f"fit: {name!r} is not a parameter of {rp.model!r} (nor a gauge scale sg_k)"
+            )
+        if v is None:
+            v = 1.0 if is_gauge else values[name]
+        if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+            raise ParameterError(
+                f"fit: {name} starts at {v!r}; a free parameter needs a start value > 0 "
+                f"(--free {name}=VALUE)"
+            )
+        start[i] = float(v)
+    return start
+
+
+def _log_bounds(
+    names: list[str], start: np.ndarray, bounds: Mapping[str, tuple[float, float]]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of ``log(value/start)``: ``BOUND_RATIO`` both ways unless ``bounds`` says."""
+    lo = np.full(len(names), -math.log(BOUND_RATIO))
+    hi = np.full(len(names), math.log(BOUND_RATIO))
+    for name, (a, b) in bounds.items():
+        if name not in names:
+            raise ParameterError(f"fit: bounds for {name!r}, which is not free")
+        if not (0 < a < b):
+            raise ParameterError(
+                f"fit: bounds of {name} must satisfy 0 < lower < upper, got {a}, {b}"
+            )
+        i = names.index(name)
+        lo[i], hi[i] = math.log(a / start[i]), math.log(b / start[i])
+        if not lo[i] < 0 < hi[i]:
+            raise ParameterError(
+                f"fit: the start value of {name} ({start[i]:g}) is outside its bounds"
+            )
+    return lo, hi
+
+
+def _best_of(residuals: Any, starts: list[np.ndarray], lo: np.ndarray, hi: np.ndarray) -> tuple:
+    """The best ``least_squares`` solution over the starting points, and the evaluations."""
+    from scipy.optimize import least_squares
+
+    best, nfev = None, 0
+    for p0 in starts:
+        res = least_squares(residuals, p0, bounds=(lo, hi), method="trf", diff_step=1e-3,
+                            ftol=1e-6, xtol=1e-6, max_nfev=30 + 10 * len(p0))  # fmt: skip
+        nfev += res.nfev
+        if best is None or res.cost < best.cost:
+            best = res
+    return best, nfev
+
+
+def _reasons(
+    free: Mapping[str, Mapping[str, float]],
+    p: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    std: np.ndarray,
+    corr: np.ndarray,
+    null: Any,
+    after: Mapping[str, float],
+    min_fit: float,
+) -> list[str]:
+    """Why the fit is refused (module docstring); empty when it is not."""
+    names = list(free)
+    out = []
+    low = {s: f for s, f in after.items() if f < min_fit}
+    if low:
+        out.append("fit_below_min: " + ", ".join(f"{s} {f:.1f} %" for s, f in low.items())
+                   + f" (< {min_fit:g} %)")  # fmt: skip
+    if null is not None:
+        together = [n for n, v in zip(names, null, strict=True) if abs(v) > 0.2]
+        out.append(f"unidentifiable: {', '.join(together)} change together without "
+                   "changing the fit (singular Jacobian)")  # fmt: skip
+    for i, name in enumerate(names):
+        if min(p[i] - lo[i], hi[i] - p[i]) < 1e-3:
+            out.append(f"at_bound: {name} = {free[name]['value']:.4g} at its bound")
+        if null is None and std[i] > 0.5:
+            out.append(f"unidentifiable: {name} relative standard error {std[i]:.2g}")
+    if null is None and len(names) > 1 and np.max(np.abs(corr)) > 0.99:
+        i, j = np.unravel_index(np.argmax(np.abs(corr)), corr.shape)
+        out.append(f"unidentifiable: {names[i]} and {names[j]} correlated {corr[i, j]:+.3f}")
+    return out
