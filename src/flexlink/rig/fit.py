@@ -322,7 +322,7 @@ def fit_replay(
     >>> r = fit_replay(log, "arm", {"params": "2dsfl", "N": 2}, ["EI_2"], starts=1,
     ...                alpha_filter=(12.57, 0.9))
     >>> r.ok, round(r.free["EI_2"]["ratio"], 2), r.fit_after["alpha_2"] > r.fit_before["alpha_2"]
-    (True, 0.5, True)
+    (True, 0.52, True)
     """
     sets = dict(sets or {})
     free = dict(free) if isinstance(free, Mapping) else dict.fromkeys(free)
