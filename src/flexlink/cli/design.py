@@ -267,7 +267,9 @@ def _run_arm(args: argparse.Namespace) -> int:
                   "spillover into the truncated FE modes")  # fmt: skip
     else:
         wc = "" if d["omega_c"] is None else f" (omega_c {d['omega_c']:.4g} rad/s)"
-        print(f"Kp {d['Kp']}, Kd {d['Kd']}{wc}")
+        kp = ", ".join(f"{v:.4g}" for v in d["Kp"])
+        kd = ", ".join(f"{v:.4g}" for v in d["Kd"])
+        print(f"Kp [{kp}] N m/rad, Kd [{kd}] N m s/rad{wc}")
         if not full["stable"]:
             re, im = full["worst_pole_s"]
             print(f"UNSTABLE on the full linearisation (max |z| {full['max_abs_z']:.6g}, "
