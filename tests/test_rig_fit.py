@@ -186,3 +186,46 @@ def test_alpha_filter_option_is_checked(capsys):
     assert "write WC:ZETA" in capsys.readouterr().err
     assert main([*argv, "--alpha-filter=-1:0.9"]) == 2
     assert "wc > 0 and zeta > 0" in capsys.readouterr().err
+
+
+def test_filter_in_the_loop_tends_to_the_plain_replay(first_12s):
+    """With the filter in the loop (the controller reads the filtered deflections) the
+    replay differs from the plain one by the filter's delay 2 zeta / wc: the difference
+    falls in proportion to 1/wc (to 5 %) and is below 1e-3 of the peak at 20,000 rad/s."""
+    n = len(first_12s.t)
+    plain = _Replay(first_12s, "arm", SETS).run({}, n)
+
+    def diff(wc):
+        f = _Replay(first_12s, "arm", SETS, (wc, 0.9), True).run({}, n)
+        return {s: np.abs(f[s] - plain[s]).max() / np.abs(plain[s]).max() for s in plain}
+
+    d5, d20 = diff(5000.0), diff(20000.0)
+    for s in plain:
+        assert d20[s] < 1e-3
+        assert d5[s] / d20[s] == pytest.approx(4.0, rel=0.05)
+
+
+def test_filter_in_the_loop_fits_the_lab_log_better(lab, capsys):
+    """On the lab's log, link stiffnesses with the filter in the loop fit theta_1 and
+    both deflections better than with the filter on the comparison only (theta_2 within
+    a point: 88.0 against 88.4 % when measured)."""
+    kw = {"starts": 1, "alpha_filter": (12.57, 0.9)}
+    outside = fit_replay(lab, "arm", SETS, ["EI_1", "EI_2"], **kw)
+    inside = fit_replay(lab, "arm", SETS, ["EI_1", "EI_2"], alpha_filter_in_loop=True, **kw)
+    assert outside.ok and inside.ok
+    for s in ("theta_1", "alpha_1", "alpha_2"):
+        assert inside.fit_after[s] > outside.fit_after[s] + 1.0
+    assert inside.fit_after["theta_2"] > outside.fit_after["theta_2"] - 1.0
+    assert inside.to_dict()["alpha_filter_in_loop"] is True
+    argv = [
+        "fit",
+        str(LAB),
+        "arm",
+        "--profile",
+        "2dsfl",
+        "--free",
+        "EI_2",
+        "--alpha-filter-in-loop",
+    ]
+    assert main(argv) == 2
+    assert "needs the filter" in capsys.readouterr().err

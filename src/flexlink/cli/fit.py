@@ -67,6 +67,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--alpha-filter", metavar="WC:ZETA",
                    help="the logged deflections are low-pass filtered: compare the model's "
                    "through wc^2/(s^2 + 2 zeta wc s + wc^2) (rad/s; not in the loop)")  # fmt: skip
+    p.add_argument("--alpha-filter-in-loop", action="store_true",
+                   help="the controller read the filtered deflections too: the filter is "
+                   "part of the replayed loop (with --alpha-filter)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run)
 
@@ -81,7 +84,8 @@ def run(args: argparse.Namespace) -> int:
     r = fit_replay(log, args.model, parse_assignments(args.set), free, bounds=bounds,
                    starts=args.starts, seed=args.seed, t_start=args.t_start,
                    t_end=args.t_end, min_fit=args.min_fit,
-                   alpha_filter=_filter(args.alpha_filter))  # fmt: skip
+                   alpha_filter=_filter(args.alpha_filter),
+                   alpha_filter_in_loop=args.alpha_filter_in_loop)  # fmt: skip
     rc = 0 if r.ok else 3
     if args.json:
         print_json(r.to_dict())

@@ -64,6 +64,7 @@ class ReplayFit:
     correlation_max: float
     reasons: list[str] = field(default_factory=list)
     alpha_filter: tuple[float, float] | None = None
+    alpha_filter_in_loop: bool = False
 
     @property
     def ok(self) -> bool:
@@ -89,6 +90,7 @@ class ReplayFit:
             "nfev": self.nfev,
             "correlation_max": self.correlation_max,
             "alpha_filter": None if self.alpha_filter is None else list(self.alpha_filter),
+            "alpha_filter_in_loop": self.alpha_filter_in_loop,
         }
 
 
@@ -122,7 +124,12 @@ class _Replay:
     """The log's recorded controller closed around the model for parameter values."""
 
     def __init__(
-        self, log: Any, model: str, sets: Mapping[str, Any], alpha_filter: Any = None
+        self,
+        log: Any,
+        model: str,
+        sets: Mapping[str, Any],
+        alpha_filter: Any = None,
+        in_loop: bool = False,
     ) -> None:
         if not getattr(log, "multi_joint", False):
             raise DataError(f"{log.source}: fit needs a multi-joint log (theta_1, alpha_1, ...)")
@@ -150,7 +157,10 @@ class _Replay:
                     raise DataError(f"{log.source}: no {c}_{k} column")
                 self.y[f"{c}_{k}"] = np.asarray(col, float)
         self.R = np.column_stack([self.y[f"reference_{k}"] for k in self.joints])
+        if in_loop and alpha_filter is None:
+            raise ParameterError("fit: the alpha filter in the loop needs the filter (wc, zeta)")
         self.filt = None if alpha_filter is None else _low_pass(*alpha_filter, log.dt)
+        self.in_loop = tuple(map(float, alpha_filter)) if in_loop else None
 
     def signals(self) -> list[str]:
         return [f"{c}_{k}" for k in self.joints for c in ("theta", "alpha")]
@@ -174,17 +184,11 @@ class _Replay:
             raise DesignError(
                 f"model {self.model!r} has {B.shape[1]} inputs for a {len(self.joints)}-joint log"
             )
-        G = np.zeros((len(self.joints), A.shape[0]))
-        H = np.zeros((len(self.joints), len(self.joints)))
-        rows = {}
-        for j, k in enumerate(self.joints):
-            Cy = _out_rows(lin, [f"theta_{k}", f"alpha_{k}"]).copy()
-            Cy[1] *= gauge[k]  # the logged (and fed back) alpha is the gauge's
-            rows[k] = Cy
-            G[j] = self.K[k] @ np.vstack([Cy, Cy @ A])
-            H[j, j] = self.K[k][0]
-        Ad, Bd = _zoh(A, B, self.log.dt)
         x0, _ = initial_state(lin, self.log)
+        A, B, M, rows, x0 = self._loop(lin, A, B, gauge, x0)
+        G = np.vstack([self.K[k] @ M[k] for k in self.joints])
+        H = np.diag([self.K[k][0] for k in self.joints])
+        Ad, Bd = _zoh(A, B, self.log.dt)
         W = (self.R[: n - 1] @ H.T) @ Bd.T
         with np.errstate(over="ignore", invalid="ignore"):  # an unstable trial: refused below
             X = propagate(Ad - Bd @ G, W, x0)
@@ -195,7 +199,7 @@ class _Replay:
             for k in self.joints
             for i, c in enumerate(("theta", "alpha"))
         }
-        if self.filt is not None:  # the logged alpha is low-pass filtered (comparison only)
+        if self.filt is not None and self.in_loop is None:  # the logged alpha is filtered
             from scipy.signal import lfilter, lfiltic
 
             b, a = self.filt
@@ -204,6 +208,37 @@ class _Replay:
                 zi = lfiltic(b, a, [y[0]] * 2, [y[0]] * 2)
                 out[f"alpha_{k}"] = lfilter(b, a, y, zi=zi)[0]
         return out
+
+    def _loop(self, lin: Any, A: np.ndarray, B: np.ndarray, gauge: Mapping[int, float],
+              x0: np.ndarray) -> tuple:  # fmt: skip
+        """``(A, B, M, rows, x0)`` of the loop: ``M[k]`` the controller's reading ``[theta_k,
+        alpha_k, theta_k', alpha_k']`` of the state, ``rows[k]`` the logged ``theta_k``,
+        ``alpha_k``. With the filter in the loop the state is the arm's and, per link, the
+        filter's ``[a_f, a_f']`` (``a_f'' = wc^2 (sg_k alpha_k - a_f) - 2 zeta wc a_f'``),
+        which the controller and the log both read."""
+        n, m = A.shape[0], len(self.joints)
+        C = {k: _out_rows(lin, [f"theta_{k}", f"alpha_{k}"]).copy() for k in self.joints}
+        for k in self.joints:
+            C[k][1] *= gauge[k]  # the logged (and fed back) alpha is the gauge's
+        if self.in_loop is None:
+            M = {k: np.vstack([C[k], C[k] @ A]) for k in self.joints}
+            return A, B, M, C, x0
+        wc, zeta = self.in_loop
+        N = n + 2 * m
+        Aa, Ba = np.zeros((N, N)), np.zeros((N, B.shape[1]))
+        Aa[:n, :n], Ba[:n] = A, B
+        M, rows, xa = {}, {}, np.r_[x0, np.zeros(2 * m)]
+        for j, k in enumerate(self.joints):
+            i = n + 2 * j
+            Aa[i, i + 1] = 1.0
+            Aa[i + 1, :n] = wc**2 * C[k][1]
+            Aa[i + 1, i], Aa[i + 1, i + 1] = -(wc**2), -2.0 * zeta * wc
+            th = np.r_[C[k][0], np.zeros(2 * m)]
+            af, daf = np.eye(N)[i], np.eye(N)[i + 1]
+            M[k] = np.vstack([th, af, np.r_[C[k][0] @ A, np.zeros(2 * m)], daf])
+            rows[k] = np.vstack([th, af])
+            xa[i] = C[k][1] @ x0  # the filter at rest on the first reading
+        return Aa, Ba, M, rows, xa
 
 
 def _low_pass(wc: float, zeta: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -279,6 +314,7 @@ def fit_replay(
     min_fit: float = 50.0,
     stride: int = 5,
     alpha_filter: tuple[float, float] | None = None,
+    alpha_filter_in_loop: bool = False,
 ) -> ReplayFit:
     """Fit the ``free`` parameters of ``model`` (with ``sets``) to a closed-loop ``log``.
 
@@ -305,6 +341,9 @@ def fit_replay(
         The logged deflections are the model's through ``wc^2/(s^2 + 2 zeta wc s +
         wc^2)`` (rad/s; a sensor or logging filter): applied to the model's ``alpha_k``
         before the comparison, not in the replayed loop.
+    alpha_filter_in_loop : bool
+        The controller read the filtered deflections too: the filter (and its rate) is
+        part of the replayed loop, and the compared ``alpha_k`` is its output.
 
     Returns
     -------
@@ -330,7 +369,7 @@ def fit_replay(
         raise ParameterError("fit: name at least one free parameter (--free NAME)")
     if int(starts) < 1 or int(stride) < 1:
         raise ParameterError("fit: starts and stride must be at least 1")
-    rp = _Replay(log, model, sets, alpha_filter)
+    rp = _Replay(log, model, sets, alpha_filter, alpha_filter_in_loop)
     names = list(free)
     start = _start_values(rp, free)
     lo, hi = _log_bounds(names, start, bounds or {})
@@ -390,6 +429,7 @@ def fit_replay(
         correlation_max=float(np.max(np.abs(corr))) if len(names) > 1 else 0.0,
         reasons=_reasons(out_free, best.x, lo, hi, std, corr, null, after, min_fit),
         alpha_filter=None if alpha_filter is None else tuple(map(float, alpha_filter)),
+        alpha_filter_in_loop=bool(alpha_filter_in_loop),
     )
 
 
