@@ -13,7 +13,10 @@ does, and chosen parameters are adjusted by least squares until the replayed
 
 Free parameters are the model's own (``EI_1``, ``zeta_2``, ``kt_1``, ...) and, per link,
 ``sg_k``: a scale of the strain-gauge angle (the logged ``alpha_k`` is ``sg_k`` times the
-model's, in the feedback and in the comparison). The problem is not convex: it is solved
+model's, in the feedback and in the comparison). A low-pass on the logged deflections
+(``alpha_filter``) is applied to the model's before the comparison, or, with
+``alpha_filter_in_loop``, made part of the loop (the controller read the filtered
+deflections and their rate). The problem is not convex: it is solved
 from the start values and from ``starts - 1`` more points drawn (seeded) log-uniformly
 within a factor 2 of them (inside the bounds, redrawn while their closed loop is
 unstable), and the best is kept. Each start is one ``scipy.optimize.least_squares``
@@ -24,7 +27,8 @@ data or the data do not fix it:
 
 - ``fit_below_min``: a fitted signal's NRMSE fit is below ``min_fit`` (default 50 %);
 - ``at_bound``: a parameter ended at one of its bounds (the data push it beyond them);
-- ``unidentifiable``: a parameter's relative standard error exceeds 0.5 or two
+- ``unidentifiable``: the Jacobian is singular (parameters that change together without
+  changing the fit), a parameter's relative standard error exceeds 0.5, or two
   parameters' estimates are correlated beyond 0.99 (from the Jacobian at the optimum;
   the residuals' scale as noise level, so this is a lower bound of the uncertainty).
 """
