@@ -229,19 +229,19 @@ class ArmMPC(Controller):
         nu, na = self._nu, self._ns * self.c_alpha.shape[0]
         return np.r_[lo[:nu], lo[nu + na : nu + 2 * na]], np.r_[hi[:nu], hi[nu : nu + na]]
 
-    def solve(self, z0: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
-        """The first move ``ũ_0`` (deviation from ``u*``) for the design state ``z0``."""
+    def solve(self, z0: np.ndarray, *, shift: bool = True) -> tuple[np.ndarray, dict[str, Any]]:
+        """The first move ``ũ_0`` (deviation from ``u*``) for the design state ``z0``; the
+        plan kept for the next warm start is shifted by one sample (``shift=False``: as
+        solved, for a next solve at the same state)."""
         z0 = np.asarray(z0, float)
         lo, hi = self._bounds(z0)
         q = self._q0(z0)
+        start = self._warm_start(q)
         res = None
         if self._hard is not None:
             hlo, hhi = self._hard_bounds(lo, hi)
             self._hard.update(q=q[: self._nu], l=hlo, u=hhi)
-            # warm start: the shifted plan, or (first sample) the unconstrained optimum,
-            # which in the whitened inputs is v = -q
-            start = -q[: self._nu] if self._plan is None else self._Lt @ self._plan[: self._nu]
-            self._hard.warm_start(x=start)
+            self._hard.warm_start(x=start[: self._nu])
             res = self._hard.solve(raise_error=False)
             if res.info.status_val == 1 and np.all(np.isfinite(res.x)):
                 res.x = np.r_[res.x, np.zeros(self._ns)]  # no slack needed
@@ -249,9 +249,6 @@ class ArmMPC(Controller):
                 res = None
         if res is None:
             self._solver.update(q=q, l=lo, u=hi)
-            start = None if self._plan is None else self._whiten(self._plan)
-            if start is None:
-                start = np.r_[-q[: self._nu], np.zeros(self._ns)]
             self._solver.warm_start(x=start)
             res = self._solver.solve(raise_error=False)
         ok = res.info.status_val in (1, 2) and np.all(np.isfinite(res.x))
@@ -259,23 +256,29 @@ class ArmMPC(Controller):
         if ok:
             z = res.x
             U = self._LiT @ z[: self._nu]
-            self._first_plan = np.r_[U, z[self._nu :]]  # unshifted (see reset)
             du = U[:m].copy()
             slack = float(np.max(z[self._nu :])) if self._ns else 0.0
             Sl = z[self._nu :]
-            self._plan = np.r_[U[m:], U[-m:], Sl[1:], Sl[-1:]] if self._ns else np.r_[U[m:], U[-m:]]
+            if not shift:
+                self._plan = np.r_[U, Sl]
+            elif self._ns:
+                self._plan = np.r_[U[m:], U[-m:], Sl[1:], Sl[-1:]]
+            else:
+                self._plan = np.r_[U[m:], U[-m:]]
         else:
             slack = 0.0
-            self._first_plan = None
             if self._plan is None:
                 du = -self.lqr.K_design @ z0
             else:
                 du = self._plan[:m].copy()
         return du, {"ok": bool(ok), "status": res.info.status, "slack": slack}
 
-    def _whiten(self, plan: np.ndarray) -> np.ndarray:
-        """A plan ``[ũ, s]`` in the solver's variables ``[v, s]`` (``v = L' ũ``)."""
-        return np.r_[self._Lt @ plan[: self._nu], plan[self._nu :]]
+    def _warm_start(self, q: np.ndarray) -> np.ndarray:
+        """The solver's start ``[v, s]``: the kept plan in whitened inputs ``v = L' ũ``,
+        or without one the unconstrained optimum, which in ``v`` is ``-q`` (no slack)."""
+        if self._plan is None:
+            return np.r_[-q[: self._nu], np.zeros(self._ns)]
+        return np.r_[self._Lt @ self._plan[: self._nu], self._plan[self._nu :]]
 
     # -- the Controller contract --------------------------------------------------------
     def reset(self, y0: np.ndarray, r0: np.ndarray) -> None:
@@ -289,8 +292,7 @@ class ArmMPC(Controller):
         self.events: list[dict[str, Any]] = []
         y0 = np.asarray(y0, float)
         if y0.shape == self.x_star.shape and np.all(np.isfinite(y0)):
-            self.solve(self.lqr.reduction.T @ (y0 - self.x_star))
-            self._plan = self._first_plan
+            self.solve(self.lqr.reduction.T @ (y0 - self.x_star), shift=False)
 
     def step(self, t: float, y: np.ndarray, r: np.ndarray) -> np.ndarray:  # noqa: D102
         t0 = time.perf_counter()

@@ -74,10 +74,6 @@ class ReplayFit:
     def ok(self) -> bool:
         return not self.reasons
 
-    def values(self) -> dict[str, float]:
-        """The fitted values by name."""
-        return {k: v["value"] for k, v in self.free.items()}
-
     def to_dict(self) -> dict[str, Any]:  # noqa: D102
         return {
             "model": self.model,
@@ -166,6 +162,11 @@ class _Replay:
         self.filt = None if alpha_filter is None else _low_pass(*alpha_filter, log.dt)
         self.in_loop = tuple(map(float, alpha_filter)) if in_loop else None
 
+    def gauge_link(self, name: str) -> int | None:
+        """The link ``k`` of a gauge scale ``sg_k`` of this log, else ``None``."""
+        head, _, k = name.rpartition("_")
+        return int(k) if head == "sg" and k.isdigit() and int(k) in self.joints else None
+
     def signals(self) -> list[str]:
         return [f"{c}_{k}" for k in self.joints for c in ("theta", "alpha")]
 
@@ -177,9 +178,9 @@ class _Replay:
         over = dict(self.sets)
         gauge = {k: 1.0 for k in self.joints}
         for name, v in values.items():
-            head, _, k = name.rpartition("_")
-            if head == "sg" and k.isdigit() and int(k) in gauge:
-                gauge[int(k)] = float(v)
+            k = self.gauge_link(name)
+            if k is not None:
+                gauge[k] = float(v)
             else:
                 over[name] = float(v)
         lin = load_model(self.model, over).linearize().dense()
@@ -385,15 +386,17 @@ def fit_replay(
     def at(p: np.ndarray) -> dict[str, float]:
         return {n: float(s * math.exp(x)) for n, s, x in zip(names, start, p, strict=True)}
 
+    def residuals_of(out: Mapping[str, np.ndarray]) -> np.ndarray:
+        return np.concatenate([(out[s][pick] - rp.y[s][pick]) / scale[s] for s in sig])
+
     def residuals(p: np.ndarray) -> np.ndarray:
         try:
             out = rp.run(at(p), i1)
         except DesignError:  # an unstable loop: a plateau the solver stays away from
             return np.full(len(sig) * len(range(i0, i1, int(stride))), 1e3)
-        return np.concatenate([(out[s][pick] - rp.y[s][pick]) / scale[s] for s in sig])
+        return residuals_of(out)
 
-    def fits(p: np.ndarray) -> dict[str, float]:
-        out = rp.run(at(p), i1)
+    def fits(out: Mapping[str, np.ndarray]) -> dict[str, float]:
         return {s: round(nrmse_fit(rp.y[s][i0:i1], out[s][i0:i1]), 3) for s in sig}
 
     def stable(p: np.ndarray) -> bool:
@@ -403,11 +406,12 @@ def fit_replay(
             return False
         return True
 
-    r0 = residuals(np.zeros(len(names)))
+    out0 = rp.run(at(np.zeros(len(names))), i1)  # the start values (unstable: named)
+    r0 = residuals_of(out0)
     tried = _starts(lo, hi, int(starts), seed, stable)
     best, nfev = _best_of(residuals, tried, lo, hi)
     std, corr, null = _uncertainty(best.jac, best.cost)
-    after = fits(best.x)
+    after = fits(rp.run(at(best.x), i1))
     out_free = {
         name: {
             "value": float(start[i] * math.exp(best.x[i])),
@@ -423,7 +427,7 @@ def fit_replay(
     return ReplayFit(
         model=model,
         free=out_free,
-        fit_before=fits(np.zeros(len(names))),
+        fit_before=fits(out0),
         fit_after=after,
         cost_before=float(0.5 * r0 @ r0),
         cost_after=float(best.cost),
@@ -445,8 +449,7 @@ def _start_values(rp: _Replay, free: Mapping[str, float | None]) -> np.ndarray:
     values = load_model(rp.model, rp.sets).values
     start = np.empty(len(free))
     for i, (name, v) in enumerate(free.items()):
-        head, _, k = name.rpartition("_")
-        is_gauge = head == "sg" and k.isdigit() and int(k) in rp.joints
+        is_gauge = rp.gauge_link(name) is not None
         if not is_gauge and name not in values:
             raise ParameterError(
                 f"fit: {name!r} is not a parameter of {rp.model!r} (nor a gauge scale sg_k)"
